@@ -1,0 +1,14 @@
+"""FTESO FMU: Fixed-time extended state observer (the paper's, eq. 13/18).
+
+Equations and ports: ``tmr_core.observers`` and ``tmr_core.observer_block``.  Estimates
+``v, omega, rho3, rho4`` from the measured pose and the applied torques; the state is
+integrated in ``do_step`` with fixed-step RK4, inputs held over the communication step.
+"""
+from tmr_core.observer_block import ObserverSlave as Fmi2Slave, observer_variables
+
+
+class FTESO(Fmi2Slave):
+    """Fixed-time extended state observer (the paper's, eq. 13/18)."""
+
+    KIND = "FTESO"
+    VARIABLES = observer_variables("FTESO")

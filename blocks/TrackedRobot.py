@@ -1,0 +1,68 @@
+"""TrackedRobot FMU: the tracked mobile robot with lateral skid (MODEL.md "TrackedRobot").
+
+Inputs ``tau_l, tau_r`` (N m, track torques) and ``d_x, d_y`` (N), ``d_theta`` (N m), the
+external generalized force.  Outputs ``x, y, theta`` (the measured pose) and the true
+``v, omega, rho3, rho4``, which are *not measured*: they are there to judge observers, and no
+controller or observer may read them.  The state is integrated in ``do_step`` with fixed-step
+RK4, inputs held over the communication step, split into equal sub-steps of at most
+``max_step``.
+"""
+
+
+from tmr_core.mathfn import rk4, substeps
+from tmr_core.plant import STATE_NAMES, RobotParams, lumped_disturbances, robot_rhs
+from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
+
+_INIT = ("x0", "y0", "theta0", "v0", "omega0")
+
+
+class TrackedRobot(Fmi2Slave):
+    """Tracked mobile robot with lateral skid; states x, y, theta, v, omega (RK4 inside)."""
+
+    STATE_NAMES = STATE_NAMES
+    VARIABLES = (
+        param("m", 150.0, "kg", "Mass", "positive"),
+        param("I", 35.0, "kg.m2", "Yaw moment of inertia", "positive"),
+        param("b", 0.25, "m", "Half the distance between the tracks", "positive"),
+        param("r", 0.1, "m", "Sprocket (track wheel) radius", "positive"),
+        param("xi", 0.01, "m/s", "Lateral skid velocity"),
+        param("x0", 0.0, "m", "Initial x position"),
+        param("y0", 0.0, "m", "Initial y position"),
+        param("theta0", 0.0, "rad", "Initial heading"),
+        param("v0", 0.0, "m/s", "Initial linear velocity"),
+        param("omega0", 0.0, "rad/s", "Initial angular velocity"),
+        param("max_step", 1e-4, "s", "Largest internal RK4 step; each communication step is "
+              "split into equal sub-steps no longer than this", "positive"),
+        inp("tau_l", "N.m", "Left track torque"),
+        inp("tau_r", "N.m", "Right track torque"),
+        inp("d_x", "N", "External force along the global x axis"),
+        inp("d_y", "N", "External force along the global y axis"),
+        inp("d_theta", "N.m", "External yaw moment"),
+        out("x", "m", "Measured x position", init_depends=("x0",)),
+        out("y", "m", "Measured y position", init_depends=("y0",)),
+        out("theta", "rad", "Measured heading", init_depends=("theta0",)),
+        out("v", "m/s", "True linear velocity (not measured; for judging observers only)",
+            init_depends=("v0",)),
+        out("omega", "rad/s", "True angular velocity (not measured; for judging observers only)",
+            init_depends=("omega0",)),
+        out("rho3", "N", "True lumped linear disturbance d_x cos(theta) + d_y sin(theta) + "
+            "m xi omega (not measured)", depends=("d_x", "d_y"),
+            init_depends=("m", "xi", "theta0", "omega0")),
+        out("rho4", "N.m", "True lumped angular disturbance d_theta (not measured)",
+            depends=("d_theta",)),
+    )
+
+    def reset_state(self):
+        self.params = RobotParams(self.m, self.I, self.b, self.r, self.xi)
+        self.state = tuple(float(getattr(self, n)) for n in _INIT)
+
+    def advance(self, t, h):
+        p = self.params
+        u = (self.tau_l, self.tau_r, self.d_x, self.d_y, self.d_theta)
+        self.state = rk4(lambda _t, s: robot_rhs(s, *u, p), t, self.state, h,
+                         substeps(h, self.max_step))
+
+    def compute_outputs(self):
+        self.x, self.y, self.theta, self.v, self.omega = self.state
+        self.rho3, self.rho4 = lumped_disturbances(self.theta, self.omega, self.d_x, self.d_y,
+                                                   self.d_theta, self.params)

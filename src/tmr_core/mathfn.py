@@ -1,0 +1,50 @@
+"""Small numerical helpers shared by every block: ``sig`` and fixed-step RK4."""
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence, Tuple
+
+State = Tuple[float, ...]
+
+
+def sig(x: float, a: float) -> float:
+    """Signed power ``sig^a(x) = sign(x) |x|^a`` (0 at x = 0 for every a > 0)."""
+    if x > 0.0:
+        return x ** a
+    if x < 0.0:
+        return -((-x) ** a)
+    return 0.0
+
+
+def substeps(h: float, max_step: float) -> int:
+    """Number of equal RK4 sub-steps that splits ``h`` into steps no longer than ``max_step``.
+
+    A relative slack of 1e-9 keeps ``h == k * max_step`` from rounding up to ``k + 1``.
+    """
+    if h <= 0.0:
+        return 0
+    return max(1, math.ceil(h / max_step - 1e-9))
+
+
+def rk4(f: Callable[[float, Sequence[float]], Sequence[float]], t: float, x: Sequence[float],
+        h: float, n: int) -> State:
+    """Advance ``x' = f(t, x)`` from ``t`` over ``h`` with ``n`` equal classical RK4 steps."""
+    dt = h / n
+    x = tuple(x)
+    for i in range(n):
+        ti = t + i * dt
+        k1 = f(ti, x)
+        k2 = f(ti + 0.5 * dt, tuple(a + 0.5 * dt * b for a, b in zip(x, k1)))
+        k3 = f(ti + 0.5 * dt, tuple(a + 0.5 * dt * b for a, b in zip(x, k2)))
+        k4 = f(ti + dt, tuple(a + dt * b for a, b in zip(x, k3)))
+        x = tuple(a + dt / 6.0 * (b + 2.0 * c + 2.0 * d + e)
+                  for a, b, c, d, e in zip(x, k1, k2, k3, k4))
+    return x
+
+
+def first_non_finite(names: Sequence[str], values: Sequence[float]):
+    """Name and value of the first non-finite entry of ``values``, or ``None``."""
+    for name, value in zip(names, values):
+        if not math.isfinite(value):
+            return name, value
+    return None

@@ -1,0 +1,285 @@
+"""The thin PythonFMU adapter that every block under ``blocks/`` derives from.
+
+A block declares its variables as a tuple of :class:`Var` records and implements up to four
+hooks; this base class does the FMI side:
+
+- registers the variables (value reference = position in ``VARIABLES``) and keeps values as
+  plain attributes, read and written through fast ``get_real``/``set_real`` overrides;
+- writes a model description that other tools can trust: units with ``UnitDefinitions``, a
+  description on every variable, ``ModelStructure`` with the real output dependencies and
+  ``InitialUnknowns``, a ``DefaultExperiment`` (0 to 120 s), and a GUID derived from the
+  content (no time stamp) so that rebuilds are reproducible;
+- in Initialization Mode, recomputes outputs from the inputs just set (FMI 2.0 allows
+  set-then-get there), so a master can make initial values consistent in dependency order;
+- at ``exitInitializationMode`` checks every parameter and refuses bad ones with a logged
+  message naming the parameter, its value and the allowed range;
+- in ``do_step`` calls :meth:`BlockSlave.advance` then :meth:`BlockSlave.compute_outputs`,
+  and fails the step (``fmi2Discard``, with a logged message naming the state and the time)
+  when a state becomes non-finite.
+
+Hooks for subclasses:
+
+``extra_checks()``     list of problem strings beyond the per-parameter range checks
+``reset_state()``      set the initial state from parameters and the current inputs
+``advance(t, h)``      integrate the state over ``[t, t + h]`` with the inputs held
+``compute_outputs()``  write the outputs from the state and the current inputs
+
+Outputs of algebraic blocks are thus computed in ``do_step`` from the inputs set before the
+step, as the FMI 2.0 rule (no get after set without a ``doStep`` in between) requires.
+
+PythonFMU (0.7.0) finds the slave class by the literal text ``class Name(Fmi2Slave):`` in the
+script, so the block scripts import this class under the name ``Fmi2Slave``.  It maps any Python
+exception to ``fmi2Fatal``; refused parameters therefore end initialization with ``fmi2Fatal``
+(an error status, the worst), always after our own message has gone to the FMI logger.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import uuid
+from dataclasses import dataclass
+from xml.etree.ElementTree import Element, SubElement, tostring
+
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
+
+from .params import CHECKS, check_value
+
+#: SI base-unit exponents of every unit the blocks use (FMI 2.0 ``BaseUnit`` attributes).
+UNITS = {
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "rad": {"rad": 1},
+    "kg": {"kg": 1},
+    "m/s": {"m": 1, "s": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad/s2": {"rad": 1, "s": -2},
+    "kg.m2": {"kg": 1, "m": 2},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "1/s": {"s": -1},
+    "1/m": {"m": -1},
+    "1/m2": {"m": -2},
+}
+
+PARAMETER, INPUT, OUTPUT = "parameter", "input", "output"
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMI variable of a block.
+
+    ``depends``: for an output, the inputs it depends on directly (feedthrough); empty for an
+    output of the state.  ``init_depends``: further parameters and inputs it depends on in
+    Initialization Mode (for ``InitialUnknowns``).  ``check``: for a parameter, a key of
+    :data:`tmr_core.params.CHECKS`.
+    """
+
+    name: str
+    causality: str
+    unit: str = ""
+    description: str = ""
+    start: float = 0.0
+    type: str = "Real"
+    check: str = "finite"
+    depends: tuple = ()
+    init_depends: tuple = ()
+
+    def __post_init__(self):
+        if self.unit and self.unit not in UNITS:
+            raise ValueError(f"variable {self.name}: unit {self.unit!r} is not in UNITS")
+        if self.check not in CHECKS:
+            raise ValueError(f"variable {self.name}: check {self.check!r} is not in CHECKS")
+        if not self.description:
+            raise ValueError(f"variable {self.name} has no description")
+
+
+def param(name, start, unit, description, check="finite", type="Real"):
+    return Var(name, PARAMETER, unit, description, start, type, check)
+
+
+def inp(name, unit, description, start=0.0):
+    return Var(name, INPUT, unit, description, start)
+
+
+def out(name, unit, description, depends=(), init_depends=()):
+    return Var(name, OUTPUT, unit, description, 0.0, depends=tuple(depends),
+               init_depends=tuple(init_depends))
+
+
+_CAUSALITY = {PARAMETER: Fmi2Causality.parameter, INPUT: Fmi2Causality.input,
+              OUTPUT: Fmi2Causality.output}
+
+
+class BlockSlave(Fmi2Slave):
+    """Base of every block FMU; see the module docstring."""
+
+    VARIABLES: tuple = ()
+    #: names of the state components, for messages about non-finite states
+    STATE_NAMES: tuple = ()
+    author = "tmr-cosim"
+    license = "MIT"
+    version = "0.1.0"
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=120.0, step_size=1e-4)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.description = (type(self).__doc__ or "").strip().splitlines()[0]
+        self.state = ()
+        self.time = 0.0
+        self._init_mode = False
+        self._dirty = True
+        self._real_get = {}
+        self._real_set = {}
+        for var in self.VARIABLES:
+            setattr(self, var.name, int(var.start) if var.type == "Integer" else float(var.start))
+            cls = Integer if var.type == "Integer" else Real
+            kw = dict(causality=_CAUSALITY[var.causality], description=var.description)
+            if var.causality == PARAMETER:
+                kw["variability"] = Fmi2Variability.fixed
+            self.register_variable(cls(var.name, **kw))
+            vr = len(self.vars) - 1
+            if var.type == "Real":
+                self._real_get[vr] = var.name
+                if var.causality != OUTPUT:
+                    self._real_set[vr] = var.name
+
+    # ----------------------------------------------------------------- hooks
+    def extra_checks(self) -> list:
+        return []
+
+    def reset_state(self) -> None:
+        pass
+
+    def advance(self, t: float, h: float) -> None:
+        pass
+
+    def compute_outputs(self) -> None:
+        pass
+
+    # ------------------------------------------------------- fast value access
+    def get_real(self, vrs):
+        if self._init_mode and self._dirty:
+            self._refresh_initial_outputs()
+        d = self.__dict__
+        names = self._real_get
+        try:
+            return [d[names[vr]] for vr in vrs]
+        except KeyError:
+            bad = [vr for vr in vrs if vr not in names]
+            self.log(f"{self.modelName} {self.instance_name!r}: get_real of value references "
+                     f"{bad}, which are not Real variables", Fmi2Status.error)
+            raise
+
+    def set_real(self, vrs, values):
+        d = self.__dict__
+        names = self._real_set
+        try:
+            for vr, value in zip(vrs, values):
+                d[names[vr]] = value
+        except KeyError:
+            bad = [vr for vr in vrs if vr not in names]
+            self.log(f"{self.modelName} {self.instance_name!r}: set_real of value references "
+                     f"{bad}, which are not settable Real variables", Fmi2Status.error)
+            raise
+        self._dirty = True
+
+    def set_integer(self, vrs, values):
+        super().set_integer(vrs, values)
+        self._dirty = True
+
+    # ------------------------------------------------------------ FMI states
+    def setup_experiment(self, start_time=0.0, *args, **kwargs):
+        self.time = float(start_time)
+
+    def enter_initialization_mode(self, *args, **kwargs):
+        self._init_mode = True
+        self._dirty = True
+
+    def _refresh_initial_outputs(self):
+        # Parameters may still be wrong here (they are checked at exit); outputs computed
+        # from them are provisional, so a failure must not end the instance.
+        try:
+            self.reset_state()
+            self.compute_outputs()
+        except (ArithmeticError, ValueError):
+            pass
+        self._dirty = False
+
+    def parameter_problems(self) -> list:
+        problems = []
+        for var in self.VARIABLES:
+            if var.causality == PARAMETER:
+                problem = check_value(var.name, getattr(self, var.name), var.check)
+                if problem:
+                    problems.append(problem)
+        if not problems:
+            problems.extend(self.extra_checks())
+        return problems
+
+    def exit_initialization_mode(self):
+        problems = self.parameter_problems()
+        if problems:
+            for problem in problems:
+                self.log(f"{self.modelName} {self.instance_name!r}: {problem}", Fmi2Status.error)
+            raise ValueError("; ".join(problems))
+        self.reset_state()
+        self.compute_outputs()
+        self._init_mode = False
+        self._dirty = False
+
+    def do_step(self, current_time, step_size):
+        self.advance(current_time, step_size)
+        self.compute_outputs()
+        for name, value in zip(self.STATE_NAMES, self.state):
+            if not math.isfinite(value):
+                self.log(f"{self.modelName} {self.instance_name!r}: state {name} became {value} "
+                         f"in the step from t = {current_time:.9g} s to "
+                         f"t = {current_time + step_size:.9g} s (step {step_size:.3g} s); a "
+                         "smaller communication step or max_step may help", Fmi2Status.error)
+                return False
+        return True
+
+    # ------------------------------------------------------ model description
+    def to_xml(self, model_options=dict()) -> Element:  # noqa: B006 (PythonFMU's signature)
+        root = super().to_xml(model_options)
+        root.attrib.pop("generationDateAndTime", None)
+        index = {var.name: i + 1 for i, var in enumerate(self.VARIABLES)}
+        by_name = {var.name: var for var in self.VARIABLES}
+
+        used_units = []
+        for sv in root.find("ModelVariables"):
+            var = by_name[sv.get("name")]
+            if var.causality == OUTPUT:
+                sv.set("initial", "calculated")
+            if var.unit:
+                sv.find(var.type).set("unit", var.unit)
+                if var.unit not in used_units:
+                    used_units.append(var.unit)
+
+        if used_units:
+            units = Element("UnitDefinitions")
+            for name in used_units:
+                SubElement(SubElement(units, "Unit", name=name), "BaseUnit",
+                           {k: str(v) for k, v in UNITS[name].items()})
+            position = list(root).index(root.find("CoSimulation")) + 1
+            root.insert(position, units)
+
+        root.remove(root.find("ModelStructure"))
+        structure = SubElement(root, "ModelStructure")
+        outputs = [var for var in self.VARIABLES if var.causality == OUTPUT]
+        if outputs:
+            out_node = SubElement(structure, "Outputs")
+            init_node = SubElement(structure, "InitialUnknowns")
+            for var in outputs:
+                deps = " ".join(str(index[n]) for n in var.depends)
+                SubElement(out_node, "Unknown", index=str(index[var.name]), dependencies=deps)
+                init = sorted({index[n] for n in var.depends + var.init_depends})
+                SubElement(init_node, "Unknown", index=str(index[var.name]),
+                           dependencies=" ".join(map(str, init)))
+
+        root.set("guid", "")
+        digest = hashlib.sha256(tostring(root)).digest()
+        root.set("guid", "{%s}" % uuid.UUID(bytes=digest[:16], version=5))
+        return root

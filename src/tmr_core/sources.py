@@ -1,0 +1,38 @@
+"""Disturbance and noise sources (paper Sect. 4 and Table 2)."""
+from __future__ import annotations
+
+import math
+
+#: Noise kinds of the Noise block's integer parameter ``kind``.
+NOISE_KINDS = ("none", "paper", "constant", "periodic", "vanishing")
+
+
+def disturbance(t: float, scale: float = 1.0) -> tuple[float, float, float]:
+    """``(d_x, d_y, d_theta) = scale [2 + cos(t/10) + cos(t/3), 1 + 2 sin(t/5) + cos(t), 1]``."""
+    return (scale * (2.0 + math.cos(t / 10.0) + math.cos(t / 3.0)),
+            scale * (1.0 + 2.0 * math.sin(t / 5.0) + math.cos(t)),
+            scale * 1.0)
+
+
+def noise(t: float, kind: int = 1) -> tuple[float, float]:
+    """``(n_v, n_omega)`` of kind ``NOISE_KINDS[kind]``.
+
+    - 0 none: 0
+    - 1 paper: ``[0.5 cos(2 pi t) + 0.5, 0.5 exp(-t) + 0.5]``
+    - 2 constant: 0.5 on both channels (Table 2, no. 1)
+    - 3 periodic: ``0.5 cos(pi t)`` on both (Table 2, no. 2)
+    - 4 vanishing: ``0.5 exp(-t)`` on both (Table 2, no. 3)
+    """
+    if kind == 0:
+        return 0.0, 0.0
+    if kind == 1:
+        return 0.5 * math.cos(2.0 * math.pi * t) + 0.5, 0.5 * math.exp(-t) + 0.5
+    if kind == 2:
+        return 0.5, 0.5
+    if kind == 3:
+        n = 0.5 * math.cos(math.pi * t)
+        return n, n
+    if kind == 4:
+        n = 0.5 * math.exp(-t)
+        return n, n
+    raise ValueError(f"noise kind {kind} is not one of 0..{len(NOISE_KINDS) - 1} ({', '.join(NOISE_KINDS)})")
