@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import sys
 import uuid
 from dataclasses import dataclass
 from xml.etree.ElementTree import Element, SubElement, tostring
@@ -64,6 +65,14 @@ UNITS = {
 }
 
 PARAMETER, INPUT, OUTPUT = "parameter", "input", "output"
+
+#: References that offset a reference-count bug of PythonFMU 0.7.0's loader.  At every
+#: fmi2Instantiate its ``findClass`` re-executes the slave script in the module's globals,
+#: then calls ``Py_DECREF`` on that ``__dict__``, a borrowed reference (``PyModule_GetDict``):
+#: after an instance or two the module's globals are freed and the process crashes.  The
+#: script's class statement runs once per execution, so ``__init_subclass__`` adds the one
+#: reference that the loader will take away.
+_MODULE_DICT_PINS = []
 
 
 @dataclass(frozen=True)
@@ -122,6 +131,12 @@ class BlockSlave(Fmi2Slave):
     license = "MIT"
     version = "0.1.0"
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=120.0, step_size=1e-4)
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        module = sys.modules.get(cls.__module__)
+        if module is not None:
+            _MODULE_DICT_PINS.append(vars(module))
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -230,16 +245,26 @@ class BlockSlave(Fmi2Slave):
         self._dirty = False
 
     def do_step(self, current_time, step_size):
-        self.advance(current_time, step_size)
-        self.compute_outputs()
+        where = (f"in the step from t = {current_time:.9g} s to "
+                 f"t = {current_time + step_size:.9g} s (step {step_size:.3g} s)")
+        try:
+            self.advance(current_time, step_size)
+            self.compute_outputs()
+        except (ArithmeticError, ValueError) as exc:
+            self._fail(f"the computation failed {where}: {exc}")
+            return False
         for name, value in zip(self.STATE_NAMES, self.state):
             if not math.isfinite(value):
-                self.log(f"{self.modelName} {self.instance_name!r}: state {name} became {value} "
-                         f"in the step from t = {current_time:.9g} s to "
-                         f"t = {current_time + step_size:.9g} s (step {step_size:.3g} s); a "
-                         "smaller communication step or max_step may help", Fmi2Status.error)
+                self._fail(f"state {name} became {value} {where}")
                 return False
         return True
+
+    def _fail(self, what: str):
+        bad_inputs = [f"{v.name} = {getattr(self, v.name)}" for v in self.VARIABLES
+                      if v.causality == INPUT and not math.isfinite(getattr(self, v.name))]
+        hint = (f"; non-finite inputs: {', '.join(bad_inputs)}" if bad_inputs else
+                "; a smaller communication step (or max_step) may help")
+        self.log(f"{self.modelName} {self.instance_name!r}: {what}{hint}", Fmi2Status.error)
 
     # ------------------------------------------------------ model description
     def to_xml(self, model_options=dict()) -> Element:  # noqa: B006 (PythonFMU's signature)

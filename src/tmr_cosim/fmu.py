@@ -1,0 +1,224 @@
+"""One FMU instance as the master sees it: fmpy underneath, every failure one typed error.
+
+:class:`FMUInterface` is what the scenario checks need from a model description (variables by
+name, causality, type, unit, direct dependencies).  :class:`FMUInstance` wraps an fmpy
+``FMU2Slave``: it keeps the FMU's own log messages, turns a failing FMI call into an
+:class:`FMUCallError` naming the instance, the FMI function and the simulation time, and offers
+array-based ``set``/``get`` with preallocated ctypes buffers (one call per block per step).
+"""
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
+
+STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+
+
+@dataclass(frozen=True)
+class Variable:
+    name: str
+    vr: int
+    causality: str
+    type: str
+    unit: str | None
+    description: str
+    start: object
+    #: for outputs: names of the inputs this output depends on directly (feedthrough)
+    depends: tuple = ()
+
+
+@dataclass
+class FMUInterface:
+    """The parts of a model description that wiring and stepping depend on."""
+
+    path: Path
+    model_name: str
+    guid: str
+    description: str
+    variables: dict = field(default_factory=dict)
+    default_experiment: object = None
+
+    @classmethod
+    def read(cls, path) -> "FMUInterface":
+        path = Path(path)
+        md = read_model_description(str(path))
+        variables = {}
+        index = {i + 1: v for i, v in enumerate(md.modelVariables)}
+        deps = {}
+        for unknown in md.outputs:
+            if unknown.dependencies is None:  # not declared: depends on every input
+                deps[unknown.variable.name] = None
+            else:
+                deps[unknown.variable.name] = tuple(d.name for d in unknown.dependencies)
+        inputs = tuple(v.name for v in md.modelVariables if v.causality == "input")
+        for v in md.modelVariables:
+            d = deps.get(v.name, ())
+            variables[v.name] = Variable(
+                v.name, v.valueReference, v.causality, v.type,
+                getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
+                v.description or "", v.start, inputs if d is None else d)
+        return cls(path, md.modelName, md.guid, md.description or "", variables,
+                   md.defaultExperiment)
+
+    def names(self, causality: str) -> list[str]:
+        return [n for n, v in self.variables.items() if v.causality == causality]
+
+    @property
+    def feedthrough_inputs(self) -> set:
+        """Inputs that at least one output depends on directly."""
+        return {d for v in self.variables.values() if v.causality == "output" for d in v.depends}
+
+
+class FMUCallError(RuntimeError):
+    """A failing FMI call: names the instance, the function, the time, and the FMU's log."""
+
+    def __init__(self, instance: str, function: str, time: float | None, status, log):
+        self.instance, self.function, self.time = instance, function, time
+        self.status, self.log = status, list(log)
+        when = f" at t = {time:.9g} s" if time is not None else ""
+        label = STATUS[status] if isinstance(status, int) and 0 <= status < 6 else status
+        text = f"{instance}: {function} failed{when} with status {label}"
+        if self.log:
+            text += "; the FMU reported:\n  " + "\n  ".join(self.log)
+        super().__init__(text)
+
+
+class FMUInstance:
+    """An instantiated co-simulation FMU, named by its scenario instance name."""
+
+    def __init__(self, name: str, interface: FMUInterface, unzip_dir: str, echo_log=False):
+        self.name = name
+        self.interface = interface
+        self.log: list[str] = []
+        self.time: float | None = None
+        self._echo = echo_log
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self._callbacks.freeMemory = defaultCallbacks.freeMemory
+        self.slave = FMU2Slave(guid=interface.guid, unzipDirectory=unzip_dir,
+                               modelIdentifier=interface.model_name, instanceName=name)
+        self._call("fmi2Instantiate", self.slave.instantiate, callbacks=self._callbacks,
+                   loggingOn=True)
+        self._component = self.slave.component
+
+    # ----------------------------------------------------------------- logging
+    def _on_log(self, env, instance, status, category, message):
+        text = message.decode("utf-8", "replace") if message else ""
+        label = STATUS[status] if 0 <= status < 6 else str(status)
+        self.log.append(f"[{label}] {text}")
+        del self.log[:-50]  # keep the latest messages only
+        if self._echo:
+            print(f"{self.name} [{label}] {text}")
+
+    def _call(self, function, fn, *args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except FMICallException as exc:
+            raise FMUCallError(self.name, function, self.time, exc.status, self.log) from None
+        except Exception as exc:  # fmpy raises a bare Exception when instantiation fails
+            raise FMUCallError(self.name, function, self.time, str(exc), self.log) from None
+
+    # ------------------------------------------------------------- life cycle
+    def setup(self, start: float, stop: float | None = None):
+        self.time = start
+        self._call("fmi2SetupExperiment", self.slave.setupExperiment, startTime=start,
+                   stopTime=stop)
+
+    def set_parameters(self, values: dict):
+        for pname, value in values.items():
+            var = self.interface.variables[pname]
+            if var.type == "Integer":
+                self._call("fmi2SetInteger", self.slave.setInteger, [var.vr], [int(value)])
+            elif var.type == "Boolean":
+                self._call("fmi2SetBoolean", self.slave.setBoolean, [var.vr], [bool(value)])
+            else:
+                self._call("fmi2SetReal", self.slave.setReal, [var.vr], [float(value)])
+
+    def enter_initialization(self):
+        self._call("fmi2EnterInitializationMode", self.slave.enterInitializationMode)
+
+    def exit_initialization(self):
+        self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
+
+    def terminate(self):
+        try:
+            self.slave.terminate()
+        except Exception:  # an instance that failed may refuse; freeing is what matters
+            pass
+
+    def free(self):
+        try:
+            self.slave.freeInstance()
+        except Exception:
+            pass
+
+    # ----------------------------------------------------------- array access
+    def real_buffers(self, names):
+        """Preallocated ``(vr array, value array, n)`` for repeated get/set of ``names``."""
+        n = len(names)
+        vrs = (fmi2ValueReference * n)(*[self.interface.variables[p].vr for p in names])
+        return vrs, (fmi2Real * n)(), n
+
+    def get(self, buffers):
+        vrs, values, n = buffers
+        try:
+            self.slave.fmi2GetReal(self._component, vrs, n, values)
+        except FMICallException as exc:
+            raise FMUCallError(self.name, "fmi2GetReal", self.time, exc.status, self.log) from None
+        return values
+
+    def set(self, buffers):
+        vrs, values, n = buffers
+        try:
+            self.slave.fmi2SetReal(self._component, vrs, n, values)
+        except FMICallException as exc:
+            raise FMUCallError(self.name, "fmi2SetReal", self.time, exc.status, self.log) from None
+
+    def do_step(self, t: float, h: float):
+        self.time = t
+        try:
+            self.slave.fmi2DoStep(self._component, t, h, 1)
+        except FMICallException as exc:
+            raise FMUCallError(self.name, "fmi2DoStep", t, exc.status, self.log) from None
+
+
+class FMUCache:
+    """Extracts each FMU once and reads its interface once per master run."""
+
+    def __init__(self):
+        self._dirs: dict[Path, str] = {}
+        self._interfaces: dict[Path, FMUInterface] = {}
+
+    def interface(self, path) -> FMUInterface:
+        path = Path(path).resolve()
+        if path not in self._interfaces:
+            self._interfaces[path] = FMUInterface.read(path)
+        return self._interfaces[path]
+
+    def unzip_dir(self, path) -> str:
+        path = Path(path).resolve()
+        if path not in self._dirs:
+            self._dirs[path] = extract(str(path), tempfile.mkdtemp(prefix=f"tmr_{path.stem}_"))
+        return self._dirs[path]
+
+    def instantiate(self, name: str, path, echo_log=False) -> FMUInstance:
+        return FMUInstance(name, self.interface(path), self.unzip_dir(path), echo_log)
+
+    def cleanup(self):
+        for d in self._dirs.values():
+            shutil.rmtree(d, ignore_errors=True)
+        self._dirs.clear()
+
+
+def real_array(n: int):
+    """A ctypes array of ``n`` doubles (for callers building their own buffers)."""
+    return (ctypes.c_double * n)()

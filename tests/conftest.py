@@ -1,0 +1,29 @@
+"""Shared fixtures: the FMUs built once per test session, in a child process."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    """All nine FMUs built into a temporary folder by a child process (never build and load
+    in one process: PythonFMU's builder leaves the slave modules imported)."""
+    dest = tmp_path_factory.mktemp("fmus")
+    subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--quiet", "--dest", str(dest)],
+                   check=True)
+    return dest
+
+
+@pytest.fixture()
+def fmu_cache():
+    from tmr_cosim.fmu import FMUCache
+
+    cache = FMUCache()
+    yield cache
+    cache.cleanup()
