@@ -1,0 +1,311 @@
+"""The co-simulation master: steps the FMUs of a checked scenario on one clock.
+
+Vocabulary (after libcosim): an :class:`Execution` holds the FMU instances of a
+:class:`~tmr_cosim.scenario.Checked` scenario and steps them with an *algorithm*; a recorder
+writes every ``record_every``-th communication point to CSV as it goes.
+
+Algorithms
+----------
+``gauss-seidel`` (default)
+    The blocks step in the scenario's dependency order (``Checked.order``): a topological order
+    of the direct-feedthrough graph, ties broken by the order of the blocks in the file.  Every
+    loop is broken at inputs that no output depends on directly (the plant's torques).  At each
+    communication step k, over ``[t_k, t_k + h]``, for each block in that order: set its inputs
+    from the latest outputs of its sources, ``fmi2DoStep``, read its outputs.  An input fed by a
+    block earlier in the order therefore sees that block's value at ``t_{k+1}``; an input fed by
+    a block later in the order (a loop-breaking input) sees the value at ``t_k``.  Inputs are
+    held over the step.
+``jacobi``
+    All blocks take their inputs from the outputs at ``t_k``, then all step.  Every connection
+    then sees the value at ``t_k``: along a chain of n direct-feedthrough blocks this adds a lag
+    of up to n steps, which Gauss-Seidel does not have.
+
+Initialization: after ``fmi2EnterInitializationMode`` the master reads every block's outputs
+(from start values and parameters), then, in the same order, sets each block's inputs from its
+sources and reads its outputs again (FMI 2.0 allows set-then-get in Initialization Mode), so the
+first step starts from consistent values.  Time is ``t_k = t_0 + k h`` from an integer counter.
+
+No output is read after an input is set without a ``fmi2DoStep`` in between (outside
+Initialization Mode), as FMI 2.0 requires.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .fmu import FMUCache, FMUCallError
+from .scenario import Checked
+
+
+class RunError(RuntimeError):
+    """The run stopped early; ``partial`` is the results file with what was computed."""
+
+    def __init__(self, message, partial: Path | None = None, rows: int = 0):
+        self.partial, self.rows = partial, rows
+        if partial is not None:
+            message += f"\nresults up to the failure ({rows} rows) are in {partial}"
+        super().__init__(message)
+
+
+class NonFiniteError(RuntimeError):
+    """A block produced a non-finite value."""
+
+    def __init__(self, block, port, t, value, step):
+        self.block, self.port, self.time, self.value = block, port, t, value
+        msg = (f"{block}.{port} = {value} after the step to t = {t:.9g} s; the run is stopped")
+        if step > 2e-5:
+            msg += (f". With the paper's gains a communication step of {step:g} s may be too "
+                    f"large (MODEL.md: 1 ms is unstable); try --step-size {step / 10:g}")
+        super().__init__(msg)
+
+
+@dataclass
+class RunResult:
+    results: Path
+    rows: int
+    steps: int
+    wall_time: float
+    order: list
+    algorithm: str
+    out_dir: Path
+    warnings: list = field(default_factory=list)
+
+    def load(self):
+        from .results import read_results
+        return read_results(self.results)
+
+
+class Progress:
+    """A one-line progress bar on stderr, shown only on a terminal and after ``delay`` s."""
+
+    def __init__(self, total: int, enabled: bool, delay: float = 2.0):
+        self.total, self.delay = total, delay
+        self.enabled = enabled and sys.stderr.isatty()
+        self.t0 = _time.perf_counter()
+        self.last = 0.0
+        self.shown = False
+
+    def update(self, k: int, t: float):
+        if not self.enabled:
+            return
+        now = _time.perf_counter()
+        elapsed = now - self.t0
+        if elapsed < self.delay or now - self.last < 0.25:
+            return
+        self.last = now
+        frac = k / self.total
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  t = {t:9.4f} s  "
+                         f"{elapsed:6.1f} s elapsed, {eta:6.1f} s to go ")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self):
+        if self.shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+class _Plan:
+    """Per-block buffers: inputs to set, outputs that other blocks read, outputs to record."""
+
+    def __init__(self, name, inst):
+        self.name, self.inst = name, inst
+        self.in_names: list = []
+        self.in_src: list = []     # (source plan, index into its link buffer)
+        self.link_names: list = []
+        self.rec_names: list = []
+
+    def allocate(self):
+        self.in_buf = self.inst.real_buffers(self.in_names) if self.in_names else None
+        self.link_buf = self.inst.real_buffers(self.link_names) if self.link_names else None
+        self.rec_buf = self.inst.real_buffers(self.rec_names) if self.rec_names else None
+        self.links = self.link_buf[1] if self.link_buf else None
+
+    def wire(self):
+        """After every plan has allocated: where each input's value comes from."""
+        self.sources = [(i, p.links, j) for i, (p, j) in enumerate(self.in_src)]
+
+    def gather(self):
+        values = self.in_buf[1]
+        for i, src, j in self.sources:
+            values[i] = src[j]
+
+    def check_links(self, t, step):
+        values = self.links
+        if values is not None and not math.isfinite(sum(values)):
+            for name, v in zip(self.link_names, values):
+                if not math.isfinite(v):
+                    raise NonFiniteError(self.name, name, t, v, step)
+            raise NonFiniteError(self.name, "outputs", t, float("inf"), step)  # overflow of sum
+
+
+class Execution:
+    """One run of a checked scenario; use :meth:`run` once."""
+
+    def __init__(self, checked: Checked, out_dir, cache: FMUCache | None = None,
+                 quiet: bool = False, echo_log: bool = False):
+        self.checked = checked
+        self.out_dir = Path(out_dir)
+        self.cache = cache or FMUCache()
+        self._own_cache = cache is None
+        self.quiet = quiet
+        self.echo_log = echo_log
+        self.instances = {}
+
+    # --------------------------------------------------------------- setup
+    def _instantiate(self):
+        sc = self.checked.scenario
+        exp = sc.experiment
+        for name in self.checked.order:
+            inst = self.cache.instantiate(name, self.checked.paths[name], self.echo_log)
+            self.instances[name] = inst
+            inst.setup(exp.start, exp.stop)
+            inst.set_parameters(sc.block(name).parameters)
+
+        plans = {n: _Plan(n, self.instances[n]) for n in self.checked.order}
+        for c in sc.connections:
+            src = plans[c.src]
+            if c.src_port not in src.link_names:
+                src.link_names.append(c.src_port)
+        for c in sc.connections:
+            dst, src = plans[c.dst], plans[c.src]
+            dst.in_names.append(c.dst_port)
+            dst.in_src.append((src, src.link_names.index(c.src_port)))
+        self.columns = []
+        for item in self.checked.record:
+            block, _, port = item.partition(".")
+            plans[block].rec_names.append(port)
+        for n in self.checked.order:  # columns grouped by block, in stepping order
+            self.columns += [f"{n}.{p}" for p in plans[n].rec_names]
+        for p in plans.values():
+            p.allocate()
+        for p in plans.values():
+            p.wire()
+        self.plans = [plans[n] for n in self.checked.order]
+
+    def _initialize(self):
+        for p in self.plans:
+            p.inst.enter_initialization()
+        for p in self.plans:            # outputs from start values and parameters
+            if p.link_buf:
+                p.inst.get(p.link_buf)
+        for p in self.plans:            # then propagate in dependency order
+            if p.in_buf:
+                p.gather()
+                p.inst.set(p.in_buf)
+            if p.link_buf:
+                p.inst.get(p.link_buf)
+        for p in self.plans:
+            p.inst.exit_initialization()
+        for p in self.plans:
+            if p.link_buf:
+                p.inst.get(p.link_buf)
+                p.check_links(self.checked.scenario.experiment.start, 0.0)
+
+    # ----------------------------------------------------------------- run
+    def run(self) -> RunResult:
+        sc = self.checked.scenario
+        exp = sc.experiment
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        (self.out_dir / "scenario.toml").write_text(sc.to_toml())
+        results = self.out_dir / "results.csv"
+        n, every, h, t0 = exp.n_steps, exp.record_every, exp.step, exp.start
+        rows = 0
+        k = 0
+        wall0 = _time.perf_counter()
+        progress = Progress(n, not self.quiet)
+        status = {"status": "running"}
+        try:
+            with open(results, "w") as csv:
+                try:
+                    self._instantiate()
+                    csv.write(",".join(f'"{c}"' for c in ["time"] + self.columns) + "\n")
+                    self._initialize()
+                    rows += self._record(csv, t0)
+                    jacobi = exp.algorithm == "jacobi"
+                    plans = self.plans
+                    for k in range(n):
+                        t = t0 + k * h
+                        t_next = t0 + (k + 1) * h
+                        if jacobi:
+                            for p in plans:
+                                if p.in_buf:
+                                    p.gather()
+                        for p in plans:
+                            inst = p.inst
+                            if p.in_buf:
+                                if not jacobi:
+                                    p.gather()
+                                inst.set(p.in_buf)
+                            inst.do_step(t, h)
+                            if p.link_buf:
+                                inst.get(p.link_buf)
+                                p.check_links(t_next, h)
+                        if (k + 1) % every == 0 or k + 1 == n:
+                            rows += self._record(csv, t_next)
+                            progress.update(k + 1, t_next)
+                    k = n
+                except (FMUCallError, NonFiniteError) as exc:
+                    status = {"status": "failed", "error": str(exc), "step": k}
+                    raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc}", results,
+                                   rows) from exc
+            status = {"status": "done"}
+        finally:
+            progress.close()
+            wall = _time.perf_counter() - wall0
+            self._write_meta(status, wall, rows, k)
+            self._free()
+        return RunResult(results, rows, n, wall, list(self.checked.order), exp.algorithm,
+                         self.out_dir, [str(w) for w in self.checked.warnings])
+
+    def _record(self, csv, t) -> int:
+        row = [repr(t)]
+        for p in self.plans:
+            if p.rec_buf:
+                row += map(repr, p.inst.get(p.rec_buf))
+        csv.write(",".join(row) + "\n")
+        return 1
+
+    def _write_meta(self, status, wall, rows, steps):
+        meta = dict(status, scenario=self.checked.scenario.name,
+                    algorithm=self.checked.scenario.experiment.algorithm,
+                    order=list(self.checked.order), steps_done=steps, rows=rows,
+                    wall_time_s=round(wall, 3))
+        (self.out_dir / "run.json").write_text(json.dumps(meta, indent=2) + "\n")
+
+    def _free(self):
+        for inst in self.instances.values():
+            inst.terminate()
+            inst.free()
+        self.instances.clear()
+        if self._own_cache:
+            self.cache.cleanup()
+
+
+def describe_order(checked: Checked) -> str:
+    """What ``validate`` prints: the stepping order and which value each input sees."""
+    sc = checked.scenario
+    algo = sc.experiment.algorithm
+    pos = {n: i for i, n in enumerate(checked.order)}
+    lines = [f"algorithm: {algo}", "stepping order: " + " -> ".join(checked.order)]
+    for name in checked.order:
+        iface = checked.interfaces[name]
+        ft = iface.feedthrough_inputs
+        ins = [c for c in sc.connections if c.dst == name]
+        if not ins:
+            continue
+        lines.append(f"  {name} ({iface.model_name}):")
+        for c in ins:
+            if algo == "jacobi" or pos[c.src] > pos[name]:
+                when = "t_k (held from the previous step)"
+            else:
+                when = "t_k+1 (its source stepped first)"
+            kind = "direct feedthrough" if c.dst_port in ft else "no direct feedthrough"
+            lines.append(f"    {c.dst_port:<11} <- {c.src}.{c.src_port:<11} sees {when}; {kind}")
+    return "\n".join(lines)

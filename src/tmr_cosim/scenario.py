@@ -1,0 +1,551 @@
+"""Scenario graphs: TOML files under ``scenarios/``, parsed into typed records and checked.
+
+A scenario maps one to one onto SSP's System Structure Description (SSD)::
+
+    name = "paper"                       # SSD System name
+    description = "..."
+    connections = [                      # SSD Connections: startElement.startConnector ->
+        "robot.x -> observer.x",         #                  endElement.endConnector
+    ]
+
+    [experiment]                         # SSD DefaultExperiment (+ the master's settings)
+    start = 0.0                          # s
+    stop = 120.0                         # s
+    step = 1e-4                          # communication step h, s
+    output_interval = 1e-2               # recording interval, a multiple of step, s
+    algorithm = "gauss-seidel"           # or "jacobi"
+
+    [blocks.robot]                       # SSD Component name="robot"
+    fmu = "TrackedRobot"                 # source: a block of fmus/ or a path to an .fmu
+    parameters = { x0 = 0.0 }            # SSD ParameterBindings
+
+    [record]
+    variables = ["robot.x", "robot.y"]   # default: every output of every block
+
+Connectors are the FMUs' variables (inputs and outputs), as in SSP.  The order of the
+``[blocks.*]`` tables is the tie-break of the stepping order.
+
+:func:`load` reads and checks a scenario and reports *every* problem at once in a
+:class:`ScenarioError` (a ``ValueError``), each naming the file, the block and the port.
+"""
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from .build import BLOCKS, FMU_DIR
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+_CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.([A-Za-z_][\w.]*)\s*->\s*([A-Za-z_]\w*)\."
+                         r"([A-Za-z_][\w.]*)\s*$")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with a scenario; ``where`` is ``block``, ``block.port`` or a section."""
+
+    file: str
+    where: str
+    message: str
+    warning: bool = False
+
+    def __str__(self):
+        kind = "warning" if self.warning else "error"
+        return f"{self.file}: {self.where}: {kind}: {self.message}"
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot run; ``problems`` lists every error found (and the warnings)."""
+
+    def __init__(self, problems):
+        self.problems = list(problems)
+        errors = [p for p in self.problems if not p.warning]
+        head = f"{len(errors)} problem{'s' if len(errors) != 1 else ''} in the scenario"
+        super().__init__(head + ":\n  " + "\n  ".join(str(p) for p in self.problems))
+
+
+@dataclass(frozen=True)
+class Connection:
+    src: str
+    src_port: str
+    dst: str
+    dst_port: str
+
+    def __str__(self):
+        return f"{self.src}.{self.src_port} -> {self.dst}.{self.dst_port}"
+
+
+@dataclass(frozen=True)
+class Block:
+    name: str
+    fmu: str
+    parameters: dict = field(default_factory=dict)
+
+    def fmu_path(self, base: Path, fmu_dir: Path = FMU_DIR) -> Path:
+        """Where the FMU is: a block name means ``fmu_dir/<name>.fmu``, else a path."""
+        if self.fmu in BLOCKS:
+            return Path(fmu_dir) / f"{self.fmu}.fmu"
+        path = Path(self.fmu)
+        return path if path.is_absolute() else (base / path)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    start: float = 0.0
+    stop: float = 120.0
+    step: float = 1e-4
+    output_interval: float = 1e-2
+    algorithm: str = "gauss-seidel"
+
+    @property
+    def n_steps(self) -> int:
+        return round((self.stop - self.start) / self.step)
+
+    @property
+    def record_every(self) -> int:
+        return max(1, round(self.output_interval / self.step))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A parsed scenario: the records only, no runtime state (that is the master's)."""
+
+    name: str
+    file: str
+    blocks: tuple
+    connections: tuple
+    experiment: Experiment
+    record: tuple | None = None
+    description: str = ""
+
+    def block(self, name) -> Block:
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise KeyError(name)
+
+    # ----------------------------------------------------------- overrides
+    def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
+                       output_interval=None) -> "Scenario":
+        """A copy with ``--swap INSTANCE=FMU``, ``--set INSTANCE.PARAM=VALUE`` and experiment
+        changes applied.  Unknown instances raise a :class:`ScenarioError`."""
+        problems = []
+        blocks = {b.name: b for b in self.blocks}
+        for item in swap:
+            inst, _, fmu = item.partition("=")
+            if not fmu or inst not in blocks:
+                problems.append(Problem(self.file, inst or item, f"--swap {item!r}: "
+                                        + ("expected INSTANCE=FMU" if not fmu else
+                                           f"no block named {inst!r}")))
+                continue
+            blocks[inst] = replace(blocks[inst], fmu=fmu)
+        for item in set_:
+            target, _, text = item.partition("=")
+            inst, _, pname = target.partition(".")
+            if not text or not pname:
+                problems.append(Problem(self.file, target or item,
+                                        f"--set {item!r}: expected INSTANCE.PARAM=VALUE"))
+                continue
+            if inst not in blocks:
+                problems.append(Problem(self.file, target, f"--set {item!r}: no block named "
+                                        f"{inst!r}"))
+                continue
+            params = dict(blocks[inst].parameters)
+            params[pname] = parse_value(text)
+            blocks[inst] = replace(blocks[inst], parameters=params)
+        if problems:
+            raise ScenarioError(problems)
+        exp = self.experiment
+        exp = replace(exp, **{k: v for k, v in dict(stop=stop, step=step, algorithm=algorithm,
+                                                     output_interval=output_interval).items()
+                              if v is not None})
+        return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks), experiment=exp)
+
+    # ------------------------------------------------------------ writing
+    def to_toml(self) -> str:
+        """The scenario as TOML (round-trips through :func:`parse`)."""
+        lines = [f"name = {_toml(self.name)}"]
+        if self.description:
+            lines.append(f"description = {_toml(self.description)}")
+        lines.append("connections = [")
+        lines += [f"    {_toml(str(c))}," for c in self.connections]
+        lines += ["]", "", "[experiment]"]
+        e = self.experiment
+        for key in ("start", "stop", "step", "output_interval", "algorithm"):
+            lines.append(f"{key} = {_toml(getattr(e, key))}")
+        for b in self.blocks:
+            lines += ["", f"[blocks.{b.name}]", f"fmu = {_toml(b.fmu)}"]
+            if b.parameters:
+                items = ", ".join(f"{k} = {_toml(v)}" for k, v in b.parameters.items())
+                lines.append(f"parameters = {{ {items} }}")
+        if self.record is not None:
+            lines += ["", "[record]", "variables = ["]
+            lines += [f"    {_toml(v)}," for v in self.record]
+            lines.append("]")
+        return "\n".join(lines) + "\n"
+
+
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    text = str(value).replace("\\", "\\\\").replace('"', '\\"')
+    return f'"{text}"'
+
+
+def parse_value(text: str):
+    """A ``--set`` value: TOML's literal syntax (``1``, ``2.5``, ``true``, ``"text"``)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # reported as a wrong type by the checks
+
+
+# ---------------------------------------------------------------- parsing
+_TOP_KEYS = {"name", "description", "connections", "experiment", "blocks", "record"}
+_EXP_KEYS = {"start", "stop", "step", "output_interval", "algorithm"}
+
+
+def parse(text: str, file: str = "<scenario>") -> Scenario:
+    """Parse scenario TOML into records, checking structure only (not the FMUs)."""
+    problems = []
+
+    def err(where, message):
+        problems.append(Problem(file, where, message))
+
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError([Problem(file, "TOML", str(exc))]) from None
+
+    for key in data:
+        if key not in _TOP_KEYS:
+            err(key, f"unknown key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})")
+
+    exp_data = data.get("experiment", {})
+    values = {}
+    if not isinstance(exp_data, dict):
+        err("experiment", "must be a table")
+        exp_data = {}
+    for key, value in exp_data.items():
+        if key not in _EXP_KEYS:
+            err(f"experiment.{key}", f"unknown key (allowed: {', '.join(sorted(_EXP_KEYS))})")
+        elif key == "algorithm":
+            if value not in ALGORITHMS:
+                err("experiment.algorithm", f"{value!r} is not one of {', '.join(ALGORITHMS)}")
+            else:
+                values[key] = value
+        elif isinstance(value, bool) or not isinstance(value, (int, float)):
+            err(f"experiment.{key}", f"{value!r} is not a number")
+        else:
+            values[key] = float(value)
+    experiment = Experiment(**values)
+
+    blocks = []
+    blocks_data = data.get("blocks", {})
+    if not isinstance(blocks_data, dict) or not blocks_data:
+        err("blocks", "no blocks: add [blocks.NAME] tables with an fmu = ... key")
+        blocks_data = {}
+    for name, spec in blocks_data.items():
+        if not isinstance(spec, dict):
+            err(name, "a block must be a table with fmu = ... and parameters = {...}")
+            continue
+        for key in spec:
+            if key not in ("fmu", "parameters"):
+                err(name, f"unknown key {key!r} (allowed: fmu, parameters)")
+        fmu = spec.get("fmu")
+        if not isinstance(fmu, str) or not fmu:
+            err(name, "missing fmu = \"<block name or path to .fmu>\"")
+            fmu = ""
+        params = spec.get("parameters", {})
+        if not isinstance(params, dict):
+            err(f"{name}.parameters", "must be a table of NAME = value")
+            params = {}
+        blocks.append(Block(name, fmu, dict(params)))
+
+    connections = []
+    conn_data = data.get("connections", [])
+    if not isinstance(conn_data, list):
+        err("connections", "must be a list of \"a.port -> b.port\" strings")
+        conn_data = []
+    for i, item in enumerate(conn_data):
+        m = _CONNECTION.match(item) if isinstance(item, str) else None
+        if not m:
+            err(f"connections[{i}]", f"{item!r} is not of the form \"a.port -> b.port\"")
+            continue
+        connections.append(Connection(*m.groups()))
+
+    record = None
+    if "record" in data:
+        rec = data["record"]
+        if not isinstance(rec, dict) or not isinstance(rec.get("variables", []), list):
+            err("record", "must be a table with variables = [\"block.port\", ...]")
+        else:
+            record = tuple(rec.get("variables", []))
+
+    if problems:
+        raise ScenarioError(problems)
+    return Scenario(str(data.get("name", Path(file).stem)), file, tuple(blocks),
+                    tuple(connections), experiment, record, str(data.get("description", "")))
+
+
+def read(path) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ScenarioError([Problem(str(path), "file", f"cannot read: {exc.strerror}")]) from None
+    return parse(text, str(path))
+
+
+# --------------------------------------------------------------- checking
+@dataclass
+class Checked:
+    """A scenario with its FMUs' interfaces and the derived stepping plan."""
+
+    scenario: Scenario
+    interfaces: dict        # block name -> FMUInterface
+    paths: dict             # block name -> FMU path
+    order: list             # block names in Gauss-Seidel order
+    record: list            # "block.port" names to record
+    warnings: list
+
+
+def check(scenario: Scenario, cache, fmu_dir: Path = FMU_DIR) -> Checked:
+    """Check the scenario against its FMUs; raise :class:`ScenarioError` with every problem."""
+    file = scenario.file
+    base = Path(file).resolve().parent if Path(file).exists() else Path.cwd()
+    problems: list[Problem] = []
+
+    def err(where, message, warning=False):
+        problems.append(Problem(file, where, message, warning))
+
+    exp = scenario.experiment
+    if not (math.isfinite(exp.step) and exp.step > 0):
+        err("experiment.step", f"{exp.step!r} must be a positive number of seconds")
+    if not (math.isfinite(exp.stop) and math.isfinite(exp.start) and exp.stop > exp.start):
+        err("experiment.stop", f"stop = {exp.stop!r} must be after start = {exp.start!r}")
+    if not (math.isfinite(exp.output_interval) and exp.output_interval > 0):
+        err("experiment.output_interval", f"{exp.output_interval!r} must be positive")
+    elif exp.step > 0 and exp.output_interval >= exp.step:
+        ratio = exp.output_interval / exp.step
+        if abs(ratio - round(ratio)) > 1e-6 * ratio:
+            err("experiment.output_interval", f"{exp.output_interval!r} s is not a whole "
+                f"multiple of the step {exp.step!r} s")
+    elif exp.step > 0:
+        err("experiment.output_interval", f"{exp.output_interval!r} s is shorter than the step "
+            f"{exp.step!r} s")
+    if exp.step > 0 and exp.stop > exp.start:
+        n = (exp.stop - exp.start) / exp.step
+        if abs(n - round(n)) > 1e-6 * max(n, 1.0):
+            err("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
+                f"number of steps of {exp.step!r} s")
+
+    interfaces, paths = {}, {}
+    seen = set()
+    for b in scenario.blocks:
+        if b.name in seen:
+            err(b.name, "block defined twice")
+        seen.add(b.name)
+        path = b.fmu_path(base, fmu_dir)
+        if b.fmu not in BLOCKS and not path.is_file():
+            err(b.name, f"unknown FMU {b.fmu!r}: not one of the blocks ({', '.join(BLOCKS)}) "
+                f"and no file {path}")
+            continue
+        if not path.is_file():
+            err(b.name, f"FMU {b.fmu} is not built ({path} missing): run 'tmr-cosim build'")
+            continue
+        try:
+            iface = cache.interface(path)
+        except Exception as exc:  # fmpy raises many kinds on a broken FMU
+            err(b.name, f"cannot read the FMU {path}: {exc}")
+            continue
+        interfaces[b.name], paths[b.name] = iface, path
+        for pname, value in b.parameters.items():
+            var = iface.variables.get(pname)
+            if var is None:
+                err(f"{b.name}.{pname}", f"{iface.model_name} has no parameter {pname!r} "
+                    f"(parameters: {', '.join(iface.names('parameter'))})")
+            elif var.causality != "parameter":
+                err(f"{b.name}.{pname}", f"{pname!r} is an {var.causality} of "
+                    f"{iface.model_name}, not a parameter")
+            else:
+                problem = _type_problem(var.type, value)
+                if problem:
+                    err(f"{b.name}.{pname}", f"parameter value {value!r} {problem}")
+
+    fed: dict[tuple, Connection] = {}
+    for c in scenario.connections:
+        ok = True
+        for inst, port, role in ((c.src, c.src_port, "source"), (c.dst, c.dst_port, "target")):
+            if inst not in interfaces:
+                if inst not in seen:
+                    err(f"{inst}.{port}", f"connection {c}: no block named {inst!r}")
+                ok = False
+            elif port not in interfaces[inst].variables:
+                iface = interfaces[inst]
+                want = "outputs" if role == "source" else "inputs"
+                err(f"{inst}.{port}", f"connection {c}: {iface.model_name} has no port {port!r} "
+                    f"({want}: {', '.join(iface.names(want[:-1]))})")
+                ok = False
+        if not ok:
+            continue
+        sv = interfaces[c.src].variables[c.src_port]
+        dv = interfaces[c.dst].variables[c.dst_port]
+        if sv.causality != "output":
+            err(f"{c.src}.{c.src_port}", f"connection {c}: causality mismatch, the start "
+                f"{c.src}.{c.src_port} is an {sv.causality}, not an output")
+            ok = False
+        if dv.causality != "input":
+            err(f"{c.dst}.{c.dst_port}", f"connection {c}: causality mismatch, "
+                f"{c.dst}.{c.dst_port} is an {dv.causality}"
+                + (" (output wired to output)" if dv.causality == "output" else "")
+                + ", not an input")
+            ok = False
+        if sv.type != dv.type:
+            err(f"{c.dst}.{c.dst_port}", f"connection {c}: type mismatch, {sv.type} -> {dv.type}")
+            ok = False
+        elif sv.type != "Real" and ok:
+            err(f"{c.dst}.{c.dst_port}", f"connection {c}: only Real connections are supported")
+            ok = False
+        if ok and (sv.unit or "") != (dv.unit or ""):
+            err(f"{c.dst}.{c.dst_port}", f"connection {c}: unit mismatch, {sv.unit or '-'} -> "
+                f"{dv.unit or '-'}", warning=True)
+        key = (c.dst, c.dst_port)
+        if key in fed:
+            err(f"{c.dst}.{c.dst_port}", f"input fed twice: by {fed[key].src}."
+                f"{fed[key].src_port} and by {c.src}.{c.src_port}")
+        elif ok:
+            fed[key] = c
+
+    for name, iface in interfaces.items():
+        for port in iface.names("input"):
+            if (name, port) not in fed:
+                start = iface.variables[port].start
+                err(f"{name}.{port}", f"input not connected; it keeps its start value "
+                    f"({start if start is not None else 0})", warning=True)
+
+    record = []
+    if scenario.record is None:
+        record = [f"{n}.{p}" for n, i in interfaces.items() for p in i.names("output")]
+    else:
+        for item in scenario.record:
+            inst, _, port = str(item).partition(".")
+            if inst not in interfaces:
+                if inst not in seen:
+                    err(f"record.{item}", f"no block named {inst!r}")
+            elif port not in interfaces[inst].variables:
+                err(f"record.{item}", f"{interfaces[inst].model_name} has no variable {port!r}")
+            elif interfaces[inst].variables[port].type != "Real":
+                err(f"record.{item}", "only Real variables can be recorded")
+            else:
+                record.append(item)
+
+    order = []
+    if not [p for p in problems if not p.warning]:
+        order = _order(scenario, interfaces, list(fed.values()), err)
+
+    errors = [p for p in problems if not p.warning]
+    if errors:
+        raise ScenarioError(problems)
+    return Checked(scenario, interfaces, paths, order, record,
+                   [p for p in problems if p.warning])
+
+
+def _type_problem(fmi_type: str, value) -> str | None:
+    if fmi_type == "Real":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return "is not a number (Real parameter)"
+    elif fmi_type == "Integer":
+        if isinstance(value, bool) or not isinstance(value, int):
+            return "is not an integer (Integer parameter)"
+    elif fmi_type == "Boolean":
+        if not isinstance(value, bool):
+            return "is not true or false (Boolean parameter)"
+    elif fmi_type == "String" and not isinstance(value, str):
+        return "is not a string (String parameter)"
+    return None
+
+
+def _order(scenario, interfaces, connections, err) -> list:
+    """Gauss-Seidel order: a topological order of the direct-feedthrough graph, ties broken
+    by the order of the blocks in the file.  Reports algebraic loops with the cycle spelled out.
+    """
+    names = [b.name for b in scenario.blocks if b.name in interfaces]
+    # port-level graph: source output -> target input -> target outputs depending on it
+    feeds = {}
+    for c in connections:
+        feeds.setdefault((c.src, c.src_port), []).append((c.dst, c.dst_port))
+    affected = {}  # (block, input) -> outputs depending on it directly
+    for name in names:
+        for port, var in interfaces[name].variables.items():
+            if var.causality == "output":
+                for d in var.depends:
+                    affected.setdefault((name, d), []).append((name, port))
+
+    def successors(node):
+        block, port = node
+        var = interfaces[block].variables[port]
+        if var.causality == "output":
+            return feeds.get(node, [])
+        return affected.get(node, [])
+
+    cycle = _find_cycle([(n, p) for n in names for p in interfaces[n].variables
+                         if interfaces[n].variables[p].causality in ("input", "output")],
+                        successors)
+    if cycle:
+        text = " -> ".join(f"{b}.{p}" for b, p in cycle)
+        err(cycle[0][0], f"algebraic loop (every step of it is direct feedthrough): {text}")
+        return []
+
+    # block-level: a must step before b if a output feeds a direct-feedthrough input of b
+    before = {n: set() for n in names}
+    via = {}
+    for c in connections:
+        if affected.get((c.dst, c.dst_port)) and c.src != c.dst:
+            before[c.dst].add(c.src)
+            via.setdefault((c.src, c.dst), c)
+    order, done = [], set()
+    while len(order) < len(names):
+        ready = [n for n in names if n not in done and before[n] <= done]
+        if not ready:
+            rest = [n for n in names if n not in done]
+            cyc = _find_cycle(rest, lambda n: [m for m in rest if n in before[m]])
+            text = " -> ".join(f"{a} ({via[(a, b)]})" for a, b in zip(cyc, cyc[1:]))
+            err(cyc[0], "no Gauss-Seidel order exists: these blocks feed each other's "
+                f"direct-feedthrough inputs: {text}")
+            return []
+        order.append(ready[0])
+        done.add(ready[0])
+    return order
+
+
+def _find_cycle(nodes, successors):
+    """A cycle (first node repeated at the end) in the graph, or ``None``; iterative DFS."""
+    color = {n: 0 for n in nodes}
+    for root in nodes:
+        if color[root]:
+            continue
+        stack = [(root, iter(successors(root)))]
+        path = [root]
+        color[root] = 1
+        while stack:
+            node, it = stack[-1]
+            nxt = next(it, None)
+            if nxt is None:
+                stack.pop()
+                path.pop()
+                color[node] = 2
+            elif color.get(nxt, 2) == 1:
+                return path[path.index(nxt):] + [nxt]
+            elif color.get(nxt) == 0:
+                color[nxt] = 1
+                path.append(nxt)
+                stack.append((nxt, iter(successors(nxt))))
+    return None
