@@ -266,9 +266,15 @@ class Execution:
 
     def _record(self, csv, t) -> int:
         row = [repr(t)]
+        step = self.checked.scenario.experiment.step
         for p in self.plans:
             if p.rec_buf:
-                row += map(repr, p.inst.get(p.rec_buf))
+                values = p.inst.get(p.rec_buf)
+                if not math.isfinite(sum(values)):
+                    for name, v in zip(p.rec_names, values):
+                        if not math.isfinite(v):
+                            raise NonFiniteError(p.name, name, t, v, step)
+                row += map(repr, values)
         csv.write(",".join(row) + "\n")
         return 1
 

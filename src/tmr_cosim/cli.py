@@ -1,0 +1,324 @@
+"""``tmr-cosim``: build the FMUs, check and run scenarios, compare observers, plot results."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+
+
+def _add_run_options(p):
+    p.add_argument("--stop-time", type=float, metavar="T", help="stop time [s] (default: the "
+                   "scenario's)")
+    p.add_argument("--step-size", type=float, metavar="H", help="communication step [s]")
+    p.add_argument("--output-interval", type=float, metavar="DT",
+                   help="recording interval [s], a multiple of the step")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                   help="set a parameter (repeatable), e.g. --set robot.x0=1.0")
+    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"],
+                   help="coupling algorithm (default: the scenario's, normally gauss-seidel)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: out/<scenario name>)")
+    p.add_argument("--no-plots", action="store_true", help="write results only")
+    p.add_argument("--pdf", action="store_true", help="also write the plots as PDF")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, less output")
+    p.add_argument("--log", action="store_true", help="print the FMUs' log messages")
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tmr-cosim",
+        description="FMI 2.0 co-simulation of a tracked mobile robot with an FTESO-based "
+                    "FXZNN controller (block FMUs built with PythonFMU, master on fmpy).")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("build", help="build the block FMUs into fmus/",
+                       description="Build the block FMUs (the same as python build_fmus.py).")
+    p.add_argument("names", nargs="*", metavar="BLOCK", help="blocks to build (default: all)")
+    p.add_argument("--dest", help="output folder (default: fmus/)")
+    p.add_argument("--quiet", action="store_true")
+
+    p = sub.add_parser("validate", help="check a scenario, print the stepping order",
+                       description="Check a scenario against its FMUs and print the stepping "
+                                   "order and which value each input sees. Nothing is run.")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
+    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
+
+    p = sub.add_parser("run", help="run a scenario: results.csv, the resolved scenario, plots",
+                       description="Run a scenario. Writes DIR/results.csv, DIR/scenario.toml "
+                                   "(the resolved scenario, to repeat the run exactly), "
+                                   "DIR/run.json and the plots. Builds missing or stale FMUs "
+                                   "first.")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
+                   help="replace a block's FMU (repeatable), e.g. --swap observer=LESO")
+    _add_run_options(p)
+
+    p = sub.add_parser("compare", help="run variants of a scenario and tabulate the indices",
+                       description="Run the scenario once per FMU given to --swap and print "
+                                   "the paper's Table 4 indices (IAE and ITAE of the ZNN errors "
+                                   "and of the velocity estimation errors), with overlay plots.")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--swap", required=True, metavar="INSTANCE=FMU,FMU,...",
+                   help="e.g. --swap observer=FTESO,LESO,FESO")
+    _add_run_options(p)
+
+    p = sub.add_parser("info", help="ports, units, parameters and defaults of one FMU",
+                       description="Describe one FMU: a block name (e.g. TrackedRobot) or a "
+                                   "path to an .fmu file.")
+    p.add_argument("fmu")
+
+    p = sub.add_parser("plot", help="draw the paper's figures from a results file")
+    p.add_argument("results", help="results.csv")
+    p.add_argument("--out", metavar="DIR", help="folder for the figures (default: beside it)")
+    p.add_argument("--pdf", action="store_true", help="also write PDF")
+    return parser
+
+
+# ----------------------------------------------------------------- commands
+def _load(args, swap=()):
+    from .scenario import read
+
+    sc = read(args.scenario)
+    return sc.with_overrides(swap=swap, set_=getattr(args, "set", []),
+                             stop=getattr(args, "stop_time", None),
+                             step=getattr(args, "step_size", None),
+                             algorithm=getattr(args, "algorithm", None),
+                             output_interval=getattr(args, "output_interval", None))
+
+
+def _ensure_fmus(sc, quiet):
+    from .build import BLOCKS, ensure_built
+
+    names = sorted({b.fmu for b in sc.blocks if b.fmu in BLOCKS})
+    built = ensure_built(names, quiet=True)
+    if built and not quiet:
+        print(f"built {', '.join(built)} (missing or stale)")
+
+
+def _check(sc, cache, quiet=False):
+    from .scenario import check
+
+    checked = check(sc, cache)
+    for w in checked.warnings:
+        print(w, file=sys.stderr)
+    return checked
+
+
+def cmd_build(args):
+    from .build import FMU_DIR, build
+
+    build(args.names, Path(args.dest) if args.dest else FMU_DIR, quiet=args.quiet)
+    return 0
+
+
+def cmd_validate(args):
+    from .fmu import FMUCache
+    from .master import describe_order
+
+    sc = _load(args, args.swap)
+    _ensure_fmus(sc, quiet=True)
+    cache = FMUCache()
+    checked = _check(sc, cache)
+    exp = sc.experiment
+    print(f"{sc.file}: OK: {len(sc.blocks)} blocks, {len(sc.connections)} connections, "
+          f"{exp.n_steps} steps of {exp.step:g} s from {exp.start:g} to {exp.stop:g} s, "
+          f"recording {len(checked.record)} variables every {exp.record_every} steps")
+    print(describe_order(checked))
+    return 0
+
+
+def _run_one(sc, out_dir, args, cache):
+    from .master import Execution
+
+    checked = _check(sc, cache)
+    result = Execution(checked, out_dir, cache=cache, quiet=args.quiet,
+                       echo_log=args.log).run()
+    return result
+
+
+def _summary(result):
+    res = result.load()
+    lines = [f"wrote {result.results} ({result.rows} rows, {result.steps} steps in "
+             f"{result.wall_time:.1f} s, {1e6 * result.wall_time / max(result.steps, 1):.0f} "
+             "us per step)"]
+    names = res.dtype.names
+    if "robot.x" in names and "reference.x_d" in names and len(res):
+        import numpy as np
+
+        dist = np.hypot(res["robot.x"] - res["reference.x_d"],
+                        res["robot.y"] - res["reference.y_d"])
+        lines.append(f"final position error {dist[-1]:.3e} m (max over the last 10 % of the "
+                     f"run {dist[int(0.9 * len(dist)):].max():.3e} m)")
+    return res, lines
+
+
+def cmd_run(args):
+    from .fmu import FMUCache
+    from .plot import plot_results
+
+    sc = _load(args, args.swap)
+    _ensure_fmus(sc, args.quiet)
+    out = Path(args.out or Path("out") / sc.name)
+    cache = FMUCache()
+    try:
+        result = _run_one(sc, out, args, cache)
+    finally:
+        cache.cleanup()
+    res, lines = _summary(result)
+    for line in lines:
+        print(line)
+    if not args.no_plots:
+        files = plot_results(res, out, sc.name, ("png", "pdf") if args.pdf else ("png",))
+        print(f"plots: {', '.join(f.name for f in files)} in {out}")
+    return 0
+
+
+def format_indices_table(rows: dict, reference: dict | None = None) -> str:
+    """A text table of ``{label: error_indices(...)}``; ``reference`` adds the paper's values."""
+    keys = [("znn", "IAE_v"), ("znn", "IAE_omega"), ("znn", "ITAE_v"), ("znn", "ITAE_omega"),
+            ("estimation", "IAE_v"), ("estimation", "IAE_omega"), ("estimation", "ITAE_v"),
+            ("estimation", "ITAE_omega")]
+    names = {"IAE_v": "int |e_v| dt", "IAE_omega": "int |e_w| dt", "ITAE_v": "int t|e_v| dt",
+             "ITAE_omega": "int t|e_w| dt"}
+    labels = list(rows)
+    head = f"{'reading':<11} {'index':<14}" + "".join(f"{lab:>13}" for lab in labels)
+    if reference:
+        head += "".join(f"{'paper ' + lab:>15}" for lab in labels if lab in reference)
+    out = [head, "-" * len(head)]
+    for reading, key in keys:
+        line = f"{reading:<11} {names[key]:<14}" + "".join(
+            f"{rows[lab][reading][key]:>13.4g}" for lab in labels)
+        if reference:
+            line += "".join(f"{reference[lab].get(key, float('nan')):>15.4g}" for lab in labels
+                            if lab in reference)
+        out.append(line)
+    return "\n".join(out)
+
+
+#: The paper's Table 4 (MODEL.md), "e_c1" as the linear, "e_c2" as the angular channel.
+PAPER_TABLE4 = {
+    "FTESO": {"IAE_v": 5.2872e-4, "IAE_omega": 5.39e-3, "ITAE_v": 2.61e-3, "ITAE_omega": 1.4131e-4},
+    "LESO": {"IAE_v": 0.02994, "IAE_omega": 0.05634, "ITAE_v": 1.4943, "ITAE_omega": 0.03808},
+    "FESO": {"IAE_v": 0.13891, "IAE_omega": 0.60107, "ITAE_v": 5.17001, "ITAE_omega": 39.38684},
+}
+
+
+def cmd_compare(args):
+    from .fmu import FMUCache
+    from .plot import plot_overlay
+    from .results import error_indices
+    from .scenario import Problem, ScenarioError
+
+    inst, _, fmus = args.swap.partition("=")
+    variants = [f for f in fmus.split(",") if f]
+    if not inst or not variants:
+        raise ScenarioError([Problem(args.scenario, "--swap", f"{args.swap!r}: expected "
+                                     "INSTANCE=FMU,FMU,...")])
+    scenarios = {f: _load(args, [f"{inst}={f}"]) for f in variants}
+    base = next(iter(scenarios.values()))
+    out = Path(args.out or Path("out") / f"{base.name}_compare_{inst}")
+    rows, runs = {}, {}
+    for fmu, sc in scenarios.items():
+        _ensure_fmus(sc, args.quiet)
+        cache = FMUCache()
+        try:
+            if not args.quiet:
+                print(f"running {sc.name} with {inst} = {fmu} ...")
+            result = _run_one(sc, out / fmu, args, cache)
+        finally:
+            cache.cleanup()
+        res = result.load()
+        runs[fmu] = res
+        rows[fmu] = error_indices(res, observer=inst)
+    t_end = base.experiment.stop
+    print(f"\nobserver indices over {base.experiment.start:g}..{t_end:g} s "
+          f"(znn: e = z_c - z_hat; estimation: e = z - z_hat); paper: over 0..120 s")
+    print(format_indices_table(rows, {k: v for k, v in PAPER_TABLE4.items() if k in rows}))
+    (out / "indices.txt").write_text(format_indices_table(rows) + "\n")
+    if not args.no_plots:
+        files = plot_overlay(runs, out, ("png", "pdf") if args.pdf else ("png",))
+        print(f"plots: {', '.join(f.name for f in files)} in {out}")
+    return 0
+
+
+def cmd_info(args):
+    from .build import BLOCKS, FMU_DIR, ensure_built
+    from .fmu import FMUInterface
+
+    if args.fmu in BLOCKS:
+        ensure_built([args.fmu], quiet=True)
+        path = FMU_DIR / f"{args.fmu}.fmu"
+    else:
+        path = Path(args.fmu)
+        if not path.is_file():
+            raise FileNotFoundError(f"{args.fmu}: not a block ({', '.join(BLOCKS)}) and no "
+                                    "such file")
+    iface = FMUInterface.read(path)
+    print(f"{iface.model_name}: {iface.description}")
+    print(f"file: {path}")
+    de = iface.default_experiment
+    if de is not None:
+        print(f"default experiment: {de.startTime} .. {de.stopTime} s, step {de.stepSize} s")
+    for causality in ("parameter", "input", "output"):
+        names = iface.names(causality)
+        if not names:
+            continue
+        print(f"\n{causality}s:")
+        for n in names:
+            v = iface.variables[n]
+            unit = f"[{v.unit}]" if v.unit else ""
+            extra = f" = {v.start}" if causality == "parameter" else ""
+            if causality == "output":
+                extra = (f"  (depends on {', '.join(v.depends)})" if v.depends
+                         else "  (state: no direct feedthrough)")
+            print(f"  {n:<12}{unit:<9}{v.type:<8}{v.description}{extra}")
+    return 0
+
+
+def cmd_plot(args):
+    from .plot import plot_results
+    from .results import read_results
+
+    path = Path(args.results)
+    res = read_results(path)
+    out = Path(args.out) if args.out else path.parent
+    files = plot_results(res, out, path.parent.name, ("png", "pdf") if args.pdf else ("png",))
+    print(f"plots: {', '.join(f.name for f in files)} in {out}")
+    return 0
+
+
+COMMANDS = {"build": cmd_build, "validate": cmd_validate, "run": cmd_run,
+            "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot}
+
+
+def main(argv=None) -> int:
+    from .build import BuildError
+    from .fmu import FMUCallError
+    from .master import RunError
+    from .scenario import ScenarioError
+
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return 2
+    try:
+        return COMMANDS[args.command](args)
+    except (ScenarioError, RunError, BuildError, FMUCallError, FileNotFoundError,
+            ValueError) as exc:
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,97 @@
+"""The command line, through subprocess, as people use it."""
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "tmr_cosim.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd or ROOT, timeout=600)
+
+
+def test_help_on_every_command():
+    for cmd in ("build", "validate", "run", "compare", "info", "plot"):
+        r = cli(cmd, "--help")
+        assert r.returncode == 0 and "usage: tmr-cosim " + cmd in r.stdout
+
+
+def test_validate_prints_the_order():
+    r = cli("validate", "scenarios/paper.toml")
+    assert r.returncode == 0, r.stderr
+    assert "stepping order: reference -> disturbance -> noise -> robot -> observer -> " \
+           "kinematic -> controller" in r.stdout
+    assert "tau_l       <- controller.tau_l" in r.stdout and "sees t_k (held" in r.stdout
+
+
+def test_bad_scenario_is_one_clear_message_and_exit_1(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('connections = ["a.y -> b.u"]\n[blocks.a]\nfmu = "Nope"\n')
+    r = cli("validate", bad)
+    assert r.returncode == 1
+    assert "Traceback" not in r.stderr
+    assert f"{bad}: a: error: unknown FMU 'Nope'" in r.stderr
+    assert f"{bad}: b.u: error: connection a.y -> b.u: no block named 'b'" in r.stderr
+    r = cli("--debug", "validate", bad)
+    assert "Traceback" in r.stderr
+
+
+def test_run_writes_results_resolved_scenario_and_plots(tmp_path):
+    out = tmp_path / "run"
+    r = cli("run", "scenarios/paper.toml", "--stop-time", "0.05", "--set", "robot.x0=0.5",
+            "--swap", "observer=LESO", "--out", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert (out / "results.csv").is_file() and (out / "run.json").is_file()
+    resolved = (out / "scenario.toml").read_text()
+    assert 'fmu = "LESO"' in resolved and "x0 = 0.5" in resolved and "stop = 0.05" in resolved
+    for fig in ("trajectory", "pose", "velocities", "disturbances", "torques", "errors"):
+        assert (out / f"{fig}.png").stat().st_size > 1000
+    # the resolved scenario repeats the run exactly
+    out2 = tmp_path / "again"
+    r = cli("run", out / "scenario.toml", "--out", out2, "--quiet", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    assert (out2 / "results.csv").read_text() == (out / "results.csv").read_text()
+    # plot from a results file
+    r = cli("plot", out / "results.csv", "--out", tmp_path / "figs", "--pdf")
+    assert r.returncode == 0 and (tmp_path / "figs" / "errors.pdf").is_file()
+
+
+def test_run_failure_exits_1_and_keeps_partial_results(tmp_path):
+    out = tmp_path / "div"
+    r = cli("run", "scenarios/paper.toml", "--stop-time", "0.5", "--step-size", "0.001",
+            "--output-interval", "0.001", "--out", out, "--quiet")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert "error: run stopped at t = " in r.stderr and "observer" in r.stderr
+    assert "results up to the failure" in r.stderr
+    assert len((out / "results.csv").read_text().splitlines()) >= 2
+
+
+def test_compare_prints_both_readings(tmp_path):
+    r = cli("compare", "scenarios/paper.toml", "--swap", "observer=FTESO,LESO",
+            "--stop-time", "0.02", "--out", tmp_path / "cmp", "--quiet")
+    assert r.returncode == 0, r.stderr
+    for needle in ("znn", "estimation", "int |e_v| dt", "int t|e_w| dt", "FTESO", "LESO",
+                   "paper FTESO"):
+        assert needle in r.stdout
+    assert (tmp_path / "cmp" / "compare_errors.png").is_file()
+
+
+def test_info_lists_ports_units_defaults():
+    r = cli("info", "TrackedRobot")
+    assert r.returncode == 0, r.stderr
+    assert "m           [kg]     Real    Mass = 150" in r.stdout
+    assert "rho3" in r.stdout and "depends on d_x, d_y" in r.stdout
+    r = cli("info", "NoSuchThing")
+    assert r.returncode == 1 and "not a block" in r.stderr
+
+
+def test_build_named_block_into_a_folder(tmp_path):
+    r = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--dest", tmp_path, "Noise"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and "built" in r.stdout and (tmp_path / "Noise.fmu").is_file()
+    r = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--dest", tmp_path, "Nope"],
+                       capture_output=True, text=True)
+    assert r.returncode == 1 and "unknown block(s) Nope" in r.stderr

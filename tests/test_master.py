@@ -1,0 +1,142 @@
+"""The master: semantics of the two algorithms, the time grid, failures, the paper's loop."""
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tmr_core.reference import figure_eight
+from tmr_cosim.master import Execution, RunError
+from tmr_cosim.results import read_results
+from tmr_cosim.scenario import check, parse, read
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHAIN = """
+name = "chain"
+connections = ["ref.x_d -> kin.x_d"]
+[experiment]
+stop = 0.5
+step = 0.01
+output_interval = 0.05
+algorithm = "{algo}"
+[blocks.ref]
+fmu = "FigureEight"
+[blocks.kin]
+fmu = "KinematicController"
+[record]
+variables = ["ref.x_d", "kin.x_e"]
+"""
+
+
+def _run(text, fmu_dir, cache, tmp_path, file="s.toml"):
+    checked = check(parse(text, file), cache, fmu_dir)
+    return Execution(checked, tmp_path / "out", cache=cache, quiet=True).run()
+
+
+@pytest.mark.parametrize("algo", ["gauss-seidel", "jacobi"])
+def test_which_value_an_input_sees(fmu_dir, fmu_cache, tmp_path, algo):
+    """Robot at the origin, heading 0: x_e = x_d.  Gauss-Seidel: x_d(t_k+1); Jacobi: x_d(t_k)."""
+    result = _run(CHAIN.format(algo=algo), fmu_dir, fmu_cache, tmp_path)
+    res = read_results(result.results)
+    t = res["time"]
+    lag = 0.0 if algo == "gauss-seidel" else 0.01
+    want = [figure_eight(max(tk - lag, 0.0))[0] if tk > 0 else figure_eight(0.0)[0] for tk in t]
+    assert res["kin.x_e"] == pytest.approx(want, abs=1e-15)
+    assert res["ref.x_d"] == pytest.approx([figure_eight(tk)[0] for tk in t], abs=1e-15)
+
+
+def test_time_grid_and_files(fmu_dir, fmu_cache, tmp_path):
+    result = _run(CHAIN.format(algo="gauss-seidel"), fmu_dir, fmu_cache, tmp_path)
+    res = read_results(result.results)
+    assert list(res["time"]) == [0.0 + k * 5 * 0.01 for k in range(11)]
+    assert res.dtype.names == ("time", "ref.x_d", "kin.x_e")
+    meta = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert meta["status"] == "done" and meta["order"] == ["ref", "kin"]
+    again = parse((tmp_path / "out" / "scenario.toml").read_text(), "again.toml")
+    assert again.experiment.stop == 0.5 and [b.name for b in again.blocks] == ["ref", "kin"]
+    # fmpy's own reader reads the same file
+    from fmpy.util import read_csv
+
+    assert np.array_equal(read_csv(str(result.results))["kin.x_e"], res["kin.x_e"])
+
+
+@pytest.fixture(scope="module")
+def probe_fmu(tmp_path_factory):
+    dest = tmp_path_factory.mktemp("probe")
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                    str(ROOT / "tests" / "data" / "TmrTestProbe.py"), "-d", str(dest)],
+                   check=True, capture_output=True)
+    return dest / "TmrTestProbe.fmu"
+
+
+PROBE = """
+name = "probe"
+connections = ["ref.x_d -> probe.u"]
+[experiment]
+stop = 0.2
+step = 0.01
+output_interval = 0.01
+[blocks.ref]
+fmu = "FigureEight"
+[blocks.probe]
+fmu = "{path}"
+parameters = {{ mode = {mode}, t_fail = 0.05 }}
+"""
+
+
+def test_failing_fmu_names_instance_function_time_and_keeps_results(fmu_dir, fmu_cache,
+                                                                    tmp_path, probe_fmu):
+    with pytest.raises(RunError) as info:
+        _run(PROBE.format(path=probe_fmu, mode=0), fmu_dir, fmu_cache, tmp_path)
+    msg = str(info.value)
+    assert "probe: fmi2DoStep failed at t = 0.05 s with status discard" in msg
+    assert "probe gives up at t = 0.05" in msg  # the FMU's own log
+    res = read_results(info.value.partial)
+    assert len(res) == info.value.rows == 6  # t = 0 .. 0.05, all computed before the failure
+    assert res["probe.y"][-1] == pytest.approx(figure_eight(0.05)[0])
+    meta = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert meta["status"] == "failed" and "fmi2DoStep" in meta["error"]
+
+
+def test_non_finite_output_stops_the_run_with_block_port_time(fmu_dir, fmu_cache, tmp_path,
+                                                              probe_fmu):
+    with pytest.raises(RunError) as info:
+        _run(PROBE.format(path=probe_fmu, mode=1), fmu_dir, fmu_cache, tmp_path)
+    msg = str(info.value)
+    assert "probe.y = nan after the step to t = 0.06 s" in msg
+    assert "try --step-size 0.001" in msg
+    assert len(read_results(info.value.partial)) == 6
+
+
+def test_diverging_paper_run_at_a_large_step_is_reported(fmu_dir, fmu_cache, tmp_path):
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=0.5, step=1e-3,
+                                                                 output_interval=1e-3)
+    checked = check(sc, fmu_cache, fmu_dir)
+    with pytest.raises(RunError) as info:
+        Execution(checked, tmp_path / "out", cache=fmu_cache, quiet=True).run()
+    msg = str(info.value)
+    assert "run stopped at t = " in msg and "smaller communication step" in msg
+    rows = read_results(info.value.partial)
+    assert 1 <= len(rows) < 500 and np.all(np.isfinite(rows["robot.x"]))
+
+
+@pytest.mark.slow
+def test_paper_scenario_tracks_the_reference(fmu_dir, fmu_cache, tmp_path):
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=3.0, output_interval=0.05)
+    checked = check(sc, fmu_cache, fmu_dir)
+    res = Execution(checked, tmp_path / "out", cache=fmu_cache, quiet=True).run().load()
+    dist = np.hypot(res["robot.x"] - res["reference.x_d"], res["robot.y"] - res["reference.y_d"])
+    assert dist[0] == 0.0  # both start at the origin; the heading differs by atan2(1, 0.5)
+    heading = np.abs(np.angle(np.exp(1j * (res["reference.theta_d"] - res["robot.theta"]))))
+    assert heading[0] == pytest.approx(math.atan2(1.0, 0.5))
+    assert heading[-1] < 0.05 and dist[-1] < 0.05
+    # the ZNN errors fall from the initial command mismatch to small values within 0.5 s
+    late = res["time"] >= 0.5
+    assert np.max(np.abs(res["controller.e_v"][late])) < 1e-2
+    assert np.max(np.abs(res["controller.e_omega"][late])) < 1e-2
+    # and the observer's velocity estimates follow the true velocities
+    assert np.max(np.abs(res["robot.v"] - res["observer.v_hat"])[late]) < 1e-2
