@@ -121,6 +121,10 @@ _CAUSALITY = {PARAMETER: Fmi2Causality.parameter, INPUT: Fmi2Causality.input,
               OUTPUT: Fmi2Causality.output}
 
 
+def _where(t: float, h: float) -> str:
+    return f"in the step from t = {t:.9g} s to t = {t + h:.9g} s (step {h:.3g} s)"
+
+
 class BlockSlave(Fmi2Slave):
     """Base of every block FMU; see the module docstring."""
 
@@ -245,18 +249,20 @@ class BlockSlave(Fmi2Slave):
         self._dirty = False
 
     def do_step(self, current_time, step_size):
-        where = (f"in the step from t = {current_time:.9g} s to "
-                 f"t = {current_time + step_size:.9g} s (step {step_size:.3g} s)")
         try:
             self.advance(current_time, step_size)
             self.compute_outputs()
         except (ArithmeticError, ValueError) as exc:
-            self._fail(f"the computation failed {where}: {exc}")
+            self._fail(f"the computation failed {_where(current_time, step_size)}: {exc}")
             return False
-        for name, value in zip(self.STATE_NAMES, self.state):
-            if not math.isfinite(value):
-                self._fail(f"state {name} became {value} {where}")
-                return False
+        state = self.state
+        if state and not math.isfinite(sum(state)):  # one test in the common case
+            for name, value in zip(self.STATE_NAMES, state):
+                if not math.isfinite(value):
+                    self._fail(f"state {name} became {value} {_where(current_time, step_size)}")
+                    return False
+            self._fail(f"the state overflowed {_where(current_time, step_size)}")
+            return False
         return True
 
     def _fail(self, what: str):

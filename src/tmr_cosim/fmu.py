@@ -8,7 +8,6 @@ array-based ``set``/``get`` with preallocated ctypes buffers (one call per block
 """
 from __future__ import annotations
 
-import ctypes
 import shutil
 import tempfile
 from dataclasses import dataclass, field
@@ -109,6 +108,12 @@ class FMUInstance:
         self._call("fmi2Instantiate", self.slave.instantiate, callbacks=self._callbacks,
                    loggingOn=True)
         self._component = self.slave.component
+        # the ctypes functions themselves (fmpy has set their argtypes): the hot path skips
+        # fmpy's per-call Python wrapper and checks the status here
+        functions = self.slave._functions
+        self._get_real = functions["fmi2GetReal"]
+        self._set_real = functions["fmi2SetReal"]
+        self._do_step = functions["fmi2DoStep"]
 
     # ----------------------------------------------------------------- logging
     def _on_log(self, env, instance, status, category, message):
@@ -170,25 +175,27 @@ class FMUInstance:
 
     def get(self, buffers):
         vrs, values, n = buffers
-        try:
-            self.slave.fmi2GetReal(self._component, vrs, n, values)
-        except FMICallException as exc:
-            raise FMUCallError(self.name, "fmi2GetReal", self.time, exc.status, self.log) from None
+        status = self._get_real(self._component, vrs, n, values)
+        if status > 1:
+            raise FMUCallError(self.name, "fmi2GetReal", self.time, status, self.log)
         return values
 
     def set(self, buffers):
         vrs, values, n = buffers
-        try:
-            self.slave.fmi2SetReal(self._component, vrs, n, values)
-        except FMICallException as exc:
-            raise FMUCallError(self.name, "fmi2SetReal", self.time, exc.status, self.log) from None
+        status = self._set_real(self._component, vrs, n, values)
+        if status > 1:
+            raise FMUCallError(self.name, "fmi2SetReal", self.time, status, self.log)
+
+    def failed(self, function: str, t: float, status: int):
+        """Raise the :class:`FMUCallError` of a failed call made through the raw functions."""
+        self.time = t
+        raise FMUCallError(self.name, function, t, status, self.log)
 
     def do_step(self, t: float, h: float):
         self.time = t
-        try:
-            self.slave.fmi2DoStep(self._component, t, h, 1)
-        except FMICallException as exc:
-            raise FMUCallError(self.name, "fmi2DoStep", t, exc.status, self.log) from None
+        status = self._do_step(self._component, t, h, 1)
+        if status > 1:
+            raise FMUCallError(self.name, "fmi2DoStep", t, status, self.log)
 
 
 class FMUCache:
@@ -218,7 +225,3 @@ class FMUCache:
             shutil.rmtree(d, ignore_errors=True)
         self._dirs.clear()
 
-
-def real_array(n: int):
-    """A ctypes array of ``n`` doubles (for callers building their own buffers)."""
-    return (ctypes.c_double * n)()

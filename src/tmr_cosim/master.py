@@ -73,6 +73,8 @@ class RunResult:
     algorithm: str
     out_dir: Path
     warnings: list = field(default_factory=list)
+    #: wall time of the stepping loop alone (no instantiation, initialization or clean-up), s
+    loop_time: float = 0.0
 
     def load(self):
         from .results import read_results
@@ -112,7 +114,13 @@ class Progress:
 
 
 class _Plan:
-    """Per-block buffers: inputs to set, outputs that other blocks read, outputs to record."""
+    """Per-block buffers: inputs to set, outputs that other blocks read, outputs to record.
+
+    After :meth:`allocate` and :meth:`wire` it also holds what the stepping loop calls: the raw
+    ctypes functions of the FMU, its component, and preallocated value-reference and value arrays
+    (one ``fmi2SetReal`` and one ``fmi2GetReal`` per block per step, none where nothing is set
+    or read).
+    """
 
     def __init__(self, name, inst):
         self.name, self.inst = name, inst
@@ -122,17 +130,22 @@ class _Plan:
         self.rec_names: list = []
 
     def allocate(self):
-        self.in_buf = self.inst.real_buffers(self.in_names) if self.in_names else None
-        self.link_buf = self.inst.real_buffers(self.link_names) if self.link_names else None
-        self.rec_buf = self.inst.real_buffers(self.rec_names) if self.rec_names else None
+        inst = self.inst
+        self.in_buf = inst.real_buffers(self.in_names) if self.in_names else None
+        self.link_buf = inst.real_buffers(self.link_names) if self.link_names else None
+        self.rec_buf = inst.real_buffers(self.rec_names) if self.rec_names else None
         self.links = self.link_buf[1] if self.link_buf else None
+        self.comp = inst._component
+        self.set_real, self.get_real, self.do_step = inst._set_real, inst._get_real, inst._do_step
+        self.in_vrs, self.in_vals, self.n_in = self.in_buf or (None, None, 0)
+        self.link_vrs, _, self.n_link = self.link_buf or (None, None, 0)
 
     def wire(self):
         """After every plan has allocated: where each input's value comes from."""
         self.sources = [(i, p.links, j) for i, (p, j) in enumerate(self.in_src)]
 
     def gather(self):
-        values = self.in_buf[1]
+        values = self.in_vals
         for i, src, j in self.sources:
             values[i] = src[j]
 
@@ -157,6 +170,7 @@ class Execution:
         self.quiet = quiet
         self.echo_log = echo_log
         self.instances = {}
+        self.loop_time = 0.0
 
     # --------------------------------------------------------------- setup
     def _instantiate(self):
@@ -196,7 +210,7 @@ class Execution:
             if p.link_buf:
                 p.inst.get(p.link_buf)
         for p in self.plans:            # then propagate in dependency order
-            if p.in_buf:
+            if p.n_in:
                 p.gather()
                 p.inst.set(p.in_buf)
             if p.link_buf:
@@ -228,29 +242,41 @@ class Execution:
                     csv.write(",".join(f'"{c}"' for c in ["time"] + self.columns) + "\n")
                     self._initialize()
                     rows += self._record(csv, t0)
+                    loop0 = _time.perf_counter()
                     jacobi = exp.algorithm == "jacobi"
                     plans = self.plans
+                    isfinite = math.isfinite
                     for k in range(n):
                         t = t0 + k * h
-                        t_next = t0 + (k + 1) * h
-                        if jacobi:
+                        if jacobi:  # every block reads the outputs at t_k
                             for p in plans:
-                                if p.in_buf:
+                                if p.n_in:
                                     p.gather()
                         for p in plans:
-                            inst = p.inst
-                            if p.in_buf:
-                                if not jacobi:
+                            comp = p.comp
+                            if p.n_in:
+                                if not jacobi:  # the latest outputs, some already at t_k+1
                                     p.gather()
-                                inst.set(p.in_buf)
-                            inst.do_step(t, h)
-                            if p.link_buf:
-                                inst.get(p.link_buf)
-                                p.check_links(t_next, h)
+                                status = p.set_real(comp, p.in_vrs, p.n_in, p.in_vals)
+                                if status > 1:
+                                    p.inst.failed("fmi2SetReal", t, status)
+                            status = p.do_step(comp, t, h, 1)
+                            if status > 1:
+                                p.inst.failed("fmi2DoStep", t, status)
+                            if p.n_link:
+                                status = p.get_real(comp, p.link_vrs, p.n_link, p.links)
+                                if status > 1:
+                                    p.inst.failed("fmi2GetReal", t, status)
+                                if not isfinite(sum(p.links)):
+                                    p.check_links(t0 + (k + 1) * h, h)
                         if (k + 1) % every == 0 or k + 1 == n:
+                            t_next = t0 + (k + 1) * h
+                            for p in plans:
+                                p.inst.time = t_next
                             rows += self._record(csv, t_next)
                             progress.update(k + 1, t_next)
                     k = n
+                    self.loop_time = _time.perf_counter() - loop0
                 except (FMUCallError, NonFiniteError) as exc:
                     status = {"status": "failed", "error": str(exc), "step": k}
                     raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc}", results,
@@ -262,7 +288,7 @@ class Execution:
             self._write_meta(status, wall, rows, k)
             self._free()
         return RunResult(results, rows, n, wall, list(self.checked.order), exp.algorithm,
-                         self.out_dir, [str(w) for w in self.checked.warnings])
+                         self.out_dir, [str(w) for w in self.checked.warnings], self.loop_time)
 
     def _record(self, csv, t) -> int:
         row = [repr(t)]
