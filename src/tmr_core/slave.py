@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from operator import attrgetter
 import sys
 import uuid
 from dataclasses import dataclass
@@ -151,6 +152,8 @@ class BlockSlave(Fmi2Slave):
         self._dirty = True
         self._real_get = {}
         self._real_set = {}
+        self._getters = {}
+        self._setters = {}
         for var in self.VARIABLES:
             setattr(self, var.name, int(var.start) if var.type == "Integer" else float(var.start))
             cls = Integer if var.type == "Integer" else Real
@@ -181,28 +184,30 @@ class BlockSlave(Fmi2Slave):
     def get_real(self, vrs):
         if self._init_mode and self._dirty:
             self._refresh_initial_outputs()
-        d = self.__dict__
-        names = self._real_get
-        try:
-            return [d[names[vr]] for vr in vrs]
-        except KeyError:
-            bad = [vr for vr in vrs if vr not in names]
-            self.log(f"{self.modelName} {self.instance_name!r}: get_real of value references "
-                     f"{bad}, which are not Real variables", Fmi2Status.error)
-            raise
+        key = tuple(vrs)
+        getter = self._getters.get(key)
+        if getter is None:  # first use of this set of value references
+            getter = self._getters[key] = attrgetter(*self._names(key, self._real_get, "get"))
+        values = getter(self)
+        return list(values) if len(key) > 1 else [values]
 
     def set_real(self, vrs, values):
-        d = self.__dict__
-        names = self._real_set
-        try:
-            for vr, value in zip(vrs, values):
-                d[names[vr]] = value
-        except KeyError:
-            bad = [vr for vr in vrs if vr not in names]
-            self.log(f"{self.modelName} {self.instance_name!r}: set_real of value references "
-                     f"{bad}, which are not settable Real variables", Fmi2Status.error)
-            raise
+        key = tuple(vrs)
+        names = self._setters.get(key)
+        if names is None:
+            names = self._setters[key] = self._names(key, self._real_set, "set")
+        self.__dict__.update(zip(names, values))
         self._dirty = True
+
+    def _names(self, vrs, table, what):
+        """Variable names of ``vrs`` (cached by the callers per tuple of value references)."""
+        bad = [vr for vr in vrs if vr not in table]
+        if bad:
+            kind = "Real variables" if what == "get" else "settable Real variables"
+            self.log(f"{self.modelName} {self.instance_name!r}: {what}_real of value references "
+                     f"{bad}, which are not {kind}", Fmi2Status.error)
+            raise KeyError(f"value references {bad} are not {kind}")
+        return tuple(table[vr] for vr in vrs)
 
     def set_integer(self, vrs, values):
         super().set_integer(vrs, values)

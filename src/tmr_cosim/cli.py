@@ -141,8 +141,14 @@ def _run_one(sc, out_dir, args, cache):
     return result
 
 
+#: rows kept for plots and summaries: memory stays bounded whatever the output interval
+PLOT_ROWS = 50_000
+
+
 def _summary(result):
-    res = result.load()
+    from .results import read_results
+
+    res = read_results(result.results, max_rows=PLOT_ROWS)
     lines = [f"wrote {result.results} ({result.rows} rows, {result.steps} steps in "
              f"{result.wall_time:.1f} s, {1e6 * result.wall_time / max(result.steps, 1):.0f} "
              "us per step)"]
@@ -232,9 +238,13 @@ def cmd_compare(args):
             result = _run_one(sc, out / fmu, args, cache)
         finally:
             cache.cleanup()
-        res = result.load()
-        runs[fmu] = res
-        rows[fmu] = error_indices(res, observer=inst)
+        from .results import read_results
+
+        cols = ["robot.x", "robot.y", "robot.v", "robot.omega", f"{inst}.v_hat",
+                f"{inst}.omega_hat", "controller.e_v", "controller.e_omega",
+                "reference.x_d", "reference.y_d"]
+        rows[fmu] = error_indices(read_results(result.results, cols), observer=inst)
+        runs[fmu] = read_results(result.results, cols, max_rows=PLOT_ROWS)
     t_end = base.experiment.stop
     print(f"\nobserver indices over {base.experiment.start:g}..{t_end:g} s "
           f"(znn: e = z_c - z_hat; estimation: e = z - z_hat); paper: over 0..120 s")
@@ -285,7 +295,7 @@ def cmd_plot(args):
     from .results import read_results
 
     path = Path(args.results)
-    res = read_results(path)
+    res = read_results(path, max_rows=PLOT_ROWS)
     out = Path(args.out) if args.out else path.parent
     files = plot_results(res, out, path.parent.name, ("png", "pdf") if args.pdf else ("png",))
     print(f"plots: {', '.join(f.name for f in files)} in {out}")

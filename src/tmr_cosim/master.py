@@ -141,13 +141,21 @@ class _Plan:
         self.link_vrs, _, self.n_link = self.link_buf or (None, None, 0)
 
     def wire(self):
-        """After every plan has allocated: where each input's value comes from."""
-        self.sources = [(i, p.links, j) for i, (p, j) in enumerate(self.in_src)]
+        """After every plan has allocated: where each input's value comes from, as runs of
+        consecutive inputs fed by consecutive outputs of one source (one slice copy each)."""
+        runs = []
+        for i, (p, j) in enumerate(self.in_src):
+            if runs and runs[-1][2] is p.links and runs[-1][1] == i and runs[-1][4] == j:
+                start, _, src, src_start, _ = runs[-1]
+                runs[-1] = (start, i + 1, src, src_start, j + 1)
+            else:
+                runs.append((i, i + 1, p.links, j, j + 1))
+        self.sources = runs
 
     def gather(self):
         values = self.in_vals
-        for i, src, j in self.sources:
-            values[i] = src[j]
+        for a, b, src, c, d in self.sources:
+            values[a:b] = src[c:d]
 
     def check_links(self, t, step):
         values = self.links

@@ -11,18 +11,42 @@ from pathlib import Path
 import numpy as np
 
 
-def read_results(path) -> np.ndarray:
-    """The results file at ``path`` as a structured array (``time``, then ``block.port``)."""
+def read_results(path, columns=None, max_rows: int | None = None) -> np.ndarray:
+    """The results file at ``path`` as a structured array (``time``, then ``block.port``).
+
+    ``columns``: read only these (``time`` is always read).  ``max_rows``: keep every n-th row
+    (and the last) so that at most about ``max_rows`` are held: memory stays bounded whatever
+    the output interval of the run.
+    """
     path = Path(path)
     with open(path) as f:
         header = f.readline().strip()
+        n_rows = sum(1 for _ in f)
     if not header:
         raise ValueError(f"{path}: empty results file")
     names = [n.strip().strip('"') for n in header.split(",")]
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    out = np.empty(len(data), dtype=[(n, "f8") for n in names])
-    for i, n in enumerate(names):
-        out[n] = data[:, i] if len(data) else []
+    if columns is not None:
+        missing = [c for c in columns if c not in names]
+        if missing:
+            raise ValueError(f"{path}: no column(s) {', '.join(missing)}")
+        wanted = ["time"] + [c for c in columns if c != "time"]
+    else:
+        wanted = names
+    use = [names.index(c) for c in wanted]
+    stride = max(1, -(-n_rows // max_rows)) if max_rows else 1
+
+    def lines():
+        with open(path) as f:
+            f.readline()
+            for i, line in enumerate(f):
+                if i % stride == 0 or i == n_rows - 1:
+                    yield line
+
+    data = np.loadtxt(lines(), delimiter=",", usecols=use, ndmin=2) if n_rows else \
+        np.empty((0, len(use)))
+    out = np.empty(len(data), dtype=[(n, "f8") for n in wanted])
+    for i, n in enumerate(wanted):
+        out[n] = data[:, i]
     return out
 
 

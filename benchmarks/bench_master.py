@@ -1,0 +1,155 @@
+#!/usr/bin/env python3
+"""Benchmark: the co-simulation master against the plain-Python loop and fmpy's simple API.
+
+Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), in one process:
+
+``reference``  the sampled reference model (:mod:`tmr_cosim.reference_model`): same equations,
+               same RK4 sub-steps, same semantics, no FMI.  The baseline.
+``cosim``      the FMUs driven by our master (one set and one get per block per step), recording
+               at the scenario's output interval.
+``simple``     the same FMUs driven through fmpy's everyday API the simple way:
+               ``FMU2Slave.setReal/getReal`` per connection, one variable at a time, in the
+               same Gauss-Seidel order (no recording).
+
+Each contender runs ``--repeats`` times over ``--stop`` s (default 1 s = 10 000 steps; the
+ratios do not depend on the length, the memory does not grow with it: results are streamed).
+Printed: median wall time of the stepping loop, microseconds per communication step, the
+ratios, and the peak memory (max RSS) of a child process running a whole scenario through the
+CLI (``--memory-stop``, default 10 s, at two output intervals; ``--memory-stop 120`` for the full
+run).
+
+    python benchmarks/bench_master.py [--stop 1] [--repeats 5] [--memory-stop 10]
+"""
+from __future__ import annotations
+
+import argparse
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from tmr_cosim.build import ensure_built  # noqa: E402
+from tmr_cosim.fmu import FMUCache  # noqa: E402
+from tmr_cosim.master import Execution  # noqa: E402
+from tmr_cosim.reference_model import LoopConfig, SampledLoop  # noqa: E402
+from tmr_cosim.scenario import check, read  # noqa: E402
+
+
+def run_reference(sc) -> float:
+    loop = SampledLoop(LoopConfig.from_scenario(sc))
+    t = time.perf_counter()
+    loop.run()
+    return time.perf_counter() - t
+
+
+def run_cosim(sc, cache, out) -> float:
+    checked = check(sc, cache)
+    return Execution(checked, out, cache=cache, quiet=True).run().loop_time
+
+
+def run_simple(sc, cache) -> float:
+    """fmpy's FMU2Slave API, one setReal/getReal per connection and variable."""
+    checked = check(sc, cache)
+    insts = {}
+    for name in checked.order:
+        inst = cache.instantiate(f"simple_{name}", checked.paths[name])
+        inst.setup(sc.experiment.start, sc.experiment.stop)
+        inst.set_parameters(sc.block(name).parameters)
+        inst.enter_initialization()
+        insts[name] = inst
+    for inst in insts.values():
+        inst.exit_initialization()
+    vr = {n: {p: v.vr for p, v in i.interface.variables.items()} for n, i in insts.items()}
+    conns = {n: [(vr[c.dst][c.dst_port], c.src, vr[c.src][c.src_port])
+                 for c in sc.connections if c.dst == n] for n in checked.order}
+    outs = {n: sorted({c.src_port for c in sc.connections if c.src == n}) for n in checked.order}
+    latest = {n: {vr[n][p]: insts[n].slave.getReal([vr[n][p]])[0] for p in outs[n]}
+              for n in checked.order}
+    h, t0, n_steps = sc.experiment.step, sc.experiment.start, sc.experiment.n_steps
+    t = time.perf_counter()
+    for k in range(n_steps):
+        tk = t0 + k * h
+        for name in checked.order:
+            slave = insts[name].slave
+            for dst_vr, src, src_vr in conns[name]:
+                slave.setReal([dst_vr], [latest[src][src_vr]])
+            slave.doStep(tk, h)
+            for port in outs[name]:
+                latest[name][vr[name][port]] = slave.getReal([vr[name][port]])[0]
+    loop = time.perf_counter() - t
+    for inst in insts.values():
+        inst.terminate()
+        inst.free()
+    return loop
+
+
+def peak_memory_mb(stop: float, interval: float) -> float:
+    """Max RSS of a child ``tmr-cosim run`` of the paper scenario, MB."""
+    with tempfile.TemporaryDirectory() as tmp:
+        code = ("import resource, sys; from tmr_cosim.cli import main; "
+                f"rc = main(['run', {str(ROOT / 'scenarios' / 'paper.toml')!r}, '--stop-time', "
+                f"'{stop}', '--output-interval', '{interval}', '--out', {tmp!r}, '--quiet', "
+                "'--no-plots']); "
+                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)")
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           cwd=ROOT)
+        if r.returncode != 0:
+            raise RuntimeError(r.stderr)
+        return int(r.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--stop", type=float, default=1.0, help="simulated seconds per run")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--memory-stop", type=float, default=10.0,
+                    help="simulated seconds of the memory runs (120 for the full run)")
+    ap.add_argument("--skip-memory", action="store_true")
+    args = ap.parse_args()
+
+    ensure_built(quiet=True)
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=args.stop)
+    steps = sc.experiment.n_steps
+    cache = FMUCache()
+    times = {"reference": [], "cosim": [], "simple": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.repeats):  # interleaved, so that drifts in machine load hit all
+            times["reference"].append(run_reference(sc))
+            times["cosim"].append(run_cosim(sc, cache, Path(tmp) / f"run{i}"))
+            times["simple"].append(run_simple(sc, cache))
+    cache.cleanup()
+    med = {k: statistics.median(v) for k, v in times.items()}
+
+    print(f"# tmr-cosim master benchmark, {time.strftime('%Y-%m-%d')}, "
+          f"{platform.processor() or platform.machine()}, Python {platform.python_version()}")
+    print(f"# paper.toml, h = {sc.experiment.step:g} s, {args.stop:g} s simulated = {steps} "
+          f"steps, {args.repeats} runs each, medians of the stepping loop")
+    print(f"{'contender':<12}{'median [s]':>12}{'us/step':>10}{'min..max [s]':>20}")
+    for k in ("reference", "cosim", "simple"):
+        print(f"{k:<12}{med[k]:>12.3f}{1e6 * med[k] / steps:>10.1f}"
+              f"{min(times[k]):>10.3f}..{max(times[k]):.3f}")
+    ratios = [c / r for c, r in zip(times["cosim"], times["reference"])]
+    speedups = [s / c for s, c in zip(times["simple"], times["cosim"])]
+    print(f"cosim / reference = {med['cosim'] / med['reference']:.2f} "
+          f"(per-run ratios median {statistics.median(ratios):.2f}; target <= 2)")
+    print(f"simple / cosim    = {med['simple'] / med['cosim']:.2f} "
+          f"(per-run ratios median {statistics.median(speedups):.2f}; target >= 3)")
+    print(f"projected 120 s run at this step: cosim {1.2e6 * med['cosim'] / steps:.0f} s, "
+          f"reference {1.2e6 * med['reference'] / steps:.0f} s")
+    if not args.skip_memory:
+        for interval in (1e-2, sc.experiment.step):
+            mb = peak_memory_mb(args.memory_stop, interval)
+            rows = round(args.memory_stop / interval) + 1
+            print(f"peak memory (max RSS), {args.memory_stop:g} s run, output interval "
+                  f"{interval:g} s ({rows} rows): {mb:.0f} MB (target < 300 MB)")
+
+
+if __name__ == "__main__":
+    main()
