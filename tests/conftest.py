@@ -27,3 +27,14 @@ def fmu_cache():
     cache = FMUCache()
     yield cache
     cache.cleanup()
+
+
+@pytest.fixture(scope="session")
+def probe_fmu(tmp_path_factory) -> Path:
+    """A test-only FMU (tests/data/TmrTestProbe.py) that fails or turns NaN on demand and has
+    an Integer output, built by PythonFMU's own command line in a child process."""
+    dest = tmp_path_factory.mktemp("probe")
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                    str(ROOT / "tests" / "data" / "TmrTestProbe.py"), "-d", str(dest)],
+                   check=True, capture_output=True)
+    return dest / "TmrTestProbe.fmu"

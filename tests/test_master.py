@@ -64,15 +64,6 @@ def test_time_grid_and_files(fmu_dir, fmu_cache, tmp_path):
     assert np.array_equal(read_csv(str(result.results))["kin.x_e"], res["kin.x_e"])
 
 
-@pytest.fixture(scope="module")
-def probe_fmu(tmp_path_factory):
-    dest = tmp_path_factory.mktemp("probe")
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
-                    str(ROOT / "tests" / "data" / "TmrTestProbe.py"), "-d", str(dest)],
-                   check=True, capture_output=True)
-    return dest / "TmrTestProbe.fmu"
-
-
 PROBE = """
 name = "probe"
 connections = ["ref.x_d -> probe.u"]

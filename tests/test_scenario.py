@@ -209,3 +209,11 @@ def test_resolved_scenario_round_trips():
     assert again.connections == sc.connections
     assert again.experiment == sc.experiment
     assert again.name == sc.name
+
+
+def test_type_mismatch_is_reported(fmu_dir, fmu_cache, probe_fmu):
+    text = mini(["probe.count -> kin.x"], extra=f'[blocks.probe]\nfmu = "{probe_fmu}"\n')
+    problems, _ = _problems(text, fmu_dir, fmu_cache)
+    assert [str(p) for p in problems if not p.warning] == [
+        "test.toml: kin.x: error: connection probe.count -> kin.x: type mismatch, "
+        "Integer -> Real"]

@@ -76,6 +76,12 @@ PARAMETER, INPUT, OUTPUT = "parameter", "input", "output"
 _MODULE_DICT_PINS = []
 
 
+def pin_module_globals(namespace: dict) -> None:
+    """For a PythonFMU 0.7.0 slave script that does not derive from :class:`BlockSlave`: call
+    ``pin_module_globals(globals())`` at module level (it runs at every instantiation)."""
+    _MODULE_DICT_PINS.append(namespace)
+
+
 @dataclass(frozen=True)
 class Var:
     """One FMI variable of a block.
@@ -141,7 +147,7 @@ class BlockSlave(Fmi2Slave):
         super().__init_subclass__(**kwargs)
         module = sys.modules.get(cls.__module__)
         if module is not None:
-            _MODULE_DICT_PINS.append(vars(module))
+            pin_module_globals(vars(module))
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

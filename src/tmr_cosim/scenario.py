@@ -20,7 +20,7 @@ A scenario maps one to one onto SSP's System Structure Description (SSD)::
     parameters = { x0 = 0.0 }            # SSD ParameterBindings
 
     [record]
-    variables = ["robot.x", "robot.y"]   # default: every output of every block
+    variables = ["robot.x", "robot.y"]   # default: every Real output of every block
 
 Connectors are the FMUs' variables (inputs and outputs), as in SSP.  The order of the
 ``[blocks.*]`` tables is the tie-break of the stepping order.
@@ -433,7 +433,8 @@ def check(scenario: Scenario, cache, fmu_dir: Path = FMU_DIR) -> Checked:
 
     record = []
     if scenario.record is None:
-        record = [f"{n}.{p}" for n, i in interfaces.items() for p in i.names("output")]
+        record = [f"{n}.{p}" for n, i in interfaces.items() for p in i.names("output")
+                  if i.variables[p].type == "Real"]
     else:
         for item in scenario.record:
             inst, _, port = str(item).partition(".")
