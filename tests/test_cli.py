@@ -95,3 +95,15 @@ def test_build_named_block_into_a_folder(tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--dest", tmp_path, "Nope"],
                        capture_output=True, text=True)
     assert r.returncode == 1 and "unknown block(s) Nope" in r.stderr
+
+
+def test_paper_report_on_a_short_horizon(tmp_path):
+    out = tmp_path / "report"
+    r = cli("paper", "--stop", "0.05", "--study-stop", "0.02", "--out", out, "--quiet")
+    assert r.returncode == 0, r.stderr
+    text = (out / "report.md").read_text()
+    for needle in ("Table 4", "Table 5", "2.003 s", "znn", "estimation", "Step-size study",
+                   "These runs stop at 0.05 s"):
+        assert needle in text
+    assert (out / "figures" / "step_study.png").is_file()
+    assert (out / "figures" / "noise_free" / "errors.png").is_file()

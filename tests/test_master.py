@@ -131,3 +131,23 @@ def test_paper_scenario_tracks_the_reference(fmu_dir, fmu_cache, tmp_path):
     assert np.max(np.abs(res["controller.e_omega"][late])) < 1e-2
     # and the observer's velocity estimates follow the true velocities
     assert np.max(np.abs(res["robot.v"] - res["observer.v_hat"])[late]) < 1e-2
+
+
+def test_integrals_on_the_fly_equal_the_trapezoid_of_the_recorded_run(fmu_dir, fmu_cache,
+                                                                       tmp_path):
+    from tmr_cosim.results import integrals
+
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=0.1, output_interval=1e-4)
+    checked = check(sc, fmu_cache, fmu_dir)
+    r = Execution(checked, tmp_path / "out", cache=fmu_cache, quiet=True,
+                  integrals={"e_v": ("controller.e_v", None),
+                             "est_w": ("robot.omega", "observer.omega_hat")},
+                  threshold=1e-3).run()
+    res = r.load()  # every step recorded: a second computation path over the same grid
+    iae, itae = integrals(res["time"], res["controller.e_v"])
+    assert r.integrals["e_v"]["IAE"] == pytest.approx(iae, rel=1e-12)
+    assert r.integrals["e_v"]["ITAE"] == pytest.approx(itae, rel=1e-12)
+    iae, itae = integrals(res["time"], res["robot.omega"] - res["observer.omega_hat"])
+    assert r.integrals["est_w"]["IAE"] == pytest.approx(iae, rel=1e-12)
+    above = res["time"][np.abs(res["controller.e_v"]) >= 1e-3]
+    assert r.integrals["e_v"]["last_above"] == (above[-1] if len(above) else None)

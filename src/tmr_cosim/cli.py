@@ -72,6 +72,26 @@ def make_parser() -> argparse.ArgumentParser:
                                    "path to an .fmu file.")
     p.add_argument("fmu")
 
+    p = sub.add_parser("paper", help="recompute the paper's Tables 4 and 5, a step-size study "
+                       "and the figures into a report folder",
+                       description="Run the co-simulation and the continuous-time loop for "
+                                   "FTESO, LESO, FESO (noise-free) and FTESO (noisy), the "
+                                   "step-size study, and write DIR/report.md with the tables "
+                                   "beside the paper's, DIR/figures and DIR/data.json. The full "
+                                   "120 s runs take about an hour on two cores.")
+    p.add_argument("--stop", type=float, default=120.0, metavar="T",
+                   help="simulated seconds of each run (default 120, the paper's)")
+    p.add_argument("--study-stop", type=float, default=1.0, metavar="S",
+                   help="simulated seconds of the step-size study runs (default 1)")
+    p.add_argument("--out", default="out/paper_report", metavar="DIR")
+    p.add_argument("--quiet", action="store_true")
+
+    p = sub.add_parser("study", help="step-size study: sampled loop against the continuous loop")
+    p.add_argument("scenario", help="a paper-shaped scenario TOML file")
+    p.add_argument("--steps", default="1e-3,5e-4,2.5e-4,1e-4,5e-5,2.5e-5",
+                   help="comma-separated communication steps [s]")
+    p.add_argument("--stop-time", type=float, default=1.0, metavar="T")
+
     p = sub.add_parser("plot", help="draw the paper's figures from a results file")
     p.add_argument("results", help="results.csv")
     p.add_argument("--out", metavar="DIR", help="folder for the figures (default: beside it)")
@@ -302,7 +322,25 @@ def cmd_plot(args):
     return 0
 
 
-COMMANDS = {"build": cmd_build, "validate": cmd_validate, "run": cmd_run,
+def cmd_paper(args):
+    from .paper import run_paper
+
+    report = run_paper(args.out, stop=args.stop, study_stop=args.study_stop, quiet=args.quiet)
+    print(f"report: {report}")
+    return 0
+
+
+def cmd_study(args):
+    from .scenario import read
+    from .study import format_study, step_study
+
+    steps = [float(x) for x in args.steps.split(",") if x]
+    rows, info = step_study(read(args.scenario), steps, stop=args.stop_time)
+    print(format_study(rows, info))
+    return 0
+
+
+COMMANDS = {"paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
             "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot}
 
 

@@ -26,6 +26,10 @@ COLUMNS = ("reference.x_d", "reference.y_d", "robot.x", "robot.y", "robot.theta"
            "controller.tau_v", "controller.tau_omega", "controller.e_v", "controller.e_omega")
 
 
+#: the quadrature states appended with ``indices=True``: IAE then ITAE of these errors
+INDEX_ERRORS = ("znn_v", "znn_omega", "estimation_v", "estimation_omega")
+
+
 class ContinuousLoop:
     def __init__(self, cfg: LoopConfig):
         self.cfg = cfg
@@ -34,7 +38,7 @@ class ContinuousLoop:
     def signals(self, t, z):
         """Everything the loop computes at time ``t`` from the state ``z``."""
         c = self.cfg
-        robot, obs = z[:5], z[5:]
+        robot, obs = z[:5], z[5:11]
         x, y, th = robot[0], robot[1], robot[2]
         ref = figure_eight(t, c.figure)
         d = disturbance(t, c.disturbance_scale)
@@ -49,13 +53,23 @@ class ContinuousLoop:
         self.evaluations += 1
         c = self.cfg
         ref, d, kin, ctl = self.signals(t, z)
-        robot, obs = tuple(z[:5]), tuple(z[5:])
+        robot, obs = tuple(z[:5]), tuple(z[5:11])
         tau_l, tau_r = ctl[0], ctl[1]
-        return (robot_rhs(robot, tau_l, tau_r, *d, c.robot)
-                + observer_rhs(obs, robot[0], robot[1], robot[2], tau_l, tau_r, c.observer))
+        dz = (robot_rhs(robot, tau_l, tau_r, *d, c.robot)
+              + observer_rhs(obs, robot[0], robot[1], robot[2], tau_l, tau_r, c.observer))
+        if len(z) > 11:  # quadratures of the Table 4 indices (see INDEX_NAMES)
+            errs = (abs(ctl[4]), abs(ctl[5]), abs(robot[3] - obs[4]), abs(robot[4] - obs[1]))
+            dz = dz + errs + tuple(t * e for e in errs)
+        return dz
 
-    def run(self, stop=None, method="DOP853", rtol=1e-9, atol=1e-11, record_dt=None):
-        """Solve; return ``(results, info)`` with the recorded columns and the solver's cost."""
+    def run(self, stop=None, method="DOP853", rtol=1e-9, atol=1e-11, record_dt=None,
+            indices=False):
+        """Solve; return ``(results, info)`` with the recorded columns and the solver's cost.
+
+        ``indices=True`` integrates IAE and ITAE of the ZNN and estimation errors as extra
+        states (exact to the solver's tolerance, unlike a sum over the recorded grid);
+        they are returned in ``info["indices"]``.
+        """
         from scipy.integrate import solve_ivp
 
         c = self.cfg
@@ -63,6 +77,8 @@ class ContinuousLoop:
         dt = record_dt or c.step * c.record_every
         t_eval = c.start + dt * np.arange(round((stop - c.start) / dt) + 1)
         z0 = c.robot_init + initial_state(*c.robot_init[:3])
+        if indices:
+            z0 = z0 + (0.0,) * 8
         self.evaluations = 0
         wall = _time.perf_counter()
         sol = solve_ivp(self.rhs, (c.start, stop), z0, method=method, rtol=rtol, atol=atol,
@@ -73,11 +89,15 @@ class ContinuousLoop:
         out = np.empty(len(sol.t), dtype=[("time", "f8")] + [(n, "f8") for n in COLUMNS])
         out["time"] = sol.t
         for i, t in enumerate(sol.t):
-            z = sol.y[:, i]
+            z = sol.y[:11, i]
             ref, d, kin, ctl = self.signals(t, z)
             rho = lumped_disturbances(z[2], z[4], *d, c.robot)
             out[i] = (t, ref[0], ref[1], *z[:5], *rho, z[9], z[6], z[10], z[7], kin[0], kin[1],
                       ctl[2], ctl[3], ctl[4], ctl[5])
         info = {"method": method, "rtol": rtol, "atol": atol, "wall_time_s": wall,
                 "rhs_evaluations": self.evaluations, "steps": len(sol.t)}
+        if indices:
+            final = sol.y[11:, -1]
+            info["indices"] = {name: {"IAE": float(final[i]), "ITAE": float(final[4 + i])}
+                               for i, name in enumerate(INDEX_ERRORS)}
         return out, info

@@ -161,8 +161,16 @@ class FMUInstance:
             pass
 
     def free(self):
+        """``fmi2FreeInstance``, keeping the shared library loaded.
+
+        fmpy's ``freeInstance`` also unloads the library (``dlclose``); with PythonFMU 0.7.0
+        binaries, unloading a library whose slaves ran Python code and loading other copies
+        later corrupts the heap at process exit ("corrupted double-linked list", seen in about
+        half of the ``tmr-cosim paper`` runs).  The library stays mapped until the process
+        ends instead: a few hundred KB per FMU extraction.
+        """
         try:
-            self.slave.freeInstance()
+            self.slave.fmi2FreeInstance(self.slave.component)
         except Exception:
             pass
 

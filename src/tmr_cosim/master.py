@@ -75,6 +75,8 @@ class RunResult:
     warnings: list = field(default_factory=list)
     #: wall time of the stepping loop alone (no instantiation, initialization or clean-up), s
     loop_time: float = 0.0
+    #: ``{name: {"IAE", "ITAE", "last_above", "final"}}`` for the requested integrals
+    integrals: dict = field(default_factory=dict)
 
     def load(self):
         from .results import read_results
@@ -166,12 +168,52 @@ class _Plan:
             raise NonFiniteError(self.name, "outputs", t, float("inf"), step)  # overflow of sum
 
 
+class _Integral:
+    """Trapezoidal IAE/ITAE of ``a - b`` (or ``a``) over the communication grid."""
+
+    def __init__(self, name, a, b):
+        """``a``, ``b``: ``(plan, index into its link buffer)``; ``b`` may be ``None``."""
+        self.name = name
+        self.a_src, self.a_i = a[0].links, a[1]
+        self.b_src, self.b_i = (b[0].links, b[1]) if b else (None, 0)
+        self.iae = self.itae = 0.0
+        self.prev = self.t_prev = 0.0
+        self.last_above = None
+
+    def value(self):
+        e = self.a_src[self.a_i]
+        if self.b_src is not None:
+            e -= self.b_src[self.b_i]
+        return abs(e)
+
+    def start(self, t, threshold):
+        self.t_prev, self.prev = t, self.value()
+        if self.prev >= threshold:
+            self.last_above = t
+
+    def add(self, t, threshold):
+        e = self.value()
+        dt = t - self.t_prev
+        self.iae += 0.5 * dt * (self.prev + e)
+        self.itae += 0.5 * dt * (self.t_prev * self.prev + t * e)
+        if e >= threshold:
+            self.last_above = t
+        self.t_prev, self.prev = t, e
+
+
 class Execution:
     """One run of a checked scenario; use :meth:`run` once."""
 
     def __init__(self, checked: Checked, out_dir, cache: FMUCache | None = None,
-                 quiet: bool = False, echo_log: bool = False):
+                 quiet: bool = False, echo_log: bool = False, integrals=None,
+                 threshold: float = 1e-5):
+        """``integrals``: ``{name: ("block.port", "block.port" or None)}``: for each, the error
+        ``e = a - b`` (or ``a``) is integrated at every communication step, by the trapezoidal
+        rule on the exact time grid, into ``IAE = int |e| dt`` and ``ITAE = int t |e| dt``; the
+        last time ``|e| >= threshold`` is kept too (see :attr:`RunResult.integrals`)."""
         self.checked = checked
+        self.integral_spec = dict(integrals or {})
+        self.threshold = threshold
         self.out_dir = Path(out_dir)
         self.cache = cache or FMUCache()
         self._own_cache = cache is None
@@ -195,6 +237,18 @@ class Execution:
             src = plans[c.src]
             if c.src_port not in src.link_names:
                 src.link_names.append(c.src_port)
+        terms = {}
+        for name, pair in self.integral_spec.items():  # integrated values are read every step
+            for item in pair:
+                if item is None:
+                    continue
+                block, _, port = item.partition(".")
+                if block not in plans or port not in self.checked.interfaces[block].variables:
+                    raise ValueError(f"integral {name}: no variable {item}")
+                if port not in plans[block].link_names:
+                    plans[block].link_names.append(port)
+                terms[item] = (plans[block], plans[block].link_names.index(port))
+        self._terms = terms
         for c in sc.connections:
             dst, src = plans[c.dst], plans[c.src]
             dst.in_names.append(c.dst_port)
@@ -209,6 +263,8 @@ class Execution:
             p.allocate()
         for p in plans.values():
             p.wire()
+        self._integrals = [_Integral(name, *(terms.get(i) if i else None for i in pair))
+                           for name, pair in self.integral_spec.items()]
         self.plans = [plans[n] for n in self.checked.order]
 
     def _initialize(self):
@@ -250,6 +306,9 @@ class Execution:
                     csv.write(",".join(f'"{c}"' for c in ["time"] + self.columns) + "\n")
                     self._initialize()
                     rows += self._record(csv, t0)
+                    integrals, threshold = self._integrals, self.threshold
+                    for acc in integrals:
+                        acc.start(t0, threshold)
                     loop0 = _time.perf_counter()
                     jacobi = exp.algorithm == "jacobi"
                     plans = self.plans
@@ -277,6 +336,10 @@ class Execution:
                                     p.inst.failed("fmi2GetReal", t, status)
                                 if not isfinite(sum(p.links)):
                                     p.check_links(t0 + (k + 1) * h, h)
+                        if integrals:
+                            t_now = t0 + (k + 1) * h
+                            for acc in integrals:
+                                acc.add(t_now, threshold)
                         if (k + 1) % every == 0 or k + 1 == n:
                             t_next = t0 + (k + 1) * h
                             for p in plans:
@@ -296,7 +359,8 @@ class Execution:
             self._write_meta(status, wall, rows, k)
             self._free()
         return RunResult(results, rows, n, wall, list(self.checked.order), exp.algorithm,
-                         self.out_dir, [str(w) for w in self.checked.warnings], self.loop_time)
+                         self.out_dir, [str(w) for w in self.checked.warnings], self.loop_time,
+                         self._integral_values())
 
     def _record(self, csv, t) -> int:
         row = [repr(t)]
@@ -312,11 +376,18 @@ class Execution:
         csv.write(",".join(row) + "\n")
         return 1
 
+    def _integral_values(self) -> dict:
+        return {a.name: {"IAE": a.iae, "ITAE": a.itae, "last_above": a.last_above,
+                         "final": a.prev} for a in getattr(self, "_integrals", [])}
+
     def _write_meta(self, status, wall, rows, steps):
         meta = dict(status, scenario=self.checked.scenario.name,
                     algorithm=self.checked.scenario.experiment.algorithm,
                     order=list(self.checked.order), steps_done=steps, rows=rows,
                     wall_time_s=round(wall, 3))
+        if self.integral_spec:
+            meta["integrals"] = self._integral_values()
+            meta["threshold"] = self.threshold
         (self.out_dir / "run.json").write_text(json.dumps(meta, indent=2) + "\n")
 
     def _free(self):

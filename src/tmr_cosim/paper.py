@@ -1,0 +1,256 @@
+"""``tmr-cosim paper``: recompute the paper's Tables 4 and 5, the step-size study and the figures.
+
+Writes ``DIR/report.md`` with the tables (ours beside the paper's), ``DIR/figures/*.png`` and
+``DIR/data.json`` with every number.  Runs: the co-simulation (FMUs + master) at the scenario's
+default step and the continuous-time loop (one ODE, controller inside), for FTESO, LESO and FESO
+noise-free and FTESO noisy; the step-size study on the sampled loop.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from tmr_core.controllers import FXZNNParams, fixed_time_bound
+
+from .build import ensure_built
+from .cli import PAPER_TABLE4
+from .continuous import ContinuousLoop
+from .fmu import FMUCache
+from .master import Execution
+from .plot import plot_overlay, plot_results
+from .reference_model import LoopConfig
+from .results import read_results
+from .scenario import check, read
+from .study import QUANTITIES, format_study, step_study
+
+ROOT = Path(__file__).resolve().parents[2]
+PAPER_TABLE5 = {"noise-free": (1.11, 1.689), "noisy": (1.115, 1.693)}
+THRESHOLD = 1e-5
+CONT = dict(method="RK45", rtol=1e-7, atol=1e-9)   # verified in the report
+INTEGRALS = {"znn_v": ("controller.e_v", None), "znn_omega": ("controller.e_omega", None),
+             "estimation_v": ("robot.v", "observer.v_hat"),
+             "estimation_omega": ("robot.omega", "observer.omega_hat")}
+KEYS = (("IAE", "v", "IAE_v"), ("IAE", "omega", "IAE_omega"), ("ITAE", "v", "ITAE_v"),
+        ("ITAE", "omega", "ITAE_omega"))
+
+
+def _say(quiet, *args):
+    if not quiet:
+        print(*args, flush=True)
+
+
+def _settle(t, e, threshold=THRESHOLD):
+    """Time after which |e| stays below threshold, or None; and the level it settles at."""
+    above = np.nonzero(np.abs(e) >= threshold)[0]
+    level = float(np.median(np.abs(e[int(0.9 * len(e)):])))
+    if len(above) == 0:
+        return float(t[0]), level
+    if above[-1] == len(e) - 1:
+        return None, level
+    return float(t[above[-1] + 1]), level
+
+
+def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False) -> Path:
+    out = Path(out_dir)
+    figs = out / "figures"
+    figs.mkdir(parents=True, exist_ok=True)
+    ensure_built(quiet=True)
+    cases = {"FTESO": ("paper.toml", None), "LESO": ("paper.toml", "LESO"),
+             "FESO": ("paper.toml", "FESO"), "FTESO noisy": ("paper_noisy.toml", None)}
+    data = {"stop": stop, "threshold": THRESHOLD, "continuous_solver": CONT, "cases": {}}
+    runs = {}
+    for label, (file, swap) in cases.items():
+        sc = read(ROOT / "scenarios" / file).with_overrides(
+            stop=stop, swap=[f"observer={swap}"] if swap else ())
+        cache = FMUCache()
+        _say(quiet, f"[{label}] co-simulation, h = {sc.experiment.step:g} s, {stop:g} s ...")
+        try:
+            r = Execution(check(sc, cache), out / "runs" / label.replace(" ", "_"), cache=cache,
+                          quiet=True, integrals=INTEGRALS, threshold=THRESHOLD).run()
+        finally:
+            cache.cleanup()
+        res = read_results(r.results, max_rows=50_000)
+        runs[label] = res
+        _say(quiet, f"[{label}] continuous loop, solve_ivp {CONT['method']} ...")
+        cres, info = ContinuousLoop(LoopConfig.from_scenario(sc)).run(
+            stop=stop, record_dt=1e-3, indices=True, **CONT)
+        cosim_settle = {ch: r.integrals[f"znn_{ch}"]["last_above"] for ch in ("v", "omega")}
+        cont_settle = {ch: _settle(cres["time"], cres[f"controller.e_{ch}"]) for ch in
+                       ("v", "omega")}
+        data["cases"][label] = {
+            "cosim": {"step": sc.experiment.step, "wall_time_s": r.wall_time,
+                      "integrals": r.integrals,
+                      "settle_level": {ch: float(np.median(np.abs(
+                          res[f"controller.e_{ch}"][int(0.9 * len(res)):]))) for ch in
+                          ("v", "omega")},
+                      "last_above": cosim_settle},
+            "continuous": {"wall_time_s": info["wall_time_s"],
+                           "rhs_evaluations": info["rhs_evaluations"],
+                           "integrals": info["indices"],
+                           "settle": {ch: v[0] for ch, v in cont_settle.items()},
+                           "settle_level": {ch: v[1] for ch, v in cont_settle.items()}},
+        }
+        if label == "FTESO":
+            plot_results(res, figs / "noise_free", "FTESO, noise-free, co-simulation")
+        if label == "FTESO noisy":
+            plot_results(res, figs / "noisy", "FTESO, noisy, co-simulation")
+    plot_overlay({k: runs[k] for k in ("FTESO", "LESO", "FESO")}, figs / "observers")
+
+    # verify the continuous solver's accuracy on the first second against a tight DOP853
+    sc = read(ROOT / "scenarios" / "paper.toml")
+    cfg = LoopConfig.from_scenario(sc)
+    horizon = min(1.0, stop)
+    a, ia = ContinuousLoop(cfg).run(stop=horizon, record_dt=1e-3, indices=True, **CONT)
+    b, ib = ContinuousLoop(cfg).run(stop=horizon, record_dt=1e-3, indices=True,
+                                    method="DOP853", rtol=1e-10, atol=1e-12)
+    data["continuous_check"] = {
+        "horizon": horizon,
+        "max_position_difference": float(np.max(np.hypot(a["robot.x"] - b["robot.x"],
+                                                         a["robot.y"] - b["robot.y"]))),
+        "max_v_difference": float(np.max(np.abs(a["robot.v"] - b["robot.v"]))),
+        "IAE_znn_v": [ia["indices"]["znn_v"]["IAE"], ib["indices"]["znn_v"]["IAE"]],
+        "cost": {CONT["method"]: [ia["wall_time_s"], ia["rhs_evaluations"]],
+                 "DOP853 1e-10": [ib["wall_time_s"], ib["rhs_evaluations"]]},
+    }
+
+    _say(quiet, f"step-size study over {study_stop:g} s ...")
+    steps = [1e-3, 5e-4, 2.5e-4, 1e-4, 5e-5, 2.5e-5]
+    rows, sinfo = step_study(sc, steps, stop=study_stop)
+    data["study"] = {"stop": study_stop, "rows": rows}
+    _plot_study(rows, figs / "step_study.png")
+    study_text = format_study(rows, sinfo)
+
+    bound = fixed_time_bound(FXZNNParams())
+    data["fixed_time_bound"] = bound
+    (out / "data.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
+    (out / "report.md").write_text(_report(data, study_text, bound))
+    return out / "report.md"
+
+
+def _plot_study(rows, path):
+    from .plot import _plt
+
+    plt = _plt()
+    ok = [r for r in rows if r["status"] == "ok"]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    h = np.array([r["h"] for r in ok])
+    for q in QUANTITIES:
+        ax.loglog(h, [r[q] for r in ok], "o-", label=q)
+    ax.loglog(h, 0.8 * ok[0]["v [m/s]"] * h / h[0], "k:", label="order 1")
+    bad = [r["h"] for r in rows if r["status"] != "ok"]
+    for b in bad:
+        ax.axvline(b, color="r", ls="--", lw=0.8)
+    ax.set(xlabel="communication step h [s]", ylabel="max difference from the continuous loop",
+           title="Sampled (co-simulated) loop against the continuous loop"
+                 + (" (red: unstable)" if bad else ""))
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+    plt.close(fig)
+
+
+def _fmt(x):
+    if x is None:
+        return "never"
+    if isinstance(x, float) and (x == 0 or 1e-3 <= abs(x) < 1e4):
+        return f"{x:.4g}"
+    return f"{x:.3e}"
+
+
+def _report(data, study_text, bound) -> str:
+    stop = data["stop"]
+    L = [f"# The paper's tables, recomputed ({stop:g} s runs)", "",
+         f"Co-simulation: the FMUs and the master at h = 0.1 ms (Gauss-Seidel); continuous: the "
+         f"loop as one ODE, solve_ivp {CONT['method']} rtol {CONT['rtol']:g}. "
+         f"Indices integrated over 0..{stop:g} s; the paper's over 0..120 s.", ""]
+    if stop < 120:
+        L += [f"**These runs stop at {stop:g} s**, the paper's at 120 s: ITAE grows with the "
+              "horizon, so compare orders of magnitude and the ranking, not values. "
+              "`tmr-cosim paper --stop 120` gives the full runs.", ""]
+    L += ["## Table 4: observer indices", "",
+          "Two readings of the paper's e_c: the ZNN error z_c - z_hat (`znn`) and the "
+          "estimation error z - z_hat (`estimation`).", "",
+          "| index | reading | " + " | ".join(f"{o} co-sim | {o} continuous | {o} paper"
+                                              for o in ("FTESO", "LESO", "FESO")) + " |",
+          "|---|---|" + "---|" * 9]
+    for kind, ch, pkey in KEYS:
+        for reading in ("znn", "estimation"):
+            cells = []
+            for o in ("FTESO", "LESO", "FESO"):
+                case = data["cases"][o]
+                name = f"{reading}_{ch}"
+                cells += [_fmt(case["cosim"]["integrals"][name][kind]),
+                          _fmt(case["continuous"]["integrals"][name][kind]),
+                          _fmt(PAPER_TABLE4[o][pkey])]
+            sym = "IAE ∫\\|e\\|dt" if kind == "IAE" else "ITAE ∫t\\|e\\|dt"
+            L.append(f"| {sym} {ch} | {reading} | " + " | ".join(cells) + " |")
+    L += ["", f"## Table 5: time for the velocity tracking error to reach and stay below "
+          f"{THRESHOLD:g}", "",
+          f"Theoretical bound (eq. 27, computed from γ, g₁, g₂, l₁, l₂): **{bound:.4g} s**.", "",
+          "| case | channel | co-simulation | continuous | paper |", "|---|---|---|---|---|"]
+    for label, key in (("FTESO", "noise-free"), ("FTESO noisy", "noisy")):
+        case = data["cases"][label]
+        for i, ch in enumerate(("v", "omega")):
+            last = case["cosim"]["last_above"][ch]
+            if last is None:
+                co = "below from the start"
+            elif last >= stop - 1e-9:
+                co = f"never (settles at {case['cosim']['settle_level'][ch]:.2e})"
+            else:  # the first communication point after the last one at or above threshold
+                co = _fmt(None if last is None else last + case["cosim"]["step"])
+            cs = case["continuous"]["settle"][ch]
+            cont = (_fmt(cs) if cs is not None else
+                    f"never (settles at {case['continuous']['settle_level'][ch]:.2e})")
+            L.append(f"| {key} | {ch} | {co} | {cont} | {PAPER_TABLE5[key][i]:g} |")
+    cc = data["continuous_check"]
+    L += ["", "## The continuous reference's accuracy", "",
+          f"Over the first {cc['horizon']:g} s, {CONT['method']} at rtol {CONT['rtol']:g} "
+          f"against DOP853 at rtol 1e-10: max position difference "
+          f"{cc['max_position_difference']:.1e} m, max v difference "
+          f"{cc['max_v_difference']:.1e} m/s, IAE of e_v {cc['IAE_znn_v'][0]:.6e} vs "
+          f"{cc['IAE_znn_v'][1]:.6e}. Cost (s, right-hand-side evaluations): "
+          + ", ".join(f"{k}: {v[0]:.1f} s, {v[1]}" for k, v in cc["cost"].items())
+          + ". The fractional powers make the right-hand side non-Lipschitz at zero "
+            "innovation, so every method needs many small steps; RK45 at the stated "
+            "tolerance was the fastest that agreed with the tight run.", "",
+          f"## Step-size study (sampled loop against the continuous loop, {data['study']['stop']:g} s)",
+          "", "```", study_text, "```", "", "![step study](figures/step_study.png)", "",
+          "## Figures", "",
+          "Noise-free (Figures 4-7 of the paper): `figures/noise_free/`; noisy (Figures 8-10): "
+          "`figures/noisy/`; the observers compared (Figure 3): `figures/observers/`.", "",
+          "![trajectory](figures/noise_free/trajectory.png)",
+          "![errors](figures/noise_free/errors.png)",
+          "![observers](figures/observers/compare_errors.png)", "",
+          "## Differences from the paper, and why", "",
+          "- **The co-simulation never brings the ZNN errors below 1e-5** at h = 0.1 ms: it is "
+          "a sampled-data loop (inputs held between communication points). The error settles "
+          "at a plateau that shrinks slowly with h (about h^0.6, README); the continuous loop, "
+          "with the same equations, has no such plateau in e_v.",
+          "- **e_omega settles near 2e-5 even in continuous time**: the kinematic controller's "
+          "ω̇_c uses ẏ_e = −ω̂ x_e + v_d sin θ_e, without the skid term −ξ it cannot know, so "
+          "the ZNN is fed an ω̇_c that is off by k₂ v_d ξ ≈ 4 · 1.1 · 0.01 = 0.044 rad/s², and "
+          "ė = −γΦ(e) + 0.044 settles where γ g₃ e ≈ 0.044, e ≈ 3e-5. e_v has no such term.",
+          "- **With the paper's noise no error can stay below 1e-5**: the design formula is "
+          "ė = −γΦ(e) + n(t) and the noise n_v = 0.5 cos(2πt) + 0.5 does not vanish, so |e| "
+          "oscillates at about |n|/(γ g₃) ≤ 1/1500 ≈ 7e-4. The paper's 1.115 s and 1.693 s "
+          "cannot come from the equations it prints.",
+          "- **IAE is dominated by the first milliseconds**: e_v(0) = v_c(0) - 0 = 0.5 m/s and "
+          "e_omega(0) = 4 rad/s decay with the time constant 1/(γ g₃) = 0.67 ms. The paper's "
+          "figures are therefore mostly the transient's area, which depends on the (unstated) "
+          "kinematic gains k₁, k₂, k₃ through v_c(0), ω_c(0): we use MODEL.md's choice.",
+          "- LESO and FESO are the paper's references [41], [26] implemented as MODEL.md "
+          "chooses (same gains); their indices depend on that choice. Here FESO comes out "
+          "almost equal to FTESO: the FTESO's extra ε sig^β terms act on large innovations, "
+          "and the observers start on the first measurement, so innovations stay small. The "
+          "paper's FESO is far worse, so its FESO must differ from this one.",
+          "- In the sampled loop LESO has the smaller ZNN error (its linear injections do not "
+          "rectify the held measurement's sawtooth), while its estimation error is by far the "
+          "largest, as in the paper: ρ̂₃ follows ρ₃ with the slow root of "
+          "s³ + μ₁s² + μ₂s + μ₃/m.",
+          "- The paper ran Simulink's ode45 at rtol 1e-3, loose for errors of 1e-5; our "
+          "continuous reference is far tighter.", ""]
+    return "\n".join(L)
