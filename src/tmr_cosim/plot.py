@@ -55,66 +55,45 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
         ax.grid(alpha=0.3)
         files += _save(fig, out_dir, "trajectory", formats)
 
-    if _have(res, "robot.x", "robot.y", "robot.theta"):
-        fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-        for ax, (col, ref, label) in zip(axes, [("robot.x", "reference.x_d", "x [m]"),
-                                                ("robot.y", "reference.y_d", "y [m]"),
-                                                ("robot.theta", "reference.theta_d",
-                                                 "theta [rad]")]):
-            if ref in res.dtype.names:
-                ax.plot(t, res[ref], "k--", lw=1, label="desired")
-            ax.plot(t, res[col], "C0", lw=1, label="robot")
-            ax.set_ylabel(label)
+    desired, true, est, cmd = ("k--", 1.0, "desired"), ("C0", 1.0, "true"), \
+        ("C1:", 1.4, "estimate"), ("k--", 1.0, "command (kinematic)")
+    robot = ("C0", 1.0, "robot")
+    figures = [  # name, title, [(ylabel, yscale, [(column, (style, width, label)), ...])]
+        ("pose", "Pose", [
+            ("x [m]", None, [("reference.x_d", desired), ("robot.x", robot)]),
+            ("y [m]", None, [("reference.y_d", desired), ("robot.y", robot)]),
+            ("theta [rad]", None, [("reference.theta_d", desired), ("robot.theta", robot)])]),
+        ("velocities", "Velocities", [
+            ("v [m/s]", None, [("kinematic.v_c", cmd), ("robot.v", true),
+                               ("observer.v_hat", est)]),
+            ("omega [rad/s]", None, [("kinematic.omega_c", cmd), ("robot.omega", true),
+                                     ("observer.omega_hat", est)])]),
+        ("disturbances", "Lumped disturbances", [
+            ("rho3 [N]", None, [("robot.rho3", true), ("observer.rho3_hat", est)]),
+            ("rho4 [N m]", None, [("robot.rho4", true), ("observer.rho4_hat", est)])]),
+        ("torques", "Torques (symmetric log scale: the first milliseconds are large)", [
+            ("tau_v [N m]", "symlog", [("controller.tau_v", ("C0", 1.0, None))]),
+            ("tau_omega [N m]", "symlog", [("controller.tau_omega", ("C0", 1.0, None))])]),
+    ]
+    for name, heading, panels in figures:
+        # a figure is drawn when the main (last-listed true) column of every panel exists
+        if not all(any(c in res.dtype.names for c, _ in lines) for _, _, lines in panels):
+            continue
+        fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.3 * len(panels) + 1),
+                                 sharex=True)
+        for ax, (ylabel, yscale, lines) in zip(axes, panels):
+            for col, (style, width, label) in lines:
+                if col in res.dtype.names:
+                    ax.plot(t, res[col], style, lw=width, label=label)
+            ax.set_ylabel(ylabel)
+            if yscale:
+                ax.set_yscale(yscale, linthresh=10.0)
             ax.grid(alpha=0.3)
-        axes[0].legend(loc="best")
-        axes[0].set_title("Pose" + suffix)
+        if any(label for _, (_, _, label) in panels[0][2]):
+            axes[0].legend(loc="best")
+        axes[0].set_title(heading + suffix)
         axes[-1].set_xlabel("t [s]")
-        files += _save(fig, out_dir, "pose", formats)
-
-    if _have(res, "robot.v", "robot.omega"):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        for ax, (true, est, cmd, label) in zip(axes, [
-                ("robot.v", "observer.v_hat", "kinematic.v_c", "v [m/s]"),
-                ("robot.omega", "observer.omega_hat", "kinematic.omega_c", "omega [rad/s]")]):
-            if cmd in res.dtype.names:
-                ax.plot(t, res[cmd], "k--", lw=1, label="command (kinematic)")
-            ax.plot(t, res[true], "C0", lw=1, label="true")
-            if est in res.dtype.names:
-                ax.plot(t, res[est], "C1:", lw=1.4, label="estimate")
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-        axes[0].legend(loc="best")
-        axes[0].set_title("Velocities" + suffix)
-        axes[-1].set_xlabel("t [s]")
-        files += _save(fig, out_dir, "velocities", formats)
-
-    if _have(res, "robot.rho3", "robot.rho4"):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        for ax, (true, est, label) in zip(axes, [("robot.rho3", "observer.rho3_hat", "rho3 [N]"),
-                                                 ("robot.rho4", "observer.rho4_hat",
-                                                  "rho4 [N m]")]):
-            ax.plot(t, res[true], "C0", lw=1, label="true")
-            if est in res.dtype.names:
-                ax.plot(t, res[est], "C1:", lw=1.4, label="estimate")
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-        axes[0].legend(loc="best")
-        axes[0].set_title("Lumped disturbances" + suffix)
-        axes[-1].set_xlabel("t [s]")
-        files += _save(fig, out_dir, "disturbances", formats)
-
-    if _have(res, "controller.tau_v", "controller.tau_omega"):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        for ax, (col, label) in zip(axes, [("controller.tau_v", "tau_v [N m]"),
-                                           ("controller.tau_omega", "tau_omega [N m]")]):
-            ax.plot(t, res[col], "C0", lw=1)
-            ax.set_ylabel(label)
-            ax.set_yscale("symlog", linthresh=10.0)
-            ax.grid(alpha=0.3)
-        axes[0].set_title("Torques (symmetric log scale: the first milliseconds are large)"
-                          + suffix)
-        axes[-1].set_xlabel("t [s]")
-        files += _save(fig, out_dir, "torques", formats)
+        files += _save(fig, out_dir, name, formats)
 
     if _have(res, "controller.e_v", "controller.e_omega"):
         fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
