@@ -107,3 +107,10 @@ def test_paper_report_on_a_short_horizon(tmp_path):
         assert needle in text
     assert (out / "figures" / "step_study.png").is_file()
     assert (out / "figures" / "noise_free" / "errors.png").is_file()
+
+
+def test_host_env_names_libpython_and_home():
+    r = cli("host-env")
+    assert r.returncode == 0, r.stderr
+    assert f"export PYTHONHOME={sys.base_prefix}" in r.stdout
+    assert "LD_PRELOAD=" in r.stdout or "statically" in r.stdout

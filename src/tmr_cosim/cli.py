@@ -92,6 +92,11 @@ def make_parser() -> argparse.ArgumentParser:
                    help="comma-separated communication steps [s]")
     p.add_argument("--stop-time", type=float, default=1.0, metavar="T")
 
+    sub.add_parser("host-env", help="environment a non-Python FMI host needs for these FMUs",
+                   description="Print the shell settings with which a C/C++ FMI host can load "
+                               "the PythonFMU binaries: the libpython to preload and PYTHONHOME, "
+                               "for the interpreter running this command.")
+
     p = sub.add_parser("plot", help="draw the paper's figures from a results file")
     p.add_argument("results", help="results.csv")
     p.add_argument("--out", metavar="DIR", help="folder for the figures (default: beside it)")
@@ -340,7 +345,24 @@ def cmd_study(args):
     return 0
 
 
-COMMANDS = {"paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
+def cmd_host_env(args):
+    import sysconfig
+
+    libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
+    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
+    lib = libdir / name
+    print(f"# for hosts that are not Python processes (Python {sys.version.split()[0]})")
+    if lib.is_file() and ".so" in lib.name:
+        print(f"export LD_PRELOAD={lib}")
+    else:
+        print(f"# no shared libpython found ({lib}): this interpreter links Python statically; "
+              "build Python with --enable-shared for such hosts")
+    print(f"export PYTHONHOME={sys.base_prefix}")
+    print("# the blocks need no packages: pythonfmu and tmr_core are inside each FMU")
+    return 0
+
+
+COMMANDS = {"host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
             "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot}
 
 
