@@ -53,7 +53,7 @@ def make_parser() -> argparse.ArgumentParser:
                                    "(the resolved scenario, to repeat the run exactly), "
                                    "DIR/run.json and the plots. Builds missing or stale FMUs "
                                    "first.")
-    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("scenario", help="scenario: a TOML file or an SSP package (.ssp)")
     p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
                    help="replace a block's FMU (repeatable), e.g. --swap observer=LESO")
     _add_run_options(p)
@@ -91,6 +91,15 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", default="1e-3,5e-4,2.5e-4,1e-4,5e-5,2.5e-5",
                    help="comma-separated communication steps [s]")
     p.add_argument("--stop-time", type=float, default=1.0, metavar="T")
+
+    p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package",
+                       description="Write SCENARIO (TOML or SSP) as an SSP 1.0 package: "
+                                   "SystemStructure.ssd and the FMUs under resources/, with the "
+                                   "annotations libcosim and OMSimulator read.")
+    p.add_argument("scenario")
+    p.add_argument("output", help="the .ssp file to write")
+    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
 
     sub.add_parser("host-env", help="environment a non-Python FMI host needs for these FMUs",
                    description="Print the shell settings with which a C/C++ FMI host can load "
@@ -345,6 +354,18 @@ def cmd_study(args):
     return 0
 
 
+def cmd_export_ssp(args):
+    from .fmu import FMUCache
+    from .ssp import export_ssp
+
+    sc = _load(args, args.swap)
+    _ensure_fmus(sc, quiet=True)
+    cache = FMUCache()
+    path = export_ssp(_check(sc, cache), args.output)
+    print(f"wrote {path} ({len(sc.blocks)} components, {len(sc.connections)} connections)")
+    return 0
+
+
 def cmd_host_env(args):
     import sysconfig
 
@@ -362,7 +383,7 @@ def cmd_host_env(args):
     return 0
 
 
-COMMANDS = {"host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
+COMMANDS = {"export-ssp": cmd_export_ssp, "host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
             "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot}
 
 

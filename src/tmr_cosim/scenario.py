@@ -296,7 +296,12 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
 
 
 def read(path) -> Scenario:
+    """A scenario from a TOML file, or from an SSP package (``.ssp``, see :mod:`.ssp`)."""
     path = Path(path)
+    if path.suffix.lower() == ".ssp":
+        from .ssp import read_ssp
+
+        return read_ssp(path)
     try:
         text = path.read_text()
     except OSError as exc:

@@ -1,0 +1,107 @@
+"""SSP export: schema-valid, round-trips exactly, and runs in a second master (libcosim)."""
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tmr_cosim.master import Execution
+from tmr_cosim.results import read_results
+from tmr_cosim.scenario import check, read
+from tmr_cosim.ssp import NS, export_ssp
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture()
+def paper_ssp(fmu_dir, fmu_cache, tmp_path):
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(
+        stop=0.3, output_interval=1e-3, set_=["robot.theta0=0.2", "noise.kind=3"])
+    return sc, export_ssp(check(sc, fmu_cache, fmu_dir), tmp_path / "paper.ssp")
+
+
+def test_ssd_is_valid_against_the_ssp_1_0_schema(paper_ssp):
+    from lxml import etree
+    import fmpy.ssp
+
+    xsd = Path(fmpy.ssp.__file__).parent / "schema" / "SystemStructureDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    _, ssp = paper_ssp
+    with zipfile.ZipFile(ssp) as zf:
+        doc = etree.fromstring(zf.read("SystemStructure.ssd"))
+        names = zf.namelist()
+    assert schema.validate(doc), schema.error_log
+    assert sorted(n for n in names if n.startswith("resources/")) == sorted(
+        f"resources/{b}.fmu" for b in ("FigureEight", "Disturbance", "Noise", "TrackedRobot",
+                                       "FTESO", "KinematicController", "FXZNN"))
+    # the prefixes libcosim accepts, and the hosts' annotations
+    text = zipfile.ZipFile(ssp).read("SystemStructure.ssd").decode()
+    assert "<ssd:System " in text and "<ssc:Annotation " in text and "<ssv:Parameter " in text
+    assert 'baseStepSize="0.0001"' in text and 'stepSize="0.0001"' in text
+    assert 'type="application/x-fmu-sharedlibrary"' in text
+    comp = doc.find(".//ssd:Component[@name='robot']", NS)
+    assert comp.find(".//ssv:Parameter[@name='theta0']/ssv:Real", NS).get("value") == "0.2"
+
+
+def test_export_then_import_reproduces_the_run_exactly(paper_ssp, fmu_dir, fmu_cache, tmp_path):
+    sc, ssp = paper_ssp
+    again = read(ssp)
+    assert again.experiment == sc.experiment
+    assert again.connections == sc.connections
+    assert [(b.name, b.parameters) for b in again.blocks] == \
+        [(b.name, b.parameters) for b in sc.blocks]
+    a = Execution(check(sc, fmu_cache, fmu_dir), tmp_path / "a", cache=fmu_cache,
+                  quiet=True).run()
+    b = Execution(check(again, fmu_cache, fmu_dir), tmp_path / "b", cache=fmu_cache,
+                  quiet=True).run()
+    assert a.results.read_text() == b.results.read_text()
+
+
+LIBCOSIM = """
+import json, sys, zipfile, tempfile
+import libcosimpy.CosimLogging as log
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimObserver import CosimObserver
+log.log_output_level(log.CosimLogLevel.ERROR)
+d = tempfile.mkdtemp()
+zipfile.ZipFile(sys.argv[1]).extractall(d)
+ex = CosimExecution.from_ssp_file(d, step_size=int(round(float(sys.argv[2]) * 1e9)))
+obs = CosimObserver.create_last_value()
+ex.add_observer(obs)
+out = {}
+ex.simulate_until(int(round(float(sys.argv[3]) * 1e9)))
+for inst, names in (("robot", ["x", "y", "theta", "v", "omega"]),
+                    ("observer", ["v_hat", "omega_hat"]), ("controller", ["tau_v"])):
+    i = ex.slave_index_from_instance_name(inst)
+    vr = {v.name.decode(): v.reference for v in ex.slave_variables(i)}
+    out.update(zip([f"{inst}.{n}" for n in names], obs.last_real_values(i, [vr[n] for n in names])))
+print(json.dumps(out))
+"""
+
+
+def test_libcosim_runs_the_exported_scenario_like_our_jacobi_master(fmu_dir, fmu_cache,
+                                                                     tmp_path):
+    import json
+
+    pytest.importorskip("libcosimpy", reason="libcosimpy is in the test extras")
+    stop, h = 0.3, 1e-4
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=stop, output_interval=0.1)
+    ssp = export_ssp(check(sc, fmu_cache, fmu_dir), tmp_path / "paper.ssp")
+    r = subprocess.run([sys.executable, "-c", LIBCOSIM, str(ssp), str(h), str(stop)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    theirs = json.loads(r.stdout.strip().splitlines()[-1])
+    ours = {}
+    for algo in ("jacobi", "gauss-seidel"):
+        res = Execution(check(sc.with_overrides(algorithm=algo), fmu_cache, fmu_dir),
+                        tmp_path / algo, cache=fmu_cache, quiet=True).run().load()
+        ours[algo] = {k: res[k][-1] for k in theirs}
+    for k, v in theirs.items():
+        # libcosim couples by Jacobi: the same numbers to near round-off
+        assert ours["jacobi"][k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+    # our default Gauss-Seidel differs by the one-step lag only: far less than the state
+    gs_v = abs(ours["gauss-seidel"]["robot.v"] - theirs["robot.v"])
+    assert 0 < gs_v < 1e-2 * abs(theirs["robot.v"])
