@@ -86,7 +86,11 @@ def test_libcosim_runs_the_exported_scenario_like_our_jacobi_master(fmu_dir, fmu
                                                                      tmp_path):
     import json
 
-    pytest.importorskip("libcosimpy", reason="libcosimpy is in the test extras")
+    import importlib.util
+
+    # only look: importing libcosimpy here would load libcosim into the test process, whose
+    # teardown then sometimes aborts ("corrupted double-linked list"); it runs in a child
+    assert importlib.util.find_spec("libcosimpy"), "libcosimpy (test extras) is not installed"
     stop, h = 0.3, 1e-4
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=stop, output_interval=0.1)
     ssp = export_ssp(check(sc, fmu_cache, fmu_dir), tmp_path / "paper.ssp")
