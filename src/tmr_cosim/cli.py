@@ -411,5 +411,22 @@ def main(argv=None) -> int:
         return 130
 
 
+def entry_point():
+    """The console script: run :func:`main`, then end the process without interpreter teardown.
+
+    PythonFMU 0.7.0 binaries occasionally abort the process while Python tears down after a run
+    ("corrupted double-linked list", about one ``tmr-cosim paper`` run in five even with the
+    libraries kept loaded, see fmu.FMUInstance.free).  Every file is closed and the results are
+    written by then; ``os._exit`` after flushing skips the teardown so that the exit status is
+    the command's own.
+    """
+    import os
+
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry_point()
