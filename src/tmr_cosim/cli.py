@@ -166,13 +166,27 @@ def cmd_validate(args):
     return 0
 
 
-def _run_one(sc, out_dir, args, cache):
+def _run_one(sc, out_dir, args, cache, integrals=None):
     from .master import Execution
 
     checked = _check(sc, cache)
     result = Execution(checked, out_dir, cache=cache, quiet=args.quiet,
-                       echo_log=args.log).run()
+                       echo_log=args.log, integrals=integrals).run()
     return result
+
+
+def table4_integrals(observer="observer") -> dict:
+    """The integrals of the paper's Table 4, both readings, for the master's on-the-fly sums."""
+    return {"znn_v": ("controller.e_v", None), "znn_omega": ("controller.e_omega", None),
+            "estimation_v": ("robot.v", f"{observer}.v_hat"),
+            "estimation_omega": ("robot.omega", f"{observer}.omega_hat")}
+
+
+def indices_from_integrals(integrals: dict) -> dict:
+    """``{reading: {IAE_v, IAE_omega, ITAE_v, ITAE_omega}}`` from a run's integrals."""
+    return {reading: {f"{kind}_{ch}": integrals[f"{reading}_{ch}"][kind]
+                      for kind in ("IAE", "ITAE") for ch in ("v", "omega")}
+            for reading in ("znn", "estimation")}
 
 
 #: rows kept for plots and summaries: memory stays bounded whatever the output interval
@@ -251,7 +265,6 @@ PAPER_TABLE4 = {
 def cmd_compare(args):
     from .fmu import FMUCache
     from .plot import plot_overlay
-    from .results import error_indices
     from .scenario import Problem, ScenarioError
 
     inst, _, fmus = args.swap.partition("=")
@@ -269,7 +282,9 @@ def cmd_compare(args):
         try:
             if not args.quiet:
                 print(f"running {sc.name} with {inst} = {fmu} ...")
-            result = _run_one(sc, out / fmu, args, cache)
+            # the indices are summed at every communication step: the transient of e_v lasts
+            # 1/(gamma g3) = 0.67 ms, far shorter than a recording interval
+            result = _run_one(sc, out / fmu, args, cache, table4_integrals(inst))
         finally:
             cache.cleanup()
         from .results import read_results
@@ -277,7 +292,7 @@ def cmd_compare(args):
         cols = ["robot.x", "robot.y", "robot.v", "robot.omega", f"{inst}.v_hat",
                 f"{inst}.omega_hat", "controller.e_v", "controller.e_omega",
                 "reference.x_d", "reference.y_d"]
-        rows[fmu] = error_indices(read_results(result.results, cols), observer=inst)
+        rows[fmu] = indices_from_integrals(result.integrals)
         runs[fmu] = read_results(result.results, cols, max_rows=PLOT_ROWS)
     t_end = base.experiment.stop
     print(f"\nobserver indices over {base.experiment.start:g}..{t_end:g} s "

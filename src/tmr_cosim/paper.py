@@ -17,7 +17,7 @@ import numpy as np
 from tmr_core.controllers import FXZNNParams, fixed_time_bound
 
 from .build import ensure_built
-from .cli import PAPER_TABLE4
+from .cli import PAPER_TABLE4, table4_integrals
 from .continuous import ContinuousLoop
 from .fmu import FMUCache
 from .master import Execution
@@ -31,9 +31,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PAPER_TABLE5 = {"noise-free": (1.11, 1.689), "noisy": (1.115, 1.693)}
 THRESHOLD = 1e-5
 CONT = dict(method="RK45", rtol=1e-7, atol=1e-9)   # verified in the report
-INTEGRALS = {"znn_v": ("controller.e_v", None), "znn_omega": ("controller.e_omega", None),
-             "estimation_v": ("robot.v", "observer.v_hat"),
-             "estimation_omega": ("robot.omega", "observer.omega_hat")}
+INTEGRALS = table4_integrals()
 KEYS = (("IAE", "v", "IAE_v"), ("IAE", "omega", "IAE_omega"), ("ITAE", "v", "ITAE_v"),
         ("ITAE", "omega", "ITAE_omega"))
 

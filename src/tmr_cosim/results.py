@@ -58,7 +58,11 @@ def integrals(t: np.ndarray, e: np.ndarray) -> tuple[float, float]:
 
 def error_indices(res: np.ndarray, observer="observer", controller="controller",
                   robot="robot", kinematic="kinematic") -> dict:
-    """The paper's Table 4 indices in both readings of its ``e_c``.
+    """The paper's Table 4 indices in both readings of its ``e_c``, from a results file.
+
+    The sums run over the *recorded* grid: with the paper's gains the first transient lasts
+    about 0.7 ms, so record every step, or let the master sum at every communication step
+    (``Execution(..., integrals=cli.table4_integrals())``, as ``compare`` and ``paper`` do).
 
     ``znn``: the ZNN error ``z_c - z_hat`` (``controller.e_v``, ``controller.e_omega``);
     ``estimation``: ``z - z_hat`` (``robot.v - observer.v_hat``, ``robot.omega - observer.omega_hat``).
