@@ -157,3 +157,24 @@ def test_integrals_on_the_fly_equal_the_trapezoid_of_the_recorded_run(fmu_dir, f
                                                            rel=1e-12)
     above = res["time"][np.abs(res["controller.e_v"]) >= 1e-3]
     assert r.integrals["e_v"]["last_above"] == (above[-1] if len(above) else None)
+
+
+def test_an_unexpected_error_mid_run_is_kept_and_run_json_says_so(fmu_dir, fmu_cache, tmp_path,
+                                                                  monkeypatch):
+    checked = check(parse(CHAIN.format(algo="gauss-seidel"), "s.toml"), fmu_cache, fmu_dir)
+    ex = Execution(checked, tmp_path / "out", cache=fmu_cache, quiet=True)
+    calls = []
+    record = Execution._record
+
+    def failing_record(self, csv, t):
+        calls.append(t)
+        if len(calls) == 3:  # inside the stepping loop
+            raise RuntimeError("boom")
+        return record(self, csv, t)
+
+    monkeypatch.setattr(Execution, "_record", failing_record)
+    with pytest.raises(RuntimeError, match="boom"):
+        ex.run()
+    meta = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert meta["status"] == "interrupted" and "boom" in meta["error"]
+    assert len(read_results(tmp_path / "out" / "results.csv")) == 2

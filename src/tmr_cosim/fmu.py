@@ -50,7 +50,6 @@ class FMUInterface:
         path = Path(path)
         md = read_model_description(str(path))
         variables = {}
-        index = {i + 1: v for i, v in enumerate(md.modelVariables)}
         deps = {}
         for unknown in md.outputs:
             if unknown.dependencies is None:  # not declared: depends on every input
@@ -185,14 +184,14 @@ class FMUInstance:
         vrs, values, n = buffers
         status = self._get_real(self._component, vrs, n, values)
         if status > 1:
-            raise FMUCallError(self.name, "fmi2GetReal", self.time, status, self.log)
+            self.failed("fmi2GetReal", self.time, status)
         return values
 
     def set(self, buffers):
         vrs, values, n = buffers
         status = self._set_real(self._component, vrs, n, values)
         if status > 1:
-            raise FMUCallError(self.name, "fmi2SetReal", self.time, status, self.log)
+            self.failed("fmi2SetReal", self.time, status)
 
     def failed(self, function: str, t: float, status: int):
         """Raise the :class:`FMUCallError` of a failed call made through the raw functions."""
@@ -203,7 +202,7 @@ class FMUInstance:
         self.time = t
         status = self._do_step(self._component, t, h, 1)
         if status > 1:
-            raise FMUCallError(self.name, "fmi2DoStep", t, status, self.log)
+            self.failed("fmi2DoStep", t, status)
 
 
 class FMUCache:

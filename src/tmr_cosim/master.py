@@ -248,7 +248,6 @@ class Execution:
                 if port not in plans[block].link_names:
                     plans[block].link_names.append(port)
                 terms[item] = (plans[block], plans[block].link_names.index(port))
-        self._terms = terms
         for c in sc.connections:
             dst, src = plans[c.dst], plans[c.src]
             dst.in_names.append(c.dst_port)
@@ -324,16 +323,16 @@ class Execution:
                             if p.n_in:
                                 if not jacobi:  # the latest outputs, some already at t_k+1
                                     p.gather()
-                                status = p.set_real(comp, p.in_vrs, p.n_in, p.in_vals)
-                                if status > 1:
-                                    p.inst.failed("fmi2SetReal", t, status)
-                            status = p.do_step(comp, t, h, 1)
-                            if status > 1:
-                                p.inst.failed("fmi2DoStep", t, status)
+                                rc = p.set_real(comp, p.in_vrs, p.n_in, p.in_vals)
+                                if rc > 1:
+                                    p.inst.failed("fmi2SetReal", t, rc)
+                            rc = p.do_step(comp, t, h, 1)
+                            if rc > 1:
+                                p.inst.failed("fmi2DoStep", t, rc)
                             if p.n_link:
-                                status = p.get_real(comp, p.link_vrs, p.n_link, p.links)
-                                if status > 1:
-                                    p.inst.failed("fmi2GetReal", t, status)
+                                rc = p.get_real(comp, p.link_vrs, p.n_link, p.links)
+                                if rc > 1:
+                                    p.inst.failed("fmi2GetReal", t, rc)
                                 if not isfinite(sum(p.links)):
                                     p.check_links(t0 + (k + 1) * h, h)
                         if integrals:
@@ -352,6 +351,9 @@ class Execution:
                     status = {"status": "failed", "error": str(exc), "step": k}
                     raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc}", results,
                                    rows) from exc
+                except BaseException as exc:  # a bug, or Ctrl-C: say so, keep the cause
+                    status = {"status": "interrupted", "error": repr(exc), "step": k}
+                    raise
             status = {"status": "done"}
         finally:
             progress.close()
