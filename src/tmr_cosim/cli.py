@@ -134,7 +134,7 @@ def _ensure_fmus(sc, quiet):
         print(f"built {', '.join(built)} (missing or stale)")
 
 
-def _check(sc, cache, quiet=False):
+def _check(sc, cache):
     from .scenario import check
 
     checked = check(sc, cache)
@@ -173,20 +173,6 @@ def _run_one(sc, out_dir, args, cache, integrals=None):
     result = Execution(checked, out_dir, cache=cache, quiet=args.quiet,
                        echo_log=args.log, integrals=integrals).run()
     return result
-
-
-def table4_integrals(observer="observer") -> dict:
-    """The integrals of the paper's Table 4, both readings, for the master's on-the-fly sums."""
-    return {"znn_v": ("controller.e_v", None), "znn_omega": ("controller.e_omega", None),
-            "estimation_v": ("robot.v", f"{observer}.v_hat"),
-            "estimation_omega": ("robot.omega", f"{observer}.omega_hat")}
-
-
-def indices_from_integrals(integrals: dict) -> dict:
-    """``{reading: {IAE_v, IAE_omega, ITAE_v, ITAE_omega}}`` from a run's integrals."""
-    return {reading: {f"{kind}_{ch}": integrals[f"{reading}_{ch}"][kind]
-                      for kind in ("IAE", "ITAE") for ch in ("v", "omega")}
-            for reading in ("znn", "estimation")}
 
 
 #: rows kept for plots and summaries: memory stays bounded whatever the output interval
@@ -254,17 +240,10 @@ def format_indices_table(rows: dict, reference: dict | None = None) -> str:
     return "\n".join(out)
 
 
-#: The paper's Table 4 (MODEL.md), "e_c1" as the linear, "e_c2" as the angular channel.
-PAPER_TABLE4 = {
-    "FTESO": {"IAE_v": 5.2872e-4, "IAE_omega": 5.39e-3, "ITAE_v": 2.61e-3, "ITAE_omega": 1.4131e-4},
-    "LESO": {"IAE_v": 0.02994, "IAE_omega": 0.05634, "ITAE_v": 1.4943, "ITAE_omega": 0.03808},
-    "FESO": {"IAE_v": 0.13891, "IAE_omega": 0.60107, "ITAE_v": 5.17001, "ITAE_omega": 39.38684},
-}
-
-
 def cmd_compare(args):
     from .fmu import FMUCache
     from .plot import plot_overlay
+    from .results import PAPER_TABLE4, indices_from_integrals, table4_integrals
     from .scenario import Problem, ScenarioError
 
     inst, _, fmus = args.swap.partition("=")

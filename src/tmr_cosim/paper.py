@@ -17,13 +17,12 @@ import numpy as np
 from tmr_core.controllers import FXZNNParams, fixed_time_bound
 
 from .build import ensure_built
-from .cli import PAPER_TABLE4, table4_integrals
 from .continuous import ContinuousLoop
 from .fmu import FMUCache
 from .master import Execution
 from .plot import plot_overlay, plot_results
 from .reference_model import LoopConfig
-from .results import read_results
+from .results import PAPER_TABLE4, read_results, table4_integrals
 from .scenario import check, read
 from .study import QUANTITIES, format_study, step_study
 

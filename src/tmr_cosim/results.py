@@ -62,7 +62,7 @@ def error_indices(res: np.ndarray, observer="observer", controller="controller",
 
     The sums run over the *recorded* grid: with the paper's gains the first transient lasts
     about 0.7 ms, so record every step, or let the master sum at every communication step
-    (``Execution(..., integrals=cli.table4_integrals())``, as ``compare`` and ``paper`` do).
+    (``Execution(..., integrals=table4_integrals())``, as ``compare`` and ``paper`` do).
 
     ``znn``: the ZNN error ``z_c - z_hat`` (``controller.e_v``, ``controller.e_omega``);
     ``estimation``: ``z - z_hat`` (``robot.v - observer.v_hat``, ``robot.omega - observer.omega_hat``).
@@ -81,3 +81,25 @@ def error_indices(res: np.ndarray, observer="observer", controller="controller",
         out[reading] = {"IAE_v": iae_v, "IAE_omega": iae_w, "ITAE_v": itae_v,
                         "ITAE_omega": itae_w}
     return out
+
+
+#: The paper's Table 4 (MODEL.md), "e_c1" as the linear, "e_c2" as the angular channel.
+PAPER_TABLE4 = {
+    "FTESO": {"IAE_v": 5.2872e-4, "IAE_omega": 5.39e-3, "ITAE_v": 2.61e-3, "ITAE_omega": 1.4131e-4},
+    "LESO": {"IAE_v": 0.02994, "IAE_omega": 0.05634, "ITAE_v": 1.4943, "ITAE_omega": 0.03808},
+    "FESO": {"IAE_v": 0.13891, "IAE_omega": 0.60107, "ITAE_v": 5.17001, "ITAE_omega": 39.38684},
+}
+
+
+def table4_integrals(observer="observer") -> dict:
+    """The integrals of the paper's Table 4, both readings, for the master's on-the-fly sums."""
+    return {"znn_v": ("controller.e_v", None), "znn_omega": ("controller.e_omega", None),
+            "estimation_v": ("robot.v", f"{observer}.v_hat"),
+            "estimation_omega": ("robot.omega", f"{observer}.omega_hat")}
+
+
+def indices_from_integrals(integrals: dict) -> dict:
+    """``{reading: {IAE_v, IAE_omega, ITAE_v, ITAE_omega}}`` from a run's integrals."""
+    return {reading: {f"{kind}_{ch}": integrals[f"{reading}_{ch}"][kind]
+                      for kind in ("IAE", "ITAE") for ch in ("v", "omega")}
+            for reading in ("znn", "estimation")}
