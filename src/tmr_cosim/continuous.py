@@ -11,8 +11,7 @@ import time as _time
 
 import numpy as np
 
-from tmr_core.controllers import fxznn_control, kinematic_control
-from tmr_core.observers import initial_state, iotas, observer_rhs
+from tmr_core.observers import initial_state, observer_rhs
 from tmr_core.plant import lumped_disturbances, robot_rhs
 from tmr_core.reference import figure_eight
 from tmr_core.sources import disturbance, noise
@@ -43,10 +42,7 @@ class ContinuousLoop:
         ref = figure_eight(t, c.figure)
         d = disturbance(t, c.disturbance_scale)
         nz = noise(t, c.noise_kind)
-        io = iotas(obs, x, y, th, c.observer)
-        v_hat, w_hat = obs[4], obs[1]
-        kin = kinematic_control(x, y, th, *ref[:3], *ref[3:], v_hat, w_hat, c.kinematic)
-        ctl = fxznn_control(*kin[:4], v_hat, w_hat, obs[5], obs[2], *io, *nz, c.fxznn)
+        _, kin, ctl = c.control(x, y, th, obs, ref, ref[2], nz)
         return ref, d, kin, ctl
 
     def rhs(self, t, z):

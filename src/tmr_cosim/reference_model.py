@@ -92,6 +92,18 @@ class LoopConfig:
             start=e.start, stop=e.stop, step=e.step, record_every=e.record_every)
 
 
+    def control(self, x, y, theta, obs, ref, theta_d, nz):
+        """The algebraic part of the loop, ``(iotas, kinematic outputs, FXZNN outputs)``, from
+        the measured pose, the observer state, the reference (with ``theta_d`` given apart, as
+        the blocks see it) and the noise: the same calls, in the same order, as the FMUs."""
+        io = iotas(obs, x, y, theta, self.observer)
+        v_hat, w_hat = obs[4], obs[1]
+        kin = kinematic_control(x, y, theta, ref[0], ref[1], theta_d, *ref[3:], v_hat, w_hat,
+                                self.kinematic)
+        ctl = fxznn_control(*kin[:4], v_hat, w_hat, obs[5], obs[2], *io, *nz, self.fxznn)
+        return io, kin, ctl
+
+
 class SampledLoop:
     """The co-simulated loop's exact semantics without FMI (see the module docstring)."""
 
@@ -104,7 +116,7 @@ class SampledLoop:
         h, t0 = c.step, c.start
         n = round(((stop if stop is not None else c.stop) - t0) / h)
         every = c.record_every
-        rp, op, fp, kp, zp = c.robot, c.observer, c.figure, c.kinematic, c.fxznn
+        rp, op, fp = c.robot, c.observer, c.figure
         n_robot = substeps(h, c.robot_max_step)
         n_obs = substeps(h, c.observer_max_step)
         scale, kind = c.disturbance_scale, c.noise_kind
@@ -116,12 +128,7 @@ class SampledLoop:
         nz = noise(t0, kind)
         robot = c.robot_init
         obs = initial_state(robot[0], robot[1], robot[2])
-        tau = (0.0, 0.0)
-        v_hat, w_hat = obs[4], obs[1]
-        io = iotas(obs, robot[0], robot[1], robot[2], op)
-        kin = kinematic_control(robot[0], robot[1], robot[2], ref[0], ref[1], theta_d,
-                                *ref[3:], v_hat, w_hat, kp)
-        ctl = fxznn_control(*kin[:4], v_hat, w_hat, obs[5], obs[2], *io, *nz, zp)
+        io, kin, ctl = c.control(robot[0], robot[1], robot[2], obs, ref, theta_d, nz)
         tau = ctl[:2]
 
         rows = []
@@ -145,11 +152,7 @@ class SampledLoop:
             x, y, th = robot[0], robot[1], robot[2]
             obs = rk4(lambda _t, s: observer_rhs(s, x, y, th, tau[0], tau[1], op), t, obs, h,
                       n_obs)
-            io = iotas(obs, x, y, th, op)
-            v_hat, w_hat = obs[4], obs[1]
-            kin = kinematic_control(x, y, th, ref[0], ref[1], theta_d, *ref[3:], v_hat, w_hat,
-                                    kp)
-            ctl = fxznn_control(*kin[:4], v_hat, w_hat, obs[5], obs[2], *io, *nz, zp)
+            io, kin, ctl = c.control(x, y, th, obs, ref, theta_d, nz)
             tau = ctl[:2]
             if not math.isfinite(robot[0] + robot[3] + obs[4] + tau[0]):
                 raise FloatingPointError(f"sampled loop diverged at t = {t1:.9g} s")
