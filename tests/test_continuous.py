@@ -1,7 +1,6 @@
 """The continuous-time loop: its own accuracy, and the co-simulation converging to it."""
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from tmr_cosim.continuous import ContinuousLoop

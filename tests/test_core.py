@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from tmr_core.controllers import (FXZNNParams, KinematicParams, fixed_time_bound,
+from tmr_core.controllers import (KinematicParams, fixed_time_bound,
                                   kinematic_control, phi)
 from tmr_core.mathfn import rk4, sig, substeps
 from tmr_core.params import check_fxznn_exponents, check_value

@@ -4,7 +4,7 @@ import math
 import pytest
 from fmpy.validation import validate_fmu
 
-from tmr_core.controllers import FXZNNParams, KinematicParams, fxznn_control, kinematic_control
+from tmr_core.controllers import KinematicParams, fxznn_control, kinematic_control
 from tmr_core.observers import ObserverParams
 from tmr_core.reference import figure_eight
 from tmr_core.sources import disturbance, noise

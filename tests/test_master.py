@@ -1,8 +1,6 @@
 """The master: semantics of the two algorithms, the time grid, failures, the paper's loop."""
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np

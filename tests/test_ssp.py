@@ -1,15 +1,12 @@
 """SSP export: schema-valid, round-trips exactly, and runs in a second master (libcosim)."""
-import os
 import subprocess
 import sys
 import zipfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from tmr_cosim.master import Execution
-from tmr_cosim.results import read_results
 from tmr_cosim.scenario import check, read
 from tmr_cosim.ssp import NS, export_ssp
 

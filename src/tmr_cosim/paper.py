@@ -8,8 +8,6 @@ noise-free and FTESO noisy; the step-size study on the sampled loop.
 from __future__ import annotations
 
 import json
-import math
-import time as _time
 from pathlib import Path
 
 import numpy as np
