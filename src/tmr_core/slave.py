@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-from operator import attrgetter
 import sys
 import uuid
 from dataclasses import dataclass
@@ -132,6 +131,28 @@ def _where(t: float, h: float) -> str:
     return f"in the step from t = {t:.9g} s to t = {t + h:.9g} s (step {h:.3g} s)"
 
 
+def _accessor(names: tuple, what: str):
+    """A function ``get(self) -> [self.a, self.b, ...]`` or ``set(self, values)`` doing
+    ``self.a, self.b, ... = values``, for the attribute names ``names``.
+
+    Compiled from source, as :mod:`dataclasses` does, because it runs at every FMI call:
+    for the robot's seven outputs this getter takes 0.18 us where ``list(attrgetter(...))``
+    takes 0.44 us, and this setter 0.13 us where a ``setattr`` loop over five inputs takes
+    1.0 us.  The names are the block's own variable names (checked to be identifiers).
+    """
+    for name in names:
+        if not name.isidentifier():
+            raise ValueError(f"variable name {name!r} is not an identifier")
+    fields = "".join(f"self.{name}, " for name in names)
+    if what == "get":
+        source = f"def get_(self):\n    return [{fields}]\n"
+    else:
+        source = f"def set_(self, values):\n    {fields or '()'} = values\n"
+    namespace = {}
+    exec(source, namespace)  # noqa: S102 (identifiers only, see above)
+    return namespace[f"{what}_"]
+
+
 class BlockSlave(Fmi2Slave):
     """Base of every block FMU; see the module docstring."""
 
@@ -187,22 +208,25 @@ class BlockSlave(Fmi2Slave):
         pass
 
     # ------------------------------------------------------- fast value access
+    # PythonFMU calls get_real/set_real with a list of value references at every FMI call;
+    # the accessors for each list seen are compiled once (see _accessor) and cached by tuple.
     def get_real(self, vrs):
         if self._init_mode and self._dirty:
             self._refresh_initial_outputs()
         key = tuple(vrs)
         getter = self._getters.get(key)
         if getter is None:  # first use of this set of value references
-            getter = self._getters[key] = attrgetter(*self._names(key, self._real_get, "get"))
-        values = getter(self)
-        return list(values) if len(key) > 1 else [values]
+            getter = self._getters[key] = _accessor(self._names(key, self._real_get, "get"),
+                                                    "get")
+        return getter(self)
 
     def set_real(self, vrs, values):
         key = tuple(vrs)
-        names = self._setters.get(key)
-        if names is None:
-            names = self._setters[key] = self._names(key, self._real_set, "set")
-        self.__dict__.update(zip(names, values))
+        setter = self._setters.get(key)
+        if setter is None:
+            setter = self._setters[key] = _accessor(self._names(key, self._real_set, "set"),
+                                                    "set")
+        setter(self, values)
         self._dirty = True
 
     def _names(self, vrs, table, what):

@@ -5,9 +5,16 @@ name, causality, type, unit, direct dependencies).  :class:`FMUInstance` wraps a
 ``FMU2Slave``: it keeps the FMU's own log messages, turns a failing FMI call into an
 :class:`FMUCallError` naming the instance, the FMI function and the simulation time, and offers
 array-based ``set``/``get`` with preallocated ctypes buffers (one call per block per step).
+
+The stepping loop calls ``fmi2SetReal``, ``fmi2GetReal`` and ``fmi2DoStep`` through its own view
+of the loaded library (see :meth:`FMUInstance.raw_functions`): fmpy's declarations make ctypes
+type-check every array argument on every call, and a ``CDLL`` function gives the GIL away and
+takes it back around every call, which a PythonFMU slave then takes again.  Together about 1 us
+of a 3.5 us ``fmi2GetReal``.
 """
 from __future__ import annotations
 
+import ctypes
 import shutil
 import tempfile
 from dataclasses import dataclass, field
@@ -107,12 +114,7 @@ class FMUInstance:
         self._call("fmi2Instantiate", self.slave.instantiate, callbacks=self._callbacks,
                    loggingOn=True)
         self._component = self.slave.component
-        # the ctypes functions themselves (fmpy has set their argtypes): the hot path skips
-        # fmpy's per-call Python wrapper and checks the status here
-        functions = self.slave._functions
-        self._get_real = functions["fmi2GetReal"]
-        self._set_real = functions["fmi2SetReal"]
-        self._do_step = functions["fmi2DoStep"]
+        self._set_real, self._get_real, self._do_step = self.raw_functions()
 
     # ----------------------------------------------------------------- logging
     def _on_log(self, env, instance, status, category, message):
@@ -174,22 +176,37 @@ class FMUInstance:
             pass
 
     # ----------------------------------------------------------- array access
-    def real_buffers(self, names):
-        """Preallocated ``(vr array, value array, n)`` for repeated get/set of ``names``."""
-        n = len(names)
-        vrs = (fmi2ValueReference * n)(*[self.interface.variables[p].vr for p in names])
-        return vrs, (fmi2Real * n)(), n
+    def raw_functions(self):
+        """``(fmi2SetReal, fmi2GetReal, fmi2DoStep)`` for the hot path, returning the status.
 
-    def get(self, buffers):
-        vrs, values, n = buffers
-        status = self._get_real(self._component, vrs, n, values)
+        The same exported functions fmpy calls, through a ``PyDLL`` view of the library fmpy
+        has loaded: the calling thread keeps the GIL (a PythonFMU slave needs it anyway; a C
+        FMU does not care), and the array arguments are declared as plain pointers, so the
+        callers pass the addresses of their preallocated arrays (:class:`RealBuffers`) and the
+        component as integers.  Status codes are checked by the callers (``> 1`` is a failure).
+        """
+        dll = self.slave.dll
+        view = ctypes.PyDLL(dll._name, handle=dll._handle)
+        ptr, size, real, boolean = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_int
+        set_real, get_real, do_step = view.fmi2SetReal, view.fmi2GetReal, view.fmi2DoStep
+        set_real.argtypes = get_real.argtypes = [ptr, ptr, size, ptr]
+        do_step.argtypes = [ptr, real, real, boolean]
+        for f in (set_real, get_real, do_step):
+            f.restype = ctypes.c_int
+        return set_real, get_real, do_step
+
+    def real_buffers(self, names) -> "RealBuffers":
+        """Preallocated buffers for repeated get/set of the Real variables ``names``."""
+        return RealBuffers([self.interface.variables[p].vr for p in names])
+
+    def get(self, buffers: "RealBuffers"):
+        status = self._get_real(self._component, buffers.vrs_ptr, buffers.n, buffers.values_ptr)
         if status > 1:
             self.failed("fmi2GetReal", self.time, status)
-        return values
+        return buffers.view
 
-    def set(self, buffers):
-        vrs, values, n = buffers
-        status = self._set_real(self._component, vrs, n, values)
+    def set(self, buffers: "RealBuffers"):
+        status = self._set_real(self._component, buffers.vrs_ptr, buffers.n, buffers.values_ptr)
         if status > 1:
             self.failed("fmi2SetReal", self.time, status)
 
@@ -203,6 +220,27 @@ class FMUInstance:
         status = self._do_step(self._component, t, h, 1)
         if status > 1:
             self.failed("fmi2DoStep", t, status)
+
+
+class RealBuffers:
+    """A value-reference array and a value array of the same length, with their addresses.
+
+    ``values`` is the ctypes ``double`` array the FMU writes or reads; ``view`` is a memoryview
+    of the same memory, which is what Python code should index, slice, copy and ``sum``: a
+    ctypes array has no iterator (iterating one ends by raising ``IndexError``), so ``sum`` of
+    seven values takes 1.9 us on a ctypes array and 0.3 us on the view.  The addresses are what
+    :meth:`FMUInstance.raw_functions` take; all stay valid as long as this object lives.
+    """
+
+    __slots__ = ("vrs", "values", "view", "n", "vrs_ptr", "values_ptr")
+
+    def __init__(self, vrs):
+        self.n = len(vrs)
+        self.vrs = (fmi2ValueReference * self.n)(*vrs)
+        self.values = (fmi2Real * self.n)()
+        self.view = memoryview(self.values).cast("B").cast("d")
+        self.vrs_ptr = ctypes.addressof(self.vrs)
+        self.values_ptr = ctypes.addressof(self.values)
 
 
 class FMUCache:

@@ -136,11 +136,17 @@ class _Plan:
         self.in_buf = inst.real_buffers(self.in_names) if self.in_names else None
         self.link_buf = inst.real_buffers(self.link_names) if self.link_names else None
         self.rec_buf = inst.real_buffers(self.rec_names) if self.rec_names else None
-        self.links = self.link_buf[1] if self.link_buf else None
-        self.comp = inst._component
+        self.links = self.link_buf.view if self.link_buf else None
+        self.in_vals = self.in_buf.view if self.in_buf else None
+        self.comp = comp = inst._component
         self.set_real, self.get_real, self.do_step = inst._set_real, inst._get_real, inst._do_step
-        self.in_vrs, self.in_vals, self.n_in = self.in_buf or (None, None, 0)
-        self.link_vrs, _, self.n_link = self.link_buf or (None, None, 0)
+        # the arguments of the per-step fmi2SetReal / fmi2GetReal calls, ready to unpack
+        self.n_in = self.in_buf.n if self.in_buf else 0
+        self.n_link = self.link_buf.n if self.link_buf else 0
+        self.set_args = ((comp, self.in_buf.vrs_ptr, self.n_in, self.in_buf.values_ptr)
+                         if self.in_buf else None)
+        self.get_args = ((comp, self.link_buf.vrs_ptr, self.n_link, self.link_buf.values_ptr)
+                         if self.link_buf else None)
 
     def wire(self):
         """After every plan has allocated: where each input's value comes from, as runs of
@@ -323,14 +329,14 @@ class Execution:
                             if p.n_in:
                                 if not jacobi:  # the latest outputs, some already at t_k+1
                                     p.gather()
-                                rc = p.set_real(comp, p.in_vrs, p.n_in, p.in_vals)
+                                rc = p.set_real(*p.set_args)
                                 if rc > 1:
                                     p.inst.failed("fmi2SetReal", t, rc)
                             rc = p.do_step(comp, t, h, 1)
                             if rc > 1:
                                 p.inst.failed("fmi2DoStep", t, rc)
                             if p.n_link:
-                                rc = p.get_real(comp, p.link_vrs, p.n_link, p.links)
+                                rc = p.get_real(*p.get_args)
                                 if rc > 1:
                                     p.inst.failed("fmi2GetReal", t, rc)
                                 if not isfinite(sum(p.links)):
