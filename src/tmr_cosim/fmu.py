@@ -8,9 +8,8 @@ array-based ``set``/``get`` with preallocated ctypes buffers (one call per block
 
 The stepping loop calls ``fmi2SetReal``, ``fmi2GetReal`` and ``fmi2DoStep`` through its own view
 of the loaded library (see :meth:`FMUInstance.raw_functions`): fmpy's declarations make ctypes
-type-check every array argument on every call, and a ``CDLL`` function gives the GIL away and
-takes it back around every call, which a PythonFMU slave then takes again.  Together about 1 us
-of a 3.5 us ``fmi2GetReal``.
+type-check every array argument on every call (``POINTER`` argument types), about 0.7 us of a
+4.4 us ``fmi2GetReal`` into a PythonFMU slave.
 """
 from __future__ import annotations
 
@@ -179,14 +178,17 @@ class FMUInstance:
     def raw_functions(self):
         """``(fmi2SetReal, fmi2GetReal, fmi2DoStep)`` for the hot path, returning the status.
 
-        The same exported functions fmpy calls, through a ``PyDLL`` view of the library fmpy
-        has loaded: the calling thread keeps the GIL (a PythonFMU slave needs it anyway; a C
-        FMU does not care), and the array arguments are declared as plain pointers, so the
-        callers pass the addresses of their preallocated arrays (:class:`RealBuffers`) and the
-        component as integers.  Status codes are checked by the callers (``> 1`` is a failure).
+        The same exported functions fmpy calls, through a second view of the library fmpy has
+        loaded, with the array arguments declared as plain pointers: the callers pass the
+        addresses of their preallocated arrays (:class:`RealBuffers`) and the component as
+        integers.  Status codes are checked by the callers (``> 1`` is a failure).
+
+        Not a ``PyDLL`` view (which would keep the GIL through the call and save another
+        0.3 us): with PythonFMU 0.7.0 slaves that aborted half of the test runs at exit with
+        "corrupted double-linked list".
         """
         dll = self.slave.dll
-        view = ctypes.PyDLL(dll._name, handle=dll._handle)
+        view = ctypes.CDLL(dll._name, handle=dll._handle)
         ptr, size, real, boolean = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_int
         set_real, get_real, do_step = view.fmi2SetReal, view.fmi2GetReal, view.fmi2DoStep
         set_real.argtypes = get_real.argtypes = [ptr, ptr, size, ptr]

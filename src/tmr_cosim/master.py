@@ -160,6 +160,13 @@ class _Plan:
                 runs.append((i, i + 1, p.links, j, j + 1))
         self.sources = runs
 
+    def step_row(self) -> tuple:
+        """What the stepping loop needs of this block, as one tuple to unpack per step:
+        ``(plan, input runs, input values, fmi2SetReal, its arguments or None, fmi2DoStep,
+        component, fmi2GetReal, its arguments or None, link values)``."""
+        return (self, self.sources if self.n_in else (), self.in_vals, self.set_real,
+                self.set_args, self.do_step, self.comp, self.get_real, self.get_args, self.links)
+
     def gather(self):
         values = self.in_vals
         for a, b, src, c, d in self.sources:
@@ -317,6 +324,7 @@ class Execution:
                     loop0 = _time.perf_counter()
                     jacobi = exp.algorithm == "jacobi"
                     plans = self.plans
+                    steps = [p.step_row() for p in plans]
                     isfinite = math.isfinite
                     for k in range(n):
                         t = t0 + k * h
@@ -324,22 +332,23 @@ class Execution:
                             for p in plans:
                                 if p.n_in:
                                     p.gather()
-                        for p in plans:
-                            comp = p.comp
-                            if p.n_in:
+                        for (p, runs, in_vals, set_real, set_args, do_step, comp, get_real,
+                             get_args, links) in steps:
+                            if set_args:
                                 if not jacobi:  # the latest outputs, some already at t_k+1
-                                    p.gather()
-                                rc = p.set_real(*p.set_args)
+                                    for a, b, src, c, d in runs:
+                                        in_vals[a:b] = src[c:d]
+                                rc = set_real(*set_args)
                                 if rc > 1:
                                     p.inst.failed("fmi2SetReal", t, rc)
-                            rc = p.do_step(comp, t, h, 1)
+                            rc = do_step(comp, t, h, 1)
                             if rc > 1:
                                 p.inst.failed("fmi2DoStep", t, rc)
-                            if p.n_link:
-                                rc = p.get_real(*p.get_args)
+                            if get_args:
+                                rc = get_real(*get_args)
                                 if rc > 1:
                                     p.inst.failed("fmi2GetReal", t, rc)
-                                if not isfinite(sum(p.links)):
+                                if not isfinite(sum(links)):
                                     p.check_links(t0 + (k + 1) * h, h)
                         if integrals:
                             t_now = t0 + (k + 1) * h
