@@ -6,25 +6,35 @@ name, causality, type, unit, direct dependencies).  :class:`FMUInstance` wraps a
 :class:`FMUCallError` naming the instance, the FMI function and the simulation time, and offers
 array-based ``set``/``get`` with preallocated ctypes buffers (one call per block per step).
 
-The stepping loop calls ``fmi2SetReal``, ``fmi2GetReal`` and ``fmi2DoStep`` through its own view
-of the loaded library (see :meth:`FMUInstance.raw_functions`): fmpy's declarations make ctypes
-type-check every array argument on every call (``POINTER`` argument types), about 0.7 us of a
-4.4 us ``fmi2GetReal`` into a PythonFMU slave.
+The stepping loop calls ``fmi2SetReal``, ``fmi2GetReal`` and ``fmi2DoStep`` through cffi
+(:meth:`FMUInstance.raw_functions`), on the library fmpy has loaded: a cffi call into a
+PythonFMU slave costs 0.45 us less than fmpy's ctypes ``fmi2GetReal`` with pointers and 0.95 us
+less for ``fmi2DoStep`` (ctypes converts and checks each argument in Python-level code), about
+12 us of the paper loop's 18 calls per step.
 """
 from __future__ import annotations
 
-import ctypes
 import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cffi import FFI
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, defaultCallbacks, fmi2CallbackFunctions,
-                       fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
+from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
 STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+
+#: the FMI 2.0 functions of the stepping loop (fmi2Status is an int enum, fmi2Boolean an int,
+#: fmi2ValueReference an unsigned int; fmi2Component is a pointer)
+_FFI = FFI()
+_FFI.cdef("""
+int fmi2SetReal(void *c, const unsigned int vr[], size_t nvr, const double value[]);
+int fmi2GetReal(void *c, const unsigned int vr[], size_t nvr, double value[]);
+int fmi2DoStep(void *c, double currentCommunicationPoint, double communicationStepSize,
+               int noSetFMUStatePriorToCurrentPoint);
+""")
 
 
 @dataclass(frozen=True)
@@ -112,7 +122,7 @@ class FMUInstance:
                                modelIdentifier=interface.model_name, instanceName=name)
         self._call("fmi2Instantiate", self.slave.instantiate, callbacks=self._callbacks,
                    loggingOn=True)
-        self._component = self.slave.component
+        self._component = _FFI.cast("void *", self.slave.component)
         self._set_real, self._get_real, self._do_step = self.raw_functions()
 
     # ----------------------------------------------------------------- logging
@@ -178,37 +188,32 @@ class FMUInstance:
     def raw_functions(self):
         """``(fmi2SetReal, fmi2GetReal, fmi2DoStep)`` for the hot path, returning the status.
 
-        The same exported functions fmpy calls, through a second view of the library fmpy has
-        loaded, with the array arguments declared as plain pointers: the callers pass the
-        addresses of their preallocated arrays (:class:`RealBuffers`) and the component as
-        integers.  Status codes are checked by the callers (``> 1`` is a failure).
-
-        Not a ``PyDLL`` view (which would keep the GIL through the call and save another
-        0.3 us): with PythonFMU 0.7.0 slaves that aborted half of the test runs at exit with
-        "corrupted double-linked list".
+        The same exported functions fmpy calls, opened with cffi from the library fmpy has
+        loaded (``dlopen`` of a loaded library returns it, it is not loaded twice).  They take
+        the component as :attr:`component` and the arrays of :class:`RealBuffers`; status codes
+        are checked by the callers (``> 1`` is a failure).
         """
-        dll = self.slave.dll
-        view = ctypes.CDLL(dll._name, handle=dll._handle)
-        ptr, size, real, boolean = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_int
-        set_real, get_real, do_step = view.fmi2SetReal, view.fmi2GetReal, view.fmi2DoStep
-        set_real.argtypes = get_real.argtypes = [ptr, ptr, size, ptr]
-        do_step.argtypes = [ptr, real, real, boolean]
-        for f in (set_real, get_real, do_step):
-            f.restype = ctypes.c_int
-        return set_real, get_real, do_step
+        lib = _FFI.dlopen(self.slave.dll._name)
+        self._cffi_lib = lib  # keeps the functions' library open as long as this instance
+        return lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep
+
+    @property
+    def component(self):
+        """The ``fmi2Component`` as the :meth:`raw_functions` take it."""
+        return self._component
 
     def real_buffers(self, names) -> "RealBuffers":
         """Preallocated buffers for repeated get/set of the Real variables ``names``."""
         return RealBuffers([self.interface.variables[p].vr for p in names])
 
     def get(self, buffers: "RealBuffers"):
-        status = self._get_real(self._component, buffers.vrs_ptr, buffers.n, buffers.values_ptr)
+        status = self._get_real(self._component, buffers.vrs, buffers.n, buffers.values)
         if status > 1:
             self.failed("fmi2GetReal", self.time, status)
         return buffers.view
 
     def set(self, buffers: "RealBuffers"):
-        status = self._set_real(self._component, buffers.vrs_ptr, buffers.n, buffers.values_ptr)
+        status = self._set_real(self._component, buffers.vrs, buffers.n, buffers.values)
         if status > 1:
             self.failed("fmi2SetReal", self.time, status)
 
@@ -225,24 +230,20 @@ class FMUInstance:
 
 
 class RealBuffers:
-    """A value-reference array and a value array of the same length, with their addresses.
+    """A value-reference array and a value array of the same length, for the raw functions.
 
-    ``values`` is the ctypes ``double`` array the FMU writes or reads; ``view`` is a memoryview
-    of the same memory, which is what Python code should index, slice, copy and ``sum``: a
-    ctypes array has no iterator (iterating one ends by raising ``IndexError``), so ``sum`` of
-    seven values takes 1.9 us on a ctypes array and 0.3 us on the view.  The addresses are what
-    :meth:`FMUInstance.raw_functions` take; all stay valid as long as this object lives.
+    ``vrs`` and ``values`` are cffi arrays (what the FMU reads and writes); ``view`` is a
+    memoryview of ``values``, which is what Python code should index, slice, copy and ``sum``
+    (0.3 us to sum seven values, where a ctypes array, which has no iterator, takes 1.9 us).
     """
 
-    __slots__ = ("vrs", "values", "view", "n", "vrs_ptr", "values_ptr")
+    __slots__ = ("vrs", "values", "view", "n")
 
     def __init__(self, vrs):
         self.n = len(vrs)
-        self.vrs = (fmi2ValueReference * self.n)(*vrs)
-        self.values = (fmi2Real * self.n)()
-        self.view = memoryview(self.values).cast("B").cast("d")
-        self.vrs_ptr = ctypes.addressof(self.vrs)
-        self.values_ptr = ctypes.addressof(self.values)
+        self.vrs = _FFI.new("unsigned int[]", list(vrs))
+        self.values = _FFI.new("double[]", self.n)
+        self.view = memoryview(_FFI.buffer(self.values)).cast("B").cast("d")
 
 
 class FMUCache:

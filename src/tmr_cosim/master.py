@@ -138,14 +138,14 @@ class _Plan:
         self.rec_buf = inst.real_buffers(self.rec_names) if self.rec_names else None
         self.links = self.link_buf.view if self.link_buf else None
         self.in_vals = self.in_buf.view if self.in_buf else None
-        self.comp = comp = inst._component
+        self.comp = comp = inst.component
         self.set_real, self.get_real, self.do_step = inst._set_real, inst._get_real, inst._do_step
         # the arguments of the per-step fmi2SetReal / fmi2GetReal calls, ready to unpack
         self.n_in = self.in_buf.n if self.in_buf else 0
         self.n_link = self.link_buf.n if self.link_buf else 0
-        self.set_args = ((comp, self.in_buf.vrs_ptr, self.n_in, self.in_buf.values_ptr)
+        self.set_args = ((comp, self.in_buf.vrs, self.n_in, self.in_buf.values)
                          if self.in_buf else None)
-        self.get_args = ((comp, self.link_buf.vrs_ptr, self.n_link, self.link_buf.values_ptr)
+        self.get_args = ((comp, self.link_buf.vrs, self.n_link, self.link_buf.values)
                          if self.link_buf else None)
 
     def wire(self):
