@@ -14,7 +14,9 @@ Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), in one pro
 Each contender runs ``--repeats`` times over ``--stop`` s (default 1 s = 10 000 steps; the
 ratios do not depend on the length, the memory does not grow with it: results are streamed).
 Printed: median wall time of the stepping loop, microseconds per communication step, the
-ratios, and the peak memory (max RSS) of a child process running a whole scenario through the
+ratios, a breakdown of the co-simulation's step (the master's bookkeeping with no-op FMI calls;
+the price of one FMI call into a PythonFMU slave times the calls per step; the blocks' Python as
+the remainder), and the peak memory (max RSS) of a child process running a whole scenario through the
 CLI (``--memory-stop``, default 10 s, at two output intervals; ``--memory-stop 120`` for the full
 run).
 
@@ -89,6 +91,99 @@ def run_simple(sc, cache) -> float:
     return loop
 
 
+def _noop(*args):
+    return 0
+
+
+class _MasterOnly(Execution):
+    """The master's own bookkeeping: the FMUs are instantiated and initialized as usual, then
+    the FMI functions of the stepping loop are replaced by a Python no-op returning ok."""
+
+    def _initialize(self):
+        super()._initialize()
+        for p in self.plans:
+            p.set_real = p.get_real = p.do_step = _noop
+
+
+def run_master_only(sc, cache, out) -> float:
+    return _MasterOnly(check(sc, cache), out, cache=cache, quiet=True).run().loop_time
+
+
+def calls_per_step(sc, cache) -> int:
+    """fmi2SetReal + fmi2DoStep + fmi2GetReal calls of one communication step of our master."""
+    checked = check(sc, cache)
+    ex = Execution(checked, Path(tempfile.mkdtemp()), cache=cache, quiet=True)
+    ex._instantiate()
+    try:
+        return sum((p.n_in > 0) + 1 + (p.n_link > 0) for p in ex.plans)
+    finally:
+        ex._free()
+
+
+def fmi_call_price(sc, cache, calls=20000, repeats=5) -> float:
+    """Median us of one ``fmi2GetReal`` of no variables into each block of the scenario, through
+    the master's raw (cffi) functions: the fixed price of crossing into a PythonFMU slave and
+    back (cffi, PythonFMU's C++ bridge, and a Python ``get_real`` that returns ``[]``)."""
+    checked = check(sc, cache)
+    prices = []
+    for name in checked.order:
+        inst = cache.instantiate(f"price_{name}", checked.paths[name])
+        inst.setup(sc.experiment.start, sc.experiment.stop)
+        inst.set_parameters(sc.block(name).parameters)
+        inst.enter_initialization()
+        inst.exit_initialization()
+        buf = inst.real_buffers([])
+        get, args = inst._get_real, (inst.component, buf.vrs, 0, buf.values)
+        runs = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            for _ in range(calls):
+                get(*args)
+            runs.append((time.perf_counter() - t) / calls)
+        prices.append(statistics.median(runs))
+        inst.terminate()
+        inst.free()
+    return 1e6 * statistics.median(prices)
+
+
+def price_parts(cache, calls=200000) -> tuple:
+    """us of (a cffi call of ``fmi2GetTypesPlatform``, plain C in every FMU; the Python
+    ``get_real([])`` of a block, on an in-process instance of the Noise slave class): the
+    parts of :func:`fmi_call_price` that are not PythonFMU's C++ bridge."""
+    from cffi import FFI
+    sys.path.insert(0, str(ROOT / "blocks"))
+    from Noise import Noise
+    inst = cache.instantiate("price_parts", ROOT / "fmus" / "Noise.fmu")
+    ffi = FFI()
+    ffi.cdef("const char *fmi2GetTypesPlatform(void);")
+    platform_fn = ffi.dlopen(inst.slave.dll._name).fmi2GetTypesPlatform
+    slave = Noise(instance_name="price_parts")
+    slave.setup_experiment(0.0)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    get_real, empty = slave.get_real, []
+    out = []
+    for fn, args in ((platform_fn, ()), (get_real, (empty,))):
+        runs = []
+        for _ in range(5):
+            t = time.perf_counter()
+            for _ in range(calls):
+                fn(*args)
+            runs.append((time.perf_counter() - t) / calls)
+        out.append(1e6 * statistics.median(runs))
+    inst.free()
+    return tuple(out)
+
+
+def python_call_price(calls=200000) -> float:
+    """us of calling the no-op of :class:`_MasterOnly` with four arguments."""
+    args = (None, None, 0, None)
+    t = time.perf_counter()
+    for _ in range(calls):
+        _noop(*args)
+    return 1e6 * (time.perf_counter() - t) / calls
+
+
 def peak_memory_mb(stop: float, interval: float) -> float:
     """Max RSS of a child ``tmr-cosim run`` of the paper scenario, MB."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -117,12 +212,17 @@ def main():
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=args.stop)
     steps = sc.experiment.n_steps
     cache = FMUCache()
-    times = {"reference": [], "cosim": [], "simple": []}
+    times = {"reference": [], "cosim": [], "simple": [], "master": []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):  # interleaved, so that drifts in machine load hit all
             times["reference"].append(run_reference(sc))
             times["cosim"].append(run_cosim(sc, cache, Path(tmp) / f"run{i}"))
             times["simple"].append(run_simple(sc, cache))
+            times["master"].append(run_master_only(sc, cache, Path(tmp) / f"master{i}"))
+    n_calls = calls_per_step(sc, cache)
+    price = fmi_call_price(sc, cache)
+    noop = python_call_price()
+    c_call, py_get = price_parts(cache)
     cache.cleanup()
     med = {k: statistics.median(v) for k, v in times.items()}
 
@@ -142,6 +242,21 @@ def main():
           f"(per-run ratios median {statistics.median(speedups):.2f}; target >= 3)")
     print(f"projected 120 s run at this step: cosim {1.2e6 * med['cosim'] / steps:.0f} s, "
           f"reference {1.2e6 * med['reference'] / steps:.0f} s")
+
+    us = {k: 1e6 * v / steps for k, v in med.items()}
+    master = us["master"] - n_calls * noop
+    fmi = n_calls * price
+    blocks = us["cosim"] - master - fmi
+    print("# breakdown of one cosim step (us; the blocks' part is the remainder)")
+    print(f"master's bookkeeping (FMI calls replaced by no-ops){master:>14.1f}")
+    print(f"FMI calls: {n_calls} per step x {price:.2f} us (fmi2GetReal of nothing){fmi:>10.1f}")
+    print(f"  one call = cffi {c_call:.2f} + PythonFMU's C++ bridge "
+          f"{price - c_call - py_get:.2f} + the slave's get_real([]) {py_get:.2f}")
+    print(f"blocks' Python: arithmetic + FMU adapters (remainder){blocks:>12.1f}"
+          f"   (reference, all of it: {us['reference']:.1f})")
+    floor = us["reference"] + fmi
+    print(f"floor with this FMI call price: reference + FMI calls = {floor:.1f} us/step, "
+          f"ratio {floor / us['reference']:.2f} if master and adapters cost nothing")
     if not args.skip_memory:
         for interval in (1e-2, sc.experiment.step):
             mb = peak_memory_mb(args.memory_stop, interval)
