@@ -134,3 +134,24 @@ def test_parameter_checks():
     assert check_fxznn_exponents(1.5, 2.0) == []
     assert any("l1 l2" in p for p in check_fxznn_exponents(1.2, 0.5))
     assert any("l2 (1 - 1/l1)" in p for p in check_fxznn_exponents(3.0, 2.0))
+
+
+def test_slave_accessors_compiled_per_variable_list():
+    from tmr_core.slave import _accessor
+
+    class Obj:
+        pass
+
+    o = Obj()
+    _accessor(("a", "b", "c"), "set")(o, [1.0, 2.0, 3.0])
+    assert (o.a, o.b, o.c) == (1.0, 2.0, 3.0)
+    assert _accessor(("c", "a"), "get")(o) == [3.0, 1.0]
+    assert _accessor(("b",), "get")(o) == [2.0]
+    _accessor(("b",), "set")(o, [5.0])
+    assert o.b == 5.0
+    assert _accessor((), "get")(o) == []
+    _accessor((), "set")(o, [])
+    with pytest.raises(ValueError):
+        _accessor(("a", "b"), "set")(o, [1.0])  # length mismatch is an error, not a partial set
+    with pytest.raises(ValueError, match="not an identifier"):
+        _accessor(("a); import os; (b",), "get")

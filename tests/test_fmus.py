@@ -344,3 +344,28 @@ def test_diverging_state_is_named_in_the_failed_step(fmu_cache, fmu_dir):
 
     assert any(re.search(r"state (x|y|v) became (inf|nan) in the step from t = 0 s", line)
                for line in info.value.log), info.value.log
+
+
+def test_raw_functions_agree_with_fmpy_and_accept_zero_variables(fmu_cache, fmu_dir):
+    """The master's cffi set/get (addresses of preallocated arrays, memoryview results) against
+    fmpy's own setReal/getReal on the same instance, in both directions; FMI calls with no
+    variables (nvr = 0) are allowed by FMI 2.0 and must return fmi2OK (they once raised inside
+    the slave, which PythonFMU turned into fmi2Fatal)."""
+    robot = Driver(fmu_cache, fmu_dir, "TrackedRobot")
+    robot.start(params={"x0": 1.5, "theta0": 0.3})
+    inst = robot.inst
+    inputs = inst.real_buffers(["tau_l", "tau_r", "d_x", "d_y", "d_theta"])
+    inputs.view[:] = memoryview(bytes(8 * 5)).cast("d")  # zero the buffer through the view
+    inputs.view[0], inputs.view[1], inputs.view[4] = 2.0, -1.0, 0.25
+    inst.set(inputs)
+    assert inst.slave.getReal([robot.vars[n].vr for n in ("tau_l", "tau_r", "d_theta")]) == \
+        [2.0, -1.0, 0.25]
+    inst.do_step(0.0, 1e-3)
+    outputs = inst.real_buffers(["x", "theta", "v", "omega", "rho4"])
+    got = list(inst.get(outputs))
+    assert got == robot.get("x", "theta", "v", "omega", "rho4")  # bit for bit
+    assert got[2] != 0.0  # the step did something: net torque 1 N m accelerates the robot
+    empty = inst.real_buffers([])
+    assert inst._get_real(inst.component, empty.vrs, 0, empty.values) == 0
+    assert inst._set_real(inst.component, empty.vrs, 0, empty.values) == 0
+    assert list(inst.get(empty)) == []
