@@ -11,6 +11,9 @@ Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), in one pro
                ``FMU2Slave.setReal/getReal`` per connection, one variable at a time, in the
                same Gauss-Seidel order (no recording).
 
+and, for the breakdown, ``master`` (our master with no-op FMI functions) and ``slaves`` (the
+blocks' slave classes as in-process Python objects, no FMI).
+
 Each contender runs ``--repeats`` times over ``--stop`` s (default 1 s = 10 000 steps; the
 ratios do not depend on the length, the memory does not grow with it: results are streamed).
 Printed: median wall time of the stepping loop, microseconds per communication step, the
@@ -89,6 +92,47 @@ def run_simple(sc, cache) -> float:
         inst.terminate()
         inst.free()
     return loop
+
+
+def run_slaves_in_process(sc) -> float:
+    """The blocks' slave classes (``blocks/*.py``) as plain Python objects, no FMI: a loop in
+    the master's Gauss-Seidel order calls their ``set_real``, ``do_step`` and ``get_real`` with
+    lists, as PythonFMU's bridge would.  The blocks' Python cost outside FMI (with this loop's
+    own list building, a few us)."""
+    import importlib
+    sys.path.insert(0, str(ROOT / "blocks"))
+    checked = check(sc, FMUCache())
+    slaves = {}
+    for name in checked.order:
+        model = checked.interfaces[name].model_name
+        slave = getattr(importlib.import_module(model), model)(instance_name=name)
+        for key, value in sc.block(name).parameters.items():
+            setattr(slave, key, type(getattr(slave, key))(value))
+        slave.setup_experiment(sc.experiment.start)
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+        slaves[name] = slave
+    vr = {n: {v.name: i for i, v in enumerate(s.VARIABLES)} for n, s in slaves.items()}
+    latest = {n: {} for n in slaves}
+    rows = []
+    for name in checked.order:
+        ins = [c for c in sc.connections if c.dst == name]
+        outs = sorted({c.src_port for c in sc.connections if c.src == name})
+        out_vrs = [vr[name][p] for p in outs]
+        latest[name].update(zip(outs, slaves[name].get_real(out_vrs)))
+        rows.append((slaves[name], [vr[name][c.dst_port] for c in ins],
+                     [(latest[c.src], c.src_port) for c in ins], out_vrs, outs, latest[name]))
+    h, t0 = sc.experiment.step, sc.experiment.start
+    t = time.perf_counter()
+    for k in range(sc.experiment.n_steps):
+        tk = t0 + k * h
+        for slave, in_vrs, srcs, out_vrs, outs, mine in rows:
+            if in_vrs:
+                slave.set_real(in_vrs, [src[port] for src, port in srcs])
+            slave.do_step(tk, h)
+            if out_vrs:
+                mine.update(zip(outs, slave.get_real(out_vrs)))
+    return time.perf_counter() - t
 
 
 def _noop(*args):
@@ -212,13 +256,14 @@ def main():
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=args.stop)
     steps = sc.experiment.n_steps
     cache = FMUCache()
-    times = {"reference": [], "cosim": [], "simple": [], "master": []}
+    times = {"reference": [], "cosim": [], "simple": [], "master": [], "slaves": []}
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(args.repeats):  # interleaved, so that drifts in machine load hit all
             times["reference"].append(run_reference(sc))
             times["cosim"].append(run_cosim(sc, cache, Path(tmp) / f"run{i}"))
             times["simple"].append(run_simple(sc, cache))
             times["master"].append(run_master_only(sc, cache, Path(tmp) / f"master{i}"))
+            times["slaves"].append(run_slaves_in_process(sc))
     n_calls = calls_per_step(sc, cache)
     price = fmi_call_price(sc, cache)
     noop = python_call_price()
@@ -254,6 +299,8 @@ def main():
           f"{price - c_call - py_get:.2f} + the slave's get_real([]) {py_get:.2f}")
     print(f"blocks' Python: arithmetic + FMU adapters (remainder){blocks:>12.1f}"
           f"   (reference, all of it: {us['reference']:.1f})")
+    print(f"  the same slave classes in process, no FMI (contender 'slaves'){us['slaves']:>6.1f}"
+          f"   (the rest, {blocks - us['slaves']:.1f}, appears only behind the FMI bridge)")
     floor = us["reference"] + fmi
     print(f"floor with this FMI call price: reference + FMI calls = {floor:.1f} us/step, "
           f"ratio {floor / us['reference']:.2f} if master and adapters cost nothing")
