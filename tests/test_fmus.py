@@ -309,7 +309,10 @@ def test_non_finite_state_fails_the_step_with_name_and_time(fmu_cache, fmu_dir):
 def test_many_instances_of_every_fmu_in_one_process(fmu_dir):
     """Regression for PythonFMU 0.7.0's loader, which drops a reference to the slave module's
     globals at every instantiation (see tmr_core.slave): run in a child so a crash is a failure,
-    not the end of the test session."""
+    not the end of the test session.  The child ends with ``os._exit`` once it has reported, as
+    the console script does: PythonFMU's binaries sometimes abort the interpreter's teardown
+    ("corrupted double-linked list"; 1 in 24 runs of this child), which is not what this test
+    is about (see the note at the end of conftest.py)."""
     import subprocess
     import sys
 
@@ -325,7 +328,8 @@ for round_ in range(12):
         inst.setup(0.0); inst.enter_initialization(); inst.exit_initialization()
         inst.do_step(0.0, 1e-3)
         keep.append(inst)
-print("ok", len(keep))
+print("ok", len(keep), flush=True)
+import os; os._exit(0)
 """
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             timeout=300)

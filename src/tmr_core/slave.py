@@ -181,6 +181,7 @@ class BlockSlave(Fmi2Slave):
         self._real_set = {}
         self._getters = {}
         self._setters = {}
+        self._last_get = self._last_set = (None, None)
         for var in self.VARIABLES:
             setattr(self, var.name, int(var.start) if var.type == "Integer" else float(var.start))
             cls = Integer if var.type == "Integer" else Real
@@ -208,25 +209,33 @@ class BlockSlave(Fmi2Slave):
         pass
 
     # ------------------------------------------------------- fast value access
-    # PythonFMU calls get_real/set_real with a list of value references at every FMI call;
-    # the accessors for each list seen are compiled once (see _accessor) and cached by tuple.
+    # PythonFMU calls get_real/set_real with a new list of value references at every FMI
+    # call; the accessors for each list seen are compiled once (see _accessor) and cached by
+    # tuple, and the last one used is tried first (a master asks for the same list every step).
     def get_real(self, vrs):
         if self._init_mode and self._dirty:
             self._refresh_initial_outputs()
+        if vrs == self._last_get[0]:
+            return self._last_get[1](self)
         key = tuple(vrs)
         getter = self._getters.get(key)
         if getter is None:  # first use of this set of value references
             getter = self._getters[key] = _accessor(self._names(key, self._real_get, "get"),
                                                     "get")
+        self._last_get = (list(vrs), getter)
         return getter(self)
 
     def set_real(self, vrs, values):
-        key = tuple(vrs)
-        setter = self._setters.get(key)
-        if setter is None:
-            setter = self._setters[key] = _accessor(self._names(key, self._real_set, "set"),
-                                                    "set")
-        setter(self, values)
+        if vrs == self._last_set[0]:
+            self._last_set[1](self, values)
+        else:
+            key = tuple(vrs)
+            setter = self._setters.get(key)
+            if setter is None:
+                setter = self._setters[key] = _accessor(
+                    self._names(key, self._real_set, "set"), "set")
+            self._last_set = (list(vrs), setter)
+            setter(self, values)
         self._dirty = True
 
     def _names(self, vrs, table, what):

@@ -4,7 +4,7 @@
 name, causality, type, unit, direct dependencies).  :class:`FMUInstance` wraps an fmpy
 ``FMU2Slave``: it keeps the FMU's own log messages, turns a failing FMI call into an
 :class:`FMUCallError` naming the instance, the FMI function and the simulation time, and offers
-array-based ``set``/``get`` with preallocated ctypes buffers (one call per block per step).
+array-based ``set``/``get`` with preallocated buffers (one call per block per step).
 
 The stepping loop calls ``fmi2SetReal``, ``fmi2GetReal`` and ``fmi2DoStep`` through cffi
 (:meth:`FMUInstance.raw_functions`), on the library fmpy has loaded: a cffi call into a
