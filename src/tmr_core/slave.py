@@ -44,6 +44,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
+from .mathfn import first_non_finite
 from .params import CHECKS, check_value
 
 #: SI base-unit exponents of every unit the blocks use (FMI 2.0 ``BaseUnit`` attributes).
@@ -301,11 +302,9 @@ class BlockSlave(Fmi2Slave):
             return False
         state = self.state
         if state and not math.isfinite(sum(state)):  # one test in the common case
-            for name, value in zip(self.STATE_NAMES, state):
-                if not math.isfinite(value):
-                    self._fail(f"state {name} became {value} {_where(current_time, step_size)}")
-                    return False
-            self._fail(f"the state overflowed {_where(current_time, step_size)}")
+            bad = first_non_finite(self.STATE_NAMES, state)
+            what = f"state {bad[0]} became {bad[1]}" if bad else "the state overflowed"
+            self._fail(f"{what} {_where(current_time, step_size)}")
             return False
         return True
 

@@ -5,7 +5,7 @@ they are the signal at the start time given to ``fmi2SetupExperiment``.
 """
 from __future__ import annotations
 
-from .slave import BlockSlave, _where
+from .slave import BlockSlave
 
 
 class SourceSlave(BlockSlave):
@@ -20,12 +20,3 @@ class SourceSlave(BlockSlave):
     def compute_outputs(self):
         self.signal(self.time)
 
-    def do_step(self, current_time, step_size):
-        # BlockSlave.do_step without the state check (a source has no state); 0.5 us less
-        try:
-            self.time = current_time + step_size
-            self.signal(self.time)
-        except (ArithmeticError, ValueError) as exc:
-            self._fail(f"the computation failed {_where(current_time, step_size)}: {exc}")
-            return False
-        return True

@@ -53,7 +53,7 @@ class ContinuousLoop:
         tau_l, tau_r = ctl[0], ctl[1]
         dz = (robot_rhs(robot, tau_l, tau_r, *d, c.robot)
               + observer_rhs(obs, robot[0], robot[1], robot[2], tau_l, tau_r, c.observer))
-        if len(z) > 11:  # quadratures of the Table 4 indices (see INDEX_NAMES)
+        if len(z) > 11:  # quadratures of the Table 4 indices (see INDEX_ERRORS)
             errs = (abs(ctl[4]), abs(ctl[5]), abs(robot[3] - obs[4]), abs(robot[4] - obs[1]))
             dz = dz + errs + tuple(t * e for e in errs)
         return dz

@@ -37,6 +37,8 @@ import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tmr_core.mathfn import first_non_finite
+
 from .fmu import FMUCache, FMUCallError
 from .scenario import Checked
 
@@ -119,7 +121,7 @@ class _Plan:
     """Per-block buffers: inputs to set, outputs that other blocks read, outputs to record.
 
     After :meth:`allocate` and :meth:`wire` it also holds what the stepping loop calls: the raw
-    ctypes functions of the FMU, its component, and preallocated value-reference and value arrays
+    (cffi) functions of the FMU, its component, and preallocated value-reference and value arrays
     (one ``fmi2SetReal`` and one ``fmi2GetReal`` per block per step, none where nothing is set
     or read).
     """
@@ -162,10 +164,10 @@ class _Plan:
 
     def step_row(self) -> tuple:
         """What the stepping loop needs of this block, as one tuple to unpack per step:
-        ``(plan, input runs, input values, fmi2SetReal, its arguments or None, fmi2DoStep,
-        component, fmi2GetReal, its arguments or None, link values)``."""
-        return (self, self.sources if self.n_in else (), self.in_vals, self.set_real,
-                self.set_args, self.do_step, self.comp, self.get_real, self.get_args, self.links)
+        ``(plan, gather, fmi2SetReal, its arguments or None, fmi2DoStep, component,
+        fmi2GetReal, its arguments or None, link values)``."""
+        return (self, self.gather, self.set_real, self.set_args, self.do_step, self.comp,
+                self.get_real, self.get_args, self.links)
 
     def gather(self):
         values = self.in_vals
@@ -175,10 +177,9 @@ class _Plan:
     def check_links(self, t, step):
         values = self.links
         if values is not None and not math.isfinite(sum(values)):
-            for name, v in zip(self.link_names, values):
-                if not math.isfinite(v):
-                    raise NonFiniteError(self.name, name, t, v, step)
-            raise NonFiniteError(self.name, "outputs", t, float("inf"), step)  # overflow of sum
+            # no non-finite value among finite ones: the sum overflowed
+            port, value = first_non_finite(self.link_names, values) or ("outputs", float("inf"))
+            raise NonFiniteError(self.name, port, t, value, step)
 
 
 class _Integral:
@@ -332,12 +333,11 @@ class Execution:
                             for p in plans:
                                 if p.n_in:
                                     p.gather()
-                        for (p, runs, in_vals, set_real, set_args, do_step, comp, get_real,
-                             get_args, links) in steps:
+                        for (p, gather, set_real, set_args, do_step, comp, get_real, get_args,
+                             links) in steps:
                             if set_args:
                                 if not jacobi:  # the latest outputs, some already at t_k+1
-                                    for a, b, src, c, d in runs:
-                                        in_vals[a:b] = src[c:d]
+                                    gather()
                                 rc = set_real(*set_args)
                                 if rc > 1:
                                     p.inst.failed("fmi2SetReal", t, rc)
@@ -386,9 +386,10 @@ class Execution:
             if p.rec_buf:
                 values = p.inst.get(p.rec_buf)
                 if not math.isfinite(sum(values)):
-                    for name, v in zip(p.rec_names, values):
-                        if not math.isfinite(v):
-                            raise NonFiniteError(p.name, name, t, v, step)
+                    bad = first_non_finite(p.rec_names, values)
+                    if bad:
+                        port, value = bad
+                        raise NonFiniteError(p.name, port, t, value, step)
                 row += map(repr, values)
         csv.write(",".join(row) + "\n")
         return 1
