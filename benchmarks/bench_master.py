@@ -28,6 +28,7 @@ run).
 from __future__ import annotations
 
 import argparse
+import importlib
 import platform
 import statistics
 import subprocess
@@ -58,18 +59,21 @@ def run_cosim(sc, cache, out) -> float:
     return Execution(checked, out, cache=cache, quiet=True).run().loop_time
 
 
+def _initialized(sc, checked, cache, name, prefix):
+    """Block ``name`` instantiated as ``prefix + name``, set up with its scenario parameters,
+    through Initialization Mode (no inputs set: the benchmarks need no consistent start)."""
+    inst = cache.instantiate(prefix + name, checked.paths[name])
+    inst.setup(sc.experiment.start, sc.experiment.stop)
+    inst.set_parameters(sc.block(name).parameters)
+    inst.enter_initialization()
+    inst.exit_initialization()
+    return inst
+
+
 def run_simple(sc, cache) -> float:
     """fmpy's FMU2Slave API, one setReal/getReal per connection and variable."""
     checked = check(sc, cache)
-    insts = {}
-    for name in checked.order:
-        inst = cache.instantiate(f"simple_{name}", checked.paths[name])
-        inst.setup(sc.experiment.start, sc.experiment.stop)
-        inst.set_parameters(sc.block(name).parameters)
-        inst.enter_initialization()
-        insts[name] = inst
-    for inst in insts.values():
-        inst.exit_initialization()
+    insts = {name: _initialized(sc, checked, cache, name, "simple_") for name in checked.order}
     vr = {n: {p: v.vr for p, v in i.interface.variables.items()} for n, i in insts.items()}
     conns = {n: [(vr[c.dst][c.dst_port], c.src, vr[c.src][c.src_port])
                  for c in sc.connections if c.dst == n] for n in checked.order}
@@ -94,25 +98,29 @@ def run_simple(sc, cache) -> float:
     return loop
 
 
+def _block_class(model: str):
+    """The slave class of ``blocks/<model>.py``, imported into this process."""
+    if str(ROOT / "blocks") not in sys.path:
+        sys.path.insert(0, str(ROOT / "blocks"))
+    return getattr(importlib.import_module(model), model)
+
+
 def run_slaves_in_process(sc) -> float:
     """The blocks' slave classes (``blocks/*.py``) as plain Python objects, no FMI: a loop in
     the master's Gauss-Seidel order calls their ``set_real``, ``do_step`` and ``get_real`` with
     lists, as PythonFMU's bridge would.  The blocks' Python cost outside FMI (with this loop's
     own list building, a few us)."""
-    import importlib
-    sys.path.insert(0, str(ROOT / "blocks"))
     checked = check(sc, FMUCache())
     slaves = {}
     for name in checked.order:
-        model = checked.interfaces[name].model_name
-        slave = getattr(importlib.import_module(model), model)(instance_name=name)
+        slave = _block_class(checked.interfaces[name].model_name)(instance_name=name)
         for key, value in sc.block(name).parameters.items():
             setattr(slave, key, type(getattr(slave, key))(value))
         slave.setup_experiment(sc.experiment.start)
         slave.enter_initialization_mode()
         slave.exit_initialization_mode()
         slaves[name] = slave
-    vr = {n: {v.name: i for i, v in enumerate(s.VARIABLES)} for n, s in slaves.items()}
+    vr = {n: {p: v.vr for p, v in checked.interfaces[n].variables.items()} for n in slaves}
     latest = {n: {} for n in slaves}
     rows = []
     for name in checked.order:
@@ -153,10 +161,10 @@ def run_master_only(sc, cache, out) -> float:
     return _MasterOnly(check(sc, cache), out, cache=cache, quiet=True).run().loop_time
 
 
-def calls_per_step(sc, cache) -> int:
+def calls_per_step(sc, cache, out) -> int:
     """fmi2SetReal + fmi2DoStep + fmi2GetReal calls of one communication step of our master."""
     checked = check(sc, cache)
-    ex = Execution(checked, Path(tempfile.mkdtemp()), cache=cache, quiet=True)
+    ex = Execution(checked, out, cache=cache, quiet=True)
     ex._instantiate()
     try:
         return sum((p.n_in > 0) + 1 + (p.n_link > 0) for p in ex.plans)
@@ -164,30 +172,31 @@ def calls_per_step(sc, cache) -> int:
         ex._free()
 
 
-def fmi_call_price(sc, cache, calls=20000, repeats=5) -> float:
+def per_call_us(fn, args, calls, repeats=5) -> float:
+    """Median over ``repeats`` runs of the us per ``fn(*args)`` in a loop of ``calls``."""
+    runs = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for _ in range(calls):
+            fn(*args)
+        runs.append((time.perf_counter() - t) / calls)
+    return 1e6 * statistics.median(runs)
+
+
+def fmi_call_price(sc, cache, calls=20000) -> float:
     """Median us of one ``fmi2GetReal`` of no variables into each block of the scenario, through
     the master's raw (cffi) functions: the fixed price of crossing into a PythonFMU slave and
     back (cffi, PythonFMU's C++ bridge, and a Python ``get_real`` that returns ``[]``)."""
     checked = check(sc, cache)
     prices = []
     for name in checked.order:
-        inst = cache.instantiate(f"price_{name}", checked.paths[name])
-        inst.setup(sc.experiment.start, sc.experiment.stop)
-        inst.set_parameters(sc.block(name).parameters)
-        inst.enter_initialization()
-        inst.exit_initialization()
+        inst = _initialized(sc, checked, cache, name, "price_")
         buf = inst.real_buffers([])
-        get, args = inst._get_real, (inst.component, buf.vrs, 0, buf.values)
-        runs = []
-        for _ in range(repeats):
-            t = time.perf_counter()
-            for _ in range(calls):
-                get(*args)
-            runs.append((time.perf_counter() - t) / calls)
-        prices.append(statistics.median(runs))
+        prices.append(per_call_us(inst._get_real, (inst.component, buf.vrs, 0, buf.values),
+                                  calls))
         inst.terminate()
         inst.free()
-    return 1e6 * statistics.median(prices)
+    return statistics.median(prices)
 
 
 def price_parts(cache, calls=200000) -> tuple:
@@ -195,37 +204,22 @@ def price_parts(cache, calls=200000) -> tuple:
     ``get_real([])`` of a block, on an in-process instance of the Noise slave class): the
     parts of :func:`fmi_call_price` that are not PythonFMU's C++ bridge."""
     from cffi import FFI
-    sys.path.insert(0, str(ROOT / "blocks"))
-    from Noise import Noise
     inst = cache.instantiate("price_parts", ROOT / "fmus" / "Noise.fmu")
     ffi = FFI()
     ffi.cdef("const char *fmi2GetTypesPlatform(void);")
     platform_fn = ffi.dlopen(inst.slave.dll._name).fmi2GetTypesPlatform
-    slave = Noise(instance_name="price_parts")
+    slave = _block_class("Noise")(instance_name="price_parts")
     slave.setup_experiment(0.0)
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
-    get_real, empty = slave.get_real, []
-    out = []
-    for fn, args in ((platform_fn, ()), (get_real, (empty,))):
-        runs = []
-        for _ in range(5):
-            t = time.perf_counter()
-            for _ in range(calls):
-                fn(*args)
-            runs.append((time.perf_counter() - t) / calls)
-        out.append(1e6 * statistics.median(runs))
+    prices = per_call_us(platform_fn, (), calls), per_call_us(slave.get_real, ([],), calls)
     inst.free()
-    return tuple(out)
+    return prices
 
 
 def python_call_price(calls=200000) -> float:
     """us of calling the no-op of :class:`_MasterOnly` with four arguments."""
-    args = (None, None, 0, None)
-    t = time.perf_counter()
-    for _ in range(calls):
-        _noop(*args)
-    return 1e6 * (time.perf_counter() - t) / calls
+    return per_call_us(_noop, (None, None, 0, None), calls)
 
 
 def peak_memory_mb(stop: float, interval: float) -> float:
@@ -264,7 +258,7 @@ def main():
             times["simple"].append(run_simple(sc, cache))
             times["master"].append(run_master_only(sc, cache, Path(tmp) / f"master{i}"))
             times["slaves"].append(run_slaves_in_process(sc))
-    n_calls = calls_per_step(sc, cache)
+        n_calls = calls_per_step(sc, cache, Path(tmp) / "calls")
     price = fmi_call_price(sc, cache)
     noop = python_call_price()
     c_call, py_get = price_parts(cache)
