@@ -4,22 +4,25 @@ Inputs ``tau_l, tau_r`` (N m, track torques) and ``d_x, d_y`` (N), ``d_theta`` (
 external generalized force.  Outputs ``x, y, theta`` (the measured pose) and the true
 ``v, omega, rho3, rho4``, which are *not measured*: they are there to judge observers, and no
 controller or observer may read them.  The state is integrated in ``do_step`` with fixed-step
-RK4, inputs held over the communication step, split into equal sub-steps of at most
-``max_step``.
+RK4 over the communication step, split into equal sub-steps of at most ``max_step``; the inputs
+are held over the step, or follow the derivatives a master sets with
+``fmi2SetRealInputDerivatives`` (canInterpolateInputs).
 """
 
 
-from tmr_core.mathfn import rk4, substeps
+from tmr_core.mathfn import ramp, rk4, substeps
 from tmr_core.plant import STATE_NAMES, RobotParams, lumped_disturbances, robot_rhs
 from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
 
 _INIT = ("x0", "y0", "theta0", "v0", "omega0")
+_INPUTS = ("tau_l", "tau_r", "d_x", "d_y", "d_theta")
 
 
 class TrackedRobot(Fmi2Slave):
     """Tracked mobile robot with lateral skid; states x, y, theta, v, omega (RK4 inside)."""
 
     STATE_NAMES = STATE_NAMES
+    INTERPOLATES = True
     VARIABLES = (
         param("m", 150.0, "kg", "Mass", "positive"),
         param("I", 35.0, "kg.m2", "Yaw moment of inertia", "positive"),
@@ -59,8 +62,12 @@ class TrackedRobot(Fmi2Slave):
     def advance(self, t, h):
         p = self.params
         u = (self.tau_l, self.tau_r, self.d_x, self.d_y, self.d_theta)
-        self.state = rk4(lambda _t, s: robot_rhs(s, *u, p), t, self.state, h,
-                         substeps(h, self.max_step))
+        du = self.slopes(_INPUTS)
+        if du is None:  # held inputs
+            f = lambda _t, s: robot_rhs(s, *u, p)  # noqa: E731
+        else:
+            f = lambda ti, s: robot_rhs(s, *ramp(u, du, ti - t), p)  # noqa: E731
+        self.state = rk4(f, t, self.state, h, substeps(h, self.max_step))
 
     def compute_outputs(self):
         self.x, self.y, self.theta, self.v, self.omega = self.state

@@ -42,14 +42,12 @@ def probe_fmu(tmp_path_factory) -> Path:
 
 
 # ---------------------------------------------------------------- process exit
-# PythonFMU 0.7.0 binaries sometimes abort the process while Python tears itself down after the
-# last test ("corrupted double-linked list", inside the FMUs' shared libraries, after every
-# result has been reported): measured in 3 of 10 runs of test_fmus, test_master,
-# test_reference_model and test_core in one session, and in 1 of 6 with the blocks' code before
-# the adapters' fast paths.  The console script skips the teardown for the same reason (see
-# tmr_cosim.cli.entry_point).  The test process does too: after pytest has written its summary
-# it flushes and ends with pytest's own exit status.  TMR_PYTEST_TEARDOWN=1 keeps the normal
-# teardown, to look for the crash.
+# With the project's runtime (tmr-fmi2) in the FMUs, the test process tears down normally.  Only
+# where an FMU with PythonFMU 0.7.0's stock binary was loaded (the build's fallback on a machine
+# without a C compiler) does the process end with os._exit after pytest's summary, with pytest's
+# own exit status: that binary aborted the teardown in 3 of 10 runs of four of the test files
+# ("corrupted double-linked list"), after every result was reported.  TMR_PYTEST_TEARDOWN=1
+# keeps the teardown in that case too.
 _EXIT_STATUS = []
 
 
@@ -59,7 +57,9 @@ def pytest_sessionfinish(session, exitstatus):
 
 @pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
-    if _EXIT_STATUS and os.environ.get("TMR_PYTEST_TEARDOWN") != "1":
+    from tmr_cosim.fmu import stock_binary_loaded
+
+    if _EXIT_STATUS and stock_binary_loaded() and os.environ.get("TMR_PYTEST_TEARDOWN") != "1":
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(_EXIT_STATUS[-1])

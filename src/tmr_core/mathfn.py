@@ -26,6 +26,11 @@ def substeps(h: float, max_step: float) -> int:
     return max(1, math.ceil(h / max_step - 1e-9))
 
 
+def ramp(u: Sequence[float], du: Sequence[float], dt: float) -> State:
+    """Inputs ``u`` ramped by their derivatives ``du`` over ``dt``: ``u + du dt``."""
+    return tuple(a + b * dt for a, b in zip(u, du))
+
+
 def rk4(f: Callable[[float, Sequence[float]], Sequence[float]], t: float, x: Sequence[float],
         h: float, n: int) -> State:
     """Advance ``x' = f(t, x)`` from ``t`` over ``h`` with ``n`` equal classical RK4 steps."""

@@ -6,11 +6,12 @@ depend directly on ``x, y, theta``), then ``psi_hat, theta_hat``.
 """
 from __future__ import annotations
 
-from .mathfn import rk4, substeps
+from .mathfn import ramp, rk4, substeps
 from .observers import STATE_NAMES, ObserverParams, initial_state, iotas, observer_rhs
 from .slave import BlockSlave, inp, out, param
 
 _MEAS = ("x", "y", "theta")
+_INPUTS = _MEAS + ("tau_l", "tau_r")
 _GAINS = {  # name -> (default, description, check)
     "mu1": (90.0, "Gain of the linear-power (or alpha-power) term of A1", "positive"),
     "mu2": (270.0, "Gain of the linear-power (or alpha-power) term of A2", "positive"),
@@ -69,6 +70,7 @@ class ObserverSlave(BlockSlave):
 
     KIND = "FTESO"
     STATE_NAMES = STATE_NAMES
+    INTERPOLATES = True
 
     def reset_state(self):
         gains = {n: getattr(self, n) for n in GAINS_OF[self.KIND]}
@@ -78,8 +80,12 @@ class ObserverSlave(BlockSlave):
     def advance(self, t, h):
         p = self.params
         u = (self.x, self.y, self.theta, self.tau_l, self.tau_r)
-        self.state = rk4(lambda _t, s: observer_rhs(s, *u, p), t, self.state, h,
-                         substeps(h, self.max_step))
+        du = self.slopes(_INPUTS)
+        if du is None:  # held inputs
+            f = lambda _t, s: observer_rhs(s, *u, p)  # noqa: E731
+        else:  # the measurement and the torques on their ramps (input interpolation)
+            f = lambda ti, s: observer_rhs(s, *ramp(u, du, ti - t), p)  # noqa: E731
+        self.state = rk4(f, t, self.state, h, substeps(h, self.max_step))
 
     def compute_outputs(self):
         th_h, w_h, r4_h, psi_h, v_h, r3_h = self.state

@@ -7,39 +7,53 @@ hooks; this base class does the FMI side:
   plain attributes, read and written through fast ``get_real``/``set_real`` overrides;
 - writes a model description that other tools can trust: units with ``UnitDefinitions``, a
   description on every variable, ``ModelStructure`` with the real output dependencies and
-  ``InitialUnknowns``, a ``DefaultExperiment`` (0 to 120 s), and a GUID derived from the
-  content (no time stamp) so that rebuilds are reproducible;
+  ``InitialUnknowns``, a ``DefaultExperiment`` (0 to 120 s) and the co-simulation
+  capabilities the block really has (the build then sets a GUID derived from the content, so
+  that rebuilds are reproducible);
 - in Initialization Mode, recomputes outputs from the inputs just set (FMI 2.0 allows
   set-then-get there), so a master can make initial values consistent in dependency order;
-- at ``exitInitializationMode`` checks every parameter and refuses bad ones with a logged
-  message naming the parameter, its value and the allowed range;
+- at ``exitInitializationMode`` checks every parameter and refuses bad ones with an error
+  naming the parameter, its value and the allowed range;
 - in ``do_step`` calls :meth:`BlockSlave.advance` then :meth:`BlockSlave.compute_outputs`,
   and fails the step (``fmi2Discard``, with a logged message naming the state and the time)
-  when a state becomes non-finite.
+  when a state becomes non-finite;
+- input interpolation (blocks with ``INTERPOLATES = True``): ``fmi2SetRealInputDerivatives``
+  reaches :meth:`BlockSlave.set_real_input_derivatives`; over the next step the input then
+  follows ``u(t) = u(t_k) + du (t - t_k)`` inside the RK4 sub-steps (:meth:`BlockSlave.slopes`),
+  and after the step the input holds its end value ``u(t_k) + du h``.  A derivative applies to
+  the one step that follows it; a host that sets none gets held inputs, exactly as before;
+- FMU states (``fmi2GetFMUstate``/``fmi2SetFMUstate``): a snapshot of everything the block
+  holds, so a restored instance continues bit for bit as the original did;
+- the fast accessors :meth:`BlockSlave._tmr_real_getter` / ``_tmr_real_setter``, which the
+  project's runtime (tmr-fmi2) calls instead of ``get_real``/``set_real`` outside
+  Initialization Mode.
 
 Hooks for subclasses:
 
 ``extra_checks()``     list of problem strings beyond the per-parameter range checks
 ``reset_state()``      set the initial state from parameters and the current inputs
-``advance(t, h)``      integrate the state over ``[t, t + h]`` with the inputs held
+``advance(t, h)``      integrate the state over ``[t, t + h]``, the inputs held (or ramped, see
+                       :meth:`BlockSlave.slopes`)
 ``compute_outputs()``  write the outputs from the state and the current inputs
 
 Outputs of algebraic blocks are thus computed in ``do_step`` from the inputs set before the
 step, as the FMI 2.0 rule (no get after set without a ``doStep`` in between) requires.
 
-PythonFMU (0.7.0) finds the slave class by the literal text ``class Name(Fmi2Slave):`` in the
-script, so the block scripts import this class under the name ``Fmi2Slave``.  It maps any Python
-exception to ``fmi2Fatal``; refused parameters therefore end initialization with ``fmi2Fatal``
-(an error status, the worst), always after our own message has gone to the FMI logger.
+The FMUs carry the project's runtime, tmr-fmi2 (:mod:`tmr_cosim.runtime`), which reports a
+Python exception as ``fmi2Error`` with its message.  Where the build fell back to PythonFMU
+0.7.0's stock binary (no C compiler), that binary finds the slave class by the literal text
+``class Name(Fmi2Slave):`` in the script (so the block scripts import this class under the name
+``Fmi2Slave``), maps every exception to ``fmi2Fatal`` and loses its text: there the blocks log
+their message before raising, and :func:`pin_module_globals` offsets its reference-count bug.
+A slave knows which runtime hosts it from the ``fmi_runtime`` keyword the runtime passes.
 """
 from __future__ import annotations
 
-import hashlib
 import math
 import sys
-import uuid
 from dataclasses import dataclass
-from xml.etree.ElementTree import Element, SubElement, tostring
+from types import MethodType
+from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
@@ -67,19 +81,23 @@ UNITS = {
 
 PARAMETER, INPUT, OUTPUT = "parameter", "input", "output"
 
-#: References that offset a reference-count bug of PythonFMU 0.7.0's loader.  At every
-#: fmi2Instantiate its ``findClass`` re-executes the slave script in the module's globals,
-#: then calls ``Py_DECREF`` on that ``__dict__``, a borrowed reference (``PyModule_GetDict``):
-#: after an instance or two the module's globals are freed and the process crashes.  The
-#: script's class statement runs once per execution, so ``__init_subclass__`` adds the one
-#: reference that the loader will take away.
+#: References that offset a reference-count bug of PythonFMU 0.7.0's stock binary (the fallback
+#: runtime only).  At every fmi2Instantiate its ``findClass`` re-executes the slave script in
+#: the module's globals, then calls ``Py_DECREF`` on that ``__dict__``, a borrowed reference
+#: (``PyModule_GetDict``): after an instance or two the module's globals are freed and the
+#: process crashes.  The script's class statement runs once per execution, so
+#: ``__init_subclass__`` adds the one reference that the loader will take away.  The project's
+#: runtime executes a script once per extraction, marks its module with ``__tmr_runtime__``
+#: and needs none of this.
 _MODULE_DICT_PINS = []
 
 
 def pin_module_globals(namespace: dict) -> None:
-    """For a PythonFMU 0.7.0 slave script that does not derive from :class:`BlockSlave`: call
-    ``pin_module_globals(globals())`` at module level (it runs at every instantiation)."""
-    _MODULE_DICT_PINS.append(namespace)
+    """For a slave script that does not derive from :class:`BlockSlave`: call
+    ``pin_module_globals(globals())`` at module level.  Under PythonFMU's stock binary it
+    offsets the loader's bug (it runs at every instantiation); under tmr-fmi2 it does nothing."""
+    if not namespace.get("__tmr_runtime__"):
+        _MODULE_DICT_PINS.append(namespace)
 
 
 @dataclass(frozen=True)
@@ -160,6 +178,8 @@ class BlockSlave(Fmi2Slave):
     VARIABLES: tuple = ()
     #: names of the state components, for messages about non-finite states
     STATE_NAMES: tuple = ()
+    #: True where the block follows input derivatives inside its step (canInterpolateInputs)
+    INTERPOLATES: bool = False
     author = "tmr-cosim"
     license = "MIT"
     version = "0.1.0"
@@ -173,13 +193,17 @@ class BlockSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        #: the FMI runtime hosting this slave ("tmr-fmi2 ..."), None under PythonFMU's binary
+        self.fmi_runtime = kwargs.get("fmi_runtime")
         self.description = (type(self).__doc__ or "").strip().splitlines()[0]
         self.state = ()
         self.time = 0.0
         self._init_mode = False
         self._dirty = True
+        self._slopes = {}
         self._real_get = {}
         self._real_set = {}
+        self._inputs = {}
         self._getters = {}
         self._setters = {}
         self._last_get = self._last_set = (None, None)
@@ -195,6 +219,8 @@ class BlockSlave(Fmi2Slave):
                 self._real_get[vr] = var.name
                 if var.causality != OUTPUT:
                     self._real_set[vr] = var.name
+                if var.causality == INPUT:
+                    self._inputs[vr] = var.name
 
     # ----------------------------------------------------------------- hooks
     def extra_checks(self) -> list:
@@ -210,48 +236,90 @@ class BlockSlave(Fmi2Slave):
         pass
 
     # ------------------------------------------------------- fast value access
-    # PythonFMU calls get_real/set_real with a new list of value references at every FMI
-    # call; the accessors for each list seen are compiled once (see _accessor) and cached by
-    # tuple, and the last one used is tried first (a master asks for the same list every step).
+    # get_real/set_real compile an accessor per list of value references the first time they
+    # see it (see _accessor) and try the last one first: a master asks for the same list every
+    # step.  PythonFMU's binary passes a new list each call; tmr-fmi2 passes the same tuple and,
+    # outside Initialization Mode, calls the accessors of _tmr_real_getter/_tmr_real_setter
+    # directly.
+    def _accessor_for(self, vrs, what):
+        cache, table = (self._getters, self._real_get) if what == "get" else \
+            (self._setters, self._real_set)
+        key = tuple(vrs)
+        fn = cache.get(key)
+        if fn is None:  # first use of this set of value references
+            fn = cache[key] = _accessor(self._names(key, table, what), what)
+        return fn
+
     def get_real(self, vrs):
         if self._init_mode and self._dirty:
             self._refresh_initial_outputs()
-        if vrs == self._last_get[0]:
-            return self._last_get[1](self)
-        key = tuple(vrs)
-        getter = self._getters.get(key)
-        if getter is None:  # first use of this set of value references
-            getter = self._getters[key] = _accessor(self._names(key, self._real_get, "get"),
-                                                    "get")
-        self._last_get = (list(vrs), getter)
+        last, getter = self._last_get
+        if vrs is not last and vrs != last:
+            getter = self._accessor_for(vrs, "get")
+            self._last_get = (vrs, getter)
         return getter(self)
 
     def set_real(self, vrs, values):
-        if vrs == self._last_set[0]:
-            self._last_set[1](self, values)
-        else:
-            key = tuple(vrs)
-            setter = self._setters.get(key)
-            if setter is None:
-                setter = self._setters[key] = _accessor(
-                    self._names(key, self._real_set, "set"), "set")
-            self._last_set = (list(vrs), setter)
-            setter(self, values)
+        last, setter = self._last_set
+        if vrs is not last and vrs != last:
+            setter = self._accessor_for(vrs, "set")
+            self._last_set = (vrs, setter)
+        setter(self, values)
         self._dirty = True
+
+    def _tmr_real_getter(self, vrs):
+        """A function of no arguments returning the values of ``vrs`` (for tmr-fmi2)."""
+        return MethodType(self._accessor_for(vrs, "get"), self)
+
+    def _tmr_real_setter(self, vrs):
+        """A function taking the values of ``vrs`` and storing them (for tmr-fmi2)."""
+        return MethodType(self._accessor_for(vrs, "set"), self)
 
     def _names(self, vrs, table, what):
         """Variable names of ``vrs`` (cached by the callers per tuple of value references)."""
         bad = [vr for vr in vrs if vr not in table]
         if bad:
             kind = "Real variables" if what == "get" else "settable Real variables"
-            self.log(f"{self.modelName} {self.instance_name!r}: {what}_real of value references "
-                     f"{bad}, which are not {kind}", Fmi2Status.error)
-            raise KeyError(f"value references {bad} are not {kind}")
+            text = (f"{self.modelName} {self.instance_name!r}: {what}_real of value references "
+                    f"{bad}, which are not {kind}")
+            if not self.fmi_runtime:
+                self.log(text, Fmi2Status.error)
+            raise KeyError(text)
         return tuple(table[vr] for vr in vrs)
 
     def set_integer(self, vrs, values):
         super().set_integer(vrs, values)
         self._dirty = True
+
+    # --------------------------------------------------- input interpolation
+    def set_real_input_derivatives(self, vrs, orders, values):
+        """``fmi2SetRealInputDerivatives``: first derivatives of inputs, for the next step."""
+        if not self.INTERPOLATES:
+            raise TypeError(f"{self.modelName} holds its inputs over a step "
+                            "(canInterpolateInputs = false)")
+        slopes = {}
+        for vr, order, value in zip(vrs, orders, values):
+            name = self._inputs.get(vr)
+            if name is None:
+                raise KeyError(f"{self.modelName} {self.instance_name!r}: value reference {vr} "
+                               "is not a Real input")
+            if order != 1:
+                raise ValueError(f"{self.modelName} {self.instance_name!r}: input {name}: a "
+                                 f"derivative of order {order}; the block interpolates "
+                                 "linearly and takes first derivatives (order 1) only")
+            if not math.isfinite(value):
+                raise ValueError(f"{self.modelName} {self.instance_name!r}: input {name}: the "
+                                 f"derivative {value} is not finite")
+            slopes[name] = float(value)
+        self._slopes.update(slopes)
+
+    def slopes(self, names):
+        """The derivatives of the inputs ``names`` set for this step (0 where none was set),
+        or ``None`` when every input is held: for :meth:`advance`."""
+        slopes = self._slopes
+        if not slopes:
+            return None
+        return tuple(slopes.get(n, 0.0) for n in names)
 
     # ------------------------------------------------------------ FMI states
     def setup_experiment(self, start_time=0.0, *args, **kwargs):
@@ -285,21 +353,30 @@ class BlockSlave(Fmi2Slave):
     def exit_initialization_mode(self):
         problems = self.parameter_problems()
         if problems:
-            for problem in problems:
-                self.log(f"{self.modelName} {self.instance_name!r}: {problem}", Fmi2Status.error)
-            raise ValueError("; ".join(problems))
+            where = f"{self.modelName} {self.instance_name!r}: "
+            if not self.fmi_runtime:  # PythonFMU's binary loses the exception's text
+                for problem in problems:
+                    self.log(where + problem, Fmi2Status.error)
+            raise ValueError(where + "; ".join(problems))
         self.reset_state()
         self.compute_outputs()
         self._init_mode = False
         self._dirty = False
 
     def do_step(self, current_time, step_size):
+        slopes = self._slopes
         try:
             self.advance(current_time, step_size)
+            if slopes:  # the inputs end the step at the end of their ramps
+                for name, slope in slopes.items():
+                    setattr(self, name, getattr(self, name) + slope * step_size)
             self.compute_outputs()
         except (ArithmeticError, ValueError) as exc:
             self._fail(f"the computation failed {_where(current_time, step_size)}: {exc}")
             return False
+        finally:
+            if slopes:
+                self._slopes = {}
         state = self.state
         if state and not math.isfinite(sum(state)):  # one test in the common case
             bad = first_non_finite(self.STATE_NAMES, state)
@@ -315,10 +392,34 @@ class BlockSlave(Fmi2Slave):
                 "; a smaller communication step (or max_step) may help")
         self.log(f"{self.modelName} {self.instance_name!r}: {what}{hint}", Fmi2Status.error)
 
+    # ----------------------------------------------------------- FMU states
+    #: attributes that are caches or bindings, not state: kept as they are by _set_fmu_state
+    _NOT_STATE = frozenset({"vars", "log_queue", "_getters", "_setters", "_last_get",
+                            "_last_set"})
+
+    def _get_fmu_state(self):
+        """A snapshot of everything the block holds (``fmi2GetFMUstate``).  The blocks keep
+        only immutable values (floats, tuples, frozen parameter records) in their attributes,
+        so a shallow copy is a complete one; the pending input derivatives are copied."""
+        snapshot = {k: v for k, v in self.__dict__.items() if k not in self._NOT_STATE}
+        snapshot["_slopes"] = dict(self._slopes)
+        return snapshot
+
+    def _set_fmu_state(self, snapshot):
+        self.__dict__.update(snapshot)
+        self._slopes = dict(snapshot["_slopes"])
+
     # ------------------------------------------------------ model description
     def to_xml(self, model_options=dict()) -> Element:  # noqa: B006 (PythonFMU's signature)
+        """PythonFMU's model description with units, the real ``ModelStructure`` and the
+        capabilities the block has under tmr-fmi2.  The build (:mod:`tmr_cosim.build`) then
+        sets the GUID from the content and, where it falls back to PythonFMU's binary, takes
+        back what that binary cannot do."""
         root = super().to_xml(model_options)
-        root.attrib.pop("generationDateAndTime", None)
+        cs = root.find("CoSimulation")
+        cs.set("canInterpolateInputs", "true" if self.INTERPOLATES else "false")
+        cs.set("maxOutputDerivativeOrder", "0")
+        cs.set("canGetAndSetFMUstate", "true")
         index = {var.name: i + 1 for i, var in enumerate(self.VARIABLES)}
         by_name = {var.name: var for var in self.VARIABLES}
 
@@ -337,7 +438,7 @@ class BlockSlave(Fmi2Slave):
             for name in used_units:
                 SubElement(SubElement(units, "Unit", name=name), "BaseUnit",
                            {k: str(v) for k, v in UNITS[name].items()})
-            position = list(root).index(root.find("CoSimulation")) + 1
+            position = list(root).index(cs) + 1
             root.insert(position, units)
 
         root.remove(root.find("ModelStructure"))
@@ -352,8 +453,4 @@ class BlockSlave(Fmi2Slave):
                 init = sorted({index[n] for n in var.depends + var.init_depends})
                 SubElement(init_node, "Unknown", index=str(index[var.name]),
                            dependencies=" ".join(map(str, init)))
-
-        root.set("guid", "")
-        digest = hashlib.sha256(tostring(root)).digest()
-        root.set("guid", "{%s}" % uuid.UUID(bytes=digest[:16], version=5))
         return root

@@ -1,10 +1,21 @@
-"""Build the block FMUs from ``blocks/`` with PythonFMU, reproducibly.
+"""Build the block FMUs from ``blocks/`` with PythonFMU, reproducibly, with the project's runtime.
 
-Each ``blocks/<Name>.py`` becomes ``fmus/<Name>.fmu``, with the ``tmr_core`` package inside its
-resources.  The archive is rewritten with sorted entries and a fixed time stamp, and the model
-description carries a content-derived GUID, so a rebuild of unchanged sources gives the same
-bytes.  A hash of the sources is stored in ``resources/tmr_source_hash.txt``; :func:`stale`
-compares it with the current sources.
+Each ``blocks/<Name>.py`` becomes ``fmus/<Name>.fmu``: PythonFMU's builder packages the script
+with the ``tmr_core`` package in its resources and writes the model description (our adapter's
+``to_xml``); then the archive is finished here:
+
+- ``binaries/linux64/<Name>.so`` is the project's runtime, tmr-fmi2 (:mod:`tmr_cosim.runtime`),
+  compiled once per build against the running Python; PythonFMU's ``win64`` binary, which
+  cannot do what the model description then declares, is left out.  Where the runtime cannot
+  be compiled (no C compiler, no Python headers), the build says why in one line and keeps
+  PythonFMU's stock binaries, and the model description drops the capabilities only tmr-fmi2
+  has (``canInterpolateInputs``, ``canGetAndSetFMUstate``).  ``--runtime`` (or the environment
+  variable ``TMR_FMI_RUNTIME``) chooses: ``auto`` (default), ``tmr``, ``stock``.
+- ``resources/tmr_runtime.txt`` names the runtime inside; ``resources/tmr_source_hash.txt`` is a
+  hash of the sources and the runtime, which :func:`stale` compares with the current ones.
+- The model description loses PythonFMU's time stamp and gets a GUID derived from its content;
+  the archive is written with sorted entries and a fixed time stamp.  A rebuild of unchanged
+  sources gives the same bytes.
 
 PythonFMU's builder imports every slave module into the building process and leaves it there:
 never build and load FMUs in one process.  :func:`ensure_built` builds in a child process.
@@ -13,17 +24,23 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import subprocess
 import sys
 import tempfile
+import uuid
 import zipfile
 from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from . import runtime as rt
 
 ROOT = Path(__file__).resolve().parents[2]
 BLOCKS_DIR = ROOT / "blocks"
 CORE_DIR = ROOT / "src" / "tmr_core"
 FMU_DIR = ROOT / "fmus"
 HASH_ENTRY = "resources/tmr_source_hash.txt"
+RUNTIME_ENTRY = "resources/tmr_runtime.txt"
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 #: every block of the paper's loop, in the order the docs list them
@@ -42,21 +59,27 @@ def _check_layout() -> None:
                          "'pip install -e .'")
 
 
-def source_hash(name: str) -> str:
-    """SHA-256 over the block script, the ``tmr_core`` sources and the PythonFMU version."""
+def runtime_choice(choice: str | None = None) -> str:
+    """``choice``, else ``$TMR_FMI_RUNTIME``, else ``auto``."""
+    return choice or os.environ.get("TMR_FMI_RUNTIME") or "auto"
+
+
+def source_hash(script: Path, plan: rt.Plan) -> str:
+    """SHA-256 over the slave script, the ``tmr_core`` sources, the PythonFMU version and the
+    runtime (its sources, compiler and Python, or the stock binary's version)."""
     import pythonfmu
 
     h = hashlib.sha256()
-    files = [BLOCKS_DIR / f"{name}.py"] + sorted(CORE_DIR.glob("*.py"))
-    for f in files:
+    for f in [Path(script)] + sorted(CORE_DIR.glob("*.py")):
         h.update(f.name.encode())
         h.update(f.read_bytes())
     h.update(pythonfmu.__version__.encode())
+    h.update(plan.tag.encode())
     return h.hexdigest()
 
 
-def stale(name: str, dest: Path = FMU_DIR) -> bool:
-    """True if ``dest/<name>.fmu`` is missing or was built from other sources."""
+def stale(name: str, dest: Path = FMU_DIR, plan: rt.Plan | None = None) -> bool:
+    """True if ``dest/<name>.fmu`` is missing or was built from other sources or runtime."""
     fmu = Path(dest) / f"{name}.fmu"
     if not fmu.is_file():
         return True
@@ -65,15 +88,54 @@ def stale(name: str, dest: Path = FMU_DIR) -> bool:
             built = zf.read(HASH_ENTRY).decode().strip()
     except (KeyError, zipfile.BadZipFile, OSError):
         return True
-    return built != source_hash(name)
+    return built != source_hash(BLOCKS_DIR / f"{name}.py", plan or rt.plan(runtime_choice()))
 
 
-def _normalize(fmu: Path, digest: str) -> None:
-    """Rewrite ``fmu`` with sorted entries, fixed time stamps and the source hash."""
+def runtime_of(fmu) -> str:
+    """The runtime an FMU built here carries (``tmr-fmi2 1.0``, ``pythonfmu-stock 0.7.0``), or
+    ``""`` for an FMU built elsewhere."""
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            return zf.read(RUNTIME_ENTRY).decode().strip()
+    except (KeyError, zipfile.BadZipFile, OSError):
+        return ""
+
+
+def finish_model_description(xml: bytes, plan: rt.Plan) -> bytes:
+    """The model description as the FMU carries it: no time stamp, the generation tool with
+    the runtime, the capabilities the runtime has, and a GUID derived from the content."""
+    import pythonfmu
+
+    root = ET.fromstring(xml)
+    root.attrib.pop("generationDateAndTime", None)
+    inside = rt.NAME if plan.kind == "tmr" else "its stock binary"
+    root.set("generationTool", f"PythonFMU {pythonfmu.__version__} with {inside}")
+    if plan.kind == "stock":  # what PythonFMU 0.7.0's binary cannot do
+        cs = root.find("CoSimulation")
+        cs.set("canInterpolateInputs", "false")
+        cs.set("canGetAndSetFMUstate", "false")
+    ET.indent(root, space="  ")
+    root.set("guid", "")
+    digest = hashlib.sha256(ET.tostring(root, encoding="utf-8")).digest()
+    root.set("guid", "{%s}" % uuid.UUID(bytes=digest[:16], version=5))
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+
+def _finish(fmu: Path, digest: str, plan: rt.Plan, library: bytes | None) -> None:
+    """Rewrite ``fmu`` as described in the module docstring."""
     with zipfile.ZipFile(fmu) as zf:
         entries = {i.filename: zf.read(i) for i in zf.infolist()
                    if "__pycache__" not in i.filename and not i.filename.endswith("/")}
+    if library is not None:
+        for name in [n for n in entries if n.startswith("binaries/")]:
+            if name.startswith("binaries/linux64/") and name.endswith(".so"):
+                entries[name] = library
+            else:
+                del entries[name]
+    entries["modelDescription.xml"] = finish_model_description(entries["modelDescription.xml"],
+                                                               plan)
     entries[HASH_ENTRY] = (digest + "\n").encode()
+    entries[RUNTIME_ENTRY] = ((rt.NAME if plan.kind == "tmr" else plan.tag) + "\n").encode()
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(entries):
@@ -84,48 +146,87 @@ def _normalize(fmu: Path, digest: str) -> None:
     tmp.replace(fmu)
 
 
-def build(names=None, dest: Path = FMU_DIR, quiet: bool = False) -> list[Path]:
+def build_script(script: Path, dest: Path, plan: rt.Plan, library: bytes | None,
+                 name: str | None = None) -> Path:
+    """Build one slave script into ``dest`` with the runtime of ``plan``; return the FMU."""
+    from pythonfmu import FmuBuilder
+
+    script = Path(script)
+    with tempfile.TemporaryDirectory(prefix=f"tmr_build_{script.stem}_") as tmp:
+        try:
+            fmu = FmuBuilder.build_FMU(script, dest=tmp, project_files=[CORE_DIR])
+        except Exception as exc:  # the builder raises bare exceptions of many kinds
+            raise BuildError(f"building {script.stem} from {script} failed: {exc}") from exc
+        fmu = Path(fmu)
+        if name and fmu.name != f"{name}.fmu":
+            raise BuildError(f"{script}: the slave class must be named {name}, "
+                             f"PythonFMU built {fmu.name}")
+        _finish(fmu, source_hash(script, plan), plan, library)
+        target = Path(dest) / fmu.name
+        target.write_bytes(fmu.read_bytes())
+    return target
+
+
+def prepare_runtime(choice: str | None = None):
+    """``(plan, library bytes or None)`` for a build: compiles tmr-fmi2 where it can, and says
+    in one line (on stderr) why not where ``auto`` falls back to PythonFMU's binary."""
+    choice = runtime_choice(choice)
+    plan = rt.plan(choice)
+    library = None
+    if plan.kind == "tmr":
+        with tempfile.TemporaryDirectory(prefix="tmr_fmi2_build_") as tmp:
+            try:
+                library = rt.compile_runtime(Path(tmp) / "tmr_fmi2.so").read_bytes()
+            except rt.RuntimeUnavailable as exc:
+                if choice == "tmr":
+                    raise
+                plan = rt.Plan("stock", rt.plan("stock").tag, str(exc))
+    if plan.kind == "stock" and choice == "auto":
+        print(f"note: the FMUs carry PythonFMU's stock binary, not tmr-fmi2: {plan.reason}",
+              file=sys.stderr)
+    return plan, library
+
+
+def build(names=None, dest: Path = FMU_DIR, quiet: bool = False,
+          runtime: str | None = None) -> list[Path]:
     """Build the named blocks (default: all) into ``dest``; return the FMU paths.
 
     Run this in a process that does not load the FMUs afterwards (see the module docstring).
     """
-    from pythonfmu import FmuBuilder
-
     _check_layout()
     names = list(names or BLOCKS)
     unknown = [n for n in names if n not in BLOCKS]
     if unknown:
         raise BuildError(f"unknown block(s) {', '.join(unknown)}; the blocks are "
                          + ", ".join(BLOCKS))
+    try:
+        plan, library = prepare_runtime(runtime)
+    except (rt.RuntimeUnavailable, ValueError) as exc:
+        raise BuildError(str(exc)) from None
     dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     built = []
     for name in names:
-        script = BLOCKS_DIR / f"{name}.py"
-        with tempfile.TemporaryDirectory(prefix=f"tmr_build_{name}_") as tmp:
-            try:
-                fmu = FmuBuilder.build_FMU(script, dest=tmp, project_files=[CORE_DIR])
-            except Exception as exc:  # the builder raises bare exceptions of many kinds
-                raise BuildError(f"building {name} from {script} failed: {exc}") from exc
-            fmu = Path(fmu)
-            if fmu.name != f"{name}.fmu":
-                raise BuildError(f"{script}: the slave class must be named {name}, "
-                                 f"PythonFMU built {fmu.name}")
-            _normalize(fmu, source_hash(name))
-            target = dest / fmu.name
-            target.write_bytes(fmu.read_bytes())
+        target = build_script(BLOCKS_DIR / f"{name}.py", dest, plan, library, name)
         built.append(target)
         if not quiet:
-            print(f"built {target} ({target.stat().st_size // 1024} KiB)")
+            print(f"built {target} ({target.stat().st_size // 1024} KiB, "
+                  f"{runtime_of(target)})")
     return built
 
 
-def ensure_built(names=None, dest: Path = FMU_DIR, quiet: bool = False) -> list[str]:
+def ensure_built(names=None, dest: Path = FMU_DIR, quiet: bool = False,
+                 runtime: str | None = None) -> list[str]:
     """Build, in a child process, the named FMUs that are missing or stale; return their names."""
     _check_layout()
-    todo = [n for n in (names or BLOCKS) if n in BLOCKS and stale(n, dest)]
+    try:
+        plan = rt.plan(runtime_choice(runtime))
+    except (rt.RuntimeUnavailable, ValueError) as exc:
+        raise BuildError(str(exc)) from None
+    todo = [n for n in (names or BLOCKS) if n in BLOCKS and stale(n, dest, plan)]
     if todo:
-        cmd = [sys.executable, "-m", "tmr_cosim.build", "--dest", str(dest)]
+        cmd = [sys.executable, "-m", "tmr_cosim.build", "--dest", str(dest),
+               "--runtime", runtime_choice(runtime)]
         if quiet:
             cmd.append("--quiet")
         result = subprocess.run(cmd + todo, capture_output=quiet, text=True)
@@ -143,9 +244,13 @@ def main(argv=None) -> int:
                         help="blocks to build (default: all): " + ", ".join(BLOCKS))
     parser.add_argument("--dest", default=str(FMU_DIR), help="output folder (default: fmus/)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
+    parser.add_argument("--runtime", choices=rt.CHOICES, default=None,
+                        help="the FMI runtime inside the FMUs: tmr (the project's tmr-fmi2), "
+                             "stock (PythonFMU's binary) or auto (tmr where a C compiler is "
+                             "found; default, or $TMR_FMI_RUNTIME)")
     args = parser.parse_args(argv)
     try:
-        build(args.names, Path(args.dest), quiet=args.quiet)
+        build(args.names, Path(args.dest), quiet=args.quiet, runtime=args.runtime)
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

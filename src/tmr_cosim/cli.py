@@ -406,20 +406,24 @@ def main(argv=None) -> int:
 
 
 def entry_point():
-    """The console script: run :func:`main`, then end the process without interpreter teardown.
+    """The console script: run :func:`main` and exit with its status.
 
-    PythonFMU 0.7.0 binaries occasionally abort the process while Python tears down after a run
-    ("corrupted double-linked list", about one ``tmr-cosim paper`` run in five even with the
-    libraries kept loaded, see fmu.FMUInstance.free).  Every file is closed and the results are
-    written by then; ``os._exit`` after flushing skips the teardown so that the exit status is
-    the command's own.
+    With the project's runtime (tmr-fmi2) inside the FMUs the interpreter tears down normally.
+    Where an FMU with PythonFMU 0.7.0's stock binary was loaded (the build's fallback, or a
+    foreign PythonFMU FMU), the process ends with ``os._exit`` after flushing instead: that
+    binary occasionally aborts the process during teardown ("corrupted double-linked list",
+    about one ``tmr-cosim paper`` run in five), after every result is written.
     """
     import os
+
+    from .fmu import stock_binary_loaded
 
     code = main()
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(code)
+    if stock_binary_loaded():
+        os._exit(code)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

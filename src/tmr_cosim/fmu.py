@@ -11,6 +11,13 @@ The stepping loop calls ``fmi2SetReal``, ``fmi2GetReal`` and ``fmi2DoStep`` thro
 PythonFMU slave costs 0.45 us less than fmpy's ctypes ``fmi2GetReal`` with pointers and 0.95 us
 less for ``fmi2DoStep`` (ctypes converts and checks each argument in Python-level code), about
 12 us of the paper loop's 18 calls per step.
+
+FMUs built by this project carry its runtime, tmr-fmi2 (:mod:`tmr_cosim.runtime`); an instance
+of one is freed with fmpy's ``freeInstance``, which also unloads the library.  An FMU that carries
+PythonFMU's stock binary (the build's fallback, or an FMU built elsewhere with PythonFMU) keeps
+its library loaded until the process ends, and :func:`stock_binary_loaded` tells the console
+script and the tests to skip the interpreter's teardown: that binary corrupts the heap when
+unloaded and sometimes during teardown (see the README's "Known issues").
 """
 from __future__ import annotations
 
@@ -21,10 +28,19 @@ from pathlib import Path
 
 from cffi import FFI
 from fmpy import extract, read_model_description
+
+from .build import runtime_of
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 
 STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
+
+_STOCK_LOADED = []
+
+
+def stock_binary_loaded() -> bool:
+    """True once this process has instantiated an FMU without tmr-fmi2 inside."""
+    return bool(_STOCK_LOADED)
 
 #: the FMI 2.0 functions of the stepping loop (fmi2Status is an int enum, fmi2Boolean an int,
 #: fmi2ValueReference an unsigned int; fmi2Component is a pointer)
@@ -60,6 +76,12 @@ class FMUInterface:
     description: str
     variables: dict = field(default_factory=dict)
     default_experiment: object = None
+    #: the FMI runtime inside (``tmr-fmi2 1.0``, ``pythonfmu-stock 0.7.0``; "" if unknown)
+    runtime: str = ""
+    #: co-simulation capabilities the model description declares
+    can_interpolate_inputs: bool = False
+    max_output_derivative_order: int = 0
+    can_get_and_set_fmu_state: bool = False
 
     @classmethod
     def read(cls, path) -> "FMUInterface":
@@ -79,8 +101,16 @@ class FMUInterface:
                 v.name, v.valueReference, v.causality, v.type,
                 getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
                 v.description or "", v.start, inputs if d is None else d)
+        cs = md.coSimulation
         return cls(path, md.modelName, md.guid, md.description or "", variables,
-                   md.defaultExperiment)
+                   md.defaultExperiment, runtime_of(path),
+                   bool(cs and cs.canInterpolateInputs),
+                   int(cs.maxOutputDerivativeOrder or 0) if cs else 0,
+                   bool(cs and cs.canGetAndSetFMUstate))
+
+    @property
+    def has_tmr_runtime(self) -> bool:
+        return self.runtime.startswith("tmr-fmi2")
 
     def names(self, causality: str) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == causality]
@@ -120,6 +150,8 @@ class FMUInstance:
         self._callbacks.freeMemory = defaultCallbacks.freeMemory
         self.slave = FMU2Slave(guid=interface.guid, unzipDirectory=unzip_dir,
                                modelIdentifier=interface.model_name, instanceName=name)
+        if not interface.has_tmr_runtime:
+            _STOCK_LOADED.append(interface.path)
         self._call("fmi2Instantiate", self.slave.instantiate, callbacks=self._callbacks,
                    loggingOn=True)
         self._component = _FFI.cast("void *", self.slave.component)
@@ -127,7 +159,9 @@ class FMUInstance:
 
     # ----------------------------------------------------------------- logging
     def _on_log(self, env, instance, status, category, message):
-        text = message.decode("utf-8", "replace") if message else ""
+        # the message is a printf format; this logger has no varargs: FMUs pass finished text,
+        # tmr-fmi2 with every '%' doubled
+        text = message.decode("utf-8", "replace").replace("%%", "%") if message else ""
         label = STATUS[status] if 0 <= status < 6 else str(status)
         self.log.append(f"[{label}] {text}")
         del self.log[:-50]  # keep the latest messages only
@@ -171,16 +205,20 @@ class FMUInstance:
             pass
 
     def free(self):
-        """``fmi2FreeInstance``, keeping the shared library loaded.
+        """``fmi2FreeInstance``; then the library is unloaded, if it is tmr-fmi2.
 
-        fmpy's ``freeInstance`` also unloads the library (``dlclose``); with PythonFMU 0.7.0
-        binaries, unloading a library whose slaves ran Python code and loading other copies
-        later corrupts the heap at process exit ("corrupted double-linked list", seen in about
-        half of the ``tmr-cosim paper`` runs).  The library stays mapped until the process
-        ends instead: a few hundred KB per FMU extraction.
+        With PythonFMU 0.7.0's stock binary, unloading a library whose slaves ran Python code
+        and loading other copies later corrupts the heap at process exit ("corrupted
+        double-linked list", seen in about half of the ``tmr-cosim paper`` runs): such a library
+        stays mapped until the process ends (a few hundred KB per FMU extraction).
         """
+        self._set_real = self._get_real = self._do_step = None
         try:
-            self.slave.fmi2FreeInstance(self.slave.component)
+            if self.interface.has_tmr_runtime:
+                _FFI.dlclose(self._cffi_lib)  # cffi's reference first, then fmpy's
+                self.slave.freeInstance()
+            else:
+                self.slave.fmi2FreeInstance(self.slave.component)
         except Exception:
             pass
 

@@ -1,0 +1,171 @@
+"""tmr-fmi2, this project's FMI 2.0 Co-Simulation runtime for the Python slaves.
+
+The runtime is one C file (``tmr_fmi2.c``, with ``fmi2_abi.h``) and the Python loader it embeds
+(``loader.py``); see the C file's header for its design.  :func:`compile_runtime` compiles it with
+the machine's C compiler against the running Python's headers into one shared library, which
+:mod:`tmr_cosim.build` copies into every FMU as ``binaries/linux64/<modelIdentifier>.so`` in
+place of PythonFMU's stock binary.  Like the stock binary it leaves libpython's symbols
+unresolved: in a Python host they are the host's; a C or C++ host loads libpython first (see
+``tmr-cosim host-env``).
+
+Where no compiler (or no Python headers) is found, :func:`plan` says why in one line and the
+build falls back to PythonFMU's stock binary.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SOURCES = ("tmr_fmi2.c", "fmi2_abi.h", "loader.py")
+#: bumped whenever the runtime's behaviour changes
+VERSION = "1.0"
+NAME = f"tmr-fmi2 {VERSION}"
+#: what ``resources/tmr_runtime.txt`` of an FMU says when it carries PythonFMU's binary
+STOCK = "pythonfmu-stock"
+CHOICES = ("auto", "tmr", "stock")
+CFLAGS = ("-std=gnu11", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra")
+
+
+class RuntimeUnavailable(RuntimeError):
+    """The runtime cannot be compiled here (the message says why, in one line)."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a build will put into the FMUs: ``kind`` is ``"tmr"`` or ``"stock"``; ``tag`` goes
+    into the source hash (so a change of runtime rebuilds the FMUs); ``reason`` says why the
+    stock binary is used, if it is."""
+
+    kind: str
+    tag: str
+    reason: str = ""
+
+
+def compiler() -> list[str]:
+    """The C compiler command: ``$CC``, else the one Python was built with, else ``cc``/``gcc``."""
+    candidates = [os.environ.get("CC", ""), sysconfig.get_config_var("CC") or "", "cc", "gcc"]
+    for cand in candidates:
+        words = shlex.split(cand)
+        if words and shutil.which(words[0]):
+            return words
+    raise RuntimeUnavailable("no C compiler found (tried $CC, Python's CC, cc, gcc)")
+
+
+def _include_dir() -> Path:
+    inc = Path(sysconfig.get_paths()["include"])
+    if not (inc / "Python.h").is_file():
+        raise RuntimeUnavailable(f"Python's headers are not installed (no {inc / 'Python.h'})")
+    return inc
+
+
+def _compiler_version(cc: list[str]) -> str:
+    try:
+        out = subprocess.run(cc + ["--version"], capture_output=True, text=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise RuntimeUnavailable(f"the C compiler {cc[0]} does not run: {exc}") from None
+    return (out.stdout.splitlines() or [""])[0]
+
+
+def source_digest(cc: list[str] | None = None) -> str:
+    """SHA-256 over the runtime's sources, its version, the Python version, the compiler and
+    the flags: what decides the library's bytes."""
+    cc = cc or compiler()
+    h = hashlib.sha256()
+    for name in SOURCES:
+        h.update(name.encode())
+        h.update((HERE / name).read_bytes())
+    for part in (VERSION, sys.version.split()[0], " ".join(cc), _compiler_version(cc),
+                 " ".join(CFLAGS)):
+        h.update(part.encode())
+    return h.hexdigest()
+
+
+def plan(choice: str = "auto") -> Plan:
+    """What a build with runtime ``choice`` (``auto``, ``tmr`` or ``stock``) will use.
+
+    ``auto`` takes the project's runtime where it can be compiled and PythonFMU's stock binary
+    otherwise; ``tmr`` raises :class:`RuntimeUnavailable` where it cannot.
+    """
+    if choice not in CHOICES:
+        raise ValueError(f"runtime {choice!r} is not one of {', '.join(CHOICES)}")
+    import pythonfmu
+
+    stock = f"{STOCK} {pythonfmu.__version__}"
+    if choice == "stock":
+        return Plan("stock", stock, "PythonFMU's stock binary was asked for")
+    try:
+        if sys.platform != "linux":
+            raise RuntimeUnavailable(f"the runtime is built for linux64 only, not {sys.platform}")
+        cc = compiler()
+        _include_dir()
+        return Plan("tmr", f"{NAME} {source_digest(cc)}")
+    except RuntimeUnavailable as exc:
+        if choice == "tmr":
+            raise
+        return Plan("stock", stock, str(exc))
+
+
+def _c_string(text: str) -> str:
+    """``text`` as a C string literal, one source line per line of text."""
+    out = []
+    for line in text.encode("utf-8").splitlines(keepends=True):
+        chars = []
+        for b in line:
+            c = chr(b)
+            if c in '\\"':
+                chars.append("\\" + c)
+            elif c == "\n":
+                chars.append("\\n")
+            elif 32 <= b < 127:
+                chars.append(c)
+            else:
+                chars.append(f"\\{b:03o}")
+        out.append('"' + "".join(chars) + '"')
+    return "\n".join(out) or '""'
+
+
+def compile_runtime(dest: Path) -> Path:
+    """Compile the runtime into ``dest`` (a file path); return it.
+
+    Raises :class:`RuntimeUnavailable` with the compiler's first error line if it fails.  The
+    same sources, Python, compiler and flags give the same bytes (no debug information, no time
+    stamps), which keeps rebuilt FMUs byte-identical.
+    """
+    cc = compiler()
+    include = _include_dir()
+    dest = Path(dest)
+    with tempfile.TemporaryDirectory(prefix="tmr_fmi2_") as tmp:
+        tmp = Path(tmp)
+        for name in ("tmr_fmi2.c", "fmi2_abi.h"):
+            shutil.copyfile(HERE / name, tmp / name)
+        loader = (HERE / "loader.py").read_text(encoding="utf-8")
+        (tmp / "loader_source.h").write_text(
+            "/* generated from loader.py by tmr_cosim.runtime.compile_runtime */\n"
+            f"static const char TMR_LOADER_SOURCE[] =\n{_c_string(loader)};\n")
+        out = tmp / "tmr_fmi2.so"
+        # relative names: the temporary folder's name must not end up in the library
+        cmd = cc + list(CFLAGS) + [f"-I{include}", "-I.", f'-DTMR_RUNTIME_VERSION="{VERSION}"',
+                                   "-o", out.name, "tmr_fmi2.c", "-lpthread", "-lm"]
+        try:
+            result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise RuntimeUnavailable(f"compiling the runtime failed: {exc}") from None
+        if result.returncode != 0 or not out.is_file():
+            lines = [ln for ln in result.stderr.splitlines() if "error" in ln] or \
+                result.stderr.splitlines() or ["no output"]
+            raise RuntimeUnavailable(f"compiling the runtime failed: {lines[0].strip()}")
+        if result.stderr.strip():
+            # the sources compile without warnings here; say so if another compiler disagrees
+            print(f"tmr-fmi2: compiler warnings:\n{result.stderr.strip()}", file=sys.stderr)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(out, dest)
+    return dest
