@@ -32,13 +32,36 @@ def fmu_cache():
 
 @pytest.fixture(scope="session")
 def probe_fmu(tmp_path_factory) -> Path:
-    """A test-only FMU (tests/data/TmrTestProbe.py) that fails or turns NaN on demand and has
-    an Integer output, built by PythonFMU's own command line in a child process."""
+    """A test-only FMU (tests/data/TmrTestProbe.py, a plain PythonFMU slave) that fails, turns
+    NaN or raises on demand, with Integer, Boolean and String variables, built like the blocks
+    (same runtime) in a child process."""
     dest = tmp_path_factory.mktemp("probe")
-    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
-                    str(ROOT / "tests" / "data" / "TmrTestProbe.py"), "-d", str(dest)],
-                   check=True, capture_output=True)
+    code = ("import sys; from pathlib import Path; from tmr_cosim import build; "
+            "plan, lib = build.prepare_runtime(); "
+            "build.build_script(Path(sys.argv[1]), Path(sys.argv[2]), plan, lib, "
+            "'TmrTestProbe', canInterpolateInputs=True, canGetAndSetFMUstate=True)")
+    subprocess.run([sys.executable, "-c", code, str(ROOT / "tests" / "data" / "TmrTestProbe.py"),
+                    str(dest)], check=True, capture_output=True)
     return dest / "TmrTestProbe.fmu"
+
+
+def runtime_skip_reason(fmu) -> str:
+    """Why a test that needs tmr-fmi2 inside ``fmu`` must skip ("" if it need not)."""
+    from tmr_cosim.build import runtime_of
+
+    inside = runtime_of(fmu)
+    if inside.startswith("tmr-fmi2"):
+        return ""
+    return (f"the FMU carries {inside or 'an unknown runtime'}, not tmr-fmi2 (the build fell "
+            "back to PythonFMU's stock binary: see its note on stderr)")
+
+
+@pytest.fixture(scope="session")
+def tmr_runtime(fmu_dir):
+    """Skips a test where the FMUs were built without tmr-fmi2 (no C compiler)."""
+    reason = runtime_skip_reason(fmu_dir / "TrackedRobot.fmu")
+    if reason:
+        pytest.skip(reason)
 
 
 # ---------------------------------------------------------------- process exit

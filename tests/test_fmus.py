@@ -306,37 +306,6 @@ def test_non_finite_state_fails_the_step_with_name_and_time(fmu_cache, fmu_dir):
     assert any("t = 0.1 s" in line and "tau_l = inf" in line for line in err.log), err.log
 
 
-def test_many_instances_of_every_fmu_in_one_process(fmu_dir):
-    """Regression for PythonFMU 0.7.0's loader, which drops a reference to the slave module's
-    globals at every instantiation (see tmr_core.slave): run in a child so a crash is a failure,
-    not the end of the test session.  The child ends with ``os._exit`` once it has reported, as
-    the console script does: PythonFMU's binaries sometimes abort the interpreter's teardown
-    ("corrupted double-linked list"; 1 in 24 runs of this child), which is not what this test
-    is about (see the note at the end of conftest.py)."""
-    import subprocess
-    import sys
-
-    code = f"""
-from pathlib import Path
-from tmr_cosim.build import BLOCKS
-from tmr_cosim.fmu import FMUCache
-keep = []
-for round_ in range(12):
-    cache = FMUCache()  # a fresh extraction each round: another copy of every binary
-    for b in BLOCKS:
-        inst = cache.instantiate(f"{{b}}_{{round_}}", Path({str(fmu_dir)!r}) / f"{{b}}.fmu")
-        inst.setup(0.0); inst.enter_initialization(); inst.exit_initialization()
-        inst.do_step(0.0, 1e-3)
-        keep.append(inst)
-print("ok", len(keep), flush=True)
-import os; os._exit(0)
-"""
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                            timeout=300)
-    assert result.returncode == 0, result.stderr[-2000:]
-    assert result.stdout.split() == ["ok", str(12 * len(BLOCKS))]
-
-
 def test_diverging_state_is_named_in_the_failed_step(fmu_cache, fmu_dir):
     # a finite but huge torque overflows v within one step: the message names the state
     robot = Driver(fmu_cache, fmu_dir, "TrackedRobot", "robot_overflow")

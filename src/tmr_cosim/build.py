@@ -147,14 +147,18 @@ def _finish(fmu: Path, digest: str, plan: rt.Plan, library: bytes | None) -> Non
 
 
 def build_script(script: Path, dest: Path, plan: rt.Plan, library: bytes | None,
-                 name: str | None = None) -> Path:
-    """Build one slave script into ``dest`` with the runtime of ``plan``; return the FMU."""
+                 name: str | None = None, **options) -> Path:
+    """Build one slave script into ``dest`` with the runtime of ``plan``; return the FMU.
+
+    ``options``: PythonFMU's model options (``canInterpolateInputs=True``, ...), for slaves that
+    do not write their own ``CoSimulation`` attributes as the blocks do.
+    """
     from pythonfmu import FmuBuilder
 
     script = Path(script)
     with tempfile.TemporaryDirectory(prefix=f"tmr_build_{script.stem}_") as tmp:
         try:
-            fmu = FmuBuilder.build_FMU(script, dest=tmp, project_files=[CORE_DIR])
+            fmu = FmuBuilder.build_FMU(script, dest=tmp, project_files=[CORE_DIR], **options)
         except Exception as exc:  # the builder raises bare exceptions of many kinds
             raise BuildError(f"building {script.stem} from {script} failed: {exc}") from exc
         fmu = Path(fmu)

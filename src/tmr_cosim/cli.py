@@ -360,19 +360,28 @@ def cmd_export_ssp(args):
     return 0
 
 
-def cmd_host_env(args):
+def host_settings() -> dict:
+    """The environment a non-Python (C/C++) host needs for these FMUs: ``LD_PRELOAD`` (the
+    shared libpython of this interpreter, when there is one) and ``PYTHONHOME``."""
     import sysconfig
 
     libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
     name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
     lib = libdir / name
-    print(f"# for hosts that are not Python processes (Python {sys.version.split()[0]})")
+    settings = {"PYTHONHOME": sys.base_prefix}
     if lib.is_file() and ".so" in lib.name:
-        print(f"export LD_PRELOAD={lib}")
-    else:
-        print(f"# no shared libpython found ({lib}): this interpreter links Python statically; "
+        settings = {"LD_PRELOAD": str(lib), **settings}
+    return settings
+
+
+def cmd_host_env(args):
+    settings = host_settings()
+    print(f"# for hosts that are not Python processes (Python {sys.version.split()[0]})")
+    if "LD_PRELOAD" not in settings:
+        print("# no shared libpython found: this interpreter links Python statically; "
               "build Python with --enable-shared for such hosts")
-    print(f"export PYTHONHOME={sys.base_prefix}")
+    for key, value in settings.items():
+        print(f"export {key}={value}")
     print("# the blocks need no packages: pythonfmu and tmr_core are inside each FMU")
     return 0
 
