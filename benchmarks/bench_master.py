@@ -5,14 +5,21 @@ Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), in one pro
 
 ``reference``  the sampled reference model (:mod:`tmr_cosim.reference_model`): same equations,
                same RK4 sub-steps, same semantics, no FMI.  The baseline.
-``cosim``      the FMUs driven by our master (one set and one get per block per step), recording
-               at the scenario's output interval.
-``simple``     the same FMUs driven through fmpy's everyday API the simple way:
+``cosim``      the FMUs (with the project's runtime, tmr-fmi2) driven by our master (one set and
+               one get per block per step), recording at the scenario's output interval.
+``stock``      the same, with FMUs built with PythonFMU 0.7.0's stock binary instead
+               (``build --runtime stock``), each run in a child process (the two runtimes'
+               slave modules must not share a process), interleaved with the others.
+``simple``     the tmr-fmi2 FMUs driven through fmpy's everyday API the simple way:
                ``FMU2Slave.setReal/getReal`` per connection, one variable at a time, in the
                same Gauss-Seidel order (no recording).
 
 and, for the breakdown, ``master`` (our master with no-op FMI functions) and ``slaves`` (the
-blocks' slave classes as in-process Python objects, no FMI).
+blocks' slave classes as in-process Python objects, no FMI, called through the accessors
+tmr-fmi2 calls).  The price of one FMI call, ``fmi2GetReal`` of one output of each block, is
+split into cffi (a call of the plain-C ``fmi2GetTypesPlatform``), the slave's Python (the same
+read in process: the accessor tmr-fmi2 calls; ``get_real([vr])`` for the stock binary) and the
+runtime in between (the remainder), for both runtimes.
 
 Each contender runs ``--repeats`` times over ``--stop`` s (default 1 s = 10 000 steps; the
 ratios do not depend on the length, the memory does not grow with it: results are streamed).
@@ -23,12 +30,13 @@ the remainder), and the peak memory (max RSS) of a child process running a whole
 CLI (``--memory-stop``, default 10 s, at two output intervals; ``--memory-stop 120`` for the full
 run).
 
-    python benchmarks/bench_master.py [--stop 1] [--repeats 5] [--memory-stop 10]
+    python benchmarks/bench_master.py [--stop 1] [--repeats 5] [--memory-stop 10] [--no-stock]
 """
 from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import platform
 import statistics
 import subprocess
@@ -40,7 +48,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from tmr_cosim.build import ensure_built  # noqa: E402
+from tmr_cosim.build import FMU_DIR, ensure_built  # noqa: E402
 from tmr_cosim.fmu import FMUCache  # noqa: E402
 from tmr_cosim.master import Execution  # noqa: E402
 from tmr_cosim.reference_model import LoopConfig, SampledLoop  # noqa: E402
@@ -54,8 +62,8 @@ def run_reference(sc) -> float:
     return time.perf_counter() - t
 
 
-def run_cosim(sc, cache, out) -> float:
-    checked = check(sc, cache)
+def run_cosim(sc, cache, out, fmu_dir=FMU_DIR) -> float:
+    checked = check(sc, cache, fmu_dir)
     return Execution(checked, out, cache=cache, quiet=True).run().loop_time
 
 
@@ -107,9 +115,9 @@ def _block_class(model: str):
 
 def run_slaves_in_process(sc) -> float:
     """The blocks' slave classes (``blocks/*.py``) as plain Python objects, no FMI: a loop in
-    the master's Gauss-Seidel order calls their ``set_real``, ``do_step`` and ``get_real`` with
-    lists, as PythonFMU's bridge would.  The blocks' Python cost outside FMI (with this loop's
-    own list building, a few us)."""
+    the master's Gauss-Seidel order calls their ``do_step`` and the accessors tmr-fmi2 calls
+    for ``fmi2SetReal``/``fmi2GetReal`` (from ``_tmr_real_setter``/``_tmr_real_getter``), with
+    tuples of values as tmr-fmi2 passes them.  The blocks' Python cost outside FMI."""
     checked = check(sc, FMUCache())
     slaves = {}
     for name in checked.order:
@@ -124,22 +132,26 @@ def run_slaves_in_process(sc) -> float:
     latest = {n: {} for n in slaves}
     rows = []
     for name in checked.order:
+        slave = slaves[name]
         ins = [c for c in sc.connections if c.dst == name]
         outs = sorted({c.src_port for c in sc.connections if c.src == name})
-        out_vrs = [vr[name][p] for p in outs]
-        latest[name].update(zip(outs, slaves[name].get_real(out_vrs)))
-        rows.append((slaves[name], [vr[name][c.dst_port] for c in ins],
-                     [(latest[c.src], c.src_port) for c in ins], out_vrs, outs, latest[name]))
+        setter = slave._tmr_real_setter(tuple(vr[name][c.dst_port] for c in ins)) if ins \
+            else None
+        getter = slave._tmr_real_getter(tuple(vr[name][p] for p in outs)) if outs else None
+        if getter:
+            latest[name].update(zip(outs, getter()))
+        rows.append((slave, setter, [(latest[c.src], c.src_port) for c in ins], getter, outs,
+                     latest[name]))
     h, t0 = sc.experiment.step, sc.experiment.start
     t = time.perf_counter()
     for k in range(sc.experiment.n_steps):
         tk = t0 + k * h
-        for slave, in_vrs, srcs, out_vrs, outs, mine in rows:
-            if in_vrs:
-                slave.set_real(in_vrs, [src[port] for src, port in srcs])
+        for slave, setter, srcs, getter, outs, mine in rows:
+            if setter:
+                setter(tuple([src[port] for src, port in srcs]))
             slave.do_step(tk, h)
-            if out_vrs:
-                mine.update(zip(outs, slave.get_real(out_vrs)))
+            if getter:
+                mine.update(zip(outs, getter()))
     return time.perf_counter() - t
 
 
@@ -183,43 +195,87 @@ def per_call_us(fn, args, calls, repeats=5) -> float:
     return 1e6 * statistics.median(runs)
 
 
-def fmi_call_price(sc, cache, calls=20000) -> float:
-    """Median us of one ``fmi2GetReal`` of no variables into each block of the scenario, through
-    the master's raw (cffi) functions: the fixed price of crossing into a PythonFMU slave and
-    back (cffi, PythonFMU's C++ bridge, and a Python ``get_real`` that returns ``[]``)."""
-    checked = check(sc, cache)
+def _first_output(inst) -> str:
+    return next(n for n, v in inst.interface.variables.items() if v.causality == "output")
+
+
+def fmi_call_price(sc, cache, fmu_dir=FMU_DIR, calls=20000) -> float:
+    """Median over the scenario's blocks of the us of one ``fmi2GetReal`` of one output,
+    through the master's raw (cffi) functions: cffi, the runtime, the slave's Python."""
+    checked = check(sc, cache, fmu_dir)
     prices = []
     for name in checked.order:
         inst = _initialized(sc, checked, cache, name, "price_")
-        buf = inst.real_buffers([])
-        prices.append(per_call_us(inst._get_real, (inst.component, buf.vrs, 0, buf.values),
+        buf = inst.real_buffers([_first_output(inst)])
+        prices.append(per_call_us(inst._get_real, (inst.component, buf.vrs, 1, buf.values),
                                   calls))
         inst.terminate()
         inst.free()
     return statistics.median(prices)
 
 
-def price_parts(cache, calls=200000) -> tuple:
-    """us of (a cffi call of ``fmi2GetTypesPlatform``, plain C in every FMU; the Python
-    ``get_real([])`` of a block, on an in-process instance of the Noise slave class): the
-    parts of :func:`fmi_call_price` that are not PythonFMU's C++ bridge."""
+def cffi_call_price(cache, fmu_dir=FMU_DIR, calls=200000) -> float:
+    """us of a cffi call of ``fmi2GetTypesPlatform`` (plain C in every FMU)."""
     from cffi import FFI
-    inst = cache.instantiate("price_parts", ROOT / "fmus" / "Noise.fmu")
+
     ffi = FFI()
     ffi.cdef("const char *fmi2GetTypesPlatform(void);")
+    inst = cache.instantiate("price_cffi", Path(fmu_dir) / "Noise.fmu")
     platform_fn = ffi.dlopen(inst.slave.dll._name).fmi2GetTypesPlatform
-    slave = _block_class("Noise")(instance_name="price_parts")
-    slave.setup_experiment(0.0)
-    slave.enter_initialization_mode()
-    slave.exit_initialization_mode()
-    prices = per_call_us(platform_fn, (), calls), per_call_us(slave.get_real, ([],), calls)
+    price = per_call_us(platform_fn, (), calls)
     inst.free()
-    return prices
+    return price
+
+
+def slave_read_price(sc, runtime: str, calls=200000) -> float:
+    """Median over the blocks of the us of the slave's own Python for one read of one output,
+    on in-process instances: the accessor that tmr-fmi2 calls, or ``get_real([vr])`` as
+    PythonFMU's binary calls it (with a new list of value references every call)."""
+    checked = check(sc, FMUCache())
+    prices = []
+    for name in checked.order:
+        iface = checked.interfaces[name]
+        slave = _block_class(iface.model_name)(instance_name=name)
+        slave.setup_experiment(0.0)
+        slave.enter_initialization_mode()
+        slave.exit_initialization_mode()
+        vr = next(v.vr for v in iface.variables.values() if v.causality == "output")
+        if runtime == "tmr":
+            prices.append(per_call_us(slave._tmr_real_getter((vr,)), (), calls))
+        else:
+            prices.append(per_call_us(lambda: slave.get_real([vr]), (), calls))
+    return statistics.median(prices)
 
 
 def python_call_price(calls=200000) -> float:
     """us of calling the no-op of :class:`_MasterOnly` with four arguments."""
     return per_call_us(_noop, (None, None, 0, None), calls)
+
+
+def stock_child(what: str, fmu_dir: Path, stop: float) -> dict:
+    """Runs this script as a child on the stock FMUs; returns what it printed (JSON)."""
+    r = subprocess.run([sys.executable, __file__, "--child", what, "--fmu-dir", str(fmu_dir),
+                        "--stop", str(stop)], capture_output=True, text=True, cwd=ROOT)
+    if r.returncode != 0 and not r.stdout.strip():
+        raise RuntimeError(f"stock child {what} failed: {r.stderr[-2000:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def child_main(what: str, fmu_dir: Path, stop: float) -> None:
+    """One measurement on the FMUs in ``fmu_dir``, printed as JSON; then ``os._exit``, since
+    PythonFMU's stock binary may crash the interpreter's teardown (the reason for tmr-fmi2)."""
+    import os
+
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=stop)
+    cache = FMUCache()
+    with tempfile.TemporaryDirectory() as tmp:
+        if what == "cosim":
+            out = {"loop": run_cosim(sc, cache, Path(tmp) / "run", fmu_dir)}
+        else:
+            out = {"price": fmi_call_price(sc, cache, fmu_dir),
+                   "cffi": cffi_call_price(cache, fmu_dir)}
+    print(json.dumps(out), flush=True)
+    os._exit(0)
 
 
 def peak_memory_mb(stop: float, interval: float) -> float:
@@ -244,24 +300,43 @@ def main():
     ap.add_argument("--memory-stop", type=float, default=10.0,
                     help="simulated seconds of the memory runs (120 for the full run)")
     ap.add_argument("--skip-memory", action="store_true")
+    ap.add_argument("--no-stock", action="store_true",
+                    help="leave out the contenders with PythonFMU's stock binary")
+    ap.add_argument("--child", choices=["cosim", "price"], help=argparse.SUPPRESS)
+    ap.add_argument("--fmu-dir", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child:
+        return child_main(args.child, Path(args.fmu_dir), args.stop)
 
-    ensure_built(quiet=True)
+    ensure_built(quiet=True, runtime="tmr")
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=args.stop)
     steps = sc.experiment.n_steps
     cache = FMUCache()
-    times = {"reference": [], "cosim": [], "simple": [], "master": [], "slaves": []}
+    names = ["reference", "cosim", "simple", "master", "slaves"]
+    with_stock = not args.no_stock
+    if with_stock:
+        names.insert(2, "stock")
+    times = {k: [] for k in names}
     with tempfile.TemporaryDirectory() as tmp:
+        stock_dir = Path(tmp) / "stock_fmus"
+        if with_stock:
+            ensure_built(dest=stock_dir, quiet=True, runtime="stock")
         for i in range(args.repeats):  # interleaved, so that drifts in machine load hit all
             times["reference"].append(run_reference(sc))
             times["cosim"].append(run_cosim(sc, cache, Path(tmp) / f"run{i}"))
+            if with_stock:
+                times["stock"].append(stock_child("cosim", stock_dir, args.stop)["loop"])
             times["simple"].append(run_simple(sc, cache))
             times["master"].append(run_master_only(sc, cache, Path(tmp) / f"master{i}"))
             times["slaves"].append(run_slaves_in_process(sc))
         n_calls = calls_per_step(sc, cache, Path(tmp) / "calls")
-    price = fmi_call_price(sc, cache)
+        price = {"tmr": fmi_call_price(sc, cache)}
+        c_call = {"tmr": cffi_call_price(cache)}
+        if with_stock:
+            child = stock_child("price", stock_dir, args.stop)
+            price["stock"], c_call["stock"] = child["price"], child["cffi"]
     noop = python_call_price()
-    c_call, py_get = price_parts(cache)
+    py_read = {k: slave_read_price(sc, k) for k in price}
     cache.cleanup()
     med = {k: statistics.median(v) for k, v in times.items()}
 
@@ -270,31 +345,43 @@ def main():
     print(f"# paper.toml, h = {sc.experiment.step:g} s, {args.stop:g} s simulated = {steps} "
           f"steps, {args.repeats} runs each, medians of the stepping loop")
     print(f"{'contender':<12}{'median [s]':>12}{'us/step':>10}{'min..max [s]':>20}")
-    for k in ("reference", "cosim", "simple"):
+    for k in [n for n in ("reference", "cosim", "stock", "simple") if n in times]:
         print(f"{k:<12}{med[k]:>12.3f}{1e6 * med[k] / steps:>10.1f}"
               f"{min(times[k]):>10.3f}..{max(times[k]):.3f}")
-    ratios = [c / r for c, r in zip(times["cosim"], times["reference"])]
-    speedups = [s / c for s, c in zip(times["simple"], times["cosim"])]
-    print(f"cosim / reference = {med['cosim'] / med['reference']:.2f} "
-          f"(per-run ratios median {statistics.median(ratios):.2f}; target <= 2)")
-    print(f"simple / cosim    = {med['simple'] / med['cosim']:.2f} "
-          f"(per-run ratios median {statistics.median(speedups):.2f}; target >= 3)")
+
+    def ratio(a, b, label, target):
+        per_run = statistics.median([x / y for x, y in zip(times[a], times[b])])
+        print(f"{label:<20}= {med[a] / med[b]:.2f} (per-run ratios median {per_run:.2f}; "
+              f"{target})")
+
+    ratio("cosim", "reference", "cosim / reference", "target <= 1.7")
+    if with_stock:
+        ratio("stock", "reference", "stock / reference", "PythonFMU's binary, for comparison")
+        ratio("stock", "cosim", "stock / cosim", "what tmr-fmi2 gains")
+    ratio("simple", "cosim", "simple / cosim", "target >= 3")
     print(f"projected 120 s run at this step: cosim {1.2e6 * med['cosim'] / steps:.0f} s, "
           f"reference {1.2e6 * med['reference'] / steps:.0f} s")
 
+    print("# one FMI call, fmi2GetReal of one output (median over the blocks, us)")
+    print(f"{'runtime':<34}{'call':>7}{'cffi':>7}{'runtime':>9}{'slave':>7}")
+    for k, label in (("tmr", "tmr-fmi2"), ("stock", "PythonFMU 0.7.0 stock binary")):
+        if k in price:
+            share = price[k] - c_call[k] - py_read[k]
+            print(f"{label:<34}{price[k]:>7.2f}{c_call[k]:>7.2f}{share:>9.2f}{py_read[k]:>7.2f}")
+    share = price["tmr"] - c_call["tmr"] - py_read["tmr"]
+    print(f"tmr-fmi2's share per call: {share:.2f} us (target <= 0.5)")
+
     us = {k: 1e6 * v / steps for k, v in med.items()}
     master = us["master"] - n_calls * noop
-    fmi = n_calls * price
+    fmi = n_calls * price["tmr"]
     blocks = us["cosim"] - master - fmi
     print("# breakdown of one cosim step (us; the blocks' part is the remainder)")
     print(f"master's bookkeeping (FMI calls replaced by no-ops){master:>14.1f}")
-    print(f"FMI calls: {n_calls} per step x {price:.2f} us (fmi2GetReal of nothing){fmi:>10.1f}")
-    print(f"  one call = cffi {c_call:.2f} + PythonFMU's C++ bridge "
-          f"{price - c_call - py_get:.2f} + the slave's get_real([]) {py_get:.2f}")
+    print(f"FMI calls: {n_calls} per step x {price['tmr']:.2f} us (fmi2GetReal of one value)"
+          f"{fmi:>6.1f}")
     print(f"blocks' Python: arithmetic + FMU adapters (remainder){blocks:>12.1f}"
           f"   (reference, all of it: {us['reference']:.1f})")
-    print(f"  the same slave classes in process, no FMI (contender 'slaves'){us['slaves']:>6.1f}"
-          f"   (the rest, {blocks - us['slaves']:.1f}, appears only behind the FMI bridge)")
+    print(f"  the same slave classes in process, no FMI (contender 'slaves'){us['slaves']:>6.1f}")
     floor = us["reference"] + fmi
     print(f"floor with this FMI call price: reference + FMI calls = {floor:.1f} us/step, "
           f"ratio {floor / us['reference']:.2f} if master and adapters cost nothing")
