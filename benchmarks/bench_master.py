@@ -14,12 +14,12 @@ Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), in one pro
                ``FMU2Slave.setReal/getReal`` per connection, one variable at a time, in the
                same Gauss-Seidel order (no recording).
 
-and, for the breakdown, ``master`` (our master with no-op FMI functions) and ``slaves`` (the
-blocks' slave classes as in-process Python objects, no FMI, called through the accessors
-tmr-fmi2 calls).  The price of one FMI call, ``fmi2GetReal`` of one output of each block, is
-split into cffi (a call of the plain-C ``fmi2GetTypesPlatform``), the slave's Python (the same
-read in process: the accessor tmr-fmi2 calls; ``get_real([vr])`` for the stock binary) and the
-runtime in between (the remainder), for both runtimes.
+The master steps in its compiled kernel (``_tmr_stepper``, C, the GIL held through the FMI
+calls); ``fmi2GetReal`` of one output of each block is timed both as the kernel makes it and
+through cffi (as the master's Python loop makes it without the kernel) and split into cffi (a
+call of the plain-C ``fmi2GetTypesPlatform``), the slave's Python (the same read in process:
+the accessor tmr-fmi2 calls; ``get_real([vr])`` for the stock binary) and the runtime in
+between, for both runtimes.
 
 Each contender runs ``--repeats`` times over ``--stop`` s (default 1 s = 10 000 steps; the
 ratios do not depend on the length, the memory does not grow with it: results are streamed).
@@ -113,66 +113,6 @@ def _block_class(model: str):
     return getattr(importlib.import_module(model), model)
 
 
-def run_slaves_in_process(sc) -> float:
-    """The blocks' slave classes (``blocks/*.py``) as plain Python objects, no FMI: a loop in
-    the master's Gauss-Seidel order calls their ``do_step`` and the accessors tmr-fmi2 calls
-    for ``fmi2SetReal``/``fmi2GetReal`` (from ``_tmr_real_setter``/``_tmr_real_getter``), with
-    tuples of values as tmr-fmi2 passes them.  The blocks' Python cost outside FMI."""
-    checked = check(sc, FMUCache())
-    slaves = {}
-    for name in checked.order:
-        slave = _block_class(checked.interfaces[name].model_name)(instance_name=name)
-        for key, value in sc.block(name).parameters.items():
-            setattr(slave, key, type(getattr(slave, key))(value))
-        slave.setup_experiment(sc.experiment.start)
-        slave.enter_initialization_mode()
-        slave.exit_initialization_mode()
-        slaves[name] = slave
-    vr = {n: {p: v.vr for p, v in checked.interfaces[n].variables.items()} for n in slaves}
-    latest = {n: {} for n in slaves}
-    rows = []
-    for name in checked.order:
-        slave = slaves[name]
-        ins = [c for c in sc.connections if c.dst == name]
-        outs = sorted({c.src_port for c in sc.connections if c.src == name})
-        setter = slave._tmr_real_setter(tuple(vr[name][c.dst_port] for c in ins)) if ins \
-            else None
-        getter = slave._tmr_real_getter(tuple(vr[name][p] for p in outs)) if outs else None
-        if getter:
-            latest[name].update(zip(outs, getter()))
-        rows.append((slave, setter, [(latest[c.src], c.src_port) for c in ins], getter, outs,
-                     latest[name]))
-    h, t0 = sc.experiment.step, sc.experiment.start
-    t = time.perf_counter()
-    for k in range(sc.experiment.n_steps):
-        tk = t0 + k * h
-        for slave, setter, srcs, getter, outs, mine in rows:
-            if setter:
-                setter(tuple([src[port] for src, port in srcs]))
-            slave.do_step(tk, h)
-            if getter:
-                mine.update(zip(outs, getter()))
-    return time.perf_counter() - t
-
-
-def _noop(*args):
-    return 0
-
-
-class _MasterOnly(Execution):
-    """The master's own bookkeeping: the FMUs are instantiated and initialized as usual, then
-    the FMI functions of the stepping loop are replaced by a Python no-op returning ok."""
-
-    def _initialize(self):
-        super()._initialize()
-        for p in self.plans:
-            p.set_real = p.get_real = p.do_step = _noop
-
-
-def run_master_only(sc, cache, out) -> float:
-    return _MasterOnly(check(sc, cache), out, cache=cache, quiet=True).run().loop_time
-
-
 def calls_per_step(sc, cache, out) -> int:
     """fmi2SetReal + fmi2DoStep + fmi2GetReal calls of one communication step of our master."""
     checked = check(sc, cache)
@@ -247,9 +187,29 @@ def slave_read_price(sc, runtime: str, calls=200000) -> float:
     return statistics.median(prices)
 
 
-def python_call_price(calls=200000) -> float:
-    """us of calling the no-op of :class:`_MasterOnly` with four arguments."""
-    return per_call_us(_noop, (None, None, 0, None), calls)
+def kernel_call_price(sc, cache, fmu_dir=FMU_DIR, calls=50000) -> float:
+    """Median over the blocks of the us of one ``fmi2GetReal`` of one output made by the
+    master's compiled stepping kernel (C, the GIL held, no cffi): runtime and slave."""
+    from tmr_cosim import runtime
+    from tmr_cosim.fmu import address
+
+    module = runtime.stepper()
+    if module is None:
+        return float("nan")
+    checked = check(sc, cache, fmu_dir)
+    prices = []
+    for name in checked.order:
+        inst = _initialized(sc, checked, cache, name, "kprice_")
+        buf = inst.real_buffers([_first_output(inst)])
+        row = (address(inst._set_real), address(inst._get_real), address(inst._do_step),
+               address(inst.component), None, None, 0, address(buf.vrs), address(buf.values),
+               1, [])
+        kernel = module.Kernel([row], False)
+        prices.append(per_call_us(kernel.repeat, (0, 2, calls), 1) / calls)
+        del kernel
+        inst.terminate()
+        inst.free()
+    return statistics.median(prices)
 
 
 def stock_child(what: str, fmu_dir: Path, stop: float) -> dict:
@@ -273,7 +233,8 @@ def child_main(what: str, fmu_dir: Path, stop: float) -> None:
             out = {"loop": run_cosim(sc, cache, Path(tmp) / "run", fmu_dir)}
         else:
             out = {"price": fmi_call_price(sc, cache, fmu_dir),
-                   "cffi": cffi_call_price(cache, fmu_dir)}
+                   "cffi": cffi_call_price(cache, fmu_dir),
+                   "kernel": kernel_call_price(sc, cache, fmu_dir)}
     print(json.dumps(out), flush=True)
     os._exit(0)
 
@@ -312,7 +273,7 @@ def main():
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=args.stop)
     steps = sc.experiment.n_steps
     cache = FMUCache()
-    names = ["reference", "cosim", "simple", "master", "slaves"]
+    names = ["reference", "cosim", "simple"]
     with_stock = not args.no_stock
     if with_stock:
         names.insert(2, "stock")
@@ -327,15 +288,14 @@ def main():
             if with_stock:
                 times["stock"].append(stock_child("cosim", stock_dir, args.stop)["loop"])
             times["simple"].append(run_simple(sc, cache))
-            times["master"].append(run_master_only(sc, cache, Path(tmp) / f"master{i}"))
-            times["slaves"].append(run_slaves_in_process(sc))
         n_calls = calls_per_step(sc, cache, Path(tmp) / "calls")
         price = {"tmr": fmi_call_price(sc, cache)}
         c_call = {"tmr": cffi_call_price(cache)}
+        k_price = {"tmr": kernel_call_price(sc, cache)}
         if with_stock:
             child = stock_child("price", stock_dir, args.stop)
             price["stock"], c_call["stock"] = child["price"], child["cffi"]
-    noop = python_call_price()
+            k_price["stock"] = child["kernel"]
     py_read = {k: slave_read_price(sc, k) for k in price}
     cache.cleanup()
     med = {k: statistics.median(v) for k, v in times.items()}
@@ -345,7 +305,7 @@ def main():
     print(f"# paper.toml, h = {sc.experiment.step:g} s, {args.stop:g} s simulated = {steps} "
           f"steps, {args.repeats} runs each, medians of the stepping loop")
     print(f"{'contender':<12}{'median [s]':>12}{'us/step':>10}{'min..max [s]':>20}")
-    for k in [n for n in ("reference", "cosim", "stock", "simple") if n in times]:
+    for k in names:
         print(f"{k:<12}{med[k]:>12.3f}{1e6 * med[k] / steps:>10.1f}"
               f"{min(times[k]):>10.3f}..{max(times[k]):.3f}")
 
@@ -356,35 +316,29 @@ def main():
 
     ratio("cosim", "reference", "cosim / reference", "target <= 1.7")
     if with_stock:
-        ratio("stock", "reference", "stock / reference", "PythonFMU's binary, for comparison")
+        ratio("stock", "reference", "stock / reference", "PythonFMU's binary, same master")
         ratio("stock", "cosim", "stock / cosim", "what tmr-fmi2 gains")
     ratio("simple", "cosim", "simple / cosim", "target >= 3")
     print(f"projected 120 s run at this step: cosim {1.2e6 * med['cosim'] / steps:.0f} s, "
           f"reference {1.2e6 * med['reference'] / steps:.0f} s")
 
-    print("# one FMI call, fmi2GetReal of one output (median over the blocks, us)")
-    print(f"{'runtime':<34}{'call':>7}{'cffi':>7}{'runtime':>9}{'slave':>7}")
+    print("# one fmi2GetReal of one output (median over the blocks, us): made by the C kernel "
+          "(runtime + slave) and through cffi (cffi + runtime + slave)")
+    print(f"{'runtime':<30}{'kernel':>8}{'cffi path':>10}{'cffi':>7}{'slave':>7}"
+          f"{'runtime share':>15}")
     for k, label in (("tmr", "tmr-fmi2"), ("stock", "PythonFMU 0.7.0 stock binary")):
         if k in price:
-            share = price[k] - c_call[k] - py_read[k]
-            print(f"{label:<34}{price[k]:>7.2f}{c_call[k]:>7.2f}{share:>9.2f}{py_read[k]:>7.2f}")
-    share = price["tmr"] - c_call["tmr"] - py_read["tmr"]
-    print(f"tmr-fmi2's share per call: {share:.2f} us (target <= 0.5)")
-
+            share = k_price[k] - py_read[k]
+            print(f"{label:<30}{k_price[k]:>8.2f}{price[k]:>10.2f}{c_call[k]:>7.2f}"
+                  f"{py_read[k]:>7.2f}{share:>15.2f}")
+    print(f"tmr-fmi2's share per call: {k_price['tmr'] - py_read['tmr']:.2f} us in the kernel, "
+          f"{price['tmr'] - c_call['tmr'] - py_read['tmr']:.2f} us behind cffi (target <= 0.5)")
     us = {k: 1e6 * v / steps for k, v in med.items()}
-    master = us["master"] - n_calls * noop
-    fmi = n_calls * price["tmr"]
-    blocks = us["cosim"] - master - fmi
-    print("# breakdown of one cosim step (us; the blocks' part is the remainder)")
-    print(f"master's bookkeeping (FMI calls replaced by no-ops){master:>14.1f}")
-    print(f"FMI calls: {n_calls} per step x {price['tmr']:.2f} us (fmi2GetReal of one value)"
-          f"{fmi:>6.1f}")
-    print(f"blocks' Python: arithmetic + FMU adapters (remainder){blocks:>12.1f}"
-          f"   (reference, all of it: {us['reference']:.1f})")
-    print(f"  the same slave classes in process, no FMI (contender 'slaves'){us['slaves']:>6.1f}")
-    floor = us["reference"] + fmi
-    print(f"floor with this FMI call price: reference + FMI calls = {floor:.1f} us/step, "
-          f"ratio {floor / us['reference']:.2f} if master and adapters cost nothing")
+    crossing = n_calls * (k_price["tmr"] - py_read["tmr"])
+    print(f"# one cosim step: {us['cosim']:.1f} us = the reference's {us['reference']:.1f} + "
+          f"{us['cosim'] - us['reference']:.1f}; of these, {n_calls} FMI crossings x "
+          f"{k_price['tmr'] - py_read['tmr']:.2f} = {crossing:.1f} us in tmr-fmi2, the rest in "
+          "the blocks' adapters and the master's loop")
     if not args.skip_memory:
         for interval in (1e-2, sc.experiment.step):
             mb = peak_memory_mb(args.memory_stop, interval)

@@ -176,3 +176,43 @@ def test_an_unexpected_error_mid_run_is_kept_and_run_json_says_so(fmu_dir, fmu_c
     meta = json.loads((tmp_path / "out" / "run.json").read_text())
     assert meta["status"] == "interrupted" and "boom" in meta["error"]
     assert len(read_results(tmp_path / "out" / "results.csv")) == 2
+
+
+@pytest.mark.parametrize("algo", ["gauss-seidel", "jacobi"])
+def test_the_compiled_kernel_and_the_python_loop_give_the_same_bits(fmu_dir, fmu_cache,
+                                                                    tmp_path, monkeypatch,
+                                                                    algo):
+    """The master steps in the C kernel where it is built; its Python loop must agree to the
+    last bit (results file byte for byte), and so must the failures it reports."""
+    from tmr_cosim import runtime
+
+    if runtime.stepper() is None:
+        pytest.skip(f"no stepping kernel here: {runtime.stepper_reason()}")
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=0.05, algorithm=algo)
+    files = []
+    for path in ("kernel", "python"):
+        if path == "python":
+            monkeypatch.setattr(runtime, "_STEPPER", [None, "forced by the test"])
+        result = Execution(check(sc, fmu_cache, fmu_dir), tmp_path / path, cache=fmu_cache,
+                           quiet=True).run()
+        meta = json.loads((tmp_path / path / "run.json").read_text())
+        assert meta["stepper"].startswith("C kernel" if path == "kernel" else "Python loop")
+        files.append(result.results.read_bytes())
+    assert files[0] == files[1]
+
+
+@pytest.mark.parametrize("mode", [0, 1])
+def test_the_kernel_reports_failures_as_the_python_loop_does(fmu_dir, fmu_cache, tmp_path,
+                                                            probe_fmu, monkeypatch, mode):
+    from tmr_cosim import runtime
+
+    if runtime.stepper() is None:
+        pytest.skip(f"no stepping kernel here: {runtime.stepper_reason()}")
+    messages = []
+    for path in ("kernel", "python"):
+        if path == "python":
+            monkeypatch.setattr(runtime, "_STEPPER", [None, "forced by the test"])
+        with pytest.raises(RunError) as info:
+            _run(PROBE.format(path=probe_fmu, mode=mode), fmu_dir, fmu_cache, tmp_path / path)
+        messages.append(str(info.value).replace(str(tmp_path / path), "OUT"))
+    assert messages[0] == messages[1]

@@ -73,6 +73,15 @@ def test_the_runtime_compiles_without_warnings_and_reproducibly(tmp_path):
     assert libs[0] == libs[1]
 
 
+def test_the_stepping_kernel_compiles_without_warnings(tmp_path):
+    code = "from tmr_cosim import runtime; assert runtime.stepper() is not None"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            env=dict(os.environ, TMR_CACHE_DIR=str(tmp_path)))
+    assert result.returncode == 0, result.stderr
+    assert result.stderr == ""
+    assert len(list(tmp_path.glob("_tmr_stepper-*"))) == 1
+
+
 def test_the_fmu_says_which_runtime_it_carries(fmu_dir):
     from fmpy import read_model_description
 

@@ -38,6 +38,11 @@ STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 _STOCK_LOADED = []
 
 
+def address(cdata) -> int:
+    """The address of a cffi array or function, for the stepping kernel."""
+    return int(_FFI.cast("uintptr_t", cdata))
+
+
 def stock_binary_loaded() -> bool:
     """True once this process has instantiated an FMU without tmr-fmi2 inside."""
     return bool(_STOCK_LOADED)

@@ -27,6 +27,10 @@ first step starts from consistent values.  Time is ``t_k = t_0 + k h`` from an i
 
 No output is read after an input is set without a ``fmi2DoStep`` in between (outside
 Initialization Mode), as FMI 2.0 requires.
+
+Stepping runs in the compiled kernel of :mod:`tmr_cosim.runtime` (``_tmr_stepper``: the same
+copies and calls, one C call per communication step) where it can be built, else in the Python
+loop below; both give the same bits (tested).  ``run.json`` says which ran.
 """
 from __future__ import annotations
 
@@ -39,8 +43,12 @@ from pathlib import Path
 
 from tmr_core.mathfn import first_non_finite
 
-from .fmu import FMUCache, FMUCallError
+from . import runtime
+from .fmu import FMUCache, FMUCallError, address
 from .scenario import Checked
+
+#: what failed, as the stepping kernel numbers it
+_KERNEL_CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
 
 
 class RunError(RuntimeError):
@@ -155,11 +163,11 @@ class _Plan:
         consecutive inputs fed by consecutive outputs of one source (one slice copy each)."""
         runs = []
         for i, (p, j) in enumerate(self.in_src):
-            if runs and runs[-1][2] is p.links and runs[-1][1] == i and runs[-1][4] == j:
-                start, _, src, src_start, _ = runs[-1]
-                runs[-1] = (start, i + 1, src, src_start, j + 1)
+            if runs and runs[-1][5] is p and runs[-1][1] == i and runs[-1][4] == j:
+                start, _, src, src_start, _, _ = runs[-1]
+                runs[-1] = (start, i + 1, src, src_start, j + 1, p)
             else:
-                runs.append((i, i + 1, p.links, j, j + 1))
+                runs.append((i, i + 1, p.links, j, j + 1, p))
         self.sources = runs
 
     def step_row(self) -> tuple:
@@ -171,8 +179,18 @@ class _Plan:
 
     def gather(self):
         values = self.in_vals
-        for a, b, src, c, d in self.sources:
+        for a, b, src, c, d, _ in self.sources:
             values[a:b] = src[c:d]
+
+    def kernel_row(self) -> tuple:
+        """This block as the stepping kernel takes it (addresses into the buffers above)."""
+        inb, link = self.in_buf, self.link_buf
+        copies = [(a, address(p.link_buf.values), c, b - a) for a, b, _, c, _, p in self.sources]
+        return (address(self.set_real), address(self.get_real), address(self.do_step),
+                address(self.comp), address(inb.vrs) if inb else None,
+                address(inb.values) if inb else None, self.n_in,
+                address(link.vrs) if link else None, address(link.values) if link else None,
+                self.n_link, copies)
 
     def check_links(self, t, step):
         values = self.links
@@ -325,31 +343,37 @@ class Execution:
                     loop0 = _time.perf_counter()
                     jacobi = exp.algorithm == "jacobi"
                     plans = self.plans
-                    steps = [p.step_row() for p in plans]
+                    kernel = self._kernel(jacobi)
+                    steps = [p.step_row() for p in plans] if kernel is None else []
                     isfinite = math.isfinite
                     for k in range(n):
                         t = t0 + k * h
-                        if jacobi:  # every block reads the outputs at t_k
-                            for p in plans:
-                                if p.n_in:
-                                    p.gather()
-                        for (p, gather, set_real, set_args, do_step, comp, get_real, get_args,
-                             links) in steps:
-                            if set_args:
-                                if not jacobi:  # the latest outputs, some already at t_k+1
-                                    gather()
-                                rc = set_real(*set_args)
+                        if kernel is not None:
+                            failed = kernel(t, h)
+                            if failed is not None:
+                                self._kernel_failed(failed, t, t0 + (k + 1) * h, h)
+                        else:
+                            if jacobi:  # every block reads the outputs at t_k
+                                for p in plans:
+                                    if p.n_in:
+                                        p.gather()
+                            for (p, gather, set_real, set_args, do_step, comp, get_real,
+                                 get_args, links) in steps:
+                                if set_args:
+                                    if not jacobi:  # the latest outputs, some already at t_k+1
+                                        gather()
+                                    rc = set_real(*set_args)
+                                    if rc > 1:
+                                        p.inst.failed("fmi2SetReal", t, rc)
+                                rc = do_step(comp, t, h, 1)
                                 if rc > 1:
-                                    p.inst.failed("fmi2SetReal", t, rc)
-                            rc = do_step(comp, t, h, 1)
-                            if rc > 1:
-                                p.inst.failed("fmi2DoStep", t, rc)
-                            if get_args:
-                                rc = get_real(*get_args)
-                                if rc > 1:
-                                    p.inst.failed("fmi2GetReal", t, rc)
-                                if not isfinite(sum(links)):
-                                    p.check_links(t0 + (k + 1) * h, h)
+                                    p.inst.failed("fmi2DoStep", t, rc)
+                                if get_args:
+                                    rc = get_real(*get_args)
+                                    if rc > 1:
+                                        p.inst.failed("fmi2GetReal", t, rc)
+                                    if not isfinite(sum(links)):
+                                        p.check_links(t0 + (k + 1) * h, h)
                         if integrals:
                             t_now = t0 + (k + 1) * h
                             for acc in integrals:
@@ -379,6 +403,23 @@ class Execution:
                          self.out_dir, [str(w) for w in self.checked.warnings], self.loop_time,
                          self._integral_values())
 
+    def _kernel(self, jacobi):
+        """``Kernel.step`` of the compiled stepping kernel for this run, or ``None``."""
+        module = runtime.stepper()
+        self.stepper = "C kernel" if module else f"Python loop ({runtime.stepper_reason()})"
+        if module is None:
+            return None
+        self._kernel_obj = module.Kernel([p.kernel_row() for p in self.plans], jacobi)
+        return self._kernel_obj.step
+
+    def _kernel_failed(self, failed, t, t_next, h):
+        block, what, status = failed
+        p = self.plans[block]
+        if what == 3:
+            p.check_links(t_next, h)  # raises NonFiniteError naming the port
+            raise NonFiniteError(p.name, "outputs", t_next, float("inf"), h)
+        p.inst.failed(_KERNEL_CALLS[what], t, status)
+
     def _record(self, csv, t) -> int:
         row = [repr(t)]
         step = self.checked.scenario.experiment.step
@@ -402,13 +443,14 @@ class Execution:
         meta = dict(status, scenario=self.checked.scenario.name,
                     algorithm=self.checked.scenario.experiment.algorithm,
                     order=list(self.checked.order), steps_done=steps, rows=rows,
-                    wall_time_s=round(wall, 3))
+                    wall_time_s=round(wall, 3), stepper=getattr(self, "stepper", None))
         if self.integral_spec:
             meta["integrals"] = self._integral_values()
             meta["threshold"] = self.threshold
         (self.out_dir / "run.json").write_text(json.dumps(meta, indent=2) + "\n")
 
     def _free(self):
+        self._kernel_obj = None  # its pointers die with the instances
         for inst in self.instances.values():
             inst.terminate()
             inst.free()

@@ -10,10 +10,16 @@ unresolved: in a Python host they are the host's; a C or C++ host loads libpytho
 
 Where no compiler (or no Python headers) is found, :func:`plan` says why in one line and the
 build falls back to PythonFMU's stock binary.
+
+The master's stepping kernel (``stepper.c``, the extension module ``_tmr_stepper``) is compiled
+here too, on first use, into a cache folder (``$TMR_CACHE_DIR``, else ``$XDG_CACHE_HOME`` or
+``~/.cache``, ``/tmr-cosim``); :func:`stepper` returns it, or ``None`` where it cannot be built
+(the master then steps in Python, to the same bits).  ``TMR_STEPPER=0`` turns it off.
 """
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import shlex
 import shutil
@@ -169,3 +175,65 @@ def compile_runtime(dest: Path) -> Path:
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(out, dest)
     return dest
+
+
+_STEPPER = []  # [module or None, reason]
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("TMR_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tmr-cosim")
+    return Path(base)
+
+
+def _build_stepper() -> Path:
+    cc = compiler()
+    include = _include_dir()
+    h = hashlib.sha256((HERE / "stepper.c").read_bytes())
+    for part in (sys.version, " ".join(cc), " ".join(CFLAGS)):
+        h.update(part.encode())
+    suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+    target = cache_dir() / f"_tmr_stepper-{h.hexdigest()[:16]}{suffix}"
+    if target.is_file():
+        return target
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="tmr_stepper_", dir=target.parent) as tmp:
+        shutil.copyfile(HERE / "stepper.c", Path(tmp) / "stepper.c")
+        out = Path(tmp) / target.name
+        cmd = cc + list(CFLAGS) + [f"-I{include}", "-o", out.name, "stepper.c", "-lm"]
+        try:
+            result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise RuntimeUnavailable(f"compiling the stepping kernel failed: {exc}") from None
+        if result.returncode != 0 or not out.is_file():
+            lines = [ln for ln in result.stderr.splitlines() if "error" in ln] or ["no output"]
+            raise RuntimeUnavailable(f"compiling the stepping kernel failed: {lines[0]}")
+        if result.stderr.strip():
+            print(f"_tmr_stepper: compiler warnings:\n{result.stderr.strip()}", file=sys.stderr)
+        os.replace(out, target)  # atomic: a concurrent build finds a whole file or none
+    return target
+
+
+def stepper():
+    """The compiled stepping kernel module (``_tmr_stepper``), or ``None``; see the module
+    docstring.  Compiled once per machine and version, loaded once per process."""
+    if not _STEPPER:
+        module, reason = None, ""
+        if os.environ.get("TMR_STEPPER", "1") == "0":
+            reason = "TMR_STEPPER=0"
+        else:
+            try:
+                path = _build_stepper()
+                spec = importlib.util.spec_from_file_location("_tmr_stepper", path)
+                module = importlib.util.module_from_spec(spec)
+                spec.loader.exec_module(module)
+            except (RuntimeUnavailable, OSError, ImportError) as exc:
+                module, reason = None, str(exc)
+        _STEPPER.extend([module, reason])
+    return _STEPPER[0]
+
+
+def stepper_reason() -> str:
+    """Why :func:`stepper` returned ``None`` (empty if it did not)."""
+    stepper()
+    return _STEPPER[1]
