@@ -1,5 +1,9 @@
 """Each FMU built into a temporary folder and exercised through fmpy."""
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 from fmpy.validation import validate_fmu
@@ -342,3 +346,30 @@ def test_raw_functions_agree_with_fmpy_and_accept_zero_variables(fmu_cache, fmu_
     assert inst._get_real(inst.component, empty.vrs, 0, empty.values) == 0
     assert inst._set_real(inst.component, empty.vrs, 0, empty.values) == 0
     assert list(inst.get(empty)) == []
+
+
+# ------------------------------------------------------------------ the fallback
+def test_without_a_compiler_the_build_says_so_in_one_line_and_uses_the_stock_binary(tmp_path):
+    """PATH without any compiler and no $CC: the build notes why in one line, and the FMU
+    carries PythonFMU's binary and declares only what that binary can do."""
+    from fmpy import read_model_description
+
+    from tmr_cosim.build import runtime_of
+
+    env = {k: v for k, v in os.environ.items() if k not in ("CC", "TMR_FMI_RUNTIME")}
+    env["PATH"] = str(Path(sys.executable).parent)
+    result = subprocess.run([sys.executable, str(Path(__file__).resolve().parents[1] / "build_fmus.py"), "--quiet", "--dest",
+                             str(tmp_path), "TrackedRobot"], capture_output=True, text=True,
+                            env=env)
+    assert result.returncode == 0, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "PythonFMU's stock binary, not tmr-fmi2: no C compiler found" \
+        in lines[0], lines
+    fmu = tmp_path / "TrackedRobot.fmu"
+    assert runtime_of(fmu).startswith("pythonfmu-stock")
+    cs = read_model_description(str(fmu)).coSimulation
+    assert not cs.canInterpolateInputs and not cs.canGetAndSetFMUstate
+    result = subprocess.run([sys.executable, str(Path(__file__).resolve().parents[1] / "build_fmus.py"), "--quiet", "--dest",
+                             str(tmp_path), "--runtime", "tmr", "Noise"], capture_output=True,
+                            text=True, env=env)
+    assert result.returncode == 1 and "error: no C compiler found" in result.stderr

@@ -447,3 +447,4 @@ def test_a_c_host_keeps_one_thread_state(fmu_dir, tmp_path):
                        capture_output=True)
         counts.append(len(trace.read_text().splitlines()))
     assert counts[1] - counts[0] < 50, counts
+

@@ -38,7 +38,11 @@ def make_parser() -> argparse.ArgumentParser:
                        description="Build the block FMUs (the same as python build_fmus.py).")
     p.add_argument("names", nargs="*", metavar="BLOCK", help="blocks to build (default: all)")
     p.add_argument("--dest", help="output folder (default: fmus/)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.add_argument("--runtime", choices=["auto", "tmr", "stock"],
+                   help="the FMI runtime inside the FMUs: tmr (the project's tmr-fmi2), stock "
+                        "(PythonFMU's binary) or auto (tmr where a C compiler is found; the "
+                        "default, or $TMR_FMI_RUNTIME)")
 
     p = sub.add_parser("validate", help="check a scenario, print the stepping order",
                        description="Check a scenario against its FMUs and print the stepping "
@@ -146,7 +150,8 @@ def _check(sc, cache):
 def cmd_build(args):
     from .build import FMU_DIR, build
 
-    build(args.names, Path(args.dest) if args.dest else FMU_DIR, quiet=args.quiet)
+    build(args.names, Path(args.dest) if args.dest else FMU_DIR, quiet=args.quiet,
+          runtime=args.runtime)
     return 0
 
 
@@ -299,6 +304,11 @@ def cmd_info(args):
     iface = FMUInterface.read(path)
     print(f"{iface.model_name}: {iface.description}")
     print(f"file: {path}")
+    print(f"runtime: {iface.runtime or 'not built by tmr-cosim'}; inputs "
+          + ("interpolated when a master sets their derivatives (canInterpolateInputs)"
+             if iface.can_interpolate_inputs else "held over a step")
+          + ("; FMU states can be saved and restored" if iface.can_get_and_set_fmu_state
+             else ""))
     de = iface.default_experiment
     if de is not None:
         print(f"default experiment: {de.startTime} .. {de.stopTime} s, step {de.stepSize} s")
