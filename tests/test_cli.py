@@ -1,4 +1,5 @@
 """The command line, through subprocess, as people use it."""
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -23,7 +24,14 @@ def test_validate_prints_the_order():
     assert r.returncode == 0, r.stderr
     assert "stepping order: reference -> disturbance -> noise -> robot -> observer -> " \
            "kinematic -> controller" in r.stdout
-    assert "tau_l       <- controller.tau_l" in r.stdout and "sees t_k (held" in r.stdout
+    assert "input interpolation: linear" in r.stdout
+    assert re.search(r"tau_l +<- controller.tau_l +extrapolated from its values at t_k-1 and t_k",
+                     r.stdout), r.stdout
+    assert re.search(r"theta +<- robot.theta +interpolated from its values at t_k and t_k\+1",
+                     r.stdout), r.stdout
+    r = cli("validate", "scenarios/paper.toml", "--input-interpolation", "none")
+    assert re.search(r"tau_l +<- controller.tau_l +held at its value at t_k +", r.stdout)
+    assert re.search(r"theta +<- robot.theta +held at its value at t_k\+1", r.stdout)
 
 
 def test_bad_scenario_is_one_clear_message_and_exit_1(tmp_path):

@@ -28,19 +28,39 @@ def test_continuous_reference_is_converged_in_its_tolerance(continuous):
         assert _difference(continuous, tighter, cols) < 1e-7, q
 
 
-def test_cosimulation_converges_to_the_continuous_loop(fmu_dir, fmu_cache, tmp_path,
-                                                       continuous):
+def _cosim_differences(fmu_dir, fmu_cache, tmp_path, continuous, steps, interpolation):
     diffs = {}
-    for h in (2e-4, 1e-4, 5e-5):
+    for h in steps:
         sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(
-            stop=0.3, step=h, output_interval=1e-3)
+            stop=0.3, step=h, output_interval=1e-3, input_interpolation=interpolation,
+            set_=[f"robot.max_step={min(h, 1e-4)}", f"observer.max_step={min(h, 1e-4)}"])
         checked = check(sc, fmu_cache, fmu_dir)
-        res = Execution(checked, tmp_path / f"h{h}", cache=fmu_cache, quiet=True).run().load()
+        res = Execution(checked, tmp_path / f"{interpolation}{h}", cache=fmu_cache,
+                        quiet=True).run().load()
         diffs[h] = {q: _difference(res, continuous, cols) for q, cols in QUANTITIES.items()}
-    for q in QUANTITIES:
-        d = [diffs[h][q] for h in (2e-4, 1e-4, 5e-5)]
+    return {q: [diffs[h][q] for h in steps] for q in QUANTITIES}
+
+
+def test_cosimulation_with_held_inputs_converges_to_the_continuous_loop(fmu_dir, fmu_cache,
+                                                                        tmp_path, continuous):
+    diffs = _cosim_differences(fmu_dir, fmu_cache, tmp_path, continuous, (2e-4, 1e-4, 5e-5),
+                               "none")
+    for q, d in diffs.items():
         # halving the step shrinks every difference (first order in the velocities)
         assert d[1] < 0.8 * d[0] and d[2] < 0.8 * d[1], (q, d)
+
+
+def test_cosimulation_with_interpolated_inputs_converges_at_second_order(fmu_dir, fmu_cache,
+                                                                         tmp_path, continuous):
+    """With input interpolation the coupling is second order: halving the step divides the
+    velocities' and estimates' differences by more than 2^1.5 (measured at 0.1 ms, 50 us and
+    25 us: 3.7 to 4.1), the position's by more than 2^1.2 (measured: 2.8 and 3.7).  Held
+    inputs give 2.0 to 2.6 (first order) on the same grid."""
+    diffs = _cosim_differences(fmu_dir, fmu_cache, tmp_path, continuous, (1e-4, 5e-5, 2.5e-5),
+                               "linear")
+    for q, d in diffs.items():
+        ratio = 2 ** -1.2 if q.startswith("position") else 2 ** -1.5
+        assert d[1] < ratio * d[0] and d[2] < ratio * d[1], (q, d)
 
 
 def test_quadrature_indices_equal_the_trapezoid_on_a_fine_grid():

@@ -96,13 +96,21 @@ def test_libcosim_runs_the_exported_scenario_like_our_jacobi_master(fmu_dir, fmu
     assert r.returncode == 0, r.stderr[-3000:]
     theirs = json.loads(r.stdout.strip().splitlines()[-1])
     ours = {}
-    for algo in ("jacobi", "gauss-seidel"):
-        res = Execution(check(sc.with_overrides(algorithm=algo), fmu_cache, fmu_dir),
-                        tmp_path / algo, cache=fmu_cache, quiet=True).run().load()
-        ours[algo] = {k: res[k][-1] for k in theirs}
+    for algo, interpolation in (("jacobi", "none"), ("gauss-seidel", "none"),
+                                ("jacobi", "linear")):
+        res = Execution(check(sc.with_overrides(algorithm=algo,
+                                                input_interpolation=interpolation),
+                              fmu_cache, fmu_dir),
+                        tmp_path / f"{algo}_{interpolation}", cache=fmu_cache,
+                        quiet=True).run().load()
+        ours[algo if interpolation == "none" else "jacobi linear"] = {k: res[k][-1]
+                                                                      for k in theirs}
     for k, v in theirs.items():
-        # libcosim couples by Jacobi: the same numbers to near round-off
+        # libcosim couples by Jacobi and sets no input derivatives: the FMUs hold their inputs,
+        # and the numbers are those of our Jacobi master with held inputs to near round-off
         assert ours["jacobi"][k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+    # with input interpolation our Jacobi master is another loop (extrapolated inputs)
+    assert abs(ours["jacobi linear"]["robot.v"] - theirs["robot.v"]) > 1e-6
     # our default Gauss-Seidel differs by the one-step lag only: far less than the state
     gs_v = abs(ours["gauss-seidel"]["robot.v"] - theirs["robot.v"])
     assert 0 < gs_v < 1e-2 * abs(theirs["robot.v"])

@@ -18,11 +18,18 @@ def _add_run_options(p):
                    help="set a parameter (repeatable), e.g. --set robot.x0=1.0")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"],
                    help="coupling algorithm (default: the scenario's, normally gauss-seidel)")
+    _add_interpolation(p)
     p.add_argument("--out", metavar="DIR", help="output folder (default: out/<scenario name>)")
     p.add_argument("--no-plots", action="store_true", help="write results only")
     p.add_argument("--pdf", action="store_true", help="also write the plots as PDF")
     p.add_argument("--quiet", action="store_true", help="no progress bar, less output")
     p.add_argument("--log", action="store_true", help="print the FMUs' log messages")
+
+
+def _add_interpolation(p):
+    p.add_argument("--input-interpolation", choices=["linear", "none"],
+                   help="inputs of FMUs that can interpolate them: linear (follow the line "
+                        "through their sources' values; the default) or none (held over a step)")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -51,6 +58,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
+    _add_interpolation(p)
 
     p = sub.add_parser("run", help="run a scenario: results.csv, the resolved scenario, plots",
                        description="Run a scenario. Writes DIR/results.csv, DIR/scenario.toml "
@@ -89,12 +97,14 @@ def make_parser() -> argparse.ArgumentParser:
                    help="simulated seconds of the step-size study runs (default 1)")
     p.add_argument("--out", default="out/paper_report", metavar="DIR")
     p.add_argument("--quiet", action="store_true")
+    _add_interpolation(p)
 
     p = sub.add_parser("study", help="step-size study: sampled loop against the continuous loop")
     p.add_argument("scenario", help="a paper-shaped scenario TOML file")
     p.add_argument("--steps", default="1e-3,5e-4,2.5e-4,1e-4,5e-5,2.5e-5",
                    help="comma-separated communication steps [s]")
     p.add_argument("--stop-time", type=float, default=1.0, metavar="T")
+    _add_interpolation(p)
 
     p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package",
                        description="Write SCENARIO (TOML or SSP) as an SSP 1.0 package: "
@@ -126,7 +136,8 @@ def _load(args, swap=()):
                              stop=getattr(args, "stop_time", None),
                              step=getattr(args, "step_size", None),
                              algorithm=getattr(args, "algorithm", None),
-                             output_interval=getattr(args, "output_interval", None))
+                             output_interval=getattr(args, "output_interval", None),
+                             input_interpolation=getattr(args, "input_interpolation", None))
 
 
 def _ensure_fmus(sc, quiet):

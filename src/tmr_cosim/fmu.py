@@ -55,6 +55,8 @@ int fmi2SetReal(void *c, const unsigned int vr[], size_t nvr, const double value
 int fmi2GetReal(void *c, const unsigned int vr[], size_t nvr, double value[]);
 int fmi2DoStep(void *c, double currentCommunicationPoint, double communicationStepSize,
                int noSetFMUStatePriorToCurrentPoint);
+int fmi2SetRealInputDerivatives(void *c, const unsigned int vr[], size_t nvr,
+                                const int order[], const double value[]);
 """)
 
 
@@ -160,7 +162,7 @@ class FMUInstance:
         self._call("fmi2Instantiate", self.slave.instantiate, callbacks=self._callbacks,
                    loggingOn=True)
         self._component = _FFI.cast("void *", self.slave.component)
-        self._set_real, self._get_real, self._do_step = self.raw_functions()
+        self._set_real, self._get_real, self._do_step, self._set_derivs = self.raw_functions()
 
     # ----------------------------------------------------------------- logging
     def _on_log(self, env, instance, status, category, message):
@@ -217,7 +219,7 @@ class FMUInstance:
         double-linked list", seen in about half of the ``tmr-cosim paper`` runs): such a library
         stays mapped until the process ends (a few hundred KB per FMU extraction).
         """
-        self._set_real = self._get_real = self._do_step = None
+        self._set_real = self._get_real = self._do_step = self._set_derivs = None
         try:
             if self.interface.has_tmr_runtime:
                 _FFI.dlclose(self._cffi_lib)  # cffi's reference first, then fmpy's
@@ -229,7 +231,8 @@ class FMUInstance:
 
     # ----------------------------------------------------------- array access
     def raw_functions(self):
-        """``(fmi2SetReal, fmi2GetReal, fmi2DoStep)`` for the hot path, returning the status.
+        """``(fmi2SetReal, fmi2GetReal, fmi2DoStep, fmi2SetRealInputDerivatives)`` for the hot
+        path, returning the status.
 
         The same exported functions fmpy calls, opened with cffi from the library fmpy has
         loaded (``dlopen`` of a loaded library returns it, it is not loaded twice).  They take
@@ -238,7 +241,7 @@ class FMUInstance:
         """
         lib = _FFI.dlopen(self.slave.dll._name)
         self._cffi_lib = lib  # keeps the functions' library open as long as this instance
-        return lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep
+        return lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep, lib.fmi2SetRealInputDerivatives
 
     @property
     def component(self):
@@ -272,6 +275,17 @@ class FMUInstance:
             self.failed("fmi2DoStep", t, status)
 
 
+def int_array(values):
+    """A cffi ``int[]`` (the orders of ``fmi2SetRealInputDerivatives``)."""
+    return _FFI.new("int[]", list(values))
+
+
+def double_array(n: int):
+    """A cffi ``double[n]`` and a memoryview of it, zeroed."""
+    arr = _FFI.new("double[]", n)
+    return arr, memoryview(_FFI.buffer(arr)).cast("B").cast("d")
+
+
 class RealBuffers:
     """A value-reference array and a value array of the same length, for the raw functions.
 
@@ -285,8 +299,7 @@ class RealBuffers:
     def __init__(self, vrs):
         self.n = len(vrs)
         self.vrs = _FFI.new("unsigned int[]", list(vrs))
-        self.values = _FFI.new("double[]", self.n)
-        self.view = memoryview(_FFI.buffer(self.values)).cast("B").cast("d")
+        self.values, self.view = double_array(self.n)
 
 
 class FMUCache:

@@ -44,11 +44,12 @@ from pathlib import Path
 from tmr_core.mathfn import first_non_finite
 
 from . import runtime
-from .fmu import FMUCache, FMUCallError, address
+from .fmu import FMUCache, FMUCallError, address, double_array, int_array
 from .scenario import Checked
 
 #: what failed, as the stepping kernel numbers it
-_KERNEL_CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+_KERNEL_CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", None,
+                 "fmi2SetRealInputDerivatives")
 
 
 class RunError(RuntimeError):
@@ -140,6 +141,9 @@ class _Plan:
         self.in_src: list = []     # (source plan, index into its link buffer)
         self.link_names: list = []
         self.rec_names: list = []
+        #: interpolated inputs: (input index, source plan, index into its links, extrapolate)
+        self.ramp_spec: list = []
+        self.keeps_snapshots = False  # some ramp reads this block's outputs at t_k, t_k-1
 
     def allocate(self):
         inst = self.inst
@@ -157,6 +161,15 @@ class _Plan:
                          if self.in_buf else None)
         self.get_args = ((comp, self.link_buf.vrs, self.n_link, self.link_buf.values)
                          if self.link_buf else None)
+        self.set_derivs = inst._set_derivs
+        self.snap = self.prev = self.snap_view = self.prev_view = None
+        if self.keeps_snapshots:
+            self.snap, self.snap_view = double_array(self.n_link)
+            self.prev, self.prev_view = double_array(self.n_link)
+        self.deriv_buf = self.orders = None
+        if self.ramp_spec:
+            self.deriv_buf = inst.real_buffers([self.in_names[i] for i, *_ in self.ramp_spec])
+            self.orders = int_array([1] * len(self.ramp_spec))
 
     def wire(self):
         """After every plan has allocated: where each input's value comes from, as runs of
@@ -182,15 +195,48 @@ class _Plan:
         for a, b, src, c, d, _ in self.sources:
             values[a:b] = src[c:d]
 
-    def kernel_row(self) -> tuple:
-        """This block as the stepping kernel takes it (addresses into the buffers above)."""
-        inb, link = self.in_buf, self.link_buf
+    def snapshot(self):
+        """At the start of a step: the outputs at t_k become ``snap``, the old ``snap`` (at
+        t_k-1) ``prev``."""
+        self.prev_view[:] = self.snap_view
+        self.snap_view[:] = self.links
+
+    def ramp(self, h, have_prev):
+        """The interpolated inputs' values at t_k and their slopes, as the kernel computes
+        them (see ``stepper.c``)."""
+        values, derivs = self.in_vals, self.deriv_buf.view
+        for r, (i, src, j, extrapolate) in enumerate(self.ramp_spec):
+            snap = src.snap_view[j]
+            values[i] = snap
+            if not extrapolate:
+                derivs[r] = (src.links[j] - snap) / h
+            elif have_prev:
+                derivs[r] = (snap - src.prev_view[j]) / h
+            else:
+                derivs[r] = 0.0
+
+    def set_derivatives(self, t):
+        d = self.deriv_buf
+        rc = self.set_derivs(self.comp, d.vrs, d.n, self.orders, d.values)
+        if rc > 1:
+            self.inst.failed("fmi2SetRealInputDerivatives", t, rc)
+
+    def kernel_row(self, index) -> tuple:
+        """This block as the stepping kernel takes it (addresses into the buffers above);
+        ``index``: the plans' positions, for the ramps' sources."""
+        inb, link, d = self.in_buf, self.link_buf, self.deriv_buf
         copies = [(a, address(p.link_buf.values), c, b - a) for a, b, _, c, _, p in self.sources]
+        ramps = [(i, index[src.name], j, extrapolate) for i, src, j, extrapolate in
+                 self.ramp_spec]
         return (address(self.set_real), address(self.get_real), address(self.do_step),
                 address(self.comp), address(inb.vrs) if inb else None,
                 address(inb.values) if inb else None, self.n_in,
                 address(link.vrs) if link else None, address(link.values) if link else None,
-                self.n_link, copies)
+                self.n_link, copies,
+                address(self.snap) if self.snap else None,
+                address(self.prev) if self.prev else None,
+                address(self.set_derivs) if d else None, address(d.vrs) if d else None,
+                address(self.orders) if d else None, address(d.values) if d else None, ramps)
 
     def check_links(self, t, step):
         values = self.links
@@ -280,10 +326,16 @@ class Execution:
                 if port not in plans[block].link_names:
                     plans[block].link_names.append(port)
                 terms[item] = (plans[block], plans[block].link_names.index(port))
+        kinds = coupling(self.checked)
         for c in sc.connections:
             dst, src = plans[c.dst], plans[c.src]
             dst.in_names.append(c.dst_port)
             dst.in_src.append((src, src.link_names.index(c.src_port)))
+            if kinds[c] != HELD:
+                dst.ramp_spec.append((len(dst.in_names) - 1, src,
+                                      src.link_names.index(c.src_port),
+                                      kinds[c] == EXTRAPOLATED))
+                src.keeps_snapshots = True
         self.columns = []
         for item in self.checked.record:
             block, _, port = item.partition(".")
@@ -345,6 +397,7 @@ class Execution:
                     plans = self.plans
                     kernel = self._kernel(jacobi)
                     steps = [p.step_row() for p in plans] if kernel is None else []
+                    snapshots = [p for p in plans if p.keeps_snapshots]
                     isfinite = math.isfinite
                     for k in range(n):
                         t = t0 + k * h
@@ -353,6 +406,8 @@ class Execution:
                             if failed is not None:
                                 self._kernel_failed(failed, t, t0 + (k + 1) * h, h)
                         else:
+                            for p in snapshots:  # outputs at t_k and t_k-1, for the ramps
+                                p.snapshot()
                             if jacobi:  # every block reads the outputs at t_k
                                 for p in plans:
                                     if p.n_in:
@@ -362,9 +417,13 @@ class Execution:
                                 if set_args:
                                     if not jacobi:  # the latest outputs, some already at t_k+1
                                         gather()
+                                    if p.ramp_spec:
+                                        p.ramp(h, k > 0)
                                     rc = set_real(*set_args)
                                     if rc > 1:
                                         p.inst.failed("fmi2SetReal", t, rc)
+                                    if p.ramp_spec:
+                                        p.set_derivatives(t)
                                 rc = do_step(comp, t, h, 1)
                                 if rc > 1:
                                     p.inst.failed("fmi2DoStep", t, rc)
@@ -409,7 +468,8 @@ class Execution:
         self.stepper = "C kernel" if module else f"Python loop ({runtime.stepper_reason()})"
         if module is None:
             return None
-        self._kernel_obj = module.Kernel([p.kernel_row() for p in self.plans], jacobi)
+        index = {p.name: i for i, p in enumerate(self.plans)}
+        self._kernel_obj = module.Kernel([p.kernel_row(index) for p in self.plans], jacobi)
         return self._kernel_obj.step
 
     def _kernel_failed(self, failed, t, t_next, h):
@@ -442,6 +502,7 @@ class Execution:
     def _write_meta(self, status, wall, rows, steps):
         meta = dict(status, scenario=self.checked.scenario.name,
                     algorithm=self.checked.scenario.experiment.algorithm,
+                    input_interpolation=self.checked.scenario.experiment.input_interpolation,
                     order=list(self.checked.order), steps_done=steps, rows=rows,
                     wall_time_s=round(wall, 3), stepper=getattr(self, "stepper", None))
         if self.integral_spec:
@@ -459,24 +520,72 @@ class Execution:
             self.cache.cleanup()
 
 
-def describe_order(checked: Checked) -> str:
-    """What ``validate`` prints: the stepping order and which value each input sees."""
+HELD, INTERPOLATED, EXTRAPOLATED = "held", "interpolated", "extrapolated"
+
+
+def coupling(checked: Checked) -> dict:
+    """How each connection's input moves over a step: ``{connection: kind}``.
+
+    ``held``: set once per step to the source's latest value (``input_interpolation = "none"``,
+    or an FMU that does not declare ``canInterpolateInputs``).  With ``"linear"``, into an FMU
+    that does: ``interpolated`` where the source steps earlier in the Gauss-Seidel order (the
+    input follows the line from the source's value at t_k to its value at t_k+1),
+    ``extrapolated`` where it steps later, or under Jacobi (the line through t_k-1 and t_k).
+
+    The FMI calls, before the block's ``fmi2DoStep(t_k, h)``: ``fmi2SetReal`` gives the input
+    its value at t_k (the source's output at t_k), and ``fmi2SetRealInputDerivatives`` (order
+    1) the slope of that line: ``(y(t_k+1) - y(t_k)) / h`` interpolated, ``(y(t_k) -
+    y(t_k-1)) / h`` extrapolated (0 in the first step, where there is no t_k-1).  FMI 2.0 sets
+    inputs and their derivatives "with respect to the beginning of a communication time step".
+    """
     sc = checked.scenario
-    algo = sc.experiment.algorithm
+    exp = sc.experiment
     pos = {n: i for i, n in enumerate(checked.order)}
-    lines = [f"algorithm: {algo}", "stepping order: " + " -> ".join(checked.order)]
+    kinds = {}
+    for c in sc.connections:
+        if exp.input_interpolation != "linear" or \
+                not checked.interfaces[c.dst].can_interpolate_inputs:
+            kinds[c] = HELD
+        elif exp.algorithm == "jacobi" or pos[c.src] >= pos[c.dst]:
+            kinds[c] = EXTRAPOLATED
+        else:
+            kinds[c] = INTERPOLATED
+    return kinds
+
+
+def describe_order(checked: Checked) -> str:
+    """What ``validate`` prints: the stepping order and how each input moves over a step."""
+    sc = checked.scenario
+    exp = sc.experiment
+    pos = {n: i for i, n in enumerate(checked.order)}
+    kinds = coupling(checked)
+    lines = [f"algorithm: {exp.algorithm}; input interpolation: {exp.input_interpolation}",
+             "stepping order: " + " -> ".join(checked.order),
+             "over the step from t_k to t_k+1, each input:"]
+    rows = []
     for name in checked.order:
         iface = checked.interfaces[name]
         ft = iface.feedthrough_inputs
         ins = [c for c in sc.connections if c.dst == name]
         if not ins:
             continue
-        lines.append(f"  {name} ({iface.model_name}):")
+        rows.append((f"  {name} ({iface.model_name}):",))
         for c in ins:
-            if algo == "jacobi" or pos[c.src] > pos[name]:
-                when = "t_k (held from the previous step)"
+            kind = kinds[c]
+            if kind == INTERPOLATED:
+                when = "interpolated from its values at t_k and t_k+1"
+            elif kind == EXTRAPOLATED:
+                when = "extrapolated from its values at t_k-1 and t_k"
+            elif exp.algorithm == "jacobi" or pos[c.src] >= pos[name]:
+                when = "held at its value at t_k"
             else:
-                when = "t_k+1 (its source stepped first)"
-            kind = "direct feedthrough" if c.dst_port in ft else "no direct feedthrough"
-            lines.append(f"    {c.dst_port:<11} <- {c.src}.{c.src_port:<11} sees {when}; {kind}")
+                when = "held at its value at t_k+1 (the source stepped first)"
+            feed = "direct feedthrough" if c.dst_port in ft else "no direct feedthrough"
+            rows.append((f"    {c.dst_port}", f"<- {c.src}.{c.src_port}", when, feed))
+    widths = [max((len(r[i]) for r in rows if len(r) > 1), default=0) for i in range(3)]
+    for r in rows:
+        if len(r) == 1:
+            lines.append(r[0])
+        else:
+            lines.append(f"{r[0]:<{widths[0]}} {r[1]:<{widths[1]}}  {r[2]:<{widths[2]}}  {r[3]}")
     return "\n".join(lines)

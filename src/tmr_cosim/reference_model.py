@@ -3,7 +3,11 @@
 :class:`SampledLoop` reproduces the co-simulation's semantics exactly, in one process: the
 master's default Gauss-Seidel order (reference, disturbance, noise, robot, observer, kinematic,
 controller), which value each block sees over each step (the torques from ``t_k``, everything
-else from ``t_{k+1}``), inputs held, the same RK4 sub-stepping, and the master's initialization.
+else from ``t_{k+1}``), the same RK4 sub-stepping, and the master's initialization; with the
+scenario's ``input_interpolation``: ``"none"``, inputs held; ``"linear"``, the robot's and the
+observer's inputs ramped as the master ramps them (the measurement and the disturbance on the
+line from ``t_k`` to ``t_{k+1}``, the torques on the line through ``t_{k-1}`` and ``t_k``), with
+the same values at the end of the step.
 Run against the co-simulation at the same step it pins the master's wiring, ordering and hold
 semantics: the numbers agree to round-off.
 
@@ -18,7 +22,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from tmr_core.controllers import FXZNNParams, KinematicParams, fxznn_control, kinematic_control
-from tmr_core.mathfn import rk4, substeps
+from tmr_core.mathfn import ramp, rk4, substeps
 from tmr_core.observers import ObserverParams, initial_state, iotas, observer_rhs
 from tmr_core.plant import RobotParams, lumped_disturbances, robot_rhs
 from tmr_core.reference import FigureEightParams, figure_eight, unwrap_near
@@ -57,6 +61,7 @@ class LoopConfig:
     stop: float
     step: float
     record_every: int
+    input_interpolation: str = "none"
 
     @classmethod
     def from_scenario(cls, sc) -> "LoopConfig":
@@ -89,14 +94,17 @@ class LoopConfig:
             fxznn=_params(FXZNNParams, p["controller"]),
             disturbance_scale=float(p["disturbance"].get("scale", 1.0)),
             noise_kind=int(p["noise"].get("kind", 1)),
-            start=e.start, stop=e.stop, step=e.step, record_every=e.record_every)
+            start=e.start, stop=e.stop, step=e.step, record_every=e.record_every,
+            input_interpolation=e.input_interpolation)
 
 
-    def control(self, x, y, theta, obs, ref, theta_d, nz):
+    def control(self, x, y, theta, obs, ref, theta_d, nz, seen=None):
         """The algebraic part of the loop, ``(iotas, kinematic outputs, FXZNN outputs)``, from
         the measured pose, the observer state, the reference (with ``theta_d`` given apart, as
-        the blocks see it) and the noise: the same calls, in the same order, as the FMUs."""
-        io = iotas(obs, x, y, theta, self.observer)
+        the blocks see it) and the noise: the same calls, in the same order, as the FMUs.
+        ``seen``: the pose the observer holds at the end of the step, where it differs from the
+        measured one (the end of its input ramps)."""
+        io = iotas(obs, *(seen or (x, y, theta)), self.observer)
         v_hat, w_hat = obs[4], obs[1]
         kin = kinematic_control(x, y, theta, ref[0], ref[1], theta_d, *ref[3:], v_hat, w_hat,
                                 self.kinematic)
@@ -139,21 +147,43 @@ class SampledLoop:
                          obs[5], obs[2], *io, *kin[:4], *ctl))
 
         record(t0)
+        linear = c.input_interpolation == "linear"
+        tau_prev = tau
         for k in range(n):
             t = t0 + k * h
             t1 = t0 + (k + 1) * h
             ts = t + h  # a source FMU knows only currentCommunicationPoint + stepSize
             ref = figure_eight(ts, fp)
             theta_d = unwrap_near(ref[2], theta_d)
-            d = disturbance(ts, scale)
+            d_next = disturbance(ts, scale)
             nz = noise(ts, kind)
-            u = (tau[0], tau[1], d[0], d[1], d[2])
-            robot = rk4(lambda _t, s: robot_rhs(s, *u, rp), t, robot, h, n_robot)
-            x, y, th = robot[0], robot[1], robot[2]
-            obs = rk4(lambda _t, s: observer_rhs(s, x, y, th, tau[0], tau[1], op), t, obs, h,
-                      n_obs)
-            io, kin, ctl = c.control(x, y, th, obs, ref, theta_d, nz)
-            tau = ctl[:2]
+            q = robot[:3]
+            if linear:
+                # the torques extrapolated (the controller steps last), the disturbance
+                # interpolated (it steps first), as tmr_cosim.master.coupling says
+                dtau = ((tau[0] - tau_prev[0]) / h, (tau[1] - tau_prev[1]) / h) if k else \
+                    (0.0, 0.0)
+                dd = tuple((b - a) / h for a, b in zip(d, d_next))
+                u, du = (tau[0], tau[1], *d), (*dtau, *dd)
+                robot = rk4(lambda ti, s: robot_rhs(s, *ramp(u, du, ti - t), rp), t, robot, h,
+                            n_robot)
+                d = ramp(d, dd, h)  # what the robot holds after the step
+                x, y, th = robot[0], robot[1], robot[2]
+                dq = tuple((b - a) / h for a, b in zip(q, (x, y, th)))
+                uo, duo = (*q, tau[0], tau[1]), (*dq, *dtau)
+                obs = rk4(lambda ti, s: observer_rhs(s, *ramp(uo, duo, ti - t), op), t, obs, h,
+                          n_obs)
+                seen = ramp(q, dq, h)
+            else:
+                d = d_next
+                u = (tau[0], tau[1], d[0], d[1], d[2])
+                robot = rk4(lambda _t, s: robot_rhs(s, *u, rp), t, robot, h, n_robot)
+                x, y, th = robot[0], robot[1], robot[2]
+                obs = rk4(lambda _t, s: observer_rhs(s, x, y, th, tau[0], tau[1], op), t, obs,
+                          h, n_obs)
+                seen = None
+            io, kin, ctl = c.control(x, y, th, obs, ref, theta_d, nz, seen)
+            tau_prev, tau = tau, ctl[:2]
             if not math.isfinite(robot[0] + robot[3] + obs[4] + tau[0]):
                 raise FloatingPointError(f"sampled loop diverged at t = {t1:.9g} s")
             if (k + 1) % every == 0 or k + 1 == n:

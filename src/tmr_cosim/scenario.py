@@ -14,6 +14,7 @@ A scenario maps one to one onto SSP's System Structure Description (SSD)::
     step = 1e-4                          # communication step h, s
     output_interval = 1e-2               # recording interval, a multiple of step, s
     algorithm = "gauss-seidel"           # or "jacobi"
+    input_interpolation = "linear"       # or "none": inputs of FMUs that canInterpolateInputs
 
     [blocks.robot]                       # SSD Component name="robot"
     fmu = "TrackedRobot"                 # source: a block of fmus/ or a path to an .fmu
@@ -39,6 +40,7 @@ from pathlib import Path
 from .build import BLOCKS, FMU_DIR
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+INTERPOLATIONS = ("linear", "none")
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.([A-Za-z_][\w.]*)\s*->\s*([A-Za-z_]\w*)\."
                          r"([A-Za-z_][\w.]*)\s*$")
 
@@ -99,6 +101,9 @@ class Experiment:
     step: float = 1e-4
     output_interval: float = 1e-2
     algorithm: str = "gauss-seidel"
+    #: "linear": inputs of FMUs that declare canInterpolateInputs follow straight lines over a
+    #: step (see tmr_cosim.master.coupling); "none": every input is held
+    input_interpolation: str = "linear"
 
     @property
     def n_steps(self) -> int:
@@ -129,7 +134,7 @@ class Scenario:
 
     # ----------------------------------------------------------- overrides
     def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
-                       output_interval=None) -> "Scenario":
+                       output_interval=None, input_interpolation=None) -> "Scenario":
         """A copy with ``--swap INSTANCE=FMU``, ``--set INSTANCE.PARAM=VALUE`` and experiment
         changes applied.  Unknown instances raise a :class:`ScenarioError`."""
         problems = []
@@ -159,9 +164,9 @@ class Scenario:
         if problems:
             raise ScenarioError(problems)
         exp = self.experiment
-        exp = replace(exp, **{k: v for k, v in dict(stop=stop, step=step, algorithm=algorithm,
-                                                     output_interval=output_interval).items()
-                              if v is not None})
+        exp = replace(exp, **{k: v for k, v in dict(
+            stop=stop, step=step, algorithm=algorithm, output_interval=output_interval,
+            input_interpolation=input_interpolation).items() if v is not None})
         return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks), experiment=exp)
 
     # ------------------------------------------------------------ writing
@@ -174,7 +179,8 @@ class Scenario:
         lines += [f"    {_toml(str(c))}," for c in self.connections]
         lines += ["]", "", "[experiment]"]
         e = self.experiment
-        for key in ("start", "stop", "step", "output_interval", "algorithm"):
+        for key in ("start", "stop", "step", "output_interval", "algorithm",
+                    "input_interpolation"):
             lines.append(f"{key} = {_toml(getattr(e, key))}")
         for b in self.blocks:
             lines += ["", f"[blocks.{b.name}]", f"fmu = {_toml(b.fmu)}"]
@@ -209,7 +215,8 @@ def parse_value(text: str):
 
 # ---------------------------------------------------------------- parsing
 _TOP_KEYS = {"name", "description", "connections", "experiment", "blocks", "record"}
-_EXP_KEYS = {"start", "stop", "step", "output_interval", "algorithm"}
+_EXP_KEYS = {"start", "stop", "step", "output_interval", "algorithm", "input_interpolation"}
+_EXP_CHOICES = {"algorithm": ALGORITHMS, "input_interpolation": INTERPOLATIONS}
 
 
 def parse(text: str, file: str = "<scenario>") -> Scenario:
@@ -236,9 +243,10 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
     for key, value in exp_data.items():
         if key not in _EXP_KEYS:
             err(f"experiment.{key}", f"unknown key (allowed: {', '.join(sorted(_EXP_KEYS))})")
-        elif key == "algorithm":
-            if value not in ALGORITHMS:
-                err("experiment.algorithm", f"{value!r} is not one of {', '.join(ALGORITHMS)}")
+        elif key in _EXP_CHOICES:
+            if value not in _EXP_CHOICES[key]:
+                err(f"experiment.{key}",
+                    f"{value!r} is not one of {', '.join(_EXP_CHOICES[key])}")
             else:
                 values[key] = value
         elif isinstance(value, bool) or not isinstance(value, (int, float)):

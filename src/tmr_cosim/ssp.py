@@ -8,8 +8,8 @@ annotations:
 
 - ``com.opensimulationplatform``: ``osp:FixedStepAlgorithm baseStepSize`` (libcosim);
 - ``org.openmodelica``: ``oms:FixedStepMaster stepSize`` (OMSimulator);
-- ``org.tmr-cosim``: the master's own settings (step, output interval, algorithm), so that
-  export then import reproduces a run exactly.
+- ``org.tmr-cosim``: the master's own settings (step, output interval, algorithm, input
+  interpolation), so that export then import reproduces a run exactly.
 
 Only the ``ssd:``, ``ssc:`` and ``ssv:`` prefixes are used for the standard's elements (libcosim
 accepts no others).  Parameters only: libcosim applies SSP values to parameters and inputs, and
@@ -113,7 +113,8 @@ def build_ssd(checked) -> ET.Element:
     ET.SubElement(algo, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(exp.step))
     tmr = ET.SubElement(de_ann, _q("ssc", "Annotation"), type="org.tmr-cosim")
     ET.SubElement(tmr, _q("tmr", "Experiment"), step=_num(exp.step),
-                  outputInterval=_num(exp.output_interval), algorithm=exp.algorithm)
+                  outputInterval=_num(exp.output_interval), algorithm=exp.algorithm,
+                  inputInterpolation=exp.input_interpolation)
     return root
 
 
@@ -170,7 +171,9 @@ def read_ssp(path, extract_to=None) -> Scenario:
         if ours is not None:
             kw.update(step=float(ours.get("step")),
                       output_interval=float(ours.get("outputInterval")),
-                      algorithm=ours.get("algorithm"))
+                      algorithm=ours.get("algorithm"),
+                      # packages written before input interpolation held every input
+                      input_interpolation=ours.get("inputInterpolation", "none"))
         elif osp is not None:
             kw["step"] = float(osp.get("baseStepSize"))
         exp = Experiment(**kw)

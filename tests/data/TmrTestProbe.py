@@ -1,7 +1,8 @@
 """A test-only FMU: a plain PythonFMU slave (not a tmr_core block) that misbehaves on demand.
 
-- Passes its input ``u`` through to ``y``; ``mode`` 0: from ``t_fail`` on, ``do_step`` fails
-  (fmi2Discard) with a logged message; 1: the output becomes NaN.
+- Passes its input ``u`` through to ``y`` (at the end of its ramp where a derivative was set:
+  ``y = u + du h``); ``mode`` 0: from ``t_fail`` on, ``do_step`` fails (fmi2Discard) with a
+  logged message; 1: the output becomes NaN.
 - Raises ``RuntimeError("probe raises in METHOD")`` in the slave method named after an ``@`` in
   its instance name (``"probe@do_step"``, ``"probe@__init__"``, ``"probe@get_string"``, ...),
   to test how a runtime reports exceptions from every method.
@@ -32,6 +33,7 @@ class TmrTestProbe(Fmi2Slave):
         self.u = 0.0
         self.y = 0.0
         self.du = 0.0
+        self._slope = 0.0  # the derivative of u for the next step
         self.count = 0
         self.label = "probe"
         self.flag = False
@@ -82,12 +84,16 @@ class TmrTestProbe(Fmi2Slave):
                 return False
             self.y = float("nan")
             return True
+        self.u += self._slope * step_size
+        self._slope = 0.0
         self.y = self.u
         return True
 
     def set_real_input_derivatives(self, vrs, orders, values):
         self._maybe_raise("set_real_input_derivatives")
-        self.du = float(values[-1])
+        for vr, value in zip(vrs, values):
+            if self.vars[vr].name == "u":
+                self.du = self._slope = float(value)
 
     def _get_fmu_state(self):
         self._maybe_raise("_get_fmu_state")

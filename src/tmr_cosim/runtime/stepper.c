@@ -10,9 +10,17 @@
  *                 fmi2GetReal, check the outputs are finite (their sum, as the Python loop)
  *   Jacobi:       first copy every block's inputs (all sources' outputs at t_k), then the rest
  *
- * and returns None, or (block index, what failed, status): what = 0 fmi2SetReal, 1 fmi2DoStep,
- * 2 fmi2GetReal (status > fmi2Warning), 3 a non-finite output (status 0).  The master turns
- * that into its usual errors.  The GIL stays held through the FMI calls, so a Python FMU's
+ * Input interpolation (the master's input_interpolation = "linear", for inputs of FMUs that
+ * declare canInterpolateInputs): at the start of each step every block's outputs are kept as
+ * "snap" (their values at t_k; the previous snap becomes "prev", the values at t_(k-1)).  An
+ * interpolated input is then set to its source's snap value and, with
+ * fmi2SetRealInputDerivatives, the slope (cur - snap) / h if the source has already stepped
+ * (cur is its value at t_(k+1): the straight line from t_k to t_(k+1)), else the slope
+ * (snap - prev) / h (the line through t_(k-1) and t_k, extrapolated; 0 in the first step).
+ *
+ * Returns None, or (block index, what failed, status): what = 0 fmi2SetReal, 1 fmi2DoStep,
+ * 2 fmi2GetReal (status > fmi2Warning), 3 a non-finite output (status 0),
+ * 4 fmi2SetRealInputDerivatives.  The master turns that into its usual errors.  The GIL stays held through the FMI calls, so a Python FMU's
  * runtime finds it taken by its own thread (the cheap path of PyGILState_Ensure).
  *
  * The kernel holds raw pointers: the master keeps the arrays, the components and the loaded
@@ -29,11 +37,20 @@
 typedef int (*set_real_t)(void *, const unsigned int *, size_t, const double *);
 typedef int (*get_real_t)(void *, const unsigned int *, size_t, double *);
 typedef int (*do_step_t)(void *, double, double, int);
+typedef int (*set_derivs_t)(void *, const unsigned int *, size_t, const int *, const double *);
 
 typedef struct {
     Py_ssize_t dst, src_off, count;
     const double *src;
 } Copy;
+
+typedef struct {
+    Py_ssize_t input;        /* index into the block's inputs */
+    const double *cur;       /* the source's output: now, at t_k (snap) and at t_(k-1) (prev) */
+    const double *snap;
+    const double *prev;
+    int extrapolate;         /* 1: the source steps after this block (or Jacobi) */
+} Ramp;
 
 typedef struct {
     set_real_t set_real;
@@ -48,6 +65,13 @@ typedef struct {
     size_t n_link;
     Copy *copies;
     size_t n_copies;
+    double *snap, *prev;     /* this block's outputs at t_k and t_(k-1) (NULL: none kept) */
+    set_derivs_t set_derivs;
+    const unsigned int *deriv_vrs;
+    const int *orders;
+    double *derivs;
+    Ramp *ramps;
+    size_t n_ramps;
 } Block;
 
 typedef struct {
@@ -55,13 +79,17 @@ typedef struct {
     Block *blocks;
     Py_ssize_t n_blocks;
     int jacobi;
+    int interpolate;         /* some block has ramps: keep the snapshots */
+    long steps;              /* steps done: the first has no t_(k-1) */
 } Kernel;
 
 static void kernel_dealloc(Kernel *self)
 {
     if (self->blocks)
-        for (Py_ssize_t i = 0; i < self->n_blocks; i++)
+        for (Py_ssize_t i = 0; i < self->n_blocks; i++) {
             PyMem_Free(self->blocks[i].copies);
+            PyMem_Free(self->blocks[i].ramps);
+        }
     PyMem_Free(self->blocks);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -71,10 +99,12 @@ static void *as_pointer(PyObject *item)
     return item == Py_None ? NULL : PyLong_AsVoidPtr(item);
 }
 
-/* Kernel(blocks, jacobi): blocks is a list of 11-tuples
+/* Kernel(blocks, jacobi): blocks is a list of 17-tuples
  * (set_real, get_real, do_step, component, in_vrs, in_vals, n_in, link_vrs, link_vals, n_link,
- *  copies) of addresses (ints, or None) and sizes, copies a list of (dst, src address, src
- *  offset, count). */
+ *  copies, snap, prev, set_derivs, deriv_vrs, orders, derivs, ramps) of addresses (ints, or
+ *  None) and sizes; copies is a list of (dst, src address, src offset, count), ramps a list of
+ *  (input, src block index, src offset, extrapolate).  snap and prev are arrays of n_link
+ *  doubles (or None where no ramp reads this block); derivs has one double per ramp. */
 static int kernel_init(Kernel *self, PyObject *args, PyObject *kwds)
 {
     PyObject *blocks;
@@ -92,8 +122,8 @@ static int kernel_init(Kernel *self, PyObject *args, PyObject *kwds)
         PyObject *row = PyList_GET_ITEM(blocks, i), *copies;
         Block *b = &table[i];
         PyObject *f[10];
-        if (!PyTuple_Check(row) || PyTuple_GET_SIZE(row) != 11) {
-            PyErr_Format(PyExc_TypeError, "block %zd: expected an 11-tuple", i);
+        if (!PyTuple_Check(row) || PyTuple_GET_SIZE(row) != 18) {
+            PyErr_Format(PyExc_TypeError, "block %zd: expected an 18-tuple", i);
             goto fail;
         }
         for (int j = 0; j < 10; j++)
@@ -142,13 +172,73 @@ static int kernel_init(Kernel *self, PyObject *args, PyObject *kwds)
             }
         }
     }
+    /* the snapshots, then the ramps, which refer to other blocks' snapshots */
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *row = PyList_GET_ITEM(blocks, i);
+        Block *b = &table[i];
+        b->snap = as_pointer(PyTuple_GET_ITEM(row, 11));
+        b->prev = as_pointer(PyTuple_GET_ITEM(row, 12));
+        if (PyErr_Occurred())
+            goto fail;
+        if (!b->snap != !b->prev || (b->snap && !b->n_link)) {
+            PyErr_Format(PyExc_ValueError, "block %zd: snap and prev go together", i);
+            goto fail;
+        }
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *row = PyList_GET_ITEM(blocks, i), *ramps;
+        Block *b = &table[i];
+        b->set_derivs = (set_derivs_t)as_pointer(PyTuple_GET_ITEM(row, 13));
+        b->deriv_vrs = as_pointer(PyTuple_GET_ITEM(row, 14));
+        b->orders = as_pointer(PyTuple_GET_ITEM(row, 15));
+        b->derivs = as_pointer(PyTuple_GET_ITEM(row, 16));
+        if (PyErr_Occurred())
+            goto fail;
+        ramps = PyTuple_GET_ITEM(row, 17);
+        if (!PyList_Check(ramps)) {
+            PyErr_Format(PyExc_TypeError, "block %zd: ramps must be a list", i);
+            goto fail;
+        }
+        b->n_ramps = (size_t)PyList_GET_SIZE(ramps);
+        if (b->n_ramps && (!b->set_derivs || !b->deriv_vrs || !b->orders || !b->derivs)) {
+            PyErr_Format(PyExc_ValueError, "block %zd: ramps need fmi2SetRealInputDerivatives "
+                         "and its arrays", i);
+            goto fail;
+        }
+        b->ramps = PyMem_Calloc(b->n_ramps ? b->n_ramps : 1, sizeof *b->ramps);
+        if (!b->ramps) {
+            PyErr_NoMemory();
+            goto fail;
+        }
+        for (size_t j = 0; j < b->n_ramps; j++) {
+            Ramp *r = &b->ramps[j];
+            Py_ssize_t src, off;
+            int extrapolate;
+            if (!PyArg_ParseTuple(PyList_GET_ITEM(ramps, (Py_ssize_t)j), "nnnp", &r->input,
+                                  &src, &off, &extrapolate))
+                goto fail;
+            if (src < 0 || src >= n || off < 0 || (size_t)off >= table[src].n_link ||
+                !table[src].snap || r->input < 0 || (size_t)r->input >= b->n_in) {
+                PyErr_Format(PyExc_ValueError, "block %zd: ramp %zu is out of range", i, j);
+                goto fail;
+            }
+            r->cur = table[src].link_vals + off;
+            r->snap = table[src].snap + off;
+            r->prev = table[src].prev + off;
+            r->extrapolate = extrapolate;
+            self->interpolate = 1;
+        }
+    }
     self->blocks = table;
     self->n_blocks = n;
     self->jacobi = jacobi;
+    self->steps = 0;
     return 0;
 fail:
-    for (Py_ssize_t i = 0; i < n; i++)
+    for (Py_ssize_t i = 0; i < n; i++) {
         PyMem_Free(table[i].copies);
+        PyMem_Free(table[i].ramps);
+    }
     PyMem_Free(table);
     return -1;
 }
@@ -175,6 +265,16 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
     double t = PyFloat_AsDouble(args[0]), h = PyFloat_AsDouble(args[1]);
     if (PyErr_Occurred())
         return NULL;
+    int have_prev = self->steps > 0;
+    self->steps++;
+    if (self->interpolate)
+        for (Py_ssize_t i = 0; i < self->n_blocks; i++) {
+            const Block *b = &self->blocks[i];
+            if (b->snap) {
+                memcpy(b->prev, b->snap, b->n_link * sizeof(double));
+                memcpy(b->snap, b->link_vals, b->n_link * sizeof(double));
+            }
+        }
     if (self->jacobi)
         for (Py_ssize_t i = 0; i < self->n_blocks; i++)
             gather(&self->blocks[i]);
@@ -184,8 +284,20 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
         if (b->n_in) {
             if (!self->jacobi)
                 gather(b);
+            for (size_t j = 0; j < b->n_ramps; j++) {
+                const Ramp *r = &b->ramps[j];
+                double snap = *r->snap;
+                b->in_vals[r->input] = snap;
+                b->derivs[j] = !r->extrapolate ? (*r->cur - snap) / h
+                               : have_prev    ? (snap - *r->prev) / h
+                                              : 0.0;
+            }
             if ((rc = b->set_real(b->component, b->in_vrs, b->n_in, b->in_vals)) > 1)
                 return failure(i, 0, rc);
+            if (b->n_ramps &&
+                (rc = b->set_derivs(b->component, b->deriv_vrs, b->n_ramps, b->orders,
+                                    b->derivs)) > 1)
+                return failure(i, 4, rc);
         }
         if ((rc = b->do_step(b->component, t, h, 1)) > 1)
             return failure(i, 1, rc);
