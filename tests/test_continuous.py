@@ -74,3 +74,51 @@ def test_quadrature_indices_equal_the_trapezoid_on_a_fine_grid():
         iae, itae = integrals(res["time"], col)
         assert info["indices"][name]["IAE"] == pytest.approx(iae, rel=1e-4)
         assert info["indices"][name]["ITAE"] == pytest.approx(itae, rel=1e-4)
+
+
+#: An independent check of the same equations (issue 11, outside this code), over 2..3 s at
+#: h = 0.1 ms: medians of |e_v|, |e_omega|, |v - v_hat|, and the integral of |e_v| over 0..3 s
+CHECK_HELD = (4.9e-4, 3.4e-5, 7.6e-5, 1.78e-3)
+CHECK_INTERPOLATED = (1.9e-8, 2.8e-5, 7.7e-7, 3.03e-4)  # the measurement interpolated
+CHECK_CONTINUOUS = (8.7e-10, 2.8e-5, 7.4e-7, 3.03e-4)
+
+
+def _three_seconds(fmu_dir, fmu_cache, tmp_path, interpolation):
+    import numpy as np
+
+    from tmr_cosim.results import table4_integrals
+
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(
+        stop=3.0, output_interval=1e-3, input_interpolation=interpolation)
+    run = Execution(check(sc, fmu_cache, fmu_dir), tmp_path / interpolation, cache=fmu_cache,
+                    quiet=True, integrals=table4_integrals()).run()
+    res = run.load()
+    late = res["time"] >= 2.0
+    return (float(np.median(np.abs(res["controller.e_v"][late]))),
+            float(np.median(np.abs(res["controller.e_omega"][late]))),
+            float(np.median(np.abs(res["robot.v"][late] - res["observer.v_hat"][late]))),
+            run.integrals["znn_v"]["IAE"])
+
+
+@pytest.mark.slow
+def test_interpolated_cosimulation_over_3_s_comes_near_the_continuous_loop(fmu_dir, fmu_cache,
+                                                                           tmp_path):
+    """Held inputs reproduce the independent check's held row to its two digits (the same
+    loop).  Interpolated inputs come within a factor 1.5 of its interpolated medians (the check
+    held the torques, the master extrapolates them: a slightly different loop), and the
+    integral of |e_v| within 1 % of this project's continuous loop (ContinuousLoop, the
+    integral as an ODE state), and within 15 % of the check's 3.03e-4: the two continuous
+    implementations differ by 8 % in this integral, which is made in the first millisecond."""
+    held = _three_seconds(fmu_dir, fmu_cache, tmp_path, "none")
+    for got, want in zip(held, CHECK_HELD):
+        assert got == pytest.approx(want, rel=0.05), (held, CHECK_HELD)
+    linear = _three_seconds(fmu_dir, fmu_cache, tmp_path, "linear")
+    for got, want in zip(linear[:3], CHECK_INTERPOLATED[:3]):
+        assert want / 1.5 < got < 1.5 * want, (linear, CHECK_INTERPOLATED)
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=3.0)
+    _, info = ContinuousLoop(LoopConfig.from_scenario(sc)).run(
+        stop=3.0, method="RK45", rtol=1e-7, atol=1e-9, record_dt=1e-2, indices=True)
+    assert linear[3] == pytest.approx(info["indices"]["znn_v"]["IAE"], rel=0.01), linear
+    assert linear[3] == pytest.approx(CHECK_CONTINUOUS[3], rel=0.15), linear
+    # and the plateau is gone: e_v four orders of magnitude below the held loop's
+    assert linear[0] < 1e-4 * held[0]

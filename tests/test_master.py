@@ -216,3 +216,52 @@ def test_the_kernel_reports_failures_as_the_python_loop_does(fmu_dir, fmu_cache,
             _run(PROBE.format(path=probe_fmu, mode=mode), fmu_dir, fmu_cache, tmp_path / path)
         messages.append(str(info.value).replace(str(tmp_path / path), "OUT"))
     assert messages[0] == messages[1]
+
+
+RAMP = """
+name = "ramp"
+connections = ["ref.x_d -> probe.u"]
+[experiment]
+stop = 0.05
+step = 0.01
+output_interval = 0.01
+algorithm = "{algo}"
+input_interpolation = "{interp}"
+[blocks.ref]
+fmu = "FigureEight"
+[blocks.probe]
+fmu = "{path}"
+parameters = {{ t_fail = 10.0 }}
+[record]
+variables = ["probe.y", "probe.du"]
+"""
+
+
+@pytest.mark.parametrize("algo", ["gauss-seidel", "jacobi"])
+def test_input_derivatives_by_hand_in_both_orders(fmu_dir, fmu_cache, tmp_path, probe_fmu,
+                                                  algo):
+    """The probe (canInterpolateInputs) records the derivative it was given, du, and ends each
+    step at the end of its ramp, y = u(t_k) + du h.  Gauss-Seidel (the source steps first):
+    u(t_k) = x_d(t_k), du = (x_d(t_k+1) - x_d(t_k)) / h, so y lands on x_d(t_k+1).  Jacobi:
+    du = (x_d(t_k) - x_d(t_k-1)) / h, 0 in the first step (no t_k-1), y = 2 x_d(t_k) -
+    x_d(t_k-1).  With input_interpolation = "none": du stays 0 and y = x_d as each master
+    holds it."""
+    h = 0.01
+    x = [figure_eight(k * h)[0] for k in range(7)]
+    for interp in ("linear", "none"):
+        text = RAMP.format(path=probe_fmu, algo=algo, interp=interp)
+        res = _run(text, fmu_dir, fmu_cache, tmp_path / interp).load()
+        y, du = list(res["probe.y"][1:]), list(res["probe.du"][1:])  # after steps 0..4
+        if interp == "none":
+            want_du = [0.0] * 5
+            want_y = x[1:6] if algo == "gauss-seidel" else x[0:5]
+        elif algo == "gauss-seidel":
+            want_du = [(x[k + 1] - x[k]) / h for k in range(5)]
+            want_y = [x[k] + want_du[k] * h for k in range(5)]
+        else:
+            want_du = [0.0] + [(x[k] - x[k - 1]) / h for k in range(1, 5)]
+            want_y = [x[k] + want_du[k] * h for k in range(5)]
+        assert du == want_du, (interp, du, want_du)  # the same arithmetic: exact
+        assert y == want_y, (interp, y, want_y)
+        if interp == "linear" and algo == "gauss-seidel":
+            assert y == pytest.approx(x[1:6], rel=1e-14)  # on x_d(t_k+1) up to rounding

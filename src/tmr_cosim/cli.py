@@ -354,17 +354,23 @@ def cmd_plot(args):
 def cmd_paper(args):
     from .paper import run_paper
 
-    report = run_paper(args.out, stop=args.stop, study_stop=args.study_stop, quiet=args.quiet)
+    from .study import COUPLINGS
+
+    couplings = (args.input_interpolation,) if args.input_interpolation else COUPLINGS
+    report = run_paper(args.out, stop=args.stop, study_stop=args.study_stop, quiet=args.quiet,
+                       couplings=couplings)
     print(f"report: {report}")
     return 0
 
 
 def cmd_study(args):
     from .scenario import read
-    from .study import format_study, step_study
+    from .study import COUPLINGS, format_study, step_study
 
     steps = [float(x) for x in args.steps.split(",") if x]
-    rows, info = step_study(read(args.scenario), steps, stop=args.stop_time)
+    couplings = (args.input_interpolation,) if args.input_interpolation else COUPLINGS
+    rows, info = step_study(read(args.scenario), steps, stop=args.stop_time,
+                            couplings=couplings)
     print(format_study(rows, info))
     return 0
 

@@ -2,8 +2,9 @@
 
 Writes ``DIR/report.md`` with the tables (ours beside the paper's), ``DIR/figures/*.png`` and
 ``DIR/data.json`` with every number.  Runs: the co-simulation (FMUs + master) at the scenario's
-default step and the continuous-time loop (one ODE, controller inside), for FTESO, LESO and FESO
-noise-free and FTESO noisy; the step-size study on the sampled loop.
+default step with held inputs and with interpolated inputs (the master's input interpolation),
+and the continuous-time loop (one ODE, controller inside), for FTESO, LESO and FESO noise-free
+and FTESO noisy; the step-size study on the sampled loop, for both couplings.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ from .plot import plot_overlay, plot_results
 from .reference_model import LoopConfig
 from .results import PAPER_TABLE4, read_results, table4_integrals
 from .scenario import check, read
-from .study import QUANTITIES, format_study, step_study
+from .study import COUPLINGS, LABEL, QUANTITIES, format_study, step_study
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER_TABLE5 = {"noise-free": (1.11, 1.689), "noisy": (1.115, 1.693)}
@@ -49,50 +50,61 @@ def _settle(t, e, threshold=THRESHOLD):
     return float(t[above[-1] + 1]), level
 
 
-def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False) -> Path:
+def _cosim(sc, out, label, coupling, quiet):
+    """One co-simulation with the Table 4 integrals summed at every step."""
+    sc = sc.with_overrides(input_interpolation=coupling)
+    cache = FMUCache()
+    _say(quiet, f"[{label}] co-simulation, {LABEL[coupling]}, h = {sc.experiment.step:g} s, "
+                f"{sc.experiment.stop:g} s ...")
+    try:
+        r = Execution(check(sc, cache), out / "runs" / f"{label.replace(' ', '_')}_{coupling}",
+                      cache=cache, quiet=True, integrals=INTEGRALS, threshold=THRESHOLD).run()
+    finally:
+        cache.cleanup()
+    res = read_results(r.results, max_rows=50_000)
+    summary = {"step": sc.experiment.step, "wall_time_s": r.wall_time,
+               "integrals": r.integrals,
+               "settle_level": {ch: float(np.median(np.abs(
+                   res[f"controller.e_{ch}"][int(0.9 * len(res)):]))) for ch in ("v", "omega")},
+               "last_above": {ch: r.integrals[f"znn_{ch}"]["last_above"] for ch in
+                              ("v", "omega")}}
+    return res, summary
+
+
+def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False, couplings=COUPLINGS) -> Path:
+    """The report; ``couplings``: the co-simulations to run (held ``none``, interpolated
+    ``linear``, or both); the figures come from the last one."""
     out = Path(out_dir)
     figs = out / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     ensure_built(quiet=True)
     cases = {"FTESO": ("paper.toml", None), "LESO": ("paper.toml", "LESO"),
              "FESO": ("paper.toml", "FESO"), "FTESO noisy": ("paper_noisy.toml", None)}
-    data = {"stop": stop, "threshold": THRESHOLD, "continuous_solver": CONT, "cases": {}}
+    data = {"stop": stop, "threshold": THRESHOLD, "continuous_solver": CONT,
+            "couplings": list(couplings), "cases": {}}
     runs = {}
     for label, (file, swap) in cases.items():
         sc = read(ROOT / "scenarios" / file).with_overrides(
             stop=stop, swap=[f"observer={swap}"] if swap else ())
-        cache = FMUCache()
-        _say(quiet, f"[{label}] co-simulation, h = {sc.experiment.step:g} s, {stop:g} s ...")
-        try:
-            r = Execution(check(sc, cache), out / "runs" / label.replace(" ", "_"), cache=cache,
-                          quiet=True, integrals=INTEGRALS, threshold=THRESHOLD).run()
-        finally:
-            cache.cleanup()
-        res = read_results(r.results, max_rows=50_000)
+        case = data["cases"][label] = {}
+        for coupling in couplings:
+            res, case[coupling] = _cosim(sc, out, label, coupling, quiet)
         runs[label] = res
         _say(quiet, f"[{label}] continuous loop, solve_ivp {CONT['method']} ...")
         cres, info = ContinuousLoop(LoopConfig.from_scenario(sc)).run(
             stop=stop, record_dt=1e-3, indices=True, **CONT)
-        cosim_settle = {ch: r.integrals[f"znn_{ch}"]["last_above"] for ch in ("v", "omega")}
         cont_settle = {ch: _settle(cres["time"], cres[f"controller.e_{ch}"]) for ch in
                        ("v", "omega")}
-        data["cases"][label] = {
-            "cosim": {"step": sc.experiment.step, "wall_time_s": r.wall_time,
-                      "integrals": r.integrals,
-                      "settle_level": {ch: float(np.median(np.abs(
-                          res[f"controller.e_{ch}"][int(0.9 * len(res)):]))) for ch in
-                          ("v", "omega")},
-                      "last_above": cosim_settle},
-            "continuous": {"wall_time_s": info["wall_time_s"],
-                           "rhs_evaluations": info["rhs_evaluations"],
-                           "integrals": info["indices"],
-                           "settle": {ch: v[0] for ch, v in cont_settle.items()},
-                           "settle_level": {ch: v[1] for ch, v in cont_settle.items()}},
-        }
+        case["continuous"] = {"wall_time_s": info["wall_time_s"],
+                              "rhs_evaluations": info["rhs_evaluations"],
+                              "integrals": info["indices"],
+                              "settle": {ch: v[0] for ch, v in cont_settle.items()},
+                              "settle_level": {ch: v[1] for ch, v in cont_settle.items()}}
+        title = f", co-simulation, {LABEL[couplings[-1]]}"
         if label == "FTESO":
-            plot_results(res, figs / "noise_free", "FTESO, noise-free, co-simulation")
+            plot_results(res, figs / "noise_free", "FTESO, noise-free" + title)
         if label == "FTESO noisy":
-            plot_results(res, figs / "noisy", "FTESO, noisy, co-simulation")
+            plot_results(res, figs / "noisy", "FTESO, noisy" + title)
     plot_overlay({k: runs[k] for k in ("FTESO", "LESO", "FESO")}, figs / "observers")
 
     # verify the continuous solver's accuracy on the first second against a tight DOP853
@@ -114,7 +126,7 @@ def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False) -> Path:
 
     _say(quiet, f"step-size study over {study_stop:g} s ...")
     steps = [1e-3, 5e-4, 2.5e-4, 1e-4, 5e-5, 2.5e-5]
-    rows, sinfo = step_study(sc, steps, stop=study_stop)
+    rows, sinfo = step_study(sc, steps, stop=study_stop, couplings=couplings)
     data["study"] = {"stop": study_stop, "rows": rows}
     _plot_study(rows, figs / "step_study.png")
     study_text = format_study(rows, sinfo)
@@ -130,20 +142,27 @@ def _plot_study(rows, path):
     from .plot import _plt
 
     plt = _plt()
-    ok = [r for r in rows if r["status"] == "ok"]
-    fig, ax = plt.subplots(figsize=(7, 5))
-    h = np.array([r["h"] for r in ok])
-    for q in QUANTITIES:
-        ax.loglog(h, [r[q] for r in ok], "o-", label=q)
-    ax.loglog(h, 0.8 * ok[0]["v [m/s]"] * h / h[0], "k:", label="order 1")
-    bad = [r["h"] for r in rows if r["status"] != "ok"]
-    for b in bad:
-        ax.axvline(b, color="r", ls="--", lw=0.8)
-    ax.set(xlabel="communication step h [s]", ylabel="max difference from the continuous loop",
-           title="Sampled (co-simulated) loop against the continuous loop"
-                 + (" (red: unstable)" if bad else ""))
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    couplings = [c for c in COUPLINGS if any(r["coupling"] == c for r in rows)]
+    fig, axes = plt.subplots(1, len(couplings), figsize=(6.5 * len(couplings), 5), sharey=True,
+                             squeeze=False)
+    for ax, coupling in zip(axes[0], couplings):
+        mine = [r for r in rows if r["coupling"] == coupling]
+        ok = [r for r in mine if r["status"] == "ok"]
+        h = np.array([r["h"] for r in ok])
+        for q, marker in zip(QUANTITIES, "osd^v"):
+            ax.loglog(h, [r[q] for r in ok], marker + "-", label=q)
+        for order, style in ((1, "k:"), (2, "k--")):
+            ax.loglog(h, 0.8 * ok[0]["v [m/s]"] * (h / h[0]) ** order, style,
+                      label=f"order {order}")
+        bad = [r["h"] for r in mine if r["status"] != "ok"]
+        for b in bad:
+            ax.axvline(b, color="r", ls="--", lw=0.8)
+        ax.set(xlabel="communication step h [s]",
+               title=LABEL[coupling] + (" (red: unstable)" if bad else ""))
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("max difference from the continuous loop (units in the legend)")
+    axes[0][-1].legend(fontsize=8)
+    fig.suptitle("Sampled (co-simulated) loop against the continuous loop")
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
@@ -156,51 +175,71 @@ def _fmt(x):
     return f"{x:.3e}"
 
 
+def _cosim_label(coupling):
+    return {"none": "co-sim held", "linear": "co-sim interp."}[coupling]
+
+
+def _settle_text(run, stop):
+    last = run["last_above"]
+    out = {}
+    for ch in ("v", "omega"):
+        if last[ch] is None:
+            out[ch] = "below from the start"
+        elif last[ch] >= stop - 1e-9:
+            out[ch] = f"never (settles at {run['settle_level'][ch]:.2e})"
+        else:  # the first communication point after the last one at or above threshold
+            out[ch] = _fmt(last[ch] + run["step"])
+    return out
+
+
 def _report(data, study_text, bound) -> str:
     stop = data["stop"]
+    couplings = data["couplings"]
     L = [f"# The paper's tables, recomputed ({stop:g} s runs)", "",
-         f"Co-simulation: the FMUs and the master at h = 0.1 ms (Gauss-Seidel); continuous: the "
-         f"loop as one ODE, solve_ivp {CONT['method']} rtol {CONT['rtol']:g}. "
-         f"Indices integrated over 0..{stop:g} s; the paper's over 0..120 s.", ""]
+         "Co-simulation: the FMUs and the master at h = 0.1 ms (Gauss-Seidel), with the "
+         "inputs held over each step (`input_interpolation = \"none\"`) and with the master's "
+         "input interpolation (`\"linear\"`: the observer's measurement and the robot's "
+         "disturbance on the line between their sources' values at t_k and t_k+1, the torques "
+         "on the line through t_k-1 and t_k). Continuous: the loop as one ODE, solve_ivp "
+         f"{CONT['method']} rtol {CONT['rtol']:g}. Indices integrated over 0..{stop:g} s; the "
+         "paper's over 0..120 s.", ""]
     if stop < 120:
         L += [f"**These runs stop at {stop:g} s**, the paper's at 120 s: ITAE grows with the "
               "horizon, so compare orders of magnitude and the ranking, not values. "
               "`tmr-cosim paper --stop 120` gives the full runs.", ""]
+    cols = [_cosim_label(c) for c in couplings] + ["continuous", "paper"]
     L += ["## Table 4: observer indices", "",
           "Two readings of the paper's e_c: the ZNN error z_c - z_hat (`znn`) and the "
           "estimation error z - z_hat (`estimation`).", "",
-          "| index | reading | " + " | ".join(f"{o} co-sim | {o} continuous | {o} paper"
-                                              for o in ("FTESO", "LESO", "FESO")) + " |",
-          "|---|---|" + "---|" * 9]
+          "| index | reading | " + " | ".join(f"{o} {c}" for o in ("FTESO", "LESO", "FESO")
+                                              for c in cols) + " |",
+          "|---|---|" + "---|" * (3 * len(cols))]
     for kind, ch, pkey in KEYS:
         for reading in ("znn", "estimation"):
             cells = []
             for o in ("FTESO", "LESO", "FESO"):
                 case = data["cases"][o]
                 name = f"{reading}_{ch}"
-                cells += [_fmt(case["cosim"]["integrals"][name][kind]),
-                          _fmt(case["continuous"]["integrals"][name][kind]),
+                cells += [_fmt(case[c]["integrals"][name][kind]) for c in couplings]
+                cells += [_fmt(case["continuous"]["integrals"][name][kind]),
                           _fmt(PAPER_TABLE4[o][pkey])]
             sym = "IAE ∫\\|e\\|dt" if kind == "IAE" else "ITAE ∫t\\|e\\|dt"
             L.append(f"| {sym} {ch} | {reading} | " + " | ".join(cells) + " |")
     L += ["", f"## Table 5: time for the velocity tracking error to reach and stay below "
           f"{THRESHOLD:g}", "",
-          f"Theoretical bound (eq. 27, computed from γ, g₁, g₂, l₁, l₂): **{bound:.4g} s**.", "",
-          "| case | channel | co-simulation | continuous | paper |", "|---|---|---|---|---|"]
+          f"Theoretical bound (eq. 27, computed from γ, g₁, g₂, l₁, l₂): **{bound:.4g} s**. "
+          "The co-simulated times are read at every communication step by the master.", "",
+          "| case | channel | " + " | ".join(cols) + " |",
+          "|---|---|" + "---|" * len(cols)]
     for label, key in (("FTESO", "noise-free"), ("FTESO noisy", "noisy")):
         case = data["cases"][label]
+        texts = {c: _settle_text(case[c], stop) for c in couplings}
         for i, ch in enumerate(("v", "omega")):
-            last = case["cosim"]["last_above"][ch]
-            if last is None:
-                co = "below from the start"
-            elif last >= stop - 1e-9:
-                co = f"never (settles at {case['cosim']['settle_level'][ch]:.2e})"
-            else:  # the first communication point after the last one at or above threshold
-                co = _fmt(None if last is None else last + case["cosim"]["step"])
             cs = case["continuous"]["settle"][ch]
             cont = (_fmt(cs) if cs is not None else
                     f"never (settles at {case['continuous']['settle_level'][ch]:.2e})")
-            L.append(f"| {key} | {ch} | {co} | {cont} | {PAPER_TABLE5[key][i]:g} |")
+            L.append(f"| {key} | {ch} | " + " | ".join(texts[c][ch] for c in couplings)
+                     + f" | {cont} | {PAPER_TABLE5[key][i]:g} |")
     cc = data["continuous_check"]
     L += ["", "## The continuous reference's accuracy", "",
           f"Over the first {cc['horizon']:g} s, {CONT['method']} at rtol {CONT['rtol']:g} "
@@ -221,10 +260,17 @@ def _report(data, study_text, bound) -> str:
           "![errors](figures/noise_free/errors.png)",
           "![observers](figures/observers/compare_errors.png)", "",
           "## Differences from the paper, and why", "",
-          "- **The co-simulation never brings the ZNN errors below 1e-5** at h = 0.1 ms: it is "
-          "a sampled-data loop (inputs held between communication points). The error settles "
-          "at a plateau that shrinks slowly with h (about h^0.6, README); the continuous loop, "
-          "with the same equations, has no such plateau in e_v.",
+          "- **The gap between the co-simulation and the continuous loop was the coupling, "
+          "not co-simulation as such.** With held inputs the co-simulated e_v never goes below "
+          "1e-5 at h = 0.1 ms: the observer sees its measurement as a staircase, and the "
+          "fractional powers of its injections (sig^0.6 of the innovation) rectify the "
+          "staircase into a bias, a plateau that shrinks only as about h^0.6. With the "
+          "master's input interpolation the observer sees the measurement move on a straight "
+          "line over each step, the plateau is gone, and the co-simulation comes to the "
+          "continuous loop's numbers (IAE within about 10 %, the errors' medians within a "
+          "factor of a few of the continuous loop's); the coupling is then of second order "
+          "in h (step-size study). The price: extrapolating the torques makes 0.5 ms "
+          "unstable, where held inputs were stable up to 0.5 ms.",
           "- **e_omega settles near 2e-5 even in continuous time**: the kinematic controller's "
           "ω̇_c uses ẏ_e = −ω̂ x_e + v_d sin θ_e, without the skid term −ξ it cannot know, so "
           "the ZNN is fed an ω̇_c that is off by k₂ v_d ξ ≈ 4 · 1.1 · 0.01 = 0.044 rad/s², and "
@@ -242,9 +288,9 @@ def _report(data, study_text, bound) -> str:
           "almost equal to FTESO: the FTESO's extra ε sig^β terms act on large innovations, "
           "and the observers start on the first measurement, so innovations stay small. The "
           "paper's FESO is far worse, so its FESO must differ from this one.",
-          "- In the sampled loop LESO has the smaller ZNN error (its linear injections do not "
-          "rectify the held measurement's sawtooth), while its estimation error is by far the "
-          "largest, as in the paper: ρ̂₃ follows ρ₃ with the slow root of "
+          "- With held inputs LESO has the smaller ZNN error (its linear injections do not "
+          "rectify the held measurement's staircase), while its estimation error is by far "
+          "the largest, as in the paper: ρ̂₃ follows ρ₃ with the slow root of "
           "s³ + μ₁s² + μ₂s + μ₃/m.",
           "- The paper ran Simulink's ode45 at rtol 1e-3, loose for errors of 1e-5; our "
           "continuous reference is far tighter.", ""]

@@ -1,11 +1,13 @@
 """Step-size study: the sampled loop (the co-simulation's exact semantics) against the
-continuous-time loop, over a range of communication steps.
+continuous-time loop, over a range of communication steps, for both couplings of the inputs.
 
-For each step h the sampled reference model runs the scenario (bit-identical to the FMUs and
-the master, see the tests), recording every 1 ms; the continuous loop is solved once at tight
-tolerances on the same grid.  The difference (max over the grid) is reported for the position,
-the true velocities and the estimates; the observed order between neighbouring steps is
-``log(d1/d2) / log(h1/h2)``.
+For each coupling (``none``: every input held over a step; ``linear``: the master's input
+interpolation) and each step h, the sampled reference model runs the scenario (bit-identical to
+the FMUs and the master, see the tests), recording every 1 ms; the continuous loop is solved
+once at tight tolerances on the same grid.  The difference (max over the grid) is reported for
+the position, the true velocities and the estimates; the observed order between neighbouring
+steps is ``log(d1/d2) / log(h1/h2)``; the largest stable step of the list is named for each
+coupling.
 """
 from __future__ import annotations
 
@@ -23,6 +25,8 @@ QUANTITIES = {
     "v_hat [m/s]": ("observer.v_hat",),
     "omega_hat [rad/s]": ("observer.omega_hat",),
 }
+COUPLINGS = ("none", "linear")
+LABEL = {"none": "held inputs", "linear": "interpolated inputs"}
 
 
 def _difference(a, b, cols):
@@ -31,35 +35,45 @@ def _difference(a, b, cols):
     return float(np.max(np.abs(a[cols[0]] - b[cols[0]])))
 
 
-def step_study(scenario, steps, stop=1.0, grid=1e-3, rtol=1e-9, method="DOP853"):
-    """Rows ``{"h", "status", quantity: difference, ...}`` and the continuous solver's info."""
+def _why(exc) -> str:
+    """A readable reason for a diverged run (an OverflowError's args are a tuple)."""
+    if isinstance(exc, OverflowError):
+        return "overflow: " + (exc.args[-1] if exc.args else "numerical result out of range")
+    return str(exc)
+
+
+def step_study(scenario, steps, stop=1.0, grid=1e-3, rtol=1e-9, method="DOP853",
+               couplings=COUPLINGS):
+    """Rows ``{"coupling", "h", "status", quantity: difference, ...}`` and the continuous
+    solver's info."""
     base = scenario.with_overrides(stop=stop)
     cont, info = ContinuousLoop(LoopConfig.from_scenario(base)).run(
         stop=stop, method=method, rtol=rtol, atol=rtol * 1e-2, record_dt=grid)
     rows = []
-    for h in steps:
-        every = round(grid / h)
-        if abs(every * h - grid) > 1e-9 * grid:
-            raise ValueError(f"step {h:g} s does not divide the {grid:g} s grid")
-        sc = base.with_overrides(step=h, output_interval=grid,
-                                 set_=[f"robot.max_step={min(h, 1e-4)}",
-                                       f"observer.max_step={min(h, 1e-4)}"])
-        row = {"h": h}
-        try:
-            res = SampledLoop(LoopConfig.from_scenario(sc)).run()
-        except (FloatingPointError, OverflowError, ValueError, ZeroDivisionError) as exc:
-            row["status"] = f"unstable ({exc})"
+    for coupling in couplings:
+        for h in steps:
+            every = round(grid / h)
+            if abs(every * h - grid) > 1e-9 * grid:
+                raise ValueError(f"step {h:g} s does not divide the {grid:g} s grid")
+            sc = base.with_overrides(step=h, output_interval=grid, input_interpolation=coupling,
+                                     set_=[f"robot.max_step={min(h, 1e-4)}",
+                                           f"observer.max_step={min(h, 1e-4)}"])
+            row = {"coupling": coupling, "h": h}
+            try:
+                res = SampledLoop(LoopConfig.from_scenario(sc)).run()
+            except (FloatingPointError, OverflowError, ValueError, ZeroDivisionError) as exc:
+                row["status"] = f"unstable ({_why(exc)})"
+                rows.append(row)
+                continue
+            row["status"] = "ok"
+            for q, cols in QUANTITIES.items():
+                row[q] = _difference(res, cont, cols)
             rows.append(row)
-            continue
-        row["status"] = "ok"
-        for q, cols in QUANTITIES.items():
-            row[q] = _difference(res, cont, cols)
-        rows.append(row)
     return rows, info
 
 
 def observed_orders(rows):
-    """Order between neighbouring stable rows, per quantity."""
+    """Order between neighbouring stable rows of one coupling, per quantity."""
     ok = [r for r in rows if r["status"] == "ok"]
     out = []
     for r1, r2 in zip(ok, ok[1:]):
@@ -68,20 +82,38 @@ def observed_orders(rows):
     return out
 
 
+def largest_stable(rows):
+    """``(largest stable h, smallest unstable h above it or None)`` of one coupling's rows."""
+    ok = sorted(r["h"] for r in rows if r["status"] == "ok")
+    if not ok:
+        return None, None
+    above = sorted(r["h"] for r in rows if r["status"] != "ok" and r["h"] > ok[-1])
+    return ok[-1], (above[0] if above else None)
+
+
 def format_study(rows, info) -> str:
     qs = list(QUANTITIES)
-    head = f"{'h [s]':>9}  " + "".join(f"{q:>18}" for q in qs)
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        if r["status"] != "ok":
-            lines.append(f"{r['h']:>9.2e}  {r['status']}")
-        else:
-            lines.append(f"{r['h']:>9.2e}  " + "".join(f"{r[q]:>18.3e}" for q in qs))
-    orders = observed_orders(rows)
-    ok = [r for r in rows if r["status"] == "ok"]
-    for (r1, r2), o in zip(zip(ok, ok[1:]), orders):
-        lines.append(f"order {r1['h']:.0e}->{r2['h']:.0e}: " +
-                     "".join(f"{o[q]:>18.2f}" for q in qs))
+    head = f"{'h [s]':>10}  " + "".join(f"{q:>18}" for q in qs)
+    lines = []
+    for coupling in [c for c in COUPLINGS if any(r["coupling"] == c for r in rows)]:
+        mine = [r for r in rows if r["coupling"] == coupling]
+        lines += [f"{LABEL[coupling]} (input_interpolation = \"{coupling}\"): max difference "
+                  "from the continuous loop", head, "-" * len(head)]
+        for r in mine:
+            if r["status"] != "ok":
+                lines.append(f"{r['h']:>10.3g}  {r['status']}")
+            else:
+                lines.append(f"{r['h']:>10.3g}  " + "".join(f"{r[q]:>18.3e}" for q in qs))
+        ok = [r for r in mine if r["status"] == "ok"]
+        for (r1, r2), o in zip(zip(ok, ok[1:]), observed_orders(mine)):
+            label = f"{r1['h']:.3g}->{r2['h']:.3g}"
+            lines.append(f"{'order':>10}  " + "".join(f"{o[q]:>18.2f}" for q in qs)
+                         + f"   ({label} s)")
+        best, bad = largest_stable(mine)
+        lines.append("largest stable step of these: "
+                     + (f"{best:g} s" if best else "none")
+                     + (f" (unstable at {bad:g} s)" if bad else "") + "")
+        lines.append("")
     lines.append(f"continuous reference: solve_ivp {info['method']}, rtol {info['rtol']:g}, "
                  f"{info['rhs_evaluations']} evaluations, {info['wall_time_s']:.1f} s")
     return "\n".join(lines)
