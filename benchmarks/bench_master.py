@@ -6,7 +6,9 @@ Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), in one pro
 ``reference``  the sampled reference model (:mod:`tmr_cosim.reference_model`): same equations,
                same RK4 sub-steps, same semantics, no FMI.  The baseline.
 ``cosim``      the FMUs (with the project's runtime, tmr-fmi2) driven by our master (one set and
-               one get per block per step), recording at the scenario's output interval.
+               one get per block per step), recording at the scenario's output interval, with
+               the scenario's input interpolation (linear).
+``held``       the same with ``input_interpolation = "none"``: what interpolation costs.
 ``stock``      the same, with FMUs built with PythonFMU 0.7.0's stock binary instead
                (``build --runtime stock``), each run in a child process (the two runtimes'
                slave modules must not share a process), interleaved with the others.
@@ -203,7 +205,7 @@ def kernel_call_price(sc, cache, fmu_dir=FMU_DIR, calls=50000) -> float:
         buf = inst.real_buffers([_first_output(inst)])
         row = (address(inst._set_real), address(inst._get_real), address(inst._do_step),
                address(inst.component), None, None, 0, address(buf.vrs), address(buf.values),
-               1, [])
+               1, [], None, None, None, None, None, None, [])
         kernel = module.Kernel([row], False)
         prices.append(per_call_us(kernel.repeat, (0, 2, calls), 1) / calls)
         del kernel
@@ -273,7 +275,7 @@ def main():
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=args.stop)
     steps = sc.experiment.n_steps
     cache = FMUCache()
-    names = ["reference", "cosim", "simple"]
+    names = ["reference", "cosim", "held", "simple"]
     with_stock = not args.no_stock
     if with_stock:
         names.insert(2, "stock")
@@ -285,6 +287,8 @@ def main():
         for i in range(args.repeats):  # interleaved, so that drifts in machine load hit all
             times["reference"].append(run_reference(sc))
             times["cosim"].append(run_cosim(sc, cache, Path(tmp) / f"run{i}"))
+            times["held"].append(run_cosim(sc.with_overrides(input_interpolation="none"), cache,
+                                           Path(tmp) / f"held{i}"))
             if with_stock:
                 times["stock"].append(stock_child("cosim", stock_dir, args.stop)["loop"])
             times["simple"].append(run_simple(sc, cache))
@@ -315,6 +319,7 @@ def main():
               f"{target})")
 
     ratio("cosim", "reference", "cosim / reference", "target <= 1.7")
+    ratio("cosim", "held", "cosim / held", "input interpolation's cost; target <= 1.10")
     if with_stock:
         ratio("stock", "reference", "stock / reference", "PythonFMU's binary, same master")
         ratio("stock", "cosim", "stock / cosim", "what tmr-fmi2 gains")

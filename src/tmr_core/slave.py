@@ -204,6 +204,7 @@ class BlockSlave(Fmi2Slave):
         self._real_get = {}
         self._real_set = {}
         self._inputs = {}
+        self._derivative_names = {}
         self._getters = {}
         self._setters = {}
         self._last_get = self._last_set = (None, None)
@@ -294,24 +295,39 @@ class BlockSlave(Fmi2Slave):
     # --------------------------------------------------- input interpolation
     def set_real_input_derivatives(self, vrs, orders, values):
         """``fmi2SetRealInputDerivatives``: first derivatives of inputs, for the next step."""
+        names = self._derivative_names.get(vrs) if isinstance(vrs, tuple) else None
+        if names is None:
+            names = self._derivative_inputs(vrs)
+        if orders.count(1) != len(orders):
+            bad = next((n, o) for n, o in zip(names, orders) if o != 1)
+            raise ValueError(f"{self.modelName} {self.instance_name!r}: input {bad[0]}: a "
+                             f"derivative of order {bad[1]}; the block interpolates linearly "
+                             "and takes first derivatives (order 1) only")
+        if not math.isfinite(sum(values)):
+            bad = first_non_finite(names, values) or (names[0], "too large")
+            raise ValueError(f"{self.modelName} {self.instance_name!r}: input {bad[0]}: the "
+                             f"derivative {bad[1]} is not finite")
+        if self._slopes:
+            self._slopes.update(zip(names, map(float, values)))
+        else:
+            self._slopes = dict(zip(names, map(float, values)))
+
+    def _derivative_inputs(self, vrs):
+        """The input names of ``vrs`` (checked, and cached per tuple)."""
         if not self.INTERPOLATES:
             raise TypeError(f"{self.modelName} holds its inputs over a step "
                             "(canInterpolateInputs = false)")
-        slopes = {}
-        for vr, order, value in zip(vrs, orders, values):
+        names = []
+        for vr in vrs:
             name = self._inputs.get(vr)
             if name is None:
                 raise KeyError(f"{self.modelName} {self.instance_name!r}: value reference {vr} "
                                "is not a Real input")
-            if order != 1:
-                raise ValueError(f"{self.modelName} {self.instance_name!r}: input {name}: a "
-                                 f"derivative of order {order}; the block interpolates "
-                                 "linearly and takes first derivatives (order 1) only")
-            if not math.isfinite(value):
-                raise ValueError(f"{self.modelName} {self.instance_name!r}: input {name}: the "
-                                 f"derivative {value} is not finite")
-            slopes[name] = float(value)
-        self._slopes.update(slopes)
+            names.append(name)
+        names = tuple(names)
+        if isinstance(vrs, tuple):
+            self._derivative_names[vrs] = names
+        return names
 
     def slopes(self, names):
         """The derivatives of the inputs ``names`` set for this step (0 where none was set),
@@ -319,7 +335,10 @@ class BlockSlave(Fmi2Slave):
         slopes = self._slopes
         if not slopes:
             return None
-        return tuple(slopes.get(n, 0.0) for n in names)
+        try:  # the common case: a master ramps all of them
+            return tuple(map(slopes.__getitem__, names))
+        except KeyError:
+            return tuple(slopes.get(n, 0.0) for n in names)
 
     # ------------------------------------------------------------ FMI states
     def setup_experiment(self, start_time=0.0, *args, **kwargs):
@@ -395,7 +414,7 @@ class BlockSlave(Fmi2Slave):
     # ----------------------------------------------------------- FMU states
     #: attributes that are caches or bindings, not state: kept as they are by _set_fmu_state
     _NOT_STATE = frozenset({"vars", "log_queue", "_getters", "_setters", "_last_get",
-                            "_last_set"})
+                            "_last_set", "_derivative_names"})
 
     def _get_fmu_state(self):
         """A snapshot of everything the block holds (``fmi2GetFMUstate``).  The blocks keep
