@@ -2,6 +2,12 @@
 
 Columns are looked up by the paper scenarios' instance names (``reference``, ``robot``,
 ``observer``, ``kinematic``, ``controller``); a figure whose columns are missing is skipped.
+
+Conventions, after the paper's Figures 3-10: every axis has its unit and shows one quantity;
+where the first milliseconds dwarf the rest (the torques, the commanded velocities, the initial
+heading error), the full run is drawn on limits taken after the transient and a second panel
+shows the first seconds; log axes start after t = 0 (the errors are 0 there); the paper's
+threshold 1e-5 (its Table 5) is labelled; the torques are the paper's tau_l and tau_r.
 """
 from __future__ import annotations
 
@@ -10,6 +16,13 @@ from pathlib import Path
 import numpy as np
 
 FIGURES = ("trajectory", "pose", "velocities", "disturbances", "torques", "errors")
+THRESHOLD = 1e-5
+#: how long the start-up transient is taken to last, for axis limits [s]
+TRANSIENT = 0.5
+#: the zoom panels show the first ZOOM seconds
+ZOOM = 2.0
+STYLES = [dict(ls="-", marker=None), dict(ls="--", marker="o"), dict(ls=":", marker="s"),
+          dict(ls="-.", marker="^")]
 
 
 def _plt():
@@ -35,6 +48,41 @@ def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
     return paths
 
 
+def _limits(t, series, after=TRANSIENT, pad=0.08):
+    """y-limits that fit the curves after ``after`` seconds (all of them for short runs)."""
+    late = t >= min(after, t[-1] * 0.5)
+    values = np.concatenate([np.asarray(s)[late] for s in series])
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return None
+    lo, hi = float(values.min()), float(values.max())
+    span = hi - lo or max(abs(hi), 1e-12)
+    return lo - pad * span, hi + pad * span
+
+
+def _log_limits(t, series):
+    """Lower and upper limits of a log axis from t > 0 (ignoring exact zeros)."""
+    values = np.concatenate([np.abs(np.asarray(s))[t > 0] for s in series])
+    values = values[np.isfinite(values) & (values > 0)]
+    if values.size == 0:
+        return None
+    return max(float(np.percentile(values, 0.5)) / 3, 1e-14), float(values.max()) * 3
+
+
+def _markevery(t):
+    return max(1, len(t) // 12)
+
+
+def _time_panels(plt, rows, title, zoom=True):
+    """A figure with one row per quantity and, with ``zoom``, a second column for the first
+    ZOOM seconds."""
+    ncols = 2 if zoom else 1
+    fig, axes = plt.subplots(rows, ncols, figsize=(11 if zoom else 8, 2.4 * rows + 1),
+                             squeeze=False, gridspec_kw={"width_ratios": [3, 1.3][:ncols]})
+    fig.suptitle(title)
+    return fig, axes
+
+
 def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) -> list[Path]:
     """Draw every figure whose columns ``res`` has into ``out_dir``; return the files."""
     plt = _plt()
@@ -43,118 +91,205 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
     t = res["time"]
     files = []
     suffix = f" ({title})" if title else ""
+    zoom = t[-1] > 2 * ZOOM  # a zoom panel only where the run is longer than the zoom
+    early = t <= ZOOM
 
     if _have(res, "robot.x", "robot.y"):
-        fig, ax = plt.subplots(figsize=(6, 5))
+        fig, ax = plt.subplots(figsize=(6.5, 5.5))
         if _have(res, "reference.x_d", "reference.y_d"):
-            ax.plot(res["reference.x_d"], res["reference.y_d"], "k--", lw=1, label="desired")
-        ax.plot(res["robot.x"], res["robot.y"], "C0", lw=1.2, label="robot")
-        ax.plot(res["robot.x"][:1], res["robot.y"][:1], "C0o", ms=4)
+            ax.plot(res["reference.x_d"], res["reference.y_d"], "k--", lw=1,
+                    label="desired (figure eight)")
+        ax.plot(res["robot.x"], res["robot.y"], "C0", lw=1.3, label="robot")
+        ax.plot(res["robot.x"][:1], res["robot.y"][:1], "C0o", ms=5, label="start")
         ax.set(xlabel="x [m]", ylabel="y [m]", title="Trajectory" + suffix, aspect="equal")
-        ax.legend(loc="best")
+        ax.legend(loc="upper right", fontsize=8)
         ax.grid(alpha=0.3)
         files += _save(fig, out_dir, "trajectory", formats)
 
-    desired, true, est, cmd = ("k--", 1.0, "desired"), ("C0", 1.0, "true"), \
-        ("C1:", 1.4, "estimate"), ("k--", 1.0, "command (kinematic)")
-    robot = ("C0", 1.0, "robot")
-    figures = [  # name, title, [(ylabel, yscale, [(column, (style, width, label)), ...])]
+    desired = dict(color="k", ls="--", lw=1.0, label="desired")
+    robot = dict(color="C0", ls="-", lw=1.1, label="robot")
+    command = dict(color="k", ls="--", lw=1.0, label="command (kinematic controller)")
+    true = dict(color="C0", ls="-", lw=1.1, label="true")
+    estimate = dict(color="C1", ls=":", lw=1.6, label="estimate (observer)")
+    figures = [  # name, title, [(ylabel, [(column, style)])]
         ("pose", "Pose", [
-            ("x [m]", None, [("reference.x_d", desired), ("robot.x", robot)]),
-            ("y [m]", None, [("reference.y_d", desired), ("robot.y", robot)]),
-            ("theta [rad]", None, [("reference.theta_d", desired), ("robot.theta", robot)])]),
+            ("x [m]", [("reference.x_d", desired), ("robot.x", robot)]),
+            ("y [m]", [("reference.y_d", desired), ("robot.y", robot)]),
+            ("θ [rad]", [("reference.theta_d", desired), ("robot.theta", robot)])]),
         ("velocities", "Velocities", [
-            ("v [m/s]", None, [("kinematic.v_c", cmd), ("robot.v", true),
-                               ("observer.v_hat", est)]),
-            ("omega [rad/s]", None, [("kinematic.omega_c", cmd), ("robot.omega", true),
-                                     ("observer.omega_hat", est)])]),
+            ("v [m/s]", [("kinematic.v_c", command), ("robot.v", true),
+                         ("observer.v_hat", estimate)]),
+            ("ω [rad/s]", [("kinematic.omega_c", command), ("robot.omega", true),
+                           ("observer.omega_hat", estimate)])]),
         ("disturbances", "Lumped disturbances", [
-            ("rho3 [N]", None, [("robot.rho3", true), ("observer.rho3_hat", est)]),
-            ("rho4 [N m]", None, [("robot.rho4", true), ("observer.rho4_hat", est)])]),
-        ("torques", "Torques (symmetric log scale: the first milliseconds are large)", [
-            ("tau_v [N m]", "symlog", [("controller.tau_v", ("C0", 1.0, None))]),
-            ("tau_omega [N m]", "symlog", [("controller.tau_omega", ("C0", 1.0, None))])]),
+            ("ρ₃ [N]", [("robot.rho3", true), ("observer.rho3_hat", estimate)]),
+            ("ρ₄ [N·m]", [("robot.rho4", true), ("observer.rho4_hat", estimate)])]),
+        ("torques", "Track torques", [
+            ("τ_l [N·m]", [("controller.tau_l", dict(color="C0", lw=1.0, label=None))]),
+            ("τ_r [N·m]", [("controller.tau_r", dict(color="C3", lw=1.0, label=None))])]),
     ]
     for name, heading, panels in figures:
-        # a figure is drawn when the main (last-listed true) column of every panel exists
-        if not all(any(c in res.dtype.names for c, _ in lines) for _, _, lines in panels):
+        if not all(any(c in res.dtype.names for c, _ in lines) for _, lines in panels):
             continue
-        fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.3 * len(panels) + 1),
-                                 sharex=True)
-        for ax, (ylabel, yscale, lines) in zip(axes, panels):
-            for col, (style, width, label) in lines:
-                if col in res.dtype.names:
-                    ax.plot(t, res[col], style, lw=width, label=label)
+        fig, axes = _time_panels(plt, len(panels), heading + suffix, zoom)
+        for row, (ylabel, lines) in enumerate(panels):
+            present = [(c, st) for c, st in lines if c in res.dtype.names]
+            ax = axes[row, 0]
+            for col, style in present:
+                ax.plot(t, res[col], **style)
+            lim = _limits(t, [res[c] for c, _ in present])
+            if lim and zoom:
+                ax.set_ylim(*lim)  # the transient is in the zoom panel
             ax.set_ylabel(ylabel)
-            if yscale:
-                ax.set_yscale(yscale, linthresh=10.0)
             ax.grid(alpha=0.3)
-        if any(label for _, (_, _, label) in panels[0][2]):
-            axes[0].legend(loc="best")
-        axes[0].set_title(heading + suffix)
-        axes[-1].set_xlabel("t [s]")
+            if zoom:
+                zax = axes[row, 1]
+                for col, style in present:
+                    zax.plot(t[early], res[col][early], **style)
+                if name == "torques":  # thousands of N m in the first milliseconds
+                    zax.set_yscale("symlog", linthresh=10.0)
+                zax.grid(alpha=0.3)
+                zax.set_title(f"first {ZOOM:g} s" + (" (symmetric log)" if name == "torques"
+                                                     else ""), fontsize=9)
+        handles, labels = axes[0, 0].get_legend_handles_labels()
+        if any(labels):
+            fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8,
+                       bbox_to_anchor=(0.5, -0.01))
+        for ax in axes[-1]:
+            ax.set_xlabel("t [s]")
+        fig.tight_layout(rect=(0, 0.04, 1, 1))
         files += _save(fig, out_dir, name, formats)
 
     if _have(res, "controller.e_v", "controller.e_omega"):
-        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-        tiny = 1e-16
-        axes[0].semilogy(t, np.abs(res["controller.e_v"]) + tiny, lw=1, label="|e_v| (ZNN)")
-        axes[0].semilogy(t, np.abs(res["controller.e_omega"]) + tiny, lw=1,
-                         label="|e_omega| (ZNN)")
-        if _have(res, "observer.v_hat", "observer.omega_hat"):
-            axes[0].semilogy(t, np.abs(res["robot.v"] - res["observer.v_hat"]) + tiny, lw=1,
-                             label="|v - v_hat|")
-            axes[0].semilogy(t, np.abs(res["robot.omega"] - res["observer.omega_hat"]) + tiny,
-                             lw=1, label="|omega - omega_hat|")
-        axes[0].axhline(1e-5, color="k", lw=0.8, ls="--")
-        axes[0].set_ylabel("velocity errors")
-        axes[0].legend(loc="best", fontsize=8)
-        axes[0].set_title("Errors" + suffix)
-        if _have(res, "kinematic.x_e", "kinematic.y_e", "kinematic.theta_e"):
-            for col in ("kinematic.x_e", "kinematic.y_e", "kinematic.theta_e"):
-                axes[1].plot(t, res[col], lw=1, label=col.split(".")[1])
-            axes[1].legend(loc="best")
-        axes[1].set_ylabel("tracking errors [m, rad]")
-        axes[1].set_xlabel("t [s]")
-        for ax in axes:
-            ax.grid(alpha=0.3)
-        files += _save(fig, out_dir, "errors", formats)
+        files += _errors(plt, res, out_dir, suffix, formats)
     return files
 
 
+def _errors(plt, res, out_dir, suffix, formats):
+    t = res["time"]
+    pos = t > 0
+    rows = [("linear velocity errors [m/s]",
+             [("|e_v| = |v_c − v̂| (ZNN error)", res["controller.e_v"], dict(color="C0")),
+              ("|v − v̂| (estimation error)",
+               res["robot.v"] - res["observer.v_hat"] if _have(res, "observer.v_hat") else None,
+               dict(color="C1", ls="--"))]),
+            ("angular velocity errors [rad/s]",
+             [("|e_ω| = |ω_c − ω̂| (ZNN error)", res["controller.e_omega"], dict(color="C0")),
+              ("|ω − ω̂| (estimation error)",
+               res["robot.omega"] - res["observer.omega_hat"]
+               if _have(res, "observer.omega_hat") else None, dict(color="C1", ls="--"))])]
+    track = _have(res, "kinematic.x_e", "kinematic.y_e", "kinematic.theta_e")
+    fig, axes = plt.subplots(len(rows) + (2 if track else 0), 1, sharex=True,
+                             figsize=(8.5, 2.6 * (len(rows) + (2 if track else 0)) + 0.6))
+    axes = np.atleast_1d(axes)
+    for ax, (ylabel, curves) in zip(axes, rows):
+        present = [(lab, e, st) for lab, e, st in curves if e is not None]
+        for label, e, style in present:
+            ax.semilogy(t[pos], np.abs(e[pos]), lw=0.9, label=label, **style)
+        lim = _log_limits(t, [e for _, e, _ in present])
+        if lim:
+            ax.set_ylim(*lim)
+        ax.axhline(THRESHOLD, color="k", lw=0.8, ls=":")
+        ax.annotate("the paper's threshold 1e-5 (Table 5)", (t[-1], THRESHOLD),
+                    xytext=(-4, 3), textcoords="offset points", ha="right", fontsize=7)
+        ax.set_ylabel(ylabel)
+        ax.legend(loc="upper right", fontsize=7)
+        ax.grid(alpha=0.3, which="both")
+    if track:
+        ax = axes[len(rows)]
+        for col, style in (("kinematic.x_e", dict(color="C0")),
+                           ("kinematic.y_e", dict(color="C2", ls="--"))):
+            ax.plot(t, res[col], lw=1, label=col.split(".")[1], **style)
+        lim = _limits(t, [res["kinematic.x_e"], res["kinematic.y_e"]], after=ZOOM)
+        if lim and t[-1] > 2 * ZOOM:
+            ax.set_ylim(*lim)
+        ax.set_ylabel("position errors\nin the robot's frame [m]")
+        ax.legend(loc="upper right", fontsize=7)
+        ax = axes[len(rows) + 1]
+        ax.plot(t, res["kinematic.theta_e"], color="C4", lw=1, label="θ_e")
+        lim = _limits(t, [res["kinematic.theta_e"]], after=ZOOM)
+        if lim and t[-1] > 2 * ZOOM:
+            ax.set_ylim(*lim)
+            ax.annotate(f"θ_e(0) = {res['kinematic.theta_e'][0]:.3g} rad, off this scale",
+                        (0, lim[1]), xytext=(4, -10), textcoords="offset points", fontsize=7)
+        ax.set_ylabel("heading error [rad]")
+        for a in axes[len(rows):]:
+            a.grid(alpha=0.3)
+    axes[0].set_title("Errors" + suffix)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    return _save(fig, out_dir, "errors", formats)
+
+
 def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
-    """Overlay runs ``{label: results}``: trajectory and velocity estimation errors."""
+    """Overlay runs ``{label: results}``: trajectories, and the velocity errors on log axes
+    (distinct line styles and markers, since some nearly coincide) with a panel of each run's
+    difference from the first."""
     plt = _plt()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = []
-    fig, ax = plt.subplots(figsize=(6, 5))
-    first = next(iter(runs.values()))
+    labels = list(runs)
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    first = runs[labels[0]]
     if _have(first, "reference.x_d"):
-        ax.plot(first["reference.x_d"], first["reference.y_d"], "k--", lw=1, label="desired")
-    for label, res in runs.items():
-        ax.plot(res["robot.x"], res["robot.y"], lw=1, label=label)
+        ax.plot(first["reference.x_d"], first["reference.y_d"], color="k", lw=2.5, alpha=0.25,
+                label="desired")
+    for i, (label, res) in enumerate(runs.items()):
+        st = STYLES[i % len(STYLES)]
+        ax.plot(res["robot.x"], res["robot.y"], lw=1.1, ls=st["ls"], marker=st["marker"],
+                markevery=_markevery(res["time"]), ms=4, label=label, color=f"C{i}")
     ax.set(xlabel="x [m]", ylabel="y [m]", title="Trajectories", aspect="equal")
-    ax.legend(loc="best")
+    ax.legend(loc="upper right", fontsize=8)
     ax.grid(alpha=0.3)
     files += _save(fig, out_dir, "compare_trajectory", formats)
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
-    for label, res in runs.items():
-        t = res["time"]
-        axes[0, 0].semilogy(t, np.abs(res["controller.e_v"]) + 1e-16, lw=1, label=label)
-        axes[1, 0].semilogy(t, np.abs(res["controller.e_omega"]) + 1e-16, lw=1, label=label)
-        axes[0, 1].semilogy(t, np.abs(res["robot.v"] - res["observer.v_hat"]) + 1e-16, lw=1,
-                            label=label)
-        axes[1, 1].semilogy(t, np.abs(res["robot.omega"] - res["observer.omega_hat"]) + 1e-16,
-                            lw=1, label=label)
-    for ax, label in zip(axes.flat, ["|e_v| = |v_c - v_hat|", "|v - v_hat|",
-                                     "|e_omega| = |omega_c - omega_hat|",
-                                     "|omega - omega_hat|"]):
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[0, 0].legend(loc="best")
-    for ax in axes[1]:
+    quantities = [
+        ("|e_v| = |v_c − v̂| [m/s]", lambda r: r["controller.e_v"]),
+        ("|v − v̂| [m/s]", lambda r: r["robot.v"] - r["observer.v_hat"]),
+        ("|e_ω| = |ω_c − ω̂| [rad/s]", lambda r: r["controller.e_omega"]),
+        ("|ω − ω̂| [rad/s]", lambda r: r["robot.omega"] - r["observer.omega_hat"]),
+    ]
+    fig, axes = plt.subplots(3, 2, figsize=(12, 9), sharex=True)
+    for k, (ylabel, f) in enumerate(quantities):
+        ax = axes[k % 2, k // 2]  # column 0 the linear channel, column 1 the angular
+        series = []
+        for i, (label, res) in enumerate(runs.items()):
+            t = res["time"]
+            pos = t > 0
+            st = STYLES[i % len(STYLES)]
+            e = np.abs(f(res))
+            series.append(e)
+            ax.semilogy(t[pos], e[pos], lw=0.9, ls=st["ls"], marker=st["marker"],
+                        markevery=_markevery(t), ms=4, label=label, color=f"C{i}")
+        lim = _log_limits(runs[labels[0]]["time"], series)
+        if lim:
+            ax.set_ylim(*lim)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].legend(loc="upper right", fontsize=8)
+    # differences from the first run, where curves coincide on the log axes
+    base = runs[labels[0]]
+    for col, (key, unit) in enumerate((("v", "m/s"), ("omega", "rad/s"))):
+        ax = axes[2, col]
+        for i, (label, res) in enumerate(list(runs.items())[1:], start=1):
+            if len(res) != len(base):
+                continue
+            st = STYLES[i % len(STYLES)]
+            d = (res[f"robot.{key}"] - res[f"observer.{key}_hat"]) - \
+                (base[f"robot.{key}"] - base[f"observer.{key}_hat"])
+            pos = res["time"] > 0
+            ax.semilogy(res["time"][pos], np.abs(d[pos]), lw=0.9, ls=st["ls"],
+                        marker=st["marker"], markevery=_markevery(res["time"]), ms=4,
+                        color=f"C{i}", label=f"{label} − {labels[0]}")
+        sym = "v − v̂" if key == "v" else "ω − ω̂"
+        ax.set_ylabel(f"|difference of {sym}|\nfrom {labels[0]} [{unit}]")
+        ax.grid(alpha=0.3, which="both")
         ax.set_xlabel("t [s]")
+        if len(runs) > 1:
+            ax.legend(loc="upper right", fontsize=8)
+    axes[0, 0].set_title("linear channel")
+    axes[0, 1].set_title("angular channel")
+    fig.tight_layout()
     files += _save(fig, out_dir, "compare_errors", formats)
     return files
