@@ -51,9 +51,11 @@ def test_run_writes_results_resolved_scenario_and_plots(tmp_path):
     r = cli("run", "scenarios/paper.toml", "--stop-time", "0.05", "--set", "robot.x0=0.5",
             "--swap", "observer=LESO", "--out", out, "--quiet")
     assert r.returncode == 0, r.stderr
+    assert r.stdout == "" and r.stderr == ""  # --quiet: nothing but errors
     assert (out / "results.csv").is_file() and (out / "run.json").is_file()
     resolved = (out / "scenario.toml").read_text()
     assert 'fmu = "LESO"' in resolved and "x0 = 0.5" in resolved and "stop = 0.05" in resolved
+    assert "[run with --swap observer=LESO]" in resolved  # the description says what runs
     for fig in ("trajectory", "pose", "velocities", "disturbances", "torques", "errors"):
         assert (out / f"{fig}.png").stat().st_size > 1000
     # the resolved scenario repeats the run exactly
@@ -149,3 +151,43 @@ def test_a_c_host_loads_an_fmu_only_with_the_host_env_settings(tmp_path, fmu_dir
     r = subprocess.run(args, capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert float(r.stdout) == 10.0 * math.sin(1.0 / 20.0)
+
+
+def test_run_json_says_where_the_run_came_from(tmp_path):
+    import hashlib
+    import json
+
+    from fmpy import read_model_description
+
+    out = tmp_path / "run"
+    r = cli("run", "scenarios/paper.toml", "--stop-time", "0.02", "--set", "robot.x0=0.5",
+            "--swap", "observer=FESO", "--input-interpolation", "none", "--out", out,
+            "--quiet", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "run.json").read_text())
+    prov = meta["provenance"]
+    assert prov["command"][:3] == ["tmr-cosim", "run", "scenarios/paper.toml"]
+    assert prov["overrides"] == {"swap": ["observer=FESO"], "set": ["robot.x0=0.5"],
+                                 "stop_time": 0.02, "input_interpolation": "none"}
+    assert meta["input_interpolation"] == "none"
+    assert prov["date"].startswith("20") and prov["tmr_cosim"] and prov["python"]
+    observer = prov["fmus"]["observer"]
+    assert observer["model"] == "FESO"
+    path = Path(observer["path"])
+    assert observer["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert observer["guid"] == read_model_description(str(path)).guid
+    assert observer["runtime"].startswith(("tmr-fmi2", "pythonfmu-stock"))
+
+
+def test_animate_writes_a_gif_of_the_requested_length(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "run"
+    assert cli("run", "scenarios/paper.toml", "--stop-time", "1", "--out", out, "--quiet",
+               "--no-plots").returncode == 0
+    r = cli("animate", out / "results.csv", "--fps", "10", "--duration", "2")
+    assert r.returncode == 0, r.stderr
+    gif = Image.open(out / "animation.gif")
+    assert gif.format == "GIF" and gif.n_frames == 20
+    r = cli("animate", out / "results.csv", "--out", tmp_path / "a.avi")
+    assert r.returncode == 1 and "written as .gif or .mp4" in r.stderr

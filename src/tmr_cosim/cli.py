@@ -22,7 +22,8 @@ def _add_run_options(p):
     p.add_argument("--out", metavar="DIR", help="output folder (default: out/<scenario name>)")
     p.add_argument("--no-plots", action="store_true", help="write results only")
     p.add_argument("--pdf", action="store_true", help="also write the plots as PDF")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, less output")
+    p.add_argument("--quiet", action="store_true",
+                   help="print nothing but errors (no progress, no summary)")
     p.add_argument("--log", action="store_true", help="print the FMUs' log messages")
 
 
@@ -120,10 +121,26 @@ def make_parser() -> argparse.ArgumentParser:
                                "the PythonFMU binaries: the libpython to preload and PYTHONHOME, "
                                "for the interpreter running this command.")
 
-    p = sub.add_parser("plot", help="draw the paper's figures from a results file")
-    p.add_argument("results", help="results.csv")
+    p = sub.add_parser("plot", help="draw the paper's figures from a results file",
+                       description="Draw the figures (trajectory, pose, velocities, "
+                                   "disturbances, torques, errors) from a results.csv written "
+                                   "by run, compare or paper.")
+    p.add_argument("results", help="a results.csv of this tool")
     p.add_argument("--out", metavar="DIR", help="folder for the figures (default: beside it)")
     p.add_argument("--pdf", action="store_true", help="also write PDF")
+
+    p = sub.add_parser("animate", help="a GIF (or MP4) of the robot following the figure eight",
+                       description="Write an animation of the robot (its body between two "
+                                   "tracks) following the figure eight, with the reference "
+                                   "point it chases, from a results.csv.")
+    p.add_argument("results", help="a results.csv of this tool")
+    p.add_argument("--out", metavar="FILE",
+                   help="the .gif or .mp4 to write (default: animation.gif beside the results)")
+    p.add_argument("--fps", type=int, default=20, help="frames per second (default 20)")
+    p.add_argument("--duration", type=float, default=10.0, metavar="S",
+                   help="seconds of animation covering the whole run (default 10)")
+    p.add_argument("--scale", type=float, default=4.0,
+                   help="how many times its size the robot is drawn (default 4)")
     return parser
 
 
@@ -182,12 +199,27 @@ def cmd_validate(args):
     return 0
 
 
-def _run_one(sc, out_dir, args, cache, integrals=None):
+def _provenance(args, swap=()) -> dict:
+    """The command line and its overrides, for run.json."""
+    overrides = {key: value for key, value in (
+        ("swap", list(swap)), ("set", list(getattr(args, "set", []))),
+        ("stop_time", getattr(args, "stop_time", None)),
+        ("step_size", getattr(args, "step_size", None)),
+        ("output_interval", getattr(args, "output_interval", None)),
+        ("algorithm", getattr(args, "algorithm", None)),
+        ("input_interpolation", getattr(args, "input_interpolation", None)))
+        if value not in (None, [])}
+    return {"command": ["tmr-cosim"] + sys.argv[1:], "cwd": str(Path.cwd()),
+            "overrides": overrides}
+
+
+def _run_one(sc, out_dir, args, cache, integrals=None, swap=()):
     from .master import Execution
 
     checked = _check(sc, cache)
     result = Execution(checked, out_dir, cache=cache, quiet=args.quiet,
-                       echo_log=args.log, integrals=integrals).run()
+                       echo_log=args.log, integrals=integrals,
+                       provenance=_provenance(args, swap)).run()
     return result
 
 
@@ -222,15 +254,16 @@ def cmd_run(args):
     out = Path(args.out or Path("out") / sc.name)
     cache = FMUCache()
     try:
-        result = _run_one(sc, out, args, cache)
+        result = _run_one(sc, out, args, cache, swap=args.swap)
     finally:
         cache.cleanup()
     res, lines = _summary(result)
-    for line in lines:
+    for line in lines if not args.quiet else ():
         print(line)
     if not args.no_plots:
         files = plot_results(res, out, sc.name, ("png", "pdf") if args.pdf else ("png",))
-        print(f"plots: {', '.join(f.name for f in files)} in {out}")
+        if not args.quiet:
+            print(f"plots: {', '.join(f.name for f in files)} in {out}")
     return 0
 
 
@@ -279,7 +312,8 @@ def cmd_compare(args):
                 print(f"running {sc.name} with {inst} = {fmu} ...")
             # the indices are summed at every communication step: the transient of e_v lasts
             # 1/(gamma g3) = 0.67 ms, far shorter than a recording interval
-            result = _run_one(sc, out / fmu, args, cache, table4_integrals(inst))
+            result = _run_one(sc, out / fmu, args, cache, table4_integrals(inst),
+                              swap=[f"{inst}={fmu}"])
         finally:
             cache.cleanup()
         from .results import read_results
@@ -351,6 +385,18 @@ def cmd_plot(args):
     return 0
 
 
+def cmd_animate(args):
+    from .plot import animate
+    from .results import read_results
+
+    path = Path(args.results)
+    res = read_results(path, max_rows=PLOT_ROWS)
+    out = Path(args.out) if args.out else path.parent / "animation.gif"
+    animate(res, out, fps=args.fps, duration=args.duration, scale=args.scale)
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_paper(args):
     from .paper import run_paper
 
@@ -414,7 +460,8 @@ def cmd_host_env(args):
 
 
 COMMANDS = {"export-ssp": cmd_export_ssp, "host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
-            "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot}
+            "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot,
+            "animate": cmd_animate}
 
 
 def main(argv=None) -> int:

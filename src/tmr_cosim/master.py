@@ -284,7 +284,7 @@ class Execution:
 
     def __init__(self, checked: Checked, out_dir, cache: FMUCache | None = None,
                  quiet: bool = False, echo_log: bool = False, integrals=None,
-                 threshold: float = 1e-5):
+                 threshold: float = 1e-5, provenance: dict | None = None):
         """``integrals``: ``{name: ("block.port", "block.port" or None)}``: for each, the error
         ``e = a - b`` (or ``a``) is integrated at every communication step, by the trapezoidal
         rule on the exact time grid, into ``IAE = int |e| dt`` and ``ITAE = int t |e| dt``; the
@@ -299,6 +299,9 @@ class Execution:
         self.echo_log = echo_log
         self.instances = {}
         self.loop_time = 0.0
+        #: what run.json records of where the run came from (the CLI adds the command line
+        #: and the overrides); the date, versions and FMUs are added here
+        self.provenance = dict(provenance or {})
 
     # --------------------------------------------------------------- setup
     def _instantiate(self):
@@ -499,6 +502,30 @@ class Execution:
         return {a.name: {"IAE": a.iae, "ITAE": a.itae, "last_above": a.last_above,
                          "final": a.prev} for a in getattr(self, "_integrals", [])}
 
+    def _provenance(self) -> dict:
+        import datetime
+        import hashlib
+        import platform
+
+        from . import __version__
+
+        fmus = {}
+        for name in self.checked.order:
+            iface = self.checked.interfaces[name]
+            path = Path(self.checked.paths[name])
+            try:
+                digest = hashlib.sha256(path.read_bytes()).hexdigest()
+            except OSError:
+                digest = None
+            fmus[name] = {"model": iface.model_name, "path": str(path.resolve()),
+                          "guid": iface.guid, "sha256": digest,
+                          "runtime": iface.runtime or None}
+        return dict(self.provenance,
+                    date=datetime.datetime.now(datetime.timezone.utc).isoformat(
+                        timespec="seconds"),
+                    tmr_cosim=__version__, python=platform.python_version(),
+                    machine=f"{platform.system()} {platform.machine()}", fmus=fmus)
+
     def _write_meta(self, status, wall, rows, steps):
         meta = dict(status, scenario=self.checked.scenario.name,
                     algorithm=self.checked.scenario.experiment.algorithm,
@@ -508,6 +535,7 @@ class Execution:
         if self.integral_spec:
             meta["integrals"] = self._integral_values()
             meta["threshold"] = self.threshold
+        meta["provenance"] = self._provenance()
         (self.out_dir / "run.json").write_text(json.dumps(meta, indent=2) + "\n")
 
     def _free(self):

@@ -293,3 +293,88 @@ def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
     fig.tight_layout()
     files += _save(fig, out_dir, "compare_errors", formats)
     return files
+
+
+def animate(res: np.ndarray, path, fps: int = 20, duration: float = 10.0,
+            scale: float = 4.0, half_width: float = 0.25) -> Path:
+    """A GIF (or MP4, by ``path``'s suffix) of the robot following the figure eight.
+
+    The robot is drawn as its body between two tracks, oriented by θ, ``scale`` times its size
+    (``half_width`` = the track half-width b, the body 1.6 b long) so that it shows on a 20 m
+    figure; the reference point (x_d, y_d) is the marker it chases.  ``duration`` seconds of
+    animation at ``fps`` frames per second cover the whole run.  GIFs are written with Pillow
+    (which matplotlib already needs), MP4s with ffmpeg where it is installed.
+    """
+    plt = _plt()
+    from matplotlib import animation
+    from matplotlib.patches import Polygon
+
+    path = Path(path)
+    if not _have(res, "robot.x", "robot.y", "robot.theta"):
+        raise ValueError("the results have no robot.x, robot.y, robot.theta to animate")
+    t = res["time"]
+    n_frames = max(2, min(len(t), int(round(fps * duration))))
+    index = np.unique(np.linspace(0, len(t) - 1, n_frames).round().astype(int))
+    x, y, th = res["robot.x"], res["robot.y"], res["robot.theta"]
+    ref = _have(res, "reference.x_d", "reference.y_d")
+
+    fig, ax = plt.subplots(figsize=(6.5, 6))
+    if ref:
+        ax.plot(res["reference.x_d"], res["reference.y_d"], color="k", lw=2.5, alpha=0.2,
+                label="desired path")
+    trace, = ax.plot([], [], "C0", lw=1.2, label="robot's path")
+    target, = ax.plot([], [], "kx", ms=8, mew=2, label="reference point")
+    b, length, track = half_width * scale, 1.6 * half_width * scale, 0.35 * half_width * scale
+
+    def outline(cx, cy, angle, dy, w):
+        c, s = np.cos(angle), np.sin(angle)
+        corners = [(-length / 2, dy - w), (length / 2, dy - w), (length / 2, dy + w),
+                   (-length / 2, dy + w)]
+        return [(cx + c * u - s * v, cy + s * u + c * v) for u, v in corners]
+
+    body = Polygon(outline(0, 0, 0, 0, b - track), closed=True, fc="C0", alpha=0.6)
+    nose = Polygon([(0, 0)] * 3, closed=True, fc="w")
+    tracks = [Polygon(outline(0, 0, 0, side * (b - track / 2), track / 2), closed=True,
+                      fc="0.2") for side in (-1, 1)]
+    for patch in [body, nose] + tracks:
+        ax.add_patch(patch)
+    pad = 2 * length
+    xs = np.concatenate([x] + ([res["reference.x_d"]] if ref else []))
+    ys = np.concatenate([y] + ([res["reference.y_d"]] if ref else []))
+    ax.set(xlim=(xs.min() - pad, xs.max() + pad), ylim=(ys.min() - pad, ys.max() + pad),
+           xlabel="x [m]", ylabel="y [m]", aspect="equal")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    label = ax.set_title("")
+
+    def draw(i):
+        k = index[i]
+        trace.set_data(x[:k + 1], y[:k + 1])
+        if ref:
+            target.set_data([res["reference.x_d"][k]], [res["reference.y_d"][k]])
+        body.set_xy(outline(x[k], y[k], th[k], 0, b - track))
+        c, s = np.cos(th[k]), np.sin(th[k])
+        tip = (x[k] + c * length / 2, y[k] + s * length / 2)
+        back = [(x[k] + c * length / 4 - s * side * (b - track) * 0.6,
+                 y[k] + s * length / 4 + c * side * (b - track) * 0.6) for side in (-1, 1)]
+        nose.set_xy([tip] + back)
+        for patch, side in zip(tracks, (-1, 1)):
+            patch.set_xy(outline(x[k], y[k], th[k], side * (b - track / 2), track / 2))
+        label.set_text(f"t = {t[k]:6.2f} s   (robot drawn {scale:g}× its size)")
+        return [trace, target, body, nose, label] + tracks
+
+    anim = animation.FuncAnimation(fig, draw, frames=len(index), blit=False)
+    if path.suffix.lower() == ".mp4":
+        if not animation.writers.is_available("ffmpeg"):
+            plt.close(fig)
+            raise ValueError("writing MP4 needs ffmpeg, which is not installed; write a .gif")
+        writer = animation.FFMpegWriter(fps=fps)
+    elif path.suffix.lower() == ".gif":
+        writer = animation.PillowWriter(fps=fps)
+    else:
+        plt.close(fig)
+        raise ValueError(f"{path}: the animation is written as .gif or .mp4")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(str(path), writer=writer)
+    plt.close(fig)
+    return path

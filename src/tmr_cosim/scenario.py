@@ -163,11 +163,16 @@ class Scenario:
             blocks[inst] = replace(blocks[inst], parameters=params)
         if problems:
             raise ScenarioError(problems)
+        description = self.description
+        if swap:  # the resolved scenario says what it runs
+            description = (description + " " if description else "") + \
+                f"[run with --swap {' '.join(swap)}]"
         exp = self.experiment
         exp = replace(exp, **{k: v for k, v in dict(
             stop=stop, step=step, algorithm=algorithm, output_interval=output_interval,
             input_interpolation=input_interpolation).items() if v is not None})
-        return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks), experiment=exp)
+        return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks), experiment=exp,
+                       description=description)
 
     # ------------------------------------------------------------ writing
     def to_toml(self) -> str:
