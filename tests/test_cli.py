@@ -191,3 +191,30 @@ def test_animate_writes_a_gif_of_the_requested_length(tmp_path):
     assert gif.format == "GIF" and gif.n_frames == 20
     r = cli("animate", out / "results.csv", "--out", tmp_path / "a.avi")
     assert r.returncode == 1 and "written as .gif or .mp4" in r.stderr
+
+
+def test_a_negative_number_reaches_the_checks_and_start_time_is_taken(tmp_path):
+    r = cli("run", "scenarios/paper.toml", "--stop-time", "0.01", "--step-size", "-1e-4",
+            "--out", tmp_path / "neg")
+    assert r.returncode == 1
+    assert "experiment.step: error: -0.0001 must be a positive number of seconds" in r.stderr
+    r = cli("run", "scenarios/paper.toml", "--start-time", "1.0", "--stop-time", "1.02",
+            "--out", tmp_path / "late", "--quiet", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    first = (tmp_path / "late" / "results.csv").read_text().splitlines()[1]
+    assert first.startswith("1.0,")
+
+
+def test_progress_on_a_non_terminal_is_a_line_every_few_seconds():
+    import io
+
+    from tmr_cosim.master import Progress
+
+    stream = io.StringIO()
+    p = Progress(100, True, delay=0.0, every=0.0, stream=stream)
+    p.update(50, 0.5)
+    p.close()
+    assert stream.getvalue().startswith("progress:  50.0% (t = 0.5000 s)")
+    quiet = io.StringIO()
+    Progress(100, False, delay=0.0, every=0.0, stream=quiet).update(50, 0.5)
+    assert quiet.getvalue() == ""

@@ -9,6 +9,8 @@ from . import __version__
 
 
 def _add_run_options(p):
+    p.add_argument("--start-time", type=float, metavar="T", help="start time [s] (default: "
+                   "the scenario's)")
     p.add_argument("--stop-time", type=float, metavar="T", help="stop time [s] (default: the "
                    "scenario's)")
     p.add_argument("--step-size", type=float, metavar="H", help="communication step [s]")
@@ -55,10 +57,13 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="check a scenario, print the stepping order",
                        description="Check a scenario against its FMUs and print the stepping "
                                    "order and which value each input sees. Nothing is run.")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU")
-    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
-    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"])
+    p.add_argument("scenario", help="scenario: a TOML file or an SSP package (.ssp)")
+    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
+                   help="replace a block's FMU (repeatable), e.g. --swap observer=LESO")
+    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
+                   help="set a parameter (repeatable), e.g. --set robot.x0=1.0")
+    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"],
+                   help="coupling algorithm (default: the scenario's)")
     _add_interpolation(p)
 
     p = sub.add_parser("run", help="run a scenario: results.csv, the resolved scenario, plots",
@@ -75,7 +80,7 @@ def make_parser() -> argparse.ArgumentParser:
                        description="Run the scenario once per FMU given to --swap and print "
                                    "the paper's Table 4 indices (IAE and ITAE of the ZNN errors "
                                    "and of the velocity estimation errors), with overlay plots.")
-    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("scenario", help="scenario: a TOML file or an SSP package (.ssp)")
     p.add_argument("--swap", required=True, metavar="INSTANCE=FMU,FMU,...",
                    help="e.g. --swap observer=FTESO,LESO,FESO")
     _add_run_options(p)
@@ -92,19 +97,26 @@ def make_parser() -> argparse.ArgumentParser:
                                    "step-size study, and write DIR/report.md with the tables "
                                    "beside the paper's, DIR/figures and DIR/data.json. The full "
                                    "120 s runs take about an hour on two cores.")
-    p.add_argument("--stop", type=float, default=120.0, metavar="T",
-                   help="simulated seconds of each run (default 120, the paper's)")
+    p.add_argument("--stop-time", "--stop", dest="stop", type=float, default=120.0,
+                   metavar="T", help="simulated seconds of each run (default 120, the paper's)")
     p.add_argument("--study-stop", type=float, default=1.0, metavar="S",
                    help="simulated seconds of the step-size study runs (default 1)")
     p.add_argument("--out", default="out/paper_report", metavar="DIR")
     p.add_argument("--quiet", action="store_true")
     _add_interpolation(p)
 
-    p = sub.add_parser("study", help="step-size study: sampled loop against the continuous loop")
-    p.add_argument("scenario", help="a paper-shaped scenario TOML file")
+    p = sub.add_parser("study", help="step-size study: sampled loop against the continuous loop",
+                       description="Run the sampled loop (the co-simulation's exact semantics, "
+                                   "without FMI) at each communication step, with held and "
+                                   "with interpolated inputs, against the continuous-time loop: "
+                                   "the largest difference per signal, the observed order of "
+                                   "convergence and the largest stable step of each coupling.")
+    p.add_argument("scenario", help="a paper-shaped scenario TOML file (the paper's instance "
+                                    "names)")
     p.add_argument("--steps", default="1e-3,5e-4,2.5e-4,1e-4,5e-5,2.5e-5",
-                   help="comma-separated communication steps [s]")
-    p.add_argument("--stop-time", type=float, default=1.0, metavar="T")
+                   help="comma-separated communication steps [s] (each must divide 1 ms)")
+    p.add_argument("--stop-time", type=float, default=1.0, metavar="T",
+                   help="simulated seconds of each run (default 1)")
     _add_interpolation(p)
 
     p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package",
@@ -150,6 +162,7 @@ def _load(args, swap=()):
 
     sc = read(args.scenario)
     return sc.with_overrides(swap=swap, set_=getattr(args, "set", []),
+                             start=getattr(args, "start_time", None),
                              stop=getattr(args, "stop_time", None),
                              step=getattr(args, "step_size", None),
                              algorithm=getattr(args, "algorithm", None),
@@ -464,6 +477,30 @@ COMMANDS = {"export-ssp": cmd_export_ssp, "host-env": cmd_host_env, "paper": cmd
             "animate": cmd_animate}
 
 
+#: options that take a number: "--step-size -1e-4" must reach the checks, not argparse's
+_NUMERIC = ("--start-time", "--stop-time", "--stop", "--step-size", "--output-interval",
+            "--study-stop", "--fps", "--duration", "--scale")
+
+
+def _negative_numbers(argv: list) -> list:
+    """``--opt -1e-4`` becomes ``--opt=-1e-4``: argparse takes ``-1e-4`` for an option."""
+    out, i = [], 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg in _NUMERIC and i + 1 < len(argv) and argv[i + 1].startswith("-"):
+            try:
+                float(argv[i + 1])
+            except ValueError:
+                out.append(arg)
+            else:
+                out.append(f"{arg}={argv[i + 1]}")
+                i += 1
+        else:
+            out.append(arg)
+        i += 1
+    return out
+
+
 def main(argv=None) -> int:
     from .build import BuildError
     from .fmu import FMUCallError
@@ -471,7 +508,7 @@ def main(argv=None) -> int:
     from .scenario import ScenarioError
 
     parser = make_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
     if not args.command:
         parser.print_help()
         return 2

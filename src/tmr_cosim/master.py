@@ -95,11 +95,15 @@ class RunResult:
 
 
 class Progress:
-    """A one-line progress bar on stderr, shown only on a terminal and after ``delay`` s."""
+    """Progress on stderr after ``delay`` s: a one-line bar on a terminal, and elsewhere (a log
+    file, CI) a plain line every ``every`` s of wall time."""
 
-    def __init__(self, total: int, enabled: bool, delay: float = 2.0):
-        self.total, self.delay = total, delay
-        self.enabled = enabled and sys.stderr.isatty()
+    def __init__(self, total: int, enabled: bool, delay: float = 2.0, every: float = 10.0,
+                 stream=None):
+        self.stream = stream or sys.stderr
+        self.total, self.delay, self.every = total, delay, every
+        self.enabled = enabled
+        self.tty = self.stream.isatty()
         self.t0 = _time.perf_counter()
         self.last = 0.0
         self.shown = False
@@ -109,21 +113,25 @@ class Progress:
             return
         now = _time.perf_counter()
         elapsed = now - self.t0
-        if elapsed < self.delay or now - self.last < 0.25:
+        if elapsed < self.delay or now - self.last < (0.25 if self.tty else self.every):
             return
         self.last = now
         frac = k / self.total
         eta = elapsed / frac - elapsed if frac > 0 else 0.0
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  t = {t:9.4f} s  "
-                         f"{elapsed:6.1f} s elapsed, {eta:6.1f} s to go ")
-        sys.stderr.flush()
-        self.shown = True
+        if self.tty:
+            bar = "#" * int(30 * frac)
+            self.stream.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  t = {t:9.4f} s  "
+                              f"{elapsed:6.1f} s elapsed, {eta:6.1f} s to go ")
+            self.shown = True
+        else:
+            self.stream.write(f"progress: {100 * frac:5.1f}% (t = {t:.4f} s), {elapsed:.0f} s "
+                              f"elapsed, about {eta:.0f} s to go\n")
+        self.stream.flush()
 
     def close(self):
         if self.shown:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+            self.stream.write("\n")
+            self.stream.flush()
 
 
 class _Plan:

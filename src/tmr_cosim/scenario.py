@@ -134,7 +134,8 @@ class Scenario:
 
     # ----------------------------------------------------------- overrides
     def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
-                       output_interval=None, input_interpolation=None) -> "Scenario":
+                       output_interval=None, input_interpolation=None,
+                       start=None) -> "Scenario":
         """A copy with ``--swap INSTANCE=FMU``, ``--set INSTANCE.PARAM=VALUE`` and experiment
         changes applied.  Unknown instances raise a :class:`ScenarioError`."""
         problems = []
@@ -169,7 +170,8 @@ class Scenario:
                 f"[run with --swap {' '.join(swap)}]"
         exp = self.experiment
         exp = replace(exp, **{k: v for k, v in dict(
-            stop=stop, step=step, algorithm=algorithm, output_interval=output_interval,
+            start=start, stop=stop, step=step, algorithm=algorithm,
+            output_interval=output_interval,
             input_interpolation=input_interpolation).items() if v is not None})
         return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks), experiment=exp,
                        description=description)
