@@ -54,7 +54,8 @@ from tmr_cosim.build import FMU_DIR, ensure_built  # noqa: E402
 from tmr_cosim.fmu import FMUCache  # noqa: E402
 from tmr_cosim.master import Execution  # noqa: E402
 from tmr_cosim.reference_model import LoopConfig, SampledLoop  # noqa: E402
-from tmr_cosim.scenario import check, read  # noqa: E402
+from tmr_cosim.load import read  # noqa: E402
+from tmr_cosim.scenario import check
 
 
 def run_reference(sc) -> float:

@@ -79,7 +79,8 @@ def probe_sequence(fmu: H.FMU, raise_in: str = "") -> dict:
 def refused(fmu_dir: Path, n: int) -> str:
     from tmr_cosim.fmu import FMUCache
     from tmr_cosim.master import Execution
-    from tmr_cosim.scenario import check, read
+    from tmr_cosim.load import read
+    from tmr_cosim.scenario import check
 
     robot = H.FMU(fmu_dir / "TrackedRobot.fmu")
     statuses = set()

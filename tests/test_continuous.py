@@ -6,7 +6,8 @@ import pytest
 from tmr_cosim.continuous import ContinuousLoop
 from tmr_cosim.master import Execution
 from tmr_cosim.reference_model import LoopConfig
-from tmr_cosim.scenario import check, read
+from tmr_cosim.load import read
+from tmr_cosim.scenario import check
 from tmr_cosim.study import QUANTITIES, _difference
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,7 +9,8 @@ import pytest
 from tmr_core.reference import figure_eight
 from tmr_cosim.master import Execution, RunError
 from tmr_cosim.results import read_results
-from tmr_cosim.scenario import check, parse, read
+from tmr_cosim.load import read
+from tmr_cosim.scenario import check, parse
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -6,7 +6,8 @@ import pytest
 
 from tmr_cosim.master import Execution
 from tmr_cosim.reference_model import COLUMNS, LoopConfig, SampledLoop
-from tmr_cosim.scenario import check, read
+from tmr_cosim.load import read
+from tmr_cosim.scenario import check
 
 ROOT = Path(__file__).resolve().parents[1]
 

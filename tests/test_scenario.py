@@ -3,7 +3,8 @@ from pathlib import Path
 
 import pytest
 
-from tmr_cosim.scenario import ScenarioError, check, parse, read
+from tmr_cosim.load import read
+from tmr_cosim.scenario import ScenarioError, check, parse
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

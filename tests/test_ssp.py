@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from tmr_cosim.master import Execution
-from tmr_cosim.scenario import check, read
+from tmr_cosim.load import read
+from tmr_cosim.scenario import check
 from tmr_cosim.ssp import NS, export_ssp
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -21,7 +21,10 @@ def _add_run_options(p):
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"],
                    help="coupling algorithm (default: the scenario's, normally gauss-seidel)")
     _add_interpolation(p)
-    p.add_argument("--out", metavar="DIR", help="output folder (default: out/<scenario name>)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: out/<scenario name>); "
+                   "a folder with an earlier run's results is refused unless --force")
+    p.add_argument("--force", action="store_true",
+                   help="replace the results of an earlier run in the output folder")
     p.add_argument("--no-plots", action="store_true", help="write results only")
     p.add_argument("--pdf", action="store_true", help="also write the plots as PDF")
     p.add_argument("--quiet", action="store_true",
@@ -101,8 +104,10 @@ def make_parser() -> argparse.ArgumentParser:
                    metavar="T", help="simulated seconds of each run (default 120, the paper's)")
     p.add_argument("--study-stop", type=float, default=1.0, metavar="S",
                    help="simulated seconds of the step-size study runs (default 1)")
-    p.add_argument("--out", default="out/paper_report", metavar="DIR")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", default="out/paper_report", metavar="DIR",
+                   help="report folder (default out/paper_report)")
+    p.add_argument("--force", action="store_true", help="replace an earlier report there")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     _add_interpolation(p)
 
     p = sub.add_parser("study", help="step-size study: sampled loop against the continuous loop",
@@ -158,7 +163,7 @@ def make_parser() -> argparse.ArgumentParser:
 
 # ----------------------------------------------------------------- commands
 def _load(args, swap=()):
-    from .scenario import read
+    from .load import read
 
     sc = read(args.scenario)
     return sc.with_overrides(swap=swap, set_=getattr(args, "set", []),
@@ -232,7 +237,8 @@ def _run_one(sc, out_dir, args, cache, integrals=None, swap=()):
     checked = _check(sc, cache)
     result = Execution(checked, out_dir, cache=cache, quiet=args.quiet,
                        echo_log=args.log, integrals=integrals,
-                       provenance=_provenance(args, swap)).run()
+                       provenance=_provenance(args, swap),
+                       overwrite=getattr(args, "force", False)).run()
     return result
 
 
@@ -302,6 +308,11 @@ def format_indices_table(rows: dict, reference: dict | None = None) -> str:
     return "\n".join(out)
 
 
+def _label(fmu: str) -> str:
+    """A folder name for a variant: the block name, or an FMU file's stem."""
+    return Path(fmu).stem if fmu.lower().endswith(".fmu") else Path(fmu).name
+
+
 def cmd_compare(args):
     from .fmu import FMUCache
     from .plot import plot_overlay
@@ -316,6 +327,17 @@ def cmd_compare(args):
     scenarios = {f: _load(args, [f"{inst}={f}"]) for f in variants}
     base = next(iter(scenarios.values()))
     out = Path(args.out or Path("out") / f"{base.name}_compare_{inst}")
+    from .outdir import RunFolder
+
+    with RunFolder(out, force=args.force, markers=("indices.txt",)):
+        return _compare(args, inst, scenarios, base, out)
+
+
+def _compare(args, inst, scenarios, base, out):
+    from .fmu import FMUCache
+    from .plot import plot_overlay
+    from .results import PAPER_TABLE4, indices_from_integrals, table4_integrals
+
     rows, runs = {}, {}
     for fmu, sc in scenarios.items():
         _ensure_fmus(sc, args.quiet)
@@ -325,7 +347,7 @@ def cmd_compare(args):
                 print(f"running {sc.name} with {inst} = {fmu} ...")
             # the indices are summed at every communication step: the transient of e_v lasts
             # 1/(gamma g3) = 0.67 ms, far shorter than a recording interval
-            result = _run_one(sc, out / fmu, args, cache, table4_integrals(inst),
+            result = _run_one(sc, out / _label(fmu), args, cache, table4_integrals(inst),
                               swap=[f"{inst}={fmu}"])
         finally:
             cache.cleanup()
@@ -417,13 +439,14 @@ def cmd_paper(args):
 
     couplings = (args.input_interpolation,) if args.input_interpolation else COUPLINGS
     report = run_paper(args.out, stop=args.stop, study_stop=args.study_stop, quiet=args.quiet,
-                       couplings=couplings)
-    print(f"report: {report}")
+                       couplings=couplings, force=args.force)
+    if not args.quiet:
+        print(f"report: {report}")
     return 0
 
 
 def cmd_study(args):
-    from .scenario import read
+    from .load import read
     from .study import COUPLINGS, format_study, step_study
 
     steps = [float(x) for x in args.steps.split(",") if x]
@@ -504,25 +527,38 @@ def _negative_numbers(argv: list) -> list:
 def main(argv=None) -> int:
     from .build import BuildError
     from .fmu import FMUCallError
-    from .master import RunError
+    from .master import Interrupted, RunError
+    from .outdir import OutputError
     from .scenario import ScenarioError
 
     parser = make_parser()
-    args = parser.parse_args(_negative_numbers(sys.argv[1:] if argv is None else list(argv)))
+    argv = sys.argv[1:] if argv is None else list(argv)
+    debug = "--debug" in argv  # accepted before or after the subcommand
+    args = parser.parse_args(_negative_numbers([a for a in argv if a != "--debug"]))
+    args.debug = debug
     if not args.command:
         parser.print_help()
         return 2
     try:
         return COMMANDS[args.command](args)
-    except (ScenarioError, RunError, BuildError, FMUCallError, FileNotFoundError,
+    except Interrupted as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except (ScenarioError, RunError, BuildError, FMUCallError, OutputError, FileNotFoundError,
             ValueError) as exc:
-        if args.debug:
+        if debug:
             raise
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # a bug: one line, and the way to the traceback
+        if debug:
+            raise
+        print(f"internal error: {type(exc).__name__}: {exc}; rerun with --debug for the "
+              "traceback", file=sys.stderr)
+        return 2
 
 
 def entry_point():

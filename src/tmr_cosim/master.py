@@ -34,9 +34,10 @@ loop below; both give the same bits (tested).  ``run.json`` says which ran.
 """
 from __future__ import annotations
 
-import json
 import math
+import signal
 import sys
+import threading
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +46,7 @@ from tmr_core.mathfn import first_non_finite
 
 from . import runtime
 from .fmu import FMUCache, FMUCallError, address, double_array, int_array
+from .outdir import CsvWriter, DiskFull, RunFolder, write_json, write_text
 from .scenario import Checked
 
 #: what failed, as the stepping kernel numbers it
@@ -55,11 +57,59 @@ _KERNEL_CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", None,
 class RunError(RuntimeError):
     """The run stopped early; ``partial`` is the results file with what was computed."""
 
+    what = "the failure"
+
     def __init__(self, message, partial: Path | None = None, rows: int = 0):
-        self.partial, self.rows = partial, rows
-        if partial is not None:
-            message += f"\nresults up to the failure ({rows} rows) are in {partial}"
+        self.message, self.partial, self.rows = message, partial, rows
         super().__init__(message)
+
+    def __str__(self):
+        if self.partial is None:
+            return self.message
+        return (f"{self.message}\nresults up to {self.what} ({self.rows} rows) are in "
+                f"{self.partial}")
+
+
+class Interrupted(RunError):
+    """SIGINT or SIGTERM arrived; the run stopped between two steps."""
+
+    def __init__(self, signum, t, partial, rows=0):
+        name = signal.Signals(signum).name
+        self.signum = signum
+        self.status = "terminated" if signum == signal.SIGTERM else "interrupted"
+        self.what = "the interruption"
+        super().__init__(f"{self.status} by {name} at t = {t:.9g} s", partial, rows)
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum
+
+
+class _Signals:
+    """SIGINT and SIGTERM turned into a flag that the stepping loop reads between steps, so
+    that an interrupt never lands inside an FMU's code (main thread only)."""
+
+    def __init__(self):
+        self.caught = None
+        self.old = {}
+
+    def install(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        self.caught = signum
+
+    def check(self, t, execution):
+        if self.caught is not None:
+            raise Interrupted(self.caught, t, execution.out_dir / "results.csv")
+
+    def restore(self):
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+        self.old.clear()
 
 
 class NonFiniteError(RuntimeError):
@@ -292,7 +342,8 @@ class Execution:
 
     def __init__(self, checked: Checked, out_dir, cache: FMUCache | None = None,
                  quiet: bool = False, echo_log: bool = False, integrals=None,
-                 threshold: float = 1e-5, provenance: dict | None = None):
+                 threshold: float = 1e-5, provenance: dict | None = None,
+                 overwrite: bool = False):
         """``integrals``: ``{name: ("block.port", "block.port" or None)}``: for each, the error
         ``e = a - b`` (or ``a``) is integrated at every communication step, by the trapezoidal
         rule on the exact time grid, into ``IAE = int |e| dt`` and ``ITAE = int t |e| dt``; the
@@ -310,6 +361,8 @@ class Execution:
         #: what run.json records of where the run came from (the CLI adds the command line
         #: and the overrides); the date, versions and FMUs are added here
         self.provenance = dict(provenance or {})
+        #: replace an earlier run's results in ``out_dir`` (``--force``); else refuse
+        self.overwrite = overwrite
 
     # --------------------------------------------------------------- setup
     def _instantiate(self):
@@ -382,10 +435,21 @@ class Execution:
 
     # ----------------------------------------------------------------- run
     def run(self) -> RunResult:
+        """Run once: claims the output folder (see :class:`~tmr_cosim.outdir.RunFolder`),
+        writes ``scenario.toml``, ``run.json`` (status "running" before the first step, the
+        final status at the end, each written atomically) and ``results.csv`` (whole rows as
+        the run goes).  SIGINT and SIGTERM are noticed between steps: the run ends there with
+        status "interrupted" or "terminated", and nothing is blamed on an FMU."""
+        folder = RunFolder(self.out_dir, force=self.overwrite).claim()
+        try:
+            return self._run()
+        finally:
+            folder.release()
+
+    def _run(self) -> RunResult:
         sc = self.checked.scenario
         exp = sc.experiment
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        (self.out_dir / "scenario.toml").write_text(sc.to_toml())
+        write_text(self.out_dir / "scenario.toml", sc.to_toml())
         results = self.out_dir / "results.csv"
         n, every, h, t0 = exp.n_steps, exp.record_every, exp.step, exp.start
         rows = 0
@@ -393,85 +457,120 @@ class Execution:
         wall0 = _time.perf_counter()
         progress = Progress(n, not self.quiet)
         status = {"status": "running"}
+        self._write_meta(status, 0.0, 0, 0)
+        signals = _Signals().install()
+        csv = None
         try:
-            with open(results, "w") as csv:
-                try:
-                    self._instantiate()
-                    csv.write(",".join(f'"{c}"' for c in ["time"] + self.columns) + "\n")
-                    self._initialize()
-                    rows += self._record(csv, t0)
-                    integrals, threshold = self._integrals, self.threshold
-                    for acc in integrals:
-                        acc.start(t0, threshold)
-                    loop0 = _time.perf_counter()
-                    jacobi = exp.algorithm == "jacobi"
-                    plans = self.plans
-                    kernel = self._kernel(jacobi)
-                    steps = [p.step_row() for p in plans] if kernel is None else []
-                    snapshots = [p for p in plans if p.keeps_snapshots]
-                    isfinite = math.isfinite
-                    for k in range(n):
-                        t = t0 + k * h
-                        if kernel is not None:
-                            failed = kernel(t, h)
-                            if failed is not None:
-                                self._kernel_failed(failed, t, t0 + (k + 1) * h, h)
-                        else:
-                            for p in snapshots:  # outputs at t_k and t_k-1, for the ramps
-                                p.snapshot()
-                            if jacobi:  # every block reads the outputs at t_k
-                                for p in plans:
-                                    if p.n_in:
-                                        p.gather()
-                            for (p, gather, set_real, set_args, do_step, comp, get_real,
-                                 get_args, links) in steps:
-                                if set_args:
-                                    if not jacobi:  # the latest outputs, some already at t_k+1
-                                        gather()
-                                    if p.ramp_spec:
-                                        p.ramp(h, k > 0)
-                                    rc = set_real(*set_args)
-                                    if rc > 1:
-                                        p.inst.failed("fmi2SetReal", t, rc)
-                                    if p.ramp_spec:
-                                        p.set_derivatives(t)
-                                rc = do_step(comp, t, h, 1)
-                                if rc > 1:
-                                    p.inst.failed("fmi2DoStep", t, rc)
-                                if get_args:
-                                    rc = get_real(*get_args)
-                                    if rc > 1:
-                                        p.inst.failed("fmi2GetReal", t, rc)
-                                    if not isfinite(sum(links)):
-                                        p.check_links(t0 + (k + 1) * h, h)
-                        if integrals:
-                            t_now = t0 + (k + 1) * h
-                            for acc in integrals:
-                                acc.add(t_now, threshold)
-                        if (k + 1) % every == 0 or k + 1 == n:
-                            t_next = t0 + (k + 1) * h
+            try:
+                csv = CsvWriter(results)
+                self._instantiate()
+                csv.header(["time"] + self.columns)
+                self._initialize()
+                rows += self._record(csv, t0)
+                integrals, threshold = self._integrals, self.threshold
+                for acc in integrals:
+                    acc.start(t0, threshold)
+                signals.check(t0, self)
+                loop0 = _time.perf_counter()
+                jacobi = exp.algorithm == "jacobi"
+                plans = self.plans
+                kernel = self._kernel(jacobi)
+                steps = [p.step_row() for p in plans] if kernel is None else []
+                snapshots = [p for p in plans if p.keeps_snapshots]
+                isfinite = math.isfinite
+                for k in range(n):
+                    t = t0 + k * h
+                    if kernel is not None:
+                        failed = kernel(t, h)
+                        if failed is not None:
+                            self._kernel_failed(failed, t, t0 + (k + 1) * h, h)
+                    else:
+                        for p in snapshots:  # outputs at t_k and t_k-1, for the ramps
+                            p.snapshot()
+                        if jacobi:  # every block reads the outputs at t_k
                             for p in plans:
-                                p.inst.time = t_next
-                            rows += self._record(csv, t_next)
-                            progress.update(k + 1, t_next)
-                    k = n
-                    self.loop_time = _time.perf_counter() - loop0
-                except (FMUCallError, NonFiniteError) as exc:
-                    status = {"status": "failed", "error": str(exc), "step": k}
-                    raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc}", results,
-                                   rows) from exc
-                except BaseException as exc:  # a bug, or Ctrl-C: say so, keep the cause
-                    status = {"status": "interrupted", "error": repr(exc), "step": k}
-                    raise
+                                if p.n_in:
+                                    p.gather()
+                        for (p, gather, set_real, set_args, do_step, comp, get_real,
+                             get_args, links) in steps:
+                            if set_args:
+                                if not jacobi:  # the latest outputs, some already at t_k+1
+                                    gather()
+                                if p.ramp_spec:
+                                    p.ramp(h, k > 0)
+                                rc = set_real(*set_args)
+                                if rc > 1:
+                                    p.inst.failed("fmi2SetReal", t, rc)
+                                if p.ramp_spec:
+                                    p.set_derivatives(t)
+                            rc = do_step(comp, t, h, 1)
+                            if rc > 1:
+                                p.inst.failed("fmi2DoStep", t, rc)
+                            if get_args:
+                                rc = get_real(*get_args)
+                                if rc > 1:
+                                    p.inst.failed("fmi2GetReal", t, rc)
+                                if not isfinite(sum(links)):
+                                    p.check_links(t0 + (k + 1) * h, h)
+                    if integrals:
+                        t_now = t0 + (k + 1) * h
+                        for acc in integrals:
+                            acc.add(t_now, threshold)
+                    if (k + 1) % every == 0 or k + 1 == n:
+                        t_next = t0 + (k + 1) * h
+                        for p in plans:
+                            p.inst.time = t_next
+                        rows += self._record(csv, t_next)
+                        progress.update(k + 1, t_next)
+                    if signals.caught is not None:
+                        signals.check(t0 + (k + 1) * h, self)
+                k = n
+                self.loop_time = _time.perf_counter() - loop0
+                csv.flush()
+            except (FMUCallError, NonFiniteError) as exc:
+                status = {"status": "failed", "error": str(exc), "step": k}
+                kept = self._keep(csv)
+                raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc}", results,
+                               kept) from exc
+            except DiskFull as exc:
+                status = {"status": "failed", "error": exc.message, "step": k}
+                raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc.message}") \
+                    from None
+            except Interrupted as exc:
+                status = {"status": exc.status, "error": str(exc), "step": k}
+                exc.rows = self._keep(csv)
+                raise
+            except BaseException as exc:  # a bug: say so, keep the cause
+                status = {"status": "interrupted", "error": repr(exc), "step": k}
+                self._keep(csv)
+                raise
+            finally:
+                if csv is not None:
+                    try:
+                        csv.close()
+                    except OSError:
+                        pass  # reported above; the file ends on its last whole row
             status = {"status": "done"}
         finally:
+            signals.restore()
             progress.close()
             wall = _time.perf_counter() - wall0
-            self._write_meta(status, wall, rows, k)
+            self._write_meta(status, wall, csv.rows if csv else rows, k)
             self._free()
         return RunResult(results, rows, n, wall, list(self.checked.order), exp.algorithm,
                          self.out_dir, [str(w) for w in self.checked.warnings], self.loop_time,
                          self._integral_values())
+
+    @staticmethod
+    def _keep(csv) -> int:
+        """Write what is pending of the results (after a failure); the rows on disk."""
+        if csv is None:
+            return 0
+        try:
+            csv.flush()
+        except OSError:
+            pass
+        return csv.rows
 
     def _kernel(self, jacobi):
         """``Kernel.step`` of the compiled stepping kernel for this run, or ``None``."""
@@ -503,7 +602,7 @@ class Execution:
                         port, value = bad
                         raise NonFiniteError(p.name, port, t, value, step)
                 row += map(repr, values)
-        csv.write(",".join(row) + "\n")
+        csv.row(t, ",".join(row) + "\n")
         return 1
 
     def _integral_values(self) -> dict:
@@ -544,7 +643,10 @@ class Execution:
             meta["integrals"] = self._integral_values()
             meta["threshold"] = self.threshold
         meta["provenance"] = self._provenance()
-        (self.out_dir / "run.json").write_text(json.dumps(meta, indent=2) + "\n")
+        try:
+            write_json(self.out_dir / "run.json", meta)
+        except OSError as exc:  # a full disk: the run's own error says what was kept
+            self.meta_error = f"run.json could not be written: {exc.strerror or exc}"
 
     def _free(self):
         self._kernel_obj = None  # its pointers die with the instances

@@ -22,7 +22,8 @@ from .master import Execution
 from .plot import plot_overlay, plot_results
 from .reference_model import LoopConfig
 from .results import PAPER_TABLE4, read_results, table4_integrals
-from .scenario import check, read
+from .load import read
+from .scenario import check
 from .study import COUPLINGS, LABEL, QUANTITIES, format_study, step_study
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,7 +59,8 @@ def _cosim(sc, out, label, coupling, quiet):
                 f"{sc.experiment.stop:g} s ...")
     try:
         r = Execution(check(sc, cache), out / "runs" / f"{label.replace(' ', '_')}_{coupling}",
-                      cache=cache, quiet=True, integrals=INTEGRALS, threshold=THRESHOLD).run()
+                      cache=cache, quiet=True, integrals=INTEGRALS, threshold=THRESHOLD,
+                      overwrite=True).run()  # inside the report's claimed folder
     finally:
         cache.cleanup()
     res = read_results(r.results, max_rows=50_000)
@@ -71,10 +73,18 @@ def _cosim(sc, out, label, coupling, quiet):
     return res, summary
 
 
-def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False, couplings=COUPLINGS) -> Path:
+def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False, couplings=COUPLINGS,
+              force=False) -> Path:
     """The report; ``couplings``: the co-simulations to run (held ``none``, interpolated
-    ``linear``, or both); the figures come from the last one."""
-    out = Path(out_dir)
+    ``linear``, or both); the figures come from the last one.  A folder with an earlier report
+    is refused unless ``force``."""
+    from .outdir import RunFolder
+
+    with RunFolder(out_dir, force=force, markers=("report.md", "data.json")):
+        return _run_paper(Path(out_dir), stop, study_stop, quiet, couplings)
+
+
+def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
     figs = out / "figures"
     figs.mkdir(parents=True, exist_ok=True)
     ensure_built(quiet=True)

@@ -19,12 +19,28 @@ def read_results(path, columns=None, max_rows: int | None = None) -> np.ndarray:
     the output interval of the run.
     """
     path = Path(path)
-    with open(path) as f:
-        header = f.readline().strip()
-        n_rows = sum(1 for _ in f)
+    try:
+        with open(path) as f:
+            header = f.readline().strip()
+            n_rows = 0
+            last = ""
+            for last in f:
+                n_rows += 1
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a results file of this tool (not text)") from None
     if not header:
         raise ValueError(f"{path}: empty results file")
     names = [n.strip().strip('"') for n in header.split(",")]
+    if names[0] != "time" or len(names) < 2:
+        raise ValueError(f"{path}: not a results file of this tool (its header does not start "
+                         "with \"time\" and block.port columns)")
+    if n_rows and (not last.endswith("\n") or last.count(",") + 1 != len(names)):
+        import warnings
+
+        warnings.warn(f"{path}: the last line is incomplete ({last.count(',') + 1} of "
+                      f"{len(names)} fields; the run was cut short) and is skipped",
+                      stacklevel=2)
+        n_rows -= 1
     if columns is not None:
         missing = [c for c in columns if c not in names]
         if missing:
@@ -39,6 +55,8 @@ def read_results(path, columns=None, max_rows: int | None = None) -> np.ndarray:
         with open(path) as f:
             f.readline()
             for i, line in enumerate(f):
+                if i >= n_rows:  # the torn last line
+                    break
                 if i % stride == 0 or i == n_rows - 1:
                     yield line
 

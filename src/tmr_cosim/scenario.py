@@ -304,24 +304,27 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
         else:
             record = tuple(rec.get("variables", []))
 
+    name = data.get("name", Path(file).stem)
+    problem = name_problem(name)
+    if problem:
+        err("name", problem)
     if problems:
         raise ScenarioError(problems)
-    return Scenario(str(data.get("name", Path(file).stem)), file, tuple(blocks),
+    return Scenario(str(name), file, tuple(blocks),
                     tuple(connections), experiment, record, str(data.get("description", "")))
 
 
-def read(path) -> Scenario:
-    """A scenario from a TOML file, or from an SSP package (``.ssp``, see :mod:`.ssp`)."""
-    path = Path(path)
-    if path.suffix.lower() == ".ssp":
-        from .ssp import read_ssp
+_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]{0,99}$")
 
-        return read_ssp(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError([Problem(str(path), "file", f"cannot read: {exc.strerror}")]) from None
-    return parse(text, str(path))
+
+def name_problem(name) -> str | None:
+    """Why ``name`` cannot be a scenario's name (it is the default output folder's), or None."""
+    if not isinstance(name, str):
+        return f"{name!r} is not a string"
+    if not _NAME.match(name) or name in (".", ".."):
+        return (f"{name!r} is not a folder name: use letters, digits and _ . + - (at most 100, "
+                "not starting with . or -); it names the default output folder out/<name>")
+    return None
 
 
 # --------------------------------------------------------------- checking

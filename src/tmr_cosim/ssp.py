@@ -17,12 +17,12 @@ every initial condition of these blocks is a parameter.
 """
 from __future__ import annotations
 
-import tempfile
 import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .scenario import Block, Connection, Experiment, Problem, Scenario, ScenarioError
+from .scenario import (Block, Connection, Experiment, Problem, Scenario, ScenarioError,
+                       name_problem)
 
 NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
@@ -133,49 +133,194 @@ def export_ssp(checked, out_path) -> Path:
     return out_path
 
 
-def read_ssp(path, extract_to=None) -> Scenario:
-    """A scenario from an SSP package (FMUs extracted to ``extract_to`` or a temp folder)."""
+#: limits on a package before anything is extracted (a zip bomb stops here)
+MAX_ENTRIES = 10_000
+MAX_SSD_BYTES = 16 << 20
+MAX_FMU_BYTES = 512 << 20
+MAX_TOTAL_BYTES = 2 << 30
+
+
+def _fmu_cache() -> Path:
+    from .runtime import cache_dir
+
+    return cache_dir() / "ssp-fmus"
+
+
+def _read_limited(zf, info, limit, what, problem):
+    """The bytes of one entry, refusing more than ``limit`` whatever the header claims."""
+    if info.file_size > limit:
+        raise problem(f"{what} ({info.filename}) is {info.file_size} bytes unpacked, more "
+                      f"than the {limit} allowed")
+    out, size = [], 0
+    with zf.open(info) as f:
+        while chunk := f.read(1 << 20):
+            size += len(chunk)
+            if size > limit:
+                raise problem(f"{what} ({info.filename}) unpacks to more than {limit} bytes")
+            out.append(chunk)
+    return b"".join(out)
+
+
+def _inside(source: str) -> str | None:
+    """The package entry a component's ``source`` names, if it stays inside the package."""
+    if not source or "\\" in source or ":" in source.split("/")[0] or source.startswith("/"):
+        return None
+    parts = [p for p in source.split("/") if p not in ("", ".")]
+    if not parts or ".." in parts:
+        return None
+    return "/".join(parts)
+
+
+def read_ssp(path) -> Scenario:
+    """A scenario from an SSP package.
+
+    Only ``SystemStructure.ssd`` and the FMUs its components name are read, each within the
+    limits above; a component's ``source`` must be a relative path inside the package.  The
+    FMUs go to a cache keyed by their content (``~/.cache/tmr-cosim/ssp-fmus/<sha256>.fmu``),
+    so nothing is left behind per run and a package read twice costs one copy.  Every problem
+    is a :class:`ScenarioError` naming the package and the element.
+    """
+    import hashlib
+    import os
+
     path = Path(path)
-    where = Path(extract_to or tempfile.mkdtemp(prefix=f"tmr_ssp_{path.stem}_"))
+    file = str(path)
+
+    def problem(message, where="package"):
+        return ScenarioError([Problem(file, where, message)])
+
     try:
-        with zipfile.ZipFile(path) as zf:
-            zf.extractall(where)
+        zf = zipfile.ZipFile(path)
+    except FileNotFoundError:
+        raise problem("no such file", "file") from None
     except (OSError, zipfile.BadZipFile) as exc:
-        raise ScenarioError([Problem(str(path), "file", f"not an SSP package: {exc}")]) from None
-    ssd = where / "SystemStructure.ssd"
-    if not ssd.is_file():
-        raise ScenarioError([Problem(str(path), "file", "no SystemStructure.ssd inside")])
-    root = ET.parse(ssd).getroot()
-    system = root.find("ssd:System", NS)
-    blocks = []
-    for comp in system.findall("ssd:Elements/ssd:Component", NS):
-        params = {}
-        for p in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
-                              "ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
-            value = p[0]
-            kind = value.tag.split("}")[1]
-            text = value.get("value")
-            params[p.get("name")] = (int(text) if kind == "Integer" else
-                                     text == "true" if kind == "Boolean" else float(text))
-        blocks.append(Block(comp.get("name"), str(where / comp.get("source")), params))
-    connections = tuple(Connection(c.get("startElement"), c.get("startConnector"),
-                                   c.get("endElement"), c.get("endConnector"))
-                        for c in system.findall("ssd:Connections/ssd:Connection", NS))
-    de = root.find("ssd:DefaultExperiment", NS)
+        raise problem(f"not an SSP package (a zip file): {exc}", "file") from None
+    with zf:
+        infos = zf.infolist()
+        if len(infos) > MAX_ENTRIES:
+            raise problem(f"{len(infos)} entries, more than the {MAX_ENTRIES} allowed")
+        if sum(i.file_size for i in infos) > MAX_TOTAL_BYTES:
+            raise problem(f"unpacks to more than {MAX_TOTAL_BYTES} bytes")
+        entries = {i.filename: i for i in infos}
+        if "SystemStructure.ssd" not in entries:
+            raise problem("no SystemStructure.ssd inside")
+        try:
+            xml = _read_limited(zf, entries["SystemStructure.ssd"], MAX_SSD_BYTES,
+                                "SystemStructure.ssd", problem)
+        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+            raise problem(f"SystemStructure.ssd cannot be read: {exc}") from None
+        if b"<!DOCTYPE" in xml or b"<!ENTITY" in xml:
+            raise problem("document type declarations and entities are not allowed in an "
+                          "SSD", "SystemStructure.ssd")
+        try:
+            root = ET.fromstring(xml)
+        except ET.ParseError as exc:
+            raise problem(f"not well-formed XML: {exc}", "SystemStructure.ssd") from None
+        if root.tag != _q("ssd", "SystemStructureDescription"):
+            raise problem(f"the root element is {root.tag}, not ssd:SystemStructureDescription",
+                          "SystemStructure.ssd")
+        system = root.find("ssd:System", NS)
+        if system is None:
+            raise problem("no <ssd:System> element", "SystemStructure.ssd")
+        blocks, problems = [], []
+        cache = _fmu_cache()
+        for i, comp in enumerate(system.findall("ssd:Elements/ssd:Component", NS)):
+            name = comp.get("name")
+            where = f"Component {name!r}" if name else f"Component #{i + 1}"
+            if not name or not name.isidentifier():
+                problems.append(Problem(file, where, "a component needs a name that is an "
+                                        f"identifier (got {name!r})"))
+                continue
+            source = comp.get("source")
+            entry = _inside(source or "")
+            if entry is None:
+                problems.append(Problem(file, where, f"source {source!r} is not a relative "
+                                        "path inside the package"))
+                continue
+            if entry not in entries:
+                problems.append(Problem(file, where, f"source {source!r} is not in the "
+                                        "package"))
+                continue
+            params = {}
+            for p in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding/"
+                                  "ssd:ParameterValues/ssv:ParameterSet/ssv:Parameters/"
+                                  "ssv:Parameter", NS):
+                pname = p.get("name")
+                pwhere = f"{where} parameter {pname!r}"
+                if not pname or len(p) == 0:
+                    problems.append(Problem(file, pwhere, "a parameter needs a name and a "
+                                            "value element"))
+                    continue
+                value = p[0]
+                kind = value.tag.split("}")[-1]
+                text = value.get("value")
+                try:
+                    if kind == "Integer":
+                        params[pname] = int(text)
+                    elif kind == "Boolean":
+                        if text not in ("true", "false"):
+                            raise ValueError(text)
+                        params[pname] = text == "true"
+                    elif kind == "Real":
+                        params[pname] = float(text)
+                    else:
+                        raise ValueError(f"type {kind}")
+                except (TypeError, ValueError):
+                    problems.append(Problem(file, pwhere, f"{kind} value {text!r} cannot be "
+                                            "read"))
+            try:
+                data = _read_limited(zf, entries[entry], MAX_FMU_BYTES, "the FMU", problem)
+            except (zipfile.BadZipFile, OSError, EOFError) as exc:
+                problems.append(Problem(file, where, f"{entry} cannot be read: {exc}"))
+                continue
+            digest = hashlib.sha256(data).hexdigest()
+            target = cache / f"{digest}.fmu"
+            if not target.is_file():
+                try:
+                    cache.mkdir(parents=True, exist_ok=True)
+                    tmp = cache / f".{digest}.{os.getpid()}.tmp"
+                    tmp.write_bytes(data)
+                    os.replace(tmp, target)
+                except OSError as exc:
+                    raise problem(f"cannot store {entry} in the FMU cache {cache}: "
+                                  f"{exc.strerror or exc}") from None
+            blocks.append(Block(name, str(target), params))
+    connections = []
+    for i, c in enumerate(system.findall("ssd:Connections/ssd:Connection", NS)):
+        ends = [c.get(k) for k in ("startElement", "startConnector", "endElement",
+                                   "endConnector")]
+        if not all(ends):
+            problems.append(Problem(file, f"Connection #{i + 1}", "a connection needs "
+                                    "startElement, startConnector, endElement and endConnector"))
+            continue
+        connections.append(Connection(*ends))
     exp = Experiment()
+    de = root.find("ssd:DefaultExperiment", NS)
     if de is not None:
-        kw = {"start": float(de.get("startTime", exp.start)),
-              "stop": float(de.get("stopTime", exp.stop))}
-        ours = de.find("ssd:Annotations/ssc:Annotation/tmr:Experiment", NS)
-        osp = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
-        if ours is not None:
-            kw.update(step=float(ours.get("step")),
-                      output_interval=float(ours.get("outputInterval")),
-                      algorithm=ours.get("algorithm"),
-                      # packages written before input interpolation held every input
-                      input_interpolation=ours.get("inputInterpolation", "none"))
-        elif osp is not None:
-            kw["step"] = float(osp.get("baseStepSize"))
+        kw = {}
+        try:
+            kw["start"] = float(de.get("startTime", exp.start))
+            kw["stop"] = float(de.get("stopTime", exp.stop))
+            ours = de.find("ssd:Annotations/ssc:Annotation/tmr:Experiment", NS)
+            osp = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm",
+                          NS)
+            if ours is not None:
+                kw.update(step=float(ours.get("step", exp.step)),
+                          output_interval=float(ours.get("outputInterval",
+                                                         exp.output_interval)),
+                          algorithm=ours.get("algorithm", exp.algorithm),
+                          # packages written before input interpolation held every input
+                          input_interpolation=ours.get("inputInterpolation", "none"))
+            elif osp is not None:
+                kw["step"] = float(osp.get("baseStepSize", exp.step))
+        except (TypeError, ValueError) as exc:
+            problems.append(Problem(file, "DefaultExperiment", f"cannot be read: {exc}"))
         exp = Experiment(**kw)
-    return Scenario(root.get("name") or path.stem, str(path), tuple(blocks), connections, exp,
-                    None, system.get("description", ""))
+    name = root.get("name") or path.stem
+    bad_name = name_problem(name)
+    if bad_name:
+        problems.append(Problem(file, "SystemStructureDescription name", bad_name))
+    if problems:
+        raise ScenarioError(problems)
+    return Scenario(name, file, tuple(blocks), tuple(connections), exp, None,
+                    system.get("description", ""))

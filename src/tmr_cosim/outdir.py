@@ -1,0 +1,241 @@
+"""Output folders that lose nothing: claimed with a lock, never overwritten by surprise, written
+in whole rows and atomic files.
+
+- :class:`RunFolder` claims a folder for one run: it refuses a path that is a file or cannot
+  be created, a folder another live run holds (a lock file with that run's process id; the lock
+  of a run that died is taken over), and a folder that holds an earlier run's results unless
+  ``force`` (then this tool's own files are removed first, so no stale figure is left beside new
+  results; other files are kept).
+- :func:`write_json` writes through a temporary file and a rename: a reader sees the old file
+  or the new one, never a torn one.
+- :class:`CsvWriter` writes whole rows, in chunks; if the disk fills up it cuts the file back to
+  the last whole row and raises :class:`DiskFull`, which says how far the file goes.
+"""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import time
+from pathlib import Path
+
+from .plot import FIGURES
+
+LOCK = ".tmr-cosim.lock"
+#: the files this tool writes into an output folder (removed by --force before a new run)
+OWN_FILES = ("results.csv", "run.json", "scenario.toml", "indices.txt", "animation.gif",
+             "report.md", "data.json")
+OWN_FIGURES = FIGURES + ("compare_trajectory", "compare_errors")
+
+
+class OutputError(RuntimeError):
+    """An output folder that cannot be used; the message says why and what to do."""
+
+
+def _reason(exc: OSError) -> str:
+    return {errno.EACCES: "permission denied", errno.EROFS: "read-only file system",
+            errno.ENOSPC: "no space left on the device", errno.ENOTDIR: "a part of the path "
+            "is a file", errno.ENAMETOOLONG: "the name is too long"}.get(
+        exc.errno, exc.strerror or str(exc))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def _earlier(path: Path, markers) -> str | None:
+    """A description of the earlier results in ``path``, or None."""
+    for name in markers:
+        f = path / name
+        if f.exists():
+            when = time.strftime("%Y-%m-%d %H:%M", time.localtime(f.stat().st_mtime))
+            status = ""
+            if name == "run.json":
+                try:
+                    status = json.loads(f.read_text()).get("status", "")
+                except (OSError, ValueError):
+                    status = "unreadable"
+            return f"{name} of {when}" + (f", status {status!r}" if status else "")
+    return None
+
+
+class RunFolder:
+    """One claimed output folder; use as a context manager or call :meth:`release`."""
+
+    def __init__(self, path, force: bool = False, markers=("run.json", "results.csv")):
+        self.path = Path(path)
+        self.force = force
+        self.markers = markers
+        self._lock = None
+
+    def claim(self) -> "RunFolder":
+        path = self.path
+        if path.exists() and not path.is_dir():
+            raise OutputError(f"the output folder {path} is a file; choose another --out")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot create the output folder {path}: {_reason(exc)}") \
+                from None
+        self._take_lock()
+        try:
+            earlier = _earlier(path, self.markers)
+            if earlier and not self.force:
+                raise OutputError(f"{path} holds an earlier run's results ({earlier}); "
+                                  "choose another --out, or add --force to replace them")
+            if earlier:
+                self._remove_own_files()
+        except BaseException:
+            self.release()
+            raise
+        return self
+
+    def _take_lock(self):
+        lock = self.path / LOCK
+        for _ in range(2):
+            try:
+                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                try:
+                    pid = int(lock.read_text().split()[0])
+                except (OSError, ValueError, IndexError):
+                    pid = -1
+                if pid > 0 and pid != os.getpid() and _alive(pid):
+                    raise OutputError(f"{self.path} is in use by another run (process {pid}); "
+                                      "wait for it, or choose another --out") from None
+                lock.unlink(missing_ok=True)  # left by a run that died: take it over
+                continue
+            except OSError as exc:
+                raise OutputError(f"cannot write into the output folder {self.path}: "
+                                  f"{_reason(exc)}") from None
+            with os.fdopen(fd, "w") as f:
+                f.write(f"{os.getpid()}\n")
+            self._lock = lock
+            return
+        raise OutputError(f"cannot take the lock {lock}")
+
+    def _remove_own_files(self):
+        for name in OWN_FILES:
+            (self.path / name).unlink(missing_ok=True)
+        for stem in OWN_FIGURES:
+            for ext in ("png", "pdf"):
+                (self.path / f"{stem}.{ext}").unlink(missing_ok=True)
+
+    def release(self):
+        if self._lock is not None:
+            self._lock.unlink(missing_ok=True)
+            self._lock = None
+
+    def __enter__(self):
+        return self.claim()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def write_json(path, data) -> None:
+    """``data`` as JSON at ``path``, atomically (a temporary file, then a rename)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(data, indent=2, default=float) + "\n")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text(path, text: str) -> None:
+    """``text`` at ``path``, atomically."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _mount_of(path: Path) -> str:
+    p = path.resolve()
+    while not os.path.ismount(p) and p != p.parent:
+        p = p.parent
+    return str(p)
+
+
+class DiskFull(OSError):
+    """The disk filled up; :attr:`message` says how far the results file goes."""
+
+    def __init__(self, path: Path, rows: int, last_time, cause: OSError):
+        self.path, self.rows, self.last_time = path, rows, last_time
+        where = _mount_of(path.parent)
+        upto = (f"{path} holds the rows up to t = {last_time:.9g} s" if last_time is not None
+                else f"{path} holds the header only")
+        self.message = (f"no space left on {where} after {rows} rows of results; {upto}")
+        super().__init__(cause.errno, self.message)
+
+
+class CsvWriter:
+    """Whole rows to a file, in chunks of about ``chunk`` bytes or every ``every`` s."""
+
+    def __init__(self, path, chunk: int = 1 << 16, every: float = 2.0):
+        self.path = Path(path)
+        self.f = open(self.path, "wb", buffering=0)
+        self.chunk, self.every = chunk, every
+        self.pending, self.size = [], 0
+        self.pending_rows, self.pending_t = 0, None
+        self.good = 0          # bytes of whole rows on disk
+        self.rows = 0          # data rows on disk
+        self.last_time = None  # the time of the last row on disk
+        self.last_flush = time.monotonic()
+
+    def header(self, names):
+        self._add(",".join(f'"{c}"' for c in names) + "\n", None, row=False)
+        self.flush()
+
+    def row(self, t, text: str):
+        self._add(text, t)
+        if self.size >= self.chunk or time.monotonic() - self.last_flush >= self.every:
+            self.flush()
+
+    def _add(self, text, t, row=True):
+        self.pending.append(text)
+        self.size += len(text)
+        if row:
+            self.pending_rows += 1
+            self.pending_t = t
+
+    def flush(self):
+        if not self.pending:
+            return
+        data = memoryview("".join(self.pending).encode())
+        written = 0
+        try:
+            while written < len(data):
+                written += self.f.write(data[written:])
+        except OSError as exc:
+            self.pending, self.size = [], 0
+            try:
+                self.f.truncate(self.good)  # back to the last whole row
+            except OSError:
+                pass
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+                raise DiskFull(self.path, self.rows, self.last_time, exc) from None
+            raise
+        self.good += len(data)
+        self.rows += self.pending_rows
+        if self.pending_rows:
+            self.last_time = self.pending_t
+        self.pending, self.size, self.pending_rows = [], 0, 0
+        self.last_flush = time.monotonic()
+
+    def close(self):
+        try:
+            self.flush()
+        finally:
+            self.f.close()
