@@ -8,7 +8,9 @@ Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), in one pro
 ``cosim``      the FMUs (with the project's runtime, tmr-fmi2) driven by our master (one set and
                one get per block per step), recording at the scenario's output interval, with
                the scenario's input interpolation (linear).
-``held``       the same with ``input_interpolation = "none"``: what interpolation costs.
+``held``       the same with ``input_interpolation = "none"``: what interpolation costs;
+               ``reference_held`` is the reference model with held inputs.  The FMUs with
+               PythonFMU's binary cannot interpolate: ``stock`` is a held-input loop.
 ``stock``      the same, with FMUs built with PythonFMU 0.7.0's stock binary instead
                (``build --runtime stock``), each run in a child process (the two runtimes'
                slave modules must not share a process), interleaved with the others.
@@ -276,7 +278,7 @@ def main():
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=args.stop)
     steps = sc.experiment.n_steps
     cache = FMUCache()
-    names = ["reference", "cosim", "held", "simple"]
+    names = ["reference", "cosim", "reference_held", "held", "simple"]
     with_stock = not args.no_stock
     if with_stock:
         names.insert(2, "stock")
@@ -287,6 +289,8 @@ def main():
             ensure_built(dest=stock_dir, quiet=True, runtime="stock")
         for i in range(args.repeats):  # interleaved, so that drifts in machine load hit all
             times["reference"].append(run_reference(sc))
+            times["reference_held"].append(
+                run_reference(sc.with_overrides(input_interpolation="none")))
             times["cosim"].append(run_cosim(sc, cache, Path(tmp) / f"run{i}"))
             times["held"].append(run_cosim(sc.with_overrides(input_interpolation="none"), cache,
                                            Path(tmp) / f"held{i}"))
@@ -309,21 +313,23 @@ def main():
           f"{platform.processor() or platform.machine()}, Python {platform.python_version()}")
     print(f"# paper.toml, h = {sc.experiment.step:g} s, {args.stop:g} s simulated = {steps} "
           f"steps, {args.repeats} runs each, medians of the stepping loop")
-    print(f"{'contender':<12}{'median [s]':>12}{'us/step':>10}{'min..max [s]':>20}")
+    print(f"{'contender':<15}{'median [s]':>12}{'us/step':>10}{'min..max [s]':>20}")
     for k in names:
-        print(f"{k:<12}{med[k]:>12.3f}{1e6 * med[k] / steps:>10.1f}"
+        print(f"{k:<15}{med[k]:>12.3f}{1e6 * med[k] / steps:>10.1f}"
               f"{min(times[k]):>10.3f}..{max(times[k]):.3f}")
 
     def ratio(a, b, label, target):
         per_run = statistics.median([x / y for x, y in zip(times[a], times[b])])
-        print(f"{label:<20}= {med[a] / med[b]:.2f} (per-run ratios median {per_run:.2f}; "
+        print(f"{label:<22}= {med[a] / med[b]:.2f} (per-run ratios median {per_run:.2f}; "
               f"{target})")
 
-    ratio("cosim", "reference", "cosim / reference", "target <= 1.7")
+    ratio("cosim", "reference", "cosim / reference", "interpolated inputs; target <= 1.7")
+    ratio("held", "reference_held", "held / reference", "held inputs")
     ratio("cosim", "held", "cosim / held", "input interpolation's cost; target <= 1.10")
+    ratio("reference", "reference_held", "reference lin./held", "the same cost in plain Python")
     if with_stock:
-        ratio("stock", "reference", "stock / reference", "PythonFMU's binary, same master")
-        ratio("stock", "cosim", "stock / cosim", "what tmr-fmi2 gains")
+        ratio("stock", "reference_held", "stock / reference", "PythonFMU's binary, held inputs")
+        ratio("stock", "held", "stock / held", "what tmr-fmi2 gains, both held")
     ratio("simple", "cosim", "simple / cosim", "target >= 3")
     print(f"projected 120 s run at this step: cosim {1.2e6 * med['cosim'] / steps:.0f} s, "
           f"reference {1.2e6 * med['reference'] / steps:.0f} s")

@@ -19,7 +19,7 @@ from .build import ensure_built
 from .continuous import ContinuousLoop
 from .fmu import FMUCache
 from .master import Execution
-from .plot import plot_overlay, plot_results
+from .plot import plot_overlay, plot_overview, plot_results
 from .reference_model import LoopConfig
 from .results import PAPER_TABLE4, read_results, table4_integrals
 from .load import read
@@ -97,9 +97,14 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
         sc = read(ROOT / "scenarios" / file).with_overrides(
             stop=stop, swap=[f"observer={swap}"] if swap else ())
         case = data["cases"][label] = {}
+        by_coupling = {}
         for coupling in couplings:
             res, case[coupling] = _cosim(sc, out, label, coupling, quiet)
+            by_coupling[LABEL[coupling]] = res
         runs[label] = res
+        if label == "FTESO":
+            plot_overview(by_coupling, figs / "overview.png",
+                          f"FTESO, noise-free, h = {sc.experiment.step:g} s, co-simulation")
         _say(quiet, f"[{label}] continuous loop, solve_ivp {CONT['method']} ...")
         cres, info = ContinuousLoop(LoopConfig.from_scenario(sc)).run(
             stop=stop, record_dt=1e-3, indices=True, **CONT)

@@ -378,3 +378,43 @@ def animate(res: np.ndarray, path, fps: int = 20, duration: float = 10.0,
     anim.save(str(path), writer=writer)
     plt.close(fig)
     return path
+
+
+def plot_overview(runs: dict, path, title="FTESO, noise-free, h = 0.1 ms") -> Path:
+    """The landing figure: the trajectory, and the ZNN velocity error of each coupling
+    ``{label: results}`` on a log axis."""
+    plt = _plt()
+    path = Path(path)
+    labels = list(runs)
+    fig, (ax, ex) = plt.subplots(1, 2, figsize=(12, 4.8), gridspec_kw={"width_ratios": [1, 1.5]})
+    res = runs[labels[-1]]
+    if _have(res, "reference.x_d"):
+        ax.plot(res["reference.x_d"], res["reference.y_d"], color="k", lw=2.5, alpha=0.25,
+                label="desired figure eight")
+    ax.plot(res["robot.x"], res["robot.y"], "C0", lw=1.1, label="robot")
+    ax.plot(res["robot.x"][:1], res["robot.y"][:1], "C0o", ms=5)
+    ax.set(xlabel="x [m]", ylabel="y [m]", aspect="equal", title="Trajectory")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.grid(alpha=0.3)
+    for i, (label, r) in enumerate(runs.items()):
+        t = r["time"]
+        pos = t > 0
+        st = STYLES[i % len(STYLES)]
+        ex.semilogy(t[pos], np.abs(r["controller.e_v"][pos]), lw=0.9, ls=st["ls"],
+                    color=f"C{i + 1}", label=f"|e_v|, {label}")
+    ex.axhline(THRESHOLD, color="k", lw=0.8, ls=":")
+    ex.annotate("the paper's threshold 1e-5", (res["time"][-1], THRESHOLD), xytext=(-4, 3),
+                textcoords="offset points", ha="right", fontsize=7)
+    lim = _log_limits(res["time"], [r["controller.e_v"] for r in runs.values()])
+    if lim:
+        ex.set_ylim(*lim)
+    ex.set(xlabel="t [s]", ylabel="ZNN linear velocity error |v_c − v̂| [m/s]",
+           title="Held against interpolated inputs")
+    ex.legend(loc="upper right", fontsize=8)
+    ex.grid(alpha=0.3, which="both")
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -112,6 +112,17 @@ class LoopConfig:
         return io, kin, ctl
 
 
+def _ramped(rhs, u, du, t, p):
+    """``f(ti, s) = rhs(s, u + du (ti - t), p)`` for five inputs, written out as the blocks
+    write it (the same operations: the same bits, and the same cost)."""
+    (a, b, c, d, e), (sa, sb, sc, sd, se) = u, du
+
+    def f(ti, s):
+        dt = ti - t
+        return rhs(s, a + sa * dt, b + sb * dt, c + sc * dt, d + sd * dt, e + se * dt, p)
+    return f
+
+
 class SampledLoop:
     """The co-simulated loop's exact semantics without FMI (see the module docstring)."""
 
@@ -164,15 +175,13 @@ class SampledLoop:
                 dtau = ((tau[0] - tau_prev[0]) / h, (tau[1] - tau_prev[1]) / h) if k else \
                     (0.0, 0.0)
                 dd = tuple((b - a) / h for a, b in zip(d, d_next))
-                u, du = (tau[0], tau[1], *d), (*dtau, *dd)
-                robot = rk4(lambda ti, s: robot_rhs(s, *ramp(u, du, ti - t), rp), t, robot, h,
-                            n_robot)
+                robot = rk4(_ramped(robot_rhs, (tau[0], tau[1], *d), (*dtau, *dd), t, rp), t,
+                            robot, h, n_robot)
                 d = ramp(d, dd, h)  # what the robot holds after the step
                 x, y, th = robot[0], robot[1], robot[2]
                 dq = tuple((b - a) / h for a, b in zip(q, (x, y, th)))
-                uo, duo = (*q, tau[0], tau[1]), (*dq, *dtau)
-                obs = rk4(lambda ti, s: observer_rhs(s, *ramp(uo, duo, ti - t), op), t, obs, h,
-                          n_obs)
+                obs = rk4(_ramped(observer_rhs, (*q, tau[0], tau[1]), (*dq, *dtau), t, op), t,
+                          obs, h, n_obs)
                 seen = ramp(q, dq, h)
             else:
                 d = d_next
