@@ -7,7 +7,6 @@ Algebraic: every output is a function of the inputs set before the step, compute
 decay (**fix** of eq. 25).  The exponents must satisfy l1 > 1, l1 l2 > 1, l2 (1 - 1/l1) < 1.
 """
 from tmr_core.controllers import FXZNNParams, fxznn_control
-from tmr_core.params import check_fxznn_exponents
 from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
 
 _V = ("v_c", "dv_c", "v_hat", "rho3_hat", "iota_v", "n_v")
@@ -17,6 +16,7 @@ _W = ("omega_c", "domega_c", "omega_hat", "rho4_hat", "iota_omega", "n_omega")
 class FXZNN(Fmi2Slave):
     """Fixed-time ZNN velocity controller: torques from commands, estimates and injections."""
 
+    RELATIONS = ("fxznn_exponents",)
     VARIABLES = (
         param("m", 150.0, "kg", "Model mass", "positive"),
         param("I", 35.0, "kg.m2", "Model yaw moment of inertia", "positive"),
@@ -48,9 +48,6 @@ class FXZNN(Fmi2Slave):
         out("e_omega", "rad/s", "ZNN angular velocity error omega_c - omega_hat",
             depends=("omega_c", "omega_hat")),
     )
-
-    def extra_checks(self):
-        return check_fxznn_exponents(self.l1, self.l2)
 
     def reset_state(self):
         self.params = FXZNNParams(self.m, self.I, self.b, self.r, self.gamma, self.g1,

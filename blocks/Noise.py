@@ -6,12 +6,13 @@ channels).  Outputs ``n_v`` (m/s2) and ``n_omega`` (rad/s2), added to the ZNN de
 """
 from tmr_core.slave import out, param
 from tmr_core.source_block import SourceSlave as Fmi2Slave
-from tmr_core.sources import NOISE_KINDS, noise
+from tmr_core.sources import noise
 
 
 class Noise(Fmi2Slave):
     """Additive noise n(t) of the FXZNN design formula: none, the paper's, or a Table 2 kind."""
 
+    RELATIONS = ("noise_kind",)
     VARIABLES = (
         param("kind", 1, "", "Noise kind: 0 none, 1 paper (0.5 cos(2 pi t) + 0.5, "
               "0.5 exp(-t) + 0.5), 2 constant 0.5, 3 periodic 0.5 cos(pi t), "
@@ -19,12 +20,6 @@ class Noise(Fmi2Slave):
         out("n_v", "m/s2", "Noise on the linear channel", init_depends=("kind",)),
         out("n_omega", "rad/s2", "Noise on the angular channel", init_depends=("kind",)),
     )
-
-    def extra_checks(self):
-        if self.kind not in range(len(NOISE_KINDS)):
-            return [f"parameter kind = {self.kind!r} is outside its allowed range: one of "
-                    + ", ".join(f"{i} ({n})" for i, n in enumerate(NOISE_KINDS))]
-        return []
 
     def reset_state(self):
         self.signal(self.time)

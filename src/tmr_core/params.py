@@ -21,6 +21,9 @@ def check_value(name: str, value, check: str) -> str | None:
     """Problem text for one parameter value, or ``None`` if it is admissible."""
     try:
         fvalue = float(value)
+    except OverflowError:
+        return f"parameter {name} = {value!r} is too large for a double (allowed: " \
+            f"{CHECKS[check][1]})"
     except (TypeError, ValueError):
         return f"parameter {name} = {value!r} is not a number"
     if not math.isfinite(fvalue):
@@ -47,3 +50,31 @@ def check_fxznn_exponents(l1: float, l2: float) -> list[str]:
         problems.append(f"parameters l1 = {l1!r}, l2 = {l2!r}: l2 (1 - 1/l1) = "
                         f"{l2 * (1.0 - 1.0 / l1)!r} must be < 1")
     return problems
+
+
+def check_noise_kind(kind) -> list[str]:
+    """The noise kind: an index of :data:`tmr_core.sources.NOISE_KINDS`."""
+    from .sources import NOISE_KINDS
+
+    if isinstance(kind, bool) or kind not in range(len(NOISE_KINDS)):
+        return [f"parameter kind = {kind!r} is outside its allowed range: one of "
+                + ", ".join(f"{i} ({n})" for i, n in enumerate(NOISE_KINDS))]
+    return []
+
+
+#: checks over several parameters (or beyond a range): name -> (parameters, function of their
+#: values returning problem texts).  The blocks name theirs in ``RELATIONS``; the model
+#: description lists them, so that the master checks a scenario before anything starts.
+RELATIONS = {
+    "fxznn_exponents": (("l1", "l2"), check_fxznn_exponents),
+    "noise_kind": (("kind",), check_noise_kind),
+}
+
+
+def relation_problems(name: str, values: dict) -> list[str]:
+    """Problem texts of relation ``name`` for ``values`` (its parameters by name)."""
+    params, check = RELATIONS[name]
+    try:
+        return check(*(values[p] for p in params))
+    except (TypeError, ValueError, ArithmeticError) as exc:
+        return [f"parameters {', '.join(params)}: cannot be checked ({exc})"]

@@ -59,7 +59,7 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variabili
 from pythonfmu.enums import Fmi2Status
 
 from .mathfn import first_non_finite
-from .params import CHECKS, check_value
+from .params import CHECKS, RELATIONS, check_value, relation_problems
 
 #: SI base-unit exponents of every unit the blocks use (FMI 2.0 ``BaseUnit`` attributes).
 UNITS = {
@@ -180,6 +180,8 @@ class BlockSlave(Fmi2Slave):
     STATE_NAMES: tuple = ()
     #: True where the block follows input derivatives inside its step (canInterpolateInputs)
     INTERPOLATES: bool = False
+    #: checks over several parameters: keys of tmr_core.params.RELATIONS
+    RELATIONS: tuple = ()
     author = "tmr-cosim"
     license = "MIT"
     version = "0.1.0"
@@ -225,7 +227,9 @@ class BlockSlave(Fmi2Slave):
 
     # ----------------------------------------------------------------- hooks
     def extra_checks(self) -> list:
-        return []
+        """The block's relations (``RELATIONS``); a block may add more."""
+        return [p for r in self.RELATIONS for p in relation_problems(
+            r, {n: getattr(self, n) for n in RELATIONS[r][0]})]
 
     def reset_state(self) -> None:
         pass
@@ -459,6 +463,17 @@ class BlockSlave(Fmi2Slave):
                            {k: str(v) for k, v in UNITS[name].items()})
             position = list(root).index(cs) + 1
             root.insert(position, units)
+
+        # the parameter checks, for hosts that check before instantiating (tmr-cosim's master)
+        vendor = Element("VendorAnnotations")
+        checks = SubElement(SubElement(vendor, "Tool", name="tmr-cosim"), "Checks")
+        for var in self.VARIABLES:
+            if var.causality == PARAMETER:
+                SubElement(checks, "Parameter", name=var.name, check=var.check,
+                           allowed=CHECKS[var.check][1])
+        for name in self.RELATIONS:
+            SubElement(checks, "Relation", name=name, parameters=" ".join(RELATIONS[name][0]))
+        root.insert(list(root).index(root.find("ModelVariables")), vendor)
 
         root.remove(root.find("ModelStructure"))
         structure = SubElement(root, "ModelStructure")

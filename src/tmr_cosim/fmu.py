@@ -73,6 +73,46 @@ class Variable:
     depends: tuple = ()
 
 
+def _typed(fmi_type: str, start):
+    """A start value as the Python value of its type (fmpy keeps the XML's text)."""
+    if start is None or not isinstance(start, str):
+        return start
+    try:
+        if fmi_type == "Real":
+            return float(start)
+        if fmi_type in ("Integer", "Enumeration"):
+            return int(start)
+        if fmi_type == "Boolean":
+            return start in ("true", "1")
+    except ValueError:
+        pass
+    return start
+
+
+def _declared_checks(path: Path):
+    """The parameter checks in the model description's VendorAnnotations (tool "tmr-cosim"):
+    ``({parameter: check key}, ((relation, (parameters...)), ...))``; empty for other FMUs
+    and for keys this version does not know."""
+    import zipfile
+    from xml.etree import ElementTree as ET
+
+    from tmr_core.params import CHECKS, RELATIONS
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+    except (KeyError, OSError, zipfile.BadZipFile, ET.ParseError):
+        return {}, ()
+    node = root.find("VendorAnnotations/Tool[@name='tmr-cosim']/Checks")
+    if node is None:
+        return {}, ()
+    checks = {p.get("name"): p.get("check") for p in node.findall("Parameter")
+              if p.get("check") in CHECKS}
+    relations = tuple((r.get("name"), tuple((r.get("parameters") or "").split()))
+                      for r in node.findall("Relation") if r.get("name") in RELATIONS)
+    return checks, relations
+
+
 @dataclass
 class FMUInterface:
     """The parts of a model description that wiring and stepping depend on."""
@@ -89,6 +129,10 @@ class FMUInterface:
     can_interpolate_inputs: bool = False
     max_output_derivative_order: int = 0
     can_get_and_set_fmu_state: bool = False
+    #: parameter checks the FMU declares (VendorAnnotations, tool "tmr-cosim"): name -> key
+    #: of tmr_core.params.CHECKS, and the relations as (name, parameter names)
+    checks: dict = field(default_factory=dict)
+    relations: tuple = ()
 
     @classmethod
     def read(cls, path) -> "FMUInterface":
@@ -107,13 +151,14 @@ class FMUInterface:
             variables[v.name] = Variable(
                 v.name, v.valueReference, v.causality, v.type,
                 getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
-                v.description or "", v.start, inputs if d is None else d)
+                v.description or "", _typed(v.type, v.start), inputs if d is None else d)
         cs = md.coSimulation
+        checks, relations = _declared_checks(path)
         return cls(path, md.modelName, md.guid, md.description or "", variables,
                    md.defaultExperiment, runtime_of(path),
                    bool(cs and cs.canInterpolateInputs),
                    int(cs.maxOutputDerivativeOrder or 0) if cs else 0,
-                   bool(cs and cs.canGetAndSetFMUstate))
+                   bool(cs and cs.canGetAndSetFMUstate), checks, relations)
 
     @property
     def has_tmr_runtime(self) -> bool:

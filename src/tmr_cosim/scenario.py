@@ -37,9 +37,15 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+from tmr_core.params import check_value, relation_problems
+
 from .build import BLOCKS, FMU_DIR
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
+#: the "file" of a problem caused by --set or --swap
+COMMAND_LINE = "command line"
+#: the most communication steps a run may have (10^10: days of stepping)
+MAX_STEPS = 10**10
 INTERPOLATIONS = ("linear", "none")
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.([A-Za-z_][\w.]*)\s*->\s*([A-Za-z_]\w*)\."
                          r"([A-Za-z_][\w.]*)\s*$")
@@ -125,6 +131,9 @@ class Scenario:
     experiment: Experiment
     record: tuple | None = None
     description: str = ""
+    #: where overridden values came from: {(block,): "--swap ...", (block, param): "--set ..."},
+    #: so that the checks blame the command line, not the file
+    origins: dict = field(default_factory=dict, compare=False)
 
     def block(self, name) -> Block:
         for b in self.blocks:
@@ -140,28 +149,34 @@ class Scenario:
         changes applied.  Unknown instances raise a :class:`ScenarioError`."""
         problems = []
         blocks = {b.name: b for b in self.blocks}
+        origins = dict(self.origins)
         for item in swap:
             inst, _, fmu = item.partition("=")
             if not fmu or inst not in blocks:
-                problems.append(Problem(self.file, inst or item, f"--swap {item!r}: "
-                                        + ("expected INSTANCE=FMU" if not fmu else
-                                           f"no block named {inst!r}")))
+                problems.append(Problem(COMMAND_LINE, f"--swap {item}",
+                                        "expected INSTANCE=FMU" if not fmu else
+                                        f"no block named {inst!r} (blocks: "
+                                        f"{', '.join(blocks)})"))
                 continue
+            if fmu not in BLOCKS:  # a path: from the current folder, where it was typed
+                fmu = str(Path(fmu).expanduser().absolute())
             blocks[inst] = replace(blocks[inst], fmu=fmu)
+            origins[(inst,)] = f"--swap {item}"
         for item in set_:
             target, _, text = item.partition("=")
             inst, _, pname = target.partition(".")
             if not text or not pname:
-                problems.append(Problem(self.file, target or item,
-                                        f"--set {item!r}: expected INSTANCE.PARAM=VALUE"))
+                problems.append(Problem(COMMAND_LINE, f"--set {item}",
+                                        "expected INSTANCE.PARAM=VALUE"))
                 continue
             if inst not in blocks:
-                problems.append(Problem(self.file, target, f"--set {item!r}: no block named "
-                                        f"{inst!r}"))
+                problems.append(Problem(COMMAND_LINE, f"--set {item}", f"no block named "
+                                        f"{inst!r} (blocks: {', '.join(blocks)})"))
                 continue
             params = dict(blocks[inst].parameters)
             params[pname] = parse_value(text)
             blocks[inst] = replace(blocks[inst], parameters=params)
+            origins[(inst, pname)] = f"--set {item}"
         if problems:
             raise ScenarioError(problems)
         description = self.description
@@ -174,7 +189,7 @@ class Scenario:
             output_interval=output_interval,
             input_interpolation=input_interpolation).items() if v is not None})
         return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks), experiment=exp,
-                       description=description)
+                       description=description, origins=origins)
 
     # ------------------------------------------------------------ writing
     def to_toml(self) -> str:
@@ -259,7 +274,10 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
         elif isinstance(value, bool) or not isinstance(value, (int, float)):
             err(f"experiment.{key}", f"{value!r} is not a number")
         else:
-            values[key] = float(value)
+            try:
+                values[key] = float(value)
+            except OverflowError:
+                err(f"experiment.{key}", f"{str(value)[:20]}... is too large for a double")
     experiment = Experiment(**values)
 
     blocks = []
@@ -346,29 +364,42 @@ def check(scenario: Scenario, cache, fmu_dir: Path = FMU_DIR) -> Checked:
     base = Path(file).resolve().parent if Path(file).exists() else Path.cwd()
     problems: list[Problem] = []
 
-    def err(where, message, warning=False):
-        problems.append(Problem(file, where, message, warning))
+    def err(where, message, warning=False, origin=None):
+        if origin:  # a value from the command line: blame it, not the file
+            problems.append(Problem(COMMAND_LINE, f"{origin} ({where})", message, warning))
+        else:
+            problems.append(Problem(file, where, message, warning))
+
+    origins = scenario.origins
 
     exp = scenario.experiment
-    if not (math.isfinite(exp.step) and exp.step > 0):
+    step_ok = math.isfinite(exp.step) and exp.step > 0
+    if not step_ok:
         err("experiment.step", f"{exp.step!r} must be a positive number of seconds")
-    if not (math.isfinite(exp.stop) and math.isfinite(exp.start) and exp.stop > exp.start):
+    span_ok = math.isfinite(exp.stop) and math.isfinite(exp.start) and exp.stop > exp.start
+    if not span_ok:
         err("experiment.stop", f"stop = {exp.stop!r} must be after start = {exp.start!r}")
+    n = (exp.stop - exp.start) / exp.step if step_ok and span_ok else None
+    if n is not None and not (math.isfinite(n) and n <= MAX_STEPS):
+        err("experiment.step", f"{exp.step!r} s from {exp.start!r} to {exp.stop!r} s is more "
+            f"than {MAX_STEPS:.0e} steps")
+        n = None
     if not (math.isfinite(exp.output_interval) and exp.output_interval > 0):
         err("experiment.output_interval", f"{exp.output_interval!r} must be positive")
-    elif exp.step > 0 and exp.output_interval >= exp.step:
+    elif step_ok and exp.output_interval >= exp.step:
         ratio = exp.output_interval / exp.step
-        if abs(ratio - round(ratio)) > 1e-6 * ratio:
+        if not math.isfinite(ratio) or ratio > MAX_STEPS:
+            err("experiment.output_interval", f"{exp.output_interval!r} s is more than "
+                f"{MAX_STEPS:.0e} steps of {exp.step!r} s")
+        elif abs(ratio - round(ratio)) > 1e-6 * ratio:
             err("experiment.output_interval", f"{exp.output_interval!r} s is not a whole "
                 f"multiple of the step {exp.step!r} s")
-    elif exp.step > 0:
+    elif step_ok:
         err("experiment.output_interval", f"{exp.output_interval!r} s is shorter than the step "
             f"{exp.step!r} s")
-    if exp.step > 0 and exp.stop > exp.start:
-        n = (exp.stop - exp.start) / exp.step
-        if abs(n - round(n)) > 1e-6 * max(n, 1.0):
-            err("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
-                f"number of steps of {exp.step!r} s")
+    if n is not None and abs(n - round(n)) > 1e-6 * max(n, 1.0):
+        err("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
+            f"number of steps of {exp.step!r} s")
 
     interfaces, paths = {}, {}
     seen = set()
@@ -376,32 +407,61 @@ def check(scenario: Scenario, cache, fmu_dir: Path = FMU_DIR) -> Checked:
         if b.name in seen:
             err(b.name, "block defined twice")
         seen.add(b.name)
+        swapped = origins.get((b.name,))
         path = b.fmu_path(base, fmu_dir)
-        if b.fmu not in BLOCKS and not path.is_file():
-            err(b.name, f"unknown FMU {b.fmu!r}: not one of the blocks ({', '.join(BLOCKS)}) "
-                f"and no file {path}")
+        try:
+            exists = path.is_file()
+        except OSError as exc:  # a name too long, a path through a file
+            err(b.name, f"fmu = {b.fmu[:60]!r}{'...' if len(b.fmu) > 60 else ''}: not a "
+                f"usable path ({exc.strerror})", origin=swapped)
             continue
-        if not path.is_file():
+        if b.fmu not in BLOCKS and not exists:
+            err(b.name, f"unknown FMU {b.fmu!r}: not one of the blocks ({', '.join(BLOCKS)}) "
+                f"and no file {path}", origin=swapped)
+            continue
+        if not exists:
             err(b.name, f"FMU {b.fmu} is not built ({path} missing): run 'tmr-cosim build'")
             continue
         try:
             iface = cache.interface(path)
         except Exception as exc:  # fmpy raises many kinds on a broken FMU
-            err(b.name, f"cannot read the FMU {path}: {exc}")
+            err(b.name, f"cannot read the FMU {path}: {exc}", origin=swapped)
             continue
         interfaces[b.name], paths[b.name] = iface, path
+        typed_ok = True
         for pname, value in b.parameters.items():
             var = iface.variables.get(pname)
+            origin = origins.get((b.name, pname))
             if var is None:
                 err(f"{b.name}.{pname}", f"{iface.model_name} has no parameter {pname!r} "
-                    f"(parameters: {', '.join(iface.names('parameter'))})")
+                    f"(parameters: {', '.join(iface.names('parameter'))})", origin=origin)
+                typed_ok = False
             elif var.causality != "parameter":
                 err(f"{b.name}.{pname}", f"{pname!r} is an {var.causality} of "
-                    f"{iface.model_name}, not a parameter")
+                    f"{iface.model_name}, not a parameter", origin=origin)
+                typed_ok = False
             else:
                 problem = _type_problem(var.type, value)
                 if problem:
-                    err(f"{b.name}.{pname}", f"parameter value {value!r} {problem}")
+                    err(f"{b.name}.{pname}", f"parameter value {_short(value)} {problem}",
+                        origin=origin)
+                    typed_ok = False
+                elif pname in iface.checks:
+                    problem = check_value(pname, value, iface.checks[pname])
+                    if problem:
+                        err(f"{b.name}.{pname}", problem + f" (the range {iface.model_name} "
+                            "declares)", origin=origin)
+                        typed_ok = False
+        if typed_ok:
+            for relation, pnames in iface.relations:
+                values = {p: b.parameters.get(p, iface.variables[p].start)
+                          for p in pnames if p in iface.variables}
+                if len(values) != len(pnames):
+                    continue
+                origin = next((origins[(b.name, p)] for p in pnames
+                               if (b.name, p) in origins), None)
+                for problem in relation_problems(relation, values):
+                    err(b.name, problem, origin=origin)
 
     fed: dict[tuple, Connection] = {}
     for c in scenario.connections:
@@ -482,13 +542,24 @@ def check(scenario: Scenario, cache, fmu_dir: Path = FMU_DIR) -> Checked:
                    [p for p in problems if p.warning])
 
 
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
 def _type_problem(fmi_type: str, value) -> str | None:
     if fmi_type == "Real":
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return "is not a number (Real parameter)"
+        try:
+            float(value)
+        except OverflowError:
+            return "is too large for a double (Real parameter)"
     elif fmi_type == "Integer":
         if isinstance(value, bool) or not isinstance(value, int):
             return "is not an integer (Integer parameter)"
+        if not -2**31 <= value < 2**31:
+            return "is out of the range of a 32-bit Integer parameter"
     elif fmi_type == "Boolean":
         if not isinstance(value, bool):
             return "is not true or false (Boolean parameter)"
