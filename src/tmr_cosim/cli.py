@@ -381,7 +381,10 @@ def cmd_info(args):
         if not path.is_file():
             raise FileNotFoundError(f"{args.fmu}: not a block ({', '.join(BLOCKS)}) and no "
                                     "such file")
-    iface = FMUInterface.read(path)
+    try:
+        iface = FMUInterface.read(path)
+    except Exception as exc:  # fmpy raises many kinds on what is not an FMU
+        raise ValueError(f"{path}: not an FMI 2.0 FMU ({type(exc).__name__}: {exc})") from None
     print(f"{iface.model_name}: {iface.description}")
     print(f"file: {path}")
     print(f"runtime: {iface.runtime or 'not built by tmr-cosim'}; inputs "
@@ -416,6 +419,9 @@ def cmd_plot(args):
     res = read_results(path, max_rows=PLOT_ROWS)
     out = Path(args.out) if args.out else path.parent
     files = plot_results(res, out, path.parent.name, ("png", "pdf") if args.pdf else ("png",))
+    if not files:
+        raise ValueError(f"{path}: no figure drawn: the file has none of the paper scenarios' "
+                         "columns (robot.x, controller.e_v, ...)")
     print(f"plots: {', '.join(f.name for f in files)} in {out}")
     return 0
 
