@@ -26,6 +26,9 @@ def _add_run_options(p):
     p.add_argument("--force", action="store_true",
                    help="replace the results of an earlier run in the output folder")
     p.add_argument("--no-plots", action="store_true", help="write results only")
+    p.add_argument("--metrics", action="store_true",
+                   help="sum the per-run metrics at every step (Table 4's IAE and ITAE, Table "
+                        "5's settling times, position errors, peak torques) into run.json")
     p.add_argument("--pdf", action="store_true", help="also write the plots as PDF")
     p.add_argument("--quiet", action="store_true",
                    help="print nothing but errors (no progress, no summary)")
@@ -123,6 +126,27 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, default=1.0, metavar="T",
                    help="simulated seconds of each run (default 1)")
     _add_interpolation(p)
+
+    p = sub.add_parser("sweep", help="many runs of a scenario (grid, zip, Monte-Carlo) on Dask",
+                       description="Run a sweep file (sweeps/*.toml): a base scenario and what "
+                                   "varies (a grid, lists taken together, seeded random "
+                                   "samples), one Dask task per run, on a local cluster or an "
+                                   "existing scheduler. Writes DIR/sweep.csv as runs finish "
+                                   "(the same command again resumes) and DIR/sweep.png.")
+    p.add_argument("sweep", help="a sweep file (TOML)")
+    p.add_argument("--workers", type=int, metavar="N",
+                   help="worker processes of the local cluster, one thread each (default: "
+                        "the machine's cores)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="an existing Dask scheduler (nothing local is started)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: out/<sweep name>)")
+    p.add_argument("--stop-time", type=float, metavar="T", help="stop time of every run [s]")
+    p.add_argument("--keep-runs", action="store_true",
+                   help="keep each run's results folder under DIR/runs/")
+    p.add_argument("--dry-run", action="store_true",
+                   help="check the sweep and print its runs, without running anything")
+    p.add_argument("--no-plots", action="store_true", help="no sweep.png")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
     p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package",
                        description="Write SCENARIO (TOML or SSP) as an SSP 1.0 package: "
@@ -233,12 +257,14 @@ def _provenance(args, swap=()) -> dict:
 
 def _run_one(sc, out_dir, args, cache, integrals=None, swap=()):
     from .master import Execution
+    from .metrics import DEFAULT
 
     checked = _check(sc, cache)
     result = Execution(checked, out_dir, cache=cache, quiet=args.quiet,
                        echo_log=args.log, integrals=integrals,
                        provenance=_provenance(args, swap),
-                       overwrite=getattr(args, "force", False)).run()
+                       overwrite=getattr(args, "force", False),
+                       metrics=DEFAULT if getattr(args, "metrics", False) else None).run()
     return result
 
 
@@ -463,6 +489,28 @@ def cmd_study(args):
     return 0
 
 
+def cmd_sweep(args):
+    from .build import BLOCKS, ensure_built
+    from .sweep import dry_run_text, load, plot_sweep, read_table, run_sweep
+
+    ensure_built(list(BLOCKS), quiet=True)
+    sweep = load(args.sweep, stop=args.stop_time)
+    if args.dry_run:
+        print(dry_run_text(sweep))
+        return 0
+    out = Path(args.out or Path("out") / sweep.name)
+    summary = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
+                        keep_runs=args.keep_runs, quiet=args.quiet)
+    rows = read_table(out / "sweep.csv")
+    files = [] if args.no_plots else plot_sweep(sweep, rows, out)
+    if not args.quiet:
+        print(f"wrote {out / 'sweep.csv'}: {len(rows)} rows ({summary['ran']} run now in "
+              f"{summary['wall_time_s']:.1f} s, {summary['skipped']} done before, "
+              f"{summary['failed']} failed)"
+              + (f"; plot {files[0]}" if files else ""))
+    return 0
+
+
 def cmd_export_ssp(args):
     from .fmu import FMUCache
     from .ssp import export_ssp
@@ -503,12 +551,12 @@ def cmd_host_env(args):
 
 COMMANDS = {"export-ssp": cmd_export_ssp, "host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
             "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot,
-            "animate": cmd_animate}
+            "animate": cmd_animate, "sweep": cmd_sweep}
 
 
 #: options that take a number: "--step-size -1e-4" must reach the checks, not argparse's
 _NUMERIC = ("--start-time", "--stop-time", "--stop", "--step-size", "--output-interval",
-            "--study-stop", "--fps", "--duration", "--scale")
+            "--study-stop", "--fps", "--duration", "--scale", "--workers")
 
 
 def _negative_numbers(argv: list) -> list:

@@ -136,8 +136,11 @@ class RunResult:
     warnings: list = field(default_factory=list)
     #: wall time of the stepping loop alone (no instantiation, initialization or clean-up), s
     loop_time: float = 0.0
-    #: ``{name: {"IAE", "ITAE", "last_above", "final"}}`` for the requested integrals
+    #: ``{name: {"IAE", "ITAE", "last_above", "final"}}`` for the requested integrals (and
+    #: ``{"max", "t_max", "final"}`` for the peaks)
     integrals: dict = field(default_factory=dict)
+    #: the requested metrics, by name (see :mod:`tmr_cosim.metrics`)
+    metrics: dict = field(default_factory=dict)
 
     def load(self):
         from .results import read_results
@@ -149,8 +152,11 @@ class Progress:
     file, CI) a plain line every ``every`` s of wall time."""
 
     def __init__(self, total: int, enabled: bool, delay: float = 2.0, every: float = 10.0,
-                 stream=None):
+                 stream=None, unit: str | None = None):
+        """``unit``: count ``update``'s second argument in these (``"runs"``); else it is the
+        simulated time."""
         self.stream = stream or sys.stderr
+        self.unit = unit
         self.total, self.delay, self.every = total, delay, every
         self.enabled = enabled
         self.tty = self.stream.isatty()
@@ -170,11 +176,13 @@ class Progress:
         eta = elapsed / frac - elapsed if frac > 0 else 0.0
         if self.tty:
             bar = "#" * int(30 * frac)
-            self.stream.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  t = {t:9.4f} s  "
+            where = f"{t} of {self.total} {self.unit}" if self.unit else f"t = {t:9.4f} s"
+            self.stream.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  {where}  "
                               f"{elapsed:6.1f} s elapsed, {eta:6.1f} s to go ")
             self.shown = True
         else:
-            self.stream.write(f"progress: {100 * frac:5.1f}% (t = {t:.4f} s), {elapsed:.0f} s "
+            where = f"{t} of {self.total} {self.unit}" if self.unit else f"t = {t:.4f} s"
+            self.stream.write(f"progress: {100 * frac:5.1f}% ({where}), {elapsed:.0f} s "
                               f"elapsed, about {eta:.0f} s to go\n")
         self.stream.flush()
 
@@ -337,19 +345,56 @@ class _Integral:
         self.t_prev, self.prev = t, e
 
 
+class _Peak:
+    """The largest and the final value of ``|a|`` or ``hypot(a - b, c - d)`` over the
+    communication grid (every step, as the integrals)."""
+
+    def __init__(self, name, kind, terms):
+        self.name, self.kind = name, kind
+        self.terms = [(p.links, i) for p, i in terms]
+        self.max = self.final = 0.0
+        self.t_max = None
+
+    def value(self):
+        v = [src[i] for src, i in self.terms]
+        if self.kind == "hypot":
+            return math.hypot(v[0] - v[1], v[2] - v[3])
+        return abs(v[0])
+
+    def start(self, t):
+        self.max = self.final = self.value()
+        self.t_max = t
+
+    def add(self, t):
+        v = self.final = self.value()
+        if v > self.max:
+            self.max, self.t_max = v, t
+
+
 class Execution:
     """One run of a checked scenario; use :meth:`run` once."""
 
     def __init__(self, checked: Checked, out_dir, cache: FMUCache | None = None,
                  quiet: bool = False, echo_log: bool = False, integrals=None,
                  threshold: float = 1e-5, provenance: dict | None = None,
-                 overwrite: bool = False):
+                 overwrite: bool = False, peaks=None, metrics=None):
         """``integrals``: ``{name: ("block.port", "block.port" or None)}``: for each, the error
         ``e = a - b`` (or ``a``) is integrated at every communication step, by the trapezoidal
         rule on the exact time grid, into ``IAE = int |e| dt`` and ``ITAE = int t |e| dt``; the
         last time ``|e| >= threshold`` is kept too (see :attr:`RunResult.integrals`)."""
         self.checked = checked
         self.integral_spec = dict(integrals or {})
+        #: ``{name: ("abs", ["block.port"]) or ("hypot", [a, b, c, d])}``: the largest and
+        #: final values at every communication step (see :class:`_Peak`)
+        self.peak_spec = dict(peaks or {})
+        #: names of tmr_cosim.metrics.METRICS to compute (their integrals and peaks are added)
+        self.metric_names = list(metrics or [])
+        if self.metric_names:
+            from .metrics import specs
+
+            extra_integrals, extra_peaks = specs(self.metric_names)
+            self.integral_spec = {**extra_integrals, **self.integral_spec}
+            self.peak_spec = {**extra_peaks, **self.peak_spec}
         self.threshold = threshold
         self.out_dir = Path(out_dir)
         self.cache = cache or FMUCache()
@@ -380,16 +425,17 @@ class Execution:
             if c.src_port not in src.link_names:
                 src.link_names.append(c.src_port)
         terms = {}
-        for name, pair in self.integral_spec.items():  # integrated values are read every step
-            for item in pair:
-                if item is None:
-                    continue
-                block, _, port = item.partition(".")
-                if block not in plans or port not in self.checked.interfaces[block].variables:
-                    raise ValueError(f"integral {name}: no variable {item}")
-                if port not in plans[block].link_names:
-                    plans[block].link_names.append(port)
-                terms[item] = (plans[block], plans[block].link_names.index(port))
+        watched = [item for pair in self.integral_spec.values() for item in pair] + \
+            [item for _, items in self.peak_spec.values() for item in items]
+        for item in watched:  # integrated and watched values are read every step
+            if item is None:
+                continue
+            block, _, port = item.partition(".")
+            if block not in plans or port not in self.checked.interfaces[block].variables:
+                raise ValueError(f"no variable {item} to integrate or watch")
+            if port not in plans[block].link_names:
+                plans[block].link_names.append(port)
+            terms[item] = (plans[block], plans[block].link_names.index(port))
         kinds = coupling(self.checked)
         for c in sc.connections:
             dst, src = plans[c.dst], plans[c.src]
@@ -412,6 +458,8 @@ class Execution:
             p.wire()
         self._integrals = [_Integral(name, *(terms.get(i) if i else None for i in pair))
                            for name, pair in self.integral_spec.items()]
+        self._peaks = [_Peak(name, kind, [terms[i] for i in items])
+                       for name, (kind, items) in self.peak_spec.items()]
         self.plans = [plans[n] for n in self.checked.order]
 
     def _initialize(self):
@@ -470,6 +518,9 @@ class Execution:
                 integrals, threshold = self._integrals, self.threshold
                 for acc in integrals:
                     acc.start(t0, threshold)
+                peaks = self._peaks
+                for acc in peaks:
+                    acc.start(t0)
                 signals.check(t0, self)
                 loop0 = _time.perf_counter()
                 jacobi = exp.algorithm == "jacobi"
@@ -512,10 +563,12 @@ class Execution:
                                     p.inst.failed("fmi2GetReal", t, rc)
                                 if not isfinite(sum(links)):
                                     p.check_links(t0 + (k + 1) * h, h)
-                    if integrals:
+                    if integrals or peaks:
                         t_now = t0 + (k + 1) * h
                         for acc in integrals:
                             acc.add(t_now, threshold)
+                        for acc in peaks:
+                            acc.add(t_now)
                     if (k + 1) % every == 0 or k + 1 == n:
                         t_next = t0 + (k + 1) * h
                         for p in plans:
@@ -559,7 +612,8 @@ class Execution:
             self._free()
         return RunResult(results, rows, n, wall, list(self.checked.order), exp.algorithm,
                          self.out_dir, [str(w) for w in self.checked.warnings], self.loop_time,
-                         self._integral_values())
+                         self._integral_values(),
+                         self.metric_values() if self.metric_names else {})
 
     @staticmethod
     def _keep(csv) -> int:
@@ -605,9 +659,19 @@ class Execution:
         csv.row(t, ",".join(row) + "\n")
         return 1
 
+    def metric_values(self) -> dict:
+        """The requested metrics (:mod:`tmr_cosim.metrics`) of the finished run."""
+        from .metrics import values
+
+        exp = self.checked.scenario.experiment
+        return values(self.metric_names, self._integral_values(), exp.step, exp.stop)
+
     def _integral_values(self) -> dict:
-        return {a.name: {"IAE": a.iae, "ITAE": a.itae, "last_above": a.last_above,
-                         "final": a.prev} for a in getattr(self, "_integrals", [])}
+        values = {a.name: {"IAE": a.iae, "ITAE": a.itae, "last_above": a.last_above,
+                           "final": a.prev} for a in getattr(self, "_integrals", [])}
+        values.update({p.name: {"max": p.max, "t_max": p.t_max, "final": p.final}
+                       for p in getattr(self, "_peaks", [])})
+        return values
 
     def _provenance(self) -> dict:
         import datetime
@@ -639,9 +703,11 @@ class Execution:
                     input_interpolation=self.checked.scenario.experiment.input_interpolation,
                     order=list(self.checked.order), steps_done=steps, rows=rows,
                     wall_time_s=round(wall, 3), stepper=getattr(self, "stepper", None))
-        if self.integral_spec:
+        if self.integral_spec or self.peak_spec:
             meta["integrals"] = self._integral_values()
             meta["threshold"] = self.threshold
+        if self.metric_names and status.get("status") == "done":
+            meta["metrics"] = self.metric_values()
         meta["provenance"] = self._provenance()
         try:
             write_json(self.out_dir / "run.json", meta)

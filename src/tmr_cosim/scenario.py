@@ -131,8 +131,9 @@ class Scenario:
     experiment: Experiment
     record: tuple | None = None
     description: str = ""
-    #: where overridden values came from: {(block,): "--swap ...", (block, param): "--set ..."},
-    #: so that the checks blame the command line, not the file
+    #: where overridden values came from, as (file, where): {(block,): ("command line",
+    #: "--swap ..."), (block, param): ...}, so that the checks blame the command line (or the
+    #: sweep file), not the scenario file
     origins: dict = field(default_factory=dict, compare=False)
 
     def block(self, name) -> Block:
@@ -161,7 +162,7 @@ class Scenario:
             if fmu not in BLOCKS:  # a path: from the current folder, where it was typed
                 fmu = str(Path(fmu).expanduser().absolute())
             blocks[inst] = replace(blocks[inst], fmu=fmu)
-            origins[(inst,)] = f"--swap {item}"
+            origins[(inst,)] = (COMMAND_LINE, f"--swap {item}")
         for item in set_:
             target, _, text = item.partition("=")
             inst, _, pname = target.partition(".")
@@ -176,7 +177,7 @@ class Scenario:
             params = dict(blocks[inst].parameters)
             params[pname] = parse_value(text)
             blocks[inst] = replace(blocks[inst], parameters=params)
-            origins[(inst, pname)] = f"--set {item}"
+            origins[(inst, pname)] = (COMMAND_LINE, f"--set {item}")
         if problems:
             raise ScenarioError(problems)
         description = self.description
@@ -365,8 +366,8 @@ def check(scenario: Scenario, cache, fmu_dir: Path = FMU_DIR) -> Checked:
     problems: list[Problem] = []
 
     def err(where, message, warning=False, origin=None):
-        if origin:  # a value from the command line: blame it, not the file
-            problems.append(Problem(COMMAND_LINE, f"{origin} ({where})", message, warning))
+        if origin:  # a value from the command line or a sweep: blame it, not the file
+            problems.append(Problem(origin[0], f"{origin[1]} ({where})", message, warning))
         else:
             problems.append(Problem(file, where, message, warning))
 

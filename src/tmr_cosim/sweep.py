@@ -1,0 +1,735 @@
+"""Sweeps and Monte-Carlo studies: many runs of one scenario, on Dask.
+
+A sweep file (TOML, under ``sweeps/``) names a base scenario and what varies::
+
+    name = "observers"
+    scenario = "../scenarios/paper.toml"   # relative to the sweep file
+    metrics = ["iae_znn_v", "settle_znn_v"] # default: tmr_cosim.metrics.DEFAULT
+    threshold = 1e-5                        # of the settling times
+
+    [experiment]                            # for every run: stop, step, output_interval,
+    stop = 10.0                             # algorithm, input_interpolation
+
+    [grid]                                  # the cartesian product of these lists
+    observer = ["FTESO", "LESO", "FESO"]    # a block name alone: the FMU it runs (a swap)
+    "noise.kind" = [0, 1, 2]                # BLOCK.PARAM: a parameter
+    "experiment.step" = [1e-4, 5e-5]        # experiment.KEY: an experiment setting
+
+    [zip]                                   # lists of one length, taken together
+    "robot.x0" = [0.0, 0.5]
+    "robot.y0" = [0.0, 0.5]
+
+    [random]                                # n samples from seeded distributions
+    n = 50
+    seed = 7
+    "robot.x0" = { uniform = [-1.0, 1.0] }
+    "robot.theta0" = { normal = [0.0, 0.3], low = -1.0, high = 1.0 }  # resampled in bounds
+    "controller.gamma" = { loguniform = [50.0, 500.0] }
+
+The runs are every combination of the grid's rows, the zip's rows and the random samples
+(each group that is absent counts as one empty row), in that order.  :func:`load` checks a
+sweep file as thoroughly as a scenario: every problem at once, naming the file and the key,
+and every run's resolved scenario checked against its FMUs.
+
+:func:`run_sweep` runs them on a Dask cluster (a local one by default, or an existing scheduler):
+one task per run; the FMUs travel to the workers by content, scattered once, so no shared
+filesystem is needed; a run that fails, diverges or crashes its worker is recorded with its
+message and the sweep goes on.  ``sweep.csv`` gets one row per run as runs finish; the same
+command run again resumes, skipping runs whose resolved scenario (with the metrics) is done.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import itertools
+import math
+import os
+import random
+import sys
+import tempfile
+import time
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from . import metrics as M
+from .scenario import (ALGORITHMS, INTERPOLATIONS, Problem, Scenario, ScenarioError, _toml,
+                       check, name_problem, parse)
+
+_TOP = {"name", "description", "scenario", "metrics", "threshold", "experiment", "grid", "zip",
+        "random"}
+_EXPERIMENT = {"start": float, "stop": float, "step": float, "output_interval": float,
+               "algorithm": str, "input_interpolation": str}
+_DISTRIBUTIONS = ("uniform", "normal", "loguniform", "choice")
+MAX_RUNS = 100_000
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a sweep: its index, what varies (key -> value), its resolved scenario."""
+
+    index: int
+    values: dict
+    scenario: Scenario
+    key: str = ""
+
+
+@dataclass
+class Sweep:
+    name: str
+    file: str
+    base: Scenario
+    varied: list               # the varied keys, in order
+    runs: list                 # Run
+    metrics: tuple = M.DEFAULT
+    threshold: float = 1e-5
+    description: str = ""
+    shape: dict = field(default_factory=dict)  # {"grid": [...], "zip": [...], "random": [...]}
+
+
+def _is_number(v):
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _draw(rng: random.Random, spec: dict):
+    kind = next(k for k in spec if k in _DISTRIBUTIONS)
+    args = spec[kind]
+    low, high = spec.get("low", -math.inf), spec.get("high", math.inf)
+    if kind == "choice":
+        return rng.choice(list(args))
+    for _ in range(10_000):
+        if kind == "uniform":
+            x = rng.uniform(args[0], args[1])
+        elif kind == "loguniform":
+            x = math.exp(rng.uniform(math.log(args[0]), math.log(args[1])))
+        else:
+            x = rng.gauss(args[0], args[1])
+        if low <= x <= high:
+            return x
+    raise ValueError("no sample within low..high in 10000 draws")
+
+
+def _check_distribution(where, spec, err):
+    if not isinstance(spec, dict):
+        err(where, "a distribution is a table: { uniform = [low, high] }, { normal = [mean, "
+                   "std], low = ..., high = ... }, { loguniform = [low, high] } or "
+                   "{ choice = [values] }")
+        return False
+    kinds = [k for k in spec if k in _DISTRIBUTIONS]
+    unknown = [k for k in spec if k not in _DISTRIBUTIONS + ("low", "high")]
+    if len(kinds) != 1 or unknown:
+        err(where, f"needs exactly one of {', '.join(_DISTRIBUTIONS)}"
+            + (f" (unknown: {', '.join(unknown)})" if unknown else ""))
+        return False
+    kind, args = kinds[0], spec[kinds[0]]
+    if kind == "choice":
+        if not isinstance(args, list) or not args:
+            err(where, "choice needs a non-empty list of values")
+            return False
+        return True
+    if not (isinstance(args, list) and len(args) == 2 and all(_is_number(a) for a in args)):
+        err(where, f"{kind} needs two numbers, e.g. {kind} = [0.0, 1.0]")
+        return False
+    for bound in ("low", "high"):
+        if bound in spec and not _is_number(spec[bound]):
+            err(where, f"{bound} must be a number")
+            return False
+    if kind in ("uniform", "loguniform") and not args[0] < args[1]:
+        err(where, f"{kind} = {args}: the first must be below the second")
+        return False
+    if kind == "loguniform" and args[0] <= 0:
+        err(where, "loguniform needs positive bounds")
+        return False
+    if kind == "normal" and not args[1] > 0:
+        err(where, "normal = [mean, std] needs std > 0")
+        return False
+    if spec.get("low", -math.inf) >= spec.get("high", math.inf):
+        err(where, "low must be below high")
+        return False
+    return True
+
+
+def _kind_of(key: str):
+    """``("swap", block, None)``, ``("set", block, param)`` or ``("experiment", None, k)``."""
+    head, _, tail = key.partition(".")
+    if head == "experiment" and tail:
+        return "experiment", None, tail
+    if not tail:
+        return "swap", head, None
+    return "set", head, tail
+
+
+def apply(base: Scenario, values: dict, file: str, where: str, experiment: dict) -> Scenario:
+    """``base`` with the sweep's experiment settings and one run's ``values`` applied; the
+    origins name the sweep file and key, so that the checks blame them."""
+    blocks = {b.name: b for b in base.blocks}
+    origins = dict(base.origins)
+    exp = dict(experiment)
+    for key, value in values.items():
+        kind, block, name = _kind_of(key)
+        if kind == "experiment":
+            exp[name] = value
+        elif kind == "swap":
+            blocks[block] = replace(blocks[block], fmu=str(value))
+            origins[(block,)] = (file, f"{where} {key} = {_toml(value)}")
+        else:
+            params = dict(blocks[block].parameters)
+            params[name] = value
+            blocks[block] = replace(blocks[block], parameters=params)
+            origins[(block, name)] = (file, f"{where} {key} = {_toml(value)}")
+    varied = ", ".join(f"{k} = {_toml(v)}" for k, v in values.items())
+    description = base.description + (f" [sweep: {varied}]" if values else "")
+    return replace(base, blocks=tuple(blocks[b.name] for b in base.blocks),
+                   experiment=replace(base.experiment, **exp), origins=origins,
+                   description=description)
+
+
+def run_key(scenario: Scenario, metrics, threshold) -> str:
+    """What a run is, for resuming: its resolved scenario, metrics and threshold."""
+    h = hashlib.sha256(scenario.to_toml().encode())
+    h.update(repr((tuple(metrics), threshold)).encode())
+    return h.hexdigest()[:16]
+
+
+def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
+    """Read and check a sweep file; raise :class:`ScenarioError` with every problem."""
+    from .build import FMU_DIR
+    from .fmu import FMUCache
+    from .load import read
+
+    path = Path(path)
+    file = str(path)
+    problems = []
+
+    def err(where, message):
+        problems.append(Problem(file, where, message))
+
+    try:
+        data = tomllib.loads(path.read_text())
+    except OSError as exc:
+        raise ScenarioError([Problem(file, "file", f"cannot read: {exc.strerror or exc}")]) \
+            from None
+    except UnicodeDecodeError:
+        raise ScenarioError([Problem(file, "file", "not a text file")]) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError([Problem(file, "TOML", str(exc))]) from None
+    for key in data:
+        if key not in _TOP:
+            err(key, f"unknown key (allowed: {', '.join(sorted(_TOP))})")
+    name = data.get("name", path.stem)
+    bad = name_problem(name)
+    if bad:
+        err("name", bad)
+    if not isinstance(data.get("scenario"), str):
+        raise ScenarioError(problems + [Problem(file, "scenario", "missing: the base scenario, "
+                                                "e.g. scenario = \"../scenarios/paper.toml\"")])
+    scenario_path = (path.parent / data["scenario"]).resolve()
+    try:
+        base = read(scenario_path)
+    except ScenarioError as exc:
+        raise ScenarioError(problems + [Problem(file, "scenario", f"the base scenario "
+                                                f"{scenario_path}: {p}") for p in
+                                        exc.problems]) from None
+
+    metrics = data.get("metrics", list(M.DEFAULT))
+    if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
+        err("metrics", "must be a list of metric names")
+        metrics = list(M.DEFAULT)
+    unknown = [m for m in metrics if m not in M.METRICS]
+    if unknown:
+        err("metrics", f"unknown {', '.join(map(repr, unknown))} (known: "
+                       f"{', '.join(M.METRICS)})")
+        metrics = [m for m in metrics if m in M.METRICS]
+    threshold = data.get("threshold", 1e-5)
+    if not _is_number(threshold) or not threshold > 0:
+        err("threshold", f"{threshold!r} must be a positive number")
+        threshold = 1e-5
+
+    experiment = {}
+    exp_data = data.get("experiment", {})
+    if not isinstance(exp_data, dict):
+        err("experiment", "must be a table")
+        exp_data = {}
+    for key, value in exp_data.items():
+        _check_experiment(f"experiment.{key}", key, value, err)
+        experiment[key] = float(value) if _EXPERIMENT.get(key) is float and _is_number(value) \
+            else value
+    if stop is not None:
+        experiment["stop"] = float(stop)
+
+    blocks = {b.name: b for b in base.blocks}
+    cache = cache or FMUCache()
+    fmu_dir = fmu_dir or FMU_DIR
+
+    def check_key(where, key, values):
+        """Problems of one varied key and its values (the values may be None: random)."""
+        kind, block, name = _kind_of(key)
+        if kind == "experiment":
+            if name not in _EXPERIMENT:
+                err(where, f"unknown experiment key {name!r} (allowed: "
+                           f"{', '.join(_EXPERIMENT)})")
+            for v in values or ():
+                _check_experiment(where, name, v, err)
+            return
+        if block not in blocks:
+            err(where, f"no block named {block!r} in {base.file} (blocks: "
+                       f"{', '.join(blocks)})")
+            return
+        if kind == "swap":
+            for v in values or ():
+                if not isinstance(v, str) or not v:
+                    err(where, f"{v!r}: a swap takes FMU names (e.g. \"LESO\") or .fmu paths")
+            return
+        # a parameter: of the block's FMU (of every FMU a swap gives it)
+        variants = {blocks[block].fmu}
+        for other in swap_values.get(block, ()):
+            variants.add(other)
+        for fmu in variants:
+            fpath = replace(blocks[block], fmu=fmu).fmu_path(scenario_path.parent, fmu_dir)
+            try:
+                iface = cache.interface(fpath)
+            except Exception:  # reported with the run's check below
+                continue
+            var = iface.variables.get(name)
+            if var is None or var.causality != "parameter":
+                err(where, f"{iface.model_name} (block {block}) has no parameter {name!r} "
+                           f"(parameters: {', '.join(iface.names('parameter'))})")
+
+    sections = {}
+    for section in ("grid", "zip"):
+        table = data.get(section, {})
+        if not isinstance(table, dict):
+            err(section, "must be a table of KEY = [values, ...]")
+            table = {}
+        for key, values in table.items():
+            if not isinstance(values, list) or not values:
+                err(f"{section}.{key}", "must be a non-empty list of values")
+                table = {k: v for k, v in table.items() if k != key}
+        sections[section] = table
+    zip_lengths = {len(v) for v in sections["zip"].values()}
+    if len(zip_lengths) > 1:
+        err("zip", "its lists must have one length (got "
+                   + ", ".join(f"{k}: {len(v)}" for k, v in sections["zip"].items()) + ")")
+    rand = data.get("random", {})
+    if not isinstance(rand, dict):
+        err("random", "must be a table with n, seed and KEY = { distribution }")
+        rand = {}
+    n_random = rand.get("n", 0) if rand else 0
+    if rand and (not isinstance(n_random, int) or isinstance(n_random, bool) or
+                 not 1 <= n_random <= MAX_RUNS):
+        err("random.n", f"{n_random!r} must be a whole number of samples from 1 to {MAX_RUNS}")
+        n_random = 0
+    seed = rand.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        err("random.seed", f"{seed!r} must be a whole number")
+        seed = 0
+    distributions = {}
+    for key, spec in rand.items():
+        if key in ("n", "seed"):
+            continue
+        if _kind_of(key)[0] != "set":
+            err(f"random.{key}", "random values are for parameters (BLOCK.PARAM)")
+            continue
+        if _check_distribution(f"random.{key}", spec, err):
+            distributions[key] = spec
+    if rand and not distributions:
+        err("random", "no parameter to draw")
+    seen = {}
+    for section, table in (("grid", sections["grid"]), ("zip", sections["zip"]),
+                           ("random", distributions)):
+        for key in table:
+            if key in seen:
+                err(f"{section}.{key}", f"varied twice (also in [{seen[key]}])")
+            seen[key] = section
+    swap_values = {}
+    for table in (sections["grid"], sections["zip"]):
+        for key, values in table.items():
+            if _kind_of(key)[0] == "swap":
+                swap_values.setdefault(_kind_of(key)[1], []).extend(
+                    v for v in values if isinstance(v, str))
+    for section, table in (("grid", sections["grid"]), ("zip", sections["zip"])):
+        for key, values in table.items():
+            check_key(f"{section}.{key}", key, values)
+    for key in distributions:
+        check_key(f"random.{key}", key, None)
+    needed = {v.partition(".")[0] for v in M.needed_variables(metrics)}
+    missing = sorted(needed - set(blocks))
+    if missing:
+        err("metrics", f"the metrics read blocks {', '.join(missing)}, which {base.file} does "
+                       "not have")
+
+    grid_rows = [dict(zip(sections["grid"], combo))
+                 for combo in itertools.product(*sections["grid"].values())] or [{}]
+    zip_rows = [dict(zip(sections["zip"], combo)) for combo in zip(*sections["zip"].values())] \
+        if sections["zip"] and len(zip_lengths) == 1 else [{}]
+    rng = random.Random(seed)
+    random_rows = [{}]
+    if distributions and n_random:
+        try:
+            random_rows = [{k: _draw(rng, spec) for k, spec in distributions.items()}
+                           for _ in range(n_random)]
+        except ValueError as exc:
+            err("random", str(exc))
+    n_runs = len(grid_rows) * len(zip_rows) * len(random_rows)
+    if n_runs > MAX_RUNS:
+        err("grid", f"{n_runs} runs, more than {MAX_RUNS}")
+    if problems:
+        raise ScenarioError(problems)
+
+    varied = list(sections["grid"]) + list(sections["zip"]) + list(distributions)
+    runs = []
+    for index, (g, z, r) in enumerate(itertools.product(grid_rows, zip_rows, random_rows)):
+        values = {**g, **z, **r}
+        sc = apply(base, values, file, f"run {index}:", experiment)
+        runs.append(Run(index, values, sc, run_key(sc, metrics, threshold)))
+    if check_runs:
+        for run in runs:
+            try:
+                check(run.scenario, cache, fmu_dir)
+            except ScenarioError as exc:
+                problems += [p for p in exc.problems if not p.warning]
+        if problems:
+            raise ScenarioError(problems)
+    return Sweep(str(name), file, base, varied, runs, tuple(metrics), float(threshold),
+                 str(data.get("description", "")),
+                 {"grid": list(sections["grid"]), "zip": list(sections["zip"]),
+                  "random": list(distributions)})
+
+
+def _check_experiment(where, key, value, err):
+    want = _EXPERIMENT.get(key)
+    if want is None:
+        err(where, f"unknown experiment key (allowed: {', '.join(_EXPERIMENT)})")
+    elif want is float and not (_is_number(value) and math.isfinite(value)):
+        err(where, f"{value!r} is not a finite number")
+    elif key == "algorithm" and value not in ALGORITHMS:
+        err(where, f"{value!r} is not one of {', '.join(ALGORITHMS)}")
+    elif key == "input_interpolation" and value not in INTERPOLATIONS:
+        err(where, f"{value!r} is not one of {', '.join(INTERPOLATIONS)}")
+
+
+# ------------------------------------------------------------------ running one run (a task)
+def _fmu_blobs(sweep: Sweep, fmu_dir) -> tuple[dict, dict]:
+    """``({sha256: bytes}, {run index: {block: sha256}})`` of every FMU the runs use."""
+    blobs, per_run, by_path = {}, {}, {}
+    base_dir = Path(sweep.base.file).resolve().parent
+    for run in sweep.runs:
+        mine = {}
+        for b in run.scenario.blocks:
+            p = b.fmu_path(base_dir, fmu_dir).resolve()
+            if p not in by_path:
+                data = p.read_bytes()
+                by_path[p] = hashlib.sha256(data).hexdigest()
+                blobs[by_path[p]] = data
+            mine[b.name] = by_path[p]
+        per_run[run.index] = mine
+    return blobs, per_run
+
+
+def _local_fmus(blobs: dict) -> Path:
+    """The worker's copies of the FMUs, by content (written once per machine)."""
+    where = Path(tempfile.gettempdir()) / f"tmr-sweep-fmus-{os.getuid()}"
+    where.mkdir(parents=True, exist_ok=True)
+    for sha, data in blobs.items():
+        target = where / f"{sha}.fmu"
+        if not target.is_file():
+            tmp = where / f".{sha}.{os.getpid()}.tmp"
+            tmp.write_bytes(data)
+            os.replace(tmp, target)
+    return where
+
+
+def run_task(index: int, scenario_toml: str, fmus: dict, blobs: dict, metrics, threshold,
+             keep: bool) -> dict:
+    """One run on a worker: the scenario (TOML), its FMUs by content; returns the row."""
+    from .fmu import FMUCache
+    from .master import Execution, NonFiniteError, RunError
+
+    t0 = time.perf_counter()
+    row = {"index": index, "status": "done", "error": "", "diverged_at": None,
+           "metrics": {}, "files": {}, "host": os.uname().nodename, "pid": os.getpid()}
+    cache = FMUCache()
+    try:
+        local = _local_fmus({sha: blobs[sha] for sha in set(fmus.values())})
+        sc = parse(scenario_toml, f"sweep run {index}")
+        sc = replace(sc, blocks=tuple(replace(b, fmu=str(local / f"{fmus[b.name]}.fmu"))
+                                      for b in sc.blocks))
+        checked = check(sc, cache)
+        with tempfile.TemporaryDirectory(prefix=f"tmr_sweep_{index}_") as tmp:
+            out = Path(tmp) / "run"
+            try:
+                result = Execution(checked, out, cache=cache, quiet=True, metrics=metrics,
+                                   threshold=threshold).run()
+                row["metrics"] = result.metrics
+            except RunError as exc:
+                cause = exc.__cause__
+                if isinstance(cause, NonFiniteError):
+                    row["status"], row["diverged_at"] = "diverged", cause.time
+                else:
+                    row["status"] = "failed"
+                row["error"] = exc.message
+            if keep:
+                for f in ("results.csv", "run.json", "scenario.toml"):
+                    if (out / f).is_file():
+                        row["files"][f] = (out / f).read_bytes()
+    except ScenarioError as exc:
+        row["status"], row["error"] = "failed", str(exc)
+    finally:
+        cache.cleanup()
+    row["wall_time_s"] = time.perf_counter() - t0
+    return row
+
+
+# ------------------------------------------------------------------ the sweep
+class SweepTable:
+    """``sweep.csv``: one row per run, appended as runs finish; read back to resume."""
+
+    def __init__(self, path: Path, sweep: Sweep):
+        self.path = path
+        self.columns = (["index", "key"] + sweep.varied + list(sweep.metrics)
+                        + ["status", "error", "diverged_at", "wall_time_s"])
+
+    def done_rows(self) -> dict:
+        """The rows of finished runs already in the file, by key (a torn last line skipped)."""
+        if not self.path.is_file():
+            return {}
+        with open(self.path, newline="") as f:
+            reader = csv.DictReader(f)
+            if reader.fieldnames != self.columns:
+                return {}
+            rows = [r for r in reader if r.get("status") == "done" and r.get("key")]
+        return {r["key"]: r for r in rows}
+
+    def start(self, kept: list):
+        from .outdir import write_text
+
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, self.columns, lineterminator="\n")
+        w.writeheader()
+        for r in kept:
+            w.writerow(r)
+        write_text(self.path, buf.getvalue())
+
+    def append(self, row: dict):
+        buf = io.StringIO()
+        csv.DictWriter(buf, self.columns, lineterminator="\n").writerow(row)
+        with open(self.path, "a") as f:
+            f.write(buf.getvalue())
+            f.flush()
+
+
+def _row(sweep: Sweep, run: Run, result: dict) -> dict:
+    row = {"index": run.index, "key": run.key, "status": result["status"],
+           "error": result["error"].replace("\n", " | ")[:2000],
+           "diverged_at": "" if result["diverged_at"] is None else repr(result["diverged_at"]),
+           "wall_time_s": f"{result['wall_time_s']:.3f}"}
+    for k in sweep.varied:
+        row[k] = run.values.get(k, "")
+    for m in sweep.metrics:
+        v = result["metrics"].get(m)
+        row[m] = "" if v is None else repr(v)
+    return row
+
+
+def dry_run_text(sweep: Sweep) -> str:
+    lines = [f"sweep {sweep.name}: {len(sweep.runs)} runs of {sweep.base.file}, metrics "
+             f"{', '.join(sweep.metrics)}"]
+    cols = ["index"] + sweep.varied
+    widths = {c: max(len(c), *(len(_toml(r.values.get(c, ""))) if c != "index" else
+                               len(str(r.index)) for r in sweep.runs)) for c in cols}
+    lines.append("  ".join(f"{c:>{widths[c]}}" for c in cols))
+    for r in sweep.runs:
+        cells = [str(r.index)] + [_toml(r.values.get(c, "")) for c in sweep.varied]
+        lines.append("  ".join(f"{v:>{widths[c]}}" for v, c in zip(cells, cols)))
+    return "\n".join(lines)
+
+
+def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str | None = None,
+              keep_runs: bool = False, quiet: bool = False, fmu_dir=None) -> dict:
+    """Run the sweep's runs that are not done yet; return a summary."""
+    from distributed import Client, LocalCluster, as_completed
+
+    from .build import FMU_DIR
+    from .master import Progress
+    from .outdir import RunFolder
+
+    out = Path(out_dir)
+    say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+    with RunFolder(out, force=True, markers=()):  # a lock; resuming is the point
+        table = SweepTable(out / "sweep.csv", sweep)
+        done = table.done_rows()
+        kept = [done[r.key] for r in sweep.runs if r.key in done]
+        table.start(kept)
+        todo = [r for r in sweep.runs if r.key not in done]
+        say(f"sweep {sweep.name}: {len(sweep.runs)} runs, {len(kept)} already done, "
+            f"{len(todo)} to run")
+        summary = {"runs": len(sweep.runs), "skipped": len(kept), "ran": 0, "failed": 0,
+                   "wall_time_s": 0.0}
+        if todo:
+            blobs, per_run = _fmu_blobs(sweep, fmu_dir or FMU_DIR)
+            t0 = time.perf_counter()
+            cluster = None
+            if scheduler:
+                client = Client(scheduler, timeout="30s")
+            else:
+                n = workers or os.cpu_count() or 1
+                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0", silence_logs=40)
+                client = Client(cluster)
+            try:
+                say(f"dask: {len(client.scheduler_info()['workers'])} workers, scheduler "
+                    f"{client.scheduler.address}, dashboard {client.dashboard_link}")
+                shared = client.scatter(blobs, broadcast=True)
+                futures = {}
+                for run in todo:
+                    fut = client.submit(run_task, run.index, run.scenario.to_toml(),
+                                        per_run[run.index],
+                                        {sha: shared[sha] for sha in set(per_run[run.index]
+                                                                         .values())},
+                                        list(sweep.metrics), sweep.threshold, keep_runs,
+                                        key=f"tmr-run-{sweep.name}-{run.index}-{run.key}",
+                                        pure=False)
+                    futures[fut] = run
+                progress = Progress(len(todo), not quiet, delay=0.0, unit="runs")
+                finished = 0
+                for fut in as_completed(futures):
+                    run = futures[fut]
+                    try:
+                        result = fut.result()
+                    except Exception as exc:  # the worker died (a crash), or was lost
+                        result = {"status": "failed", "error": f"the worker running it failed "
+                                  f"({type(exc).__name__}: {exc})", "diverged_at": None,
+                                  "metrics": {}, "files": {}, "wall_time_s": float("nan")}
+                    table.append(_row(sweep, run, result))
+                    if keep_runs and result.get("files"):
+                        where = out / "runs" / f"{run.index:04d}"
+                        where.mkdir(parents=True, exist_ok=True)
+                        for name, data in result["files"].items():
+                            (where / name).write_bytes(data)
+                    summary["ran"] += 1
+                    summary["failed"] += result["status"] != "done"
+                    finished += 1
+                    progress.update(finished, finished)
+                progress.close()
+            finally:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+            summary["wall_time_s"] = time.perf_counter() - t0
+    return summary
+
+
+def read_table(path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# ------------------------------------------------------------------ plots
+def _number(text):
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        return None
+    return v
+
+
+def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
+    """Figures chosen by the sweep's shape: box plots for Monte-Carlo studies, a heat map for a
+    grid of two numbers, metric against the parameter for one number, bars for categories."""
+    import numpy as np
+
+    from .plot import STYLES, _plt
+
+    plt = _plt()
+    out = Path(out_dir)
+    done = [r for r in rows if r.get("status") == "done"]
+    if not done:
+        return []
+    numeric = [k for k in sweep.varied
+               if _kind_of(k)[0] != "swap" and all(_number(r[k]) is not None for r in done)]
+    categorical = [k for k in sweep.varied if k not in numeric]
+    metrics = [m for m in sweep.metrics if any(_number(r.get(m)) is not None for r in done)][:6]
+    if not metrics:
+        return []
+
+    def group(r):
+        return ", ".join(f"{k}={r[k]}" for k in categorical) or "all runs"
+
+    groups = sorted({group(r) for r in done}, key=lambda g: [r for r in done
+                                                            if group(r) == g][0]["index"])
+    ncols = min(3, len(metrics))
+    nrows = -(-len(metrics) // ncols)
+    files = []
+    if sweep.shape["random"]:
+        kind = "boxes"
+    elif len(numeric) == 2 and all(k in sweep.shape["grid"] for k in numeric):
+        kind = "heatmap"
+    elif len(numeric) == 1:
+        kind = "lines"
+    else:
+        kind = "bars"
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 4.0 * nrows), squeeze=False)
+    for ax, m in zip(axes.flat, metrics):
+        label = m.replace("_", " ")
+        if kind == "boxes":
+            data = [[v for r in done if group(r) == g if (v := _number(r[m])) is not None]
+                    for g in groups]
+            ax.boxplot(data, showfliers=True)
+            ax.set_xticks(range(1, len(groups) + 1), groups, rotation=20, fontsize=7)
+            ax.set_yscale("log" if all(v > 0 for d in data for v in d) else "linear")
+        elif kind == "heatmap":
+            kx, ky = numeric
+            first = [r for r in done if group(r) == groups[0]]
+            xs = sorted({_number(r[kx]) for r in first})
+            ys = sorted({_number(r[ky]) for r in first})
+            grid = np.full((len(ys), len(xs)), np.nan)
+            for r in first:
+                v = _number(r[m])
+                if v is not None:
+                    grid[ys.index(_number(r[ky])), xs.index(_number(r[kx]))] = v
+            positive = np.nanmin(grid) > 0 if np.isfinite(grid).any() else False
+            shown = np.log10(grid) if positive else grid
+            im = ax.imshow(shown, origin="lower", aspect="auto", cmap="viridis")
+            ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], fontsize=7)
+            ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=7)
+            ax.set(xlabel=kx, ylabel=ky)
+            fig.colorbar(im, ax=ax, label=("log10 " if positive else "") + label)
+            if len(groups) > 1:
+                label += f" ({groups[0]})"
+        elif kind == "lines":
+            (k,) = numeric
+            for i, g in enumerate(groups):
+                pts = sorted((_number(r[k]), _number(r[m])) for r in done if group(r) == g)
+                pts = [(x, y) for x, y in pts if y is not None]
+                if pts:
+                    st = STYLES[i % len(STYLES)]
+                    ax.plot(*zip(*pts), marker=st["marker"] or "o", ls=st["ls"], ms=5,
+                            color=f"C{i}", label=g)
+            ax.set_xlabel(k)
+            values = [_number(r[m]) for r in done if _number(r[m]) is not None]
+            if values and min(values) > 0:
+                ax.set_yscale("log")
+            if len(groups) > 1:
+                ax.legend(fontsize=7)
+        else:
+            values = [_number(r[m]) for r in done]
+            names = [group(r) for r in done]
+            ax.bar(range(len(values)), [v if v is not None else np.nan for v in values],
+                   color="C0")
+            ax.set_xticks(range(len(values)), names, rotation=60, ha="right", fontsize=6)
+            if all(v is not None and v > 0 for v in values):
+                ax.set_yscale("log")
+        ax.set_title(label, fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+    for ax in list(axes.flat)[len(metrics):]:
+        ax.set_visible(False)
+    failed = len(rows) - len(done)
+    fig.suptitle(f"sweep {sweep.name}: {len(done)} runs done"
+                 + (f", {failed} failed (not shown)" if failed else ""))
+    fig.tight_layout()
+    path = out / "sweep.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    files.append(path)
+    return files
