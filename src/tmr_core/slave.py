@@ -395,7 +395,9 @@ class BlockSlave(Fmi2Slave):
                     setattr(self, name, getattr(self, name) + slope * step_size)
             self.compute_outputs()
         except (ArithmeticError, ValueError) as exc:
-            self._fail(f"the computation failed {_where(current_time, step_size)}: {exc}")
+            what = (f"overflow ({exc.args[-1]})" if isinstance(exc, OverflowError) and exc.args
+                    else str(exc))
+            self._fail(f"the computation failed {_where(current_time, step_size)}: {what}")
             return False
         finally:
             if slopes:

@@ -63,6 +63,8 @@ _EXPERIMENT = {"start": float, "stop": float, "step": float, "output_interval": 
                "algorithm": str, "input_interpolation": str}
 _DISTRIBUTIONS = ("uniform", "normal", "loguniform", "choice")
 MAX_RUNS = 100_000
+#: what a block's log says when it refused a step because its numbers blew up
+_DIVERGED = ("overflow", "became inf", "became nan", "the state overflowed")
 
 
 @dataclass(frozen=True)
@@ -443,7 +445,7 @@ def _local_fmus(blobs: dict) -> Path:
 def run_task(index: int, scenario_toml: str, fmus: dict, blobs: dict, metrics, threshold,
              keep: bool) -> dict:
     """One run on a worker: the scenario (TOML), its FMUs by content; returns the row."""
-    from .fmu import FMUCache
+    from .fmu import FMUCache, FMUCallError
     from .master import Execution, NonFiniteError, RunError
 
     t0 = time.perf_counter()
@@ -465,6 +467,10 @@ def run_task(index: int, scenario_toml: str, fmus: dict, blobs: dict, metrics, t
             except RunError as exc:
                 cause = exc.__cause__
                 if isinstance(cause, NonFiniteError):
+                    row["status"], row["diverged_at"] = "diverged", cause.time
+                elif isinstance(cause, FMUCallError) and cause.status == 2 and any(
+                        word in line for line in cause.log for word in _DIVERGED):
+                    # a block refused its step because its numbers blew up
                     row["status"], row["diverged_at"] = "diverged", cause.time
                 else:
                     row["status"] = "failed"
@@ -571,7 +577,20 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
             t0 = time.perf_counter()
             cluster = None
             if scheduler:
-                client = Client(scheduler, timeout="30s")
+                try:
+                    client = Client(scheduler, timeout="30s")
+                except OSError as exc:
+                    raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
+                                                 f"cannot reach the Dask scheduler: {exc}")]) \
+                        from None
+                try:
+                    client.wait_for_workers(1, timeout=120)
+                except Exception:  # dask raises TimeoutError of its own
+                    client.close()
+                    raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
+                                                 "the scheduler has no workers after 120 s; "
+                                                 f"start some with 'dask worker {scheduler}'")]) \
+                        from None
             else:
                 n = workers or os.cpu_count() or 1
                 cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
