@@ -1,7 +1,7 @@
 """The commands of the README's "Everyday use" and of docs/other-tools.md's "Standalone FMUs",
-run as written, one after the other in a fresh folder (with `scenarios/` and `docs/examples/`
-linked in), with stop times cut to 0.2 s (the paper report's to 0.05 s) to keep the suite
-short.  A command that stops working, or a flag that is renamed, fails here."""
+run as written, one after the other in a fresh folder (with `scenarios/`, `sweeps/` and
+`docs/examples/` linked in), with stop times cut to 0.2 s (the paper report's to 0.05 s) to
+keep the suite short.  A command that stops working, or a flag that is renamed, fails here."""
 import os
 import re
 import shlex
@@ -52,6 +52,7 @@ def _run(line: str, cwd: Path):
 @pytest.fixture()
 def workdir(tmp_path):
     (tmp_path / "scenarios").symlink_to(ROOT / "scenarios")
+    (tmp_path / "sweeps").symlink_to(ROOT / "sweeps")
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "examples").symlink_to(ROOT / "docs" / "examples")
     (tmp_path / "fmus").symlink_to(ROOT / "fmus", target_is_directory=True)
