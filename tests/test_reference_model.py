@@ -14,6 +14,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.parametrize("name,overrides", [
     ("paper", {}),
+    ("paper", {"input_interpolation": "none"}),
+    ("paper_leso", {"input_interpolation": "none", "algorithm": "gauss-seidel"}),
     ("paper_noisy", {"set_": ["robot.theta0=0.3", "controller.gamma=120"]}),
     ("paper_leso", {}),
     ("paper_feso", {"step": 2e-4, "set_": ["observer.max_step=5e-5"]}),

@@ -448,3 +448,31 @@ def test_a_c_host_keeps_one_thread_state(fmu_dir, tmp_path):
         counts.append(len(trace.read_text().splitlines()))
     assert counts[1] - counts[0] < 50, counts
 
+
+
+def test_fmpys_simulate_fmu_sets_no_derivatives_and_gets_held_inputs(robot):
+    """fmpy's simulate_fmu drives an FMU that declares canInterpolateInputs without input
+    derivatives: the robot holds each torque over the step, exactly as when driven by hand
+    with the same values and no derivatives (a second host, bit for bit)."""
+    import numpy as np
+    from fmpy import simulate_fmu
+
+    h, n = 0.01, 50
+    signal = np.array([(0.0, 1.0, 1.0), (1.0, 4.0, 2.0)],
+                      dtype=[("time", "f8"), ("tau_l", "f8"), ("tau_r", "f8")])
+    res = simulate_fmu(str(robot.path), stop_time=n * h, step_size=h, output_interval=h,
+                       input=signal, output=["x", "v", "omega", "tau_l", "tau_r"])
+    # the torques fmpy set for each step (an input holds, unramped, the value it was set to)
+    tl, tr = res["tau_l"][1:], res["tau_r"][1:]
+    assert tl[-1] == pytest.approx(1.0 + 3.0 * (n - 1) * h, rel=1e-12)  # fmpy's own ramp
+    inst = robot.instantiate("by_hand")
+    inst.setup()
+    inst.call("fmi2EnterInitializationMode")
+    inst.call("fmi2ExitInitializationMode")
+    times = res["time"]
+    for k in range(n):  # fmpy's own communication points and step sizes
+        inst.set("Real", tau_l=float(tl[k]), tau_r=float(tr[k]))
+        assert inst.step(float(times[k]), float(times[k + 1] - times[k])) == H.OK
+    _, (x, v, w) = inst.get("Real", "x", "v", "omega")
+    inst.free()
+    assert (res["x"][-1], res["v"][-1], res["omega"][-1]) == (x, v, w)

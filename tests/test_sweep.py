@@ -207,3 +207,37 @@ def test_a_run_with_a_bad_value_is_blamed_on_the_sweep_file(tmp_path):
         load(f)
     assert f"{f}: run " in str(info.value) and "robot.m = -1.0" in str(info.value)
     assert "parameter m = -1.0 is outside its allowed range: > 0" in str(info.value)
+
+
+def test_an_fmu_that_crashes_its_worker_fails_its_run_only(tmp_path, probe_fmu):
+    """A probe that kills its process (SIGSEGV) in one run: Dask restarts the worker, gives up
+    on that task, and the sweep records it and finishes the other run."""
+    scenario = tmp_path / "probe.toml"
+    scenario.write_text(f"""
+name = "probe"
+connections = ["ref.x_d -> probe.u"]
+[experiment]
+stop = 0.1
+step = 0.01
+output_interval = 0.01
+[blocks.ref]
+fmu = "FigureEight"
+[blocks.probe]
+fmu = "{probe_fmu}"
+parameters = {{ t_fail = 0.05 }}
+""")
+    sweep = tmp_path / "crash.toml"
+    sweep.write_text(f"""
+name = "crash"
+scenario = "{scenario}"
+metrics = []
+[zip]
+"probe.mode" = [0, 2]
+"probe.t_fail" = [10.0, 0.05]
+""")
+    out = tmp_path / "out"
+    r = cli("sweep", sweep, "--workers", "2", "--out", out, "--no-plots", timeout=900)
+    assert r.returncode == 0, r.stderr
+    rows = _rows(out / "sweep.csv")
+    assert [x["status"] for x in rows] == ["done", "failed"], rows
+    assert "the worker running it failed" in rows[1]["error"]

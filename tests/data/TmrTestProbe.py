@@ -2,7 +2,8 @@
 
 - Passes its input ``u`` through to ``y`` (at the end of its ramp where a derivative was set:
   ``y = u + du h``); ``mode`` 0: from ``t_fail`` on, ``do_step`` fails (fmi2Discard) with a
-  logged message; 1: the output becomes NaN.
+  logged message; 1: the output becomes NaN; 2: the process crashes (SIGSEGV), as a broken
+  FMU would.
 - Raises ``RuntimeError("probe raises in METHOD")`` in the slave method named after an ``@`` in
   its instance name (``"probe@do_step"``, ``"probe@__init__"``, ``"probe@get_string"``, ...),
   to test how a runtime reports exceptions from every method.
@@ -79,6 +80,11 @@ class TmrTestProbe(Fmi2Slave):
         self.count += 1
         self.echo_flag = self.flag
         if current_time + step_size > self.t_fail + 1e-12:
+            if self.mode == 2:
+                import os
+                import signal
+
+                os.kill(os.getpid(), signal.SIGSEGV)
             if self.mode == 0:
                 self.log(f"probe gives up at t = {current_time:g}", Fmi2Status.error)
                 return False
