@@ -10,7 +10,7 @@ are held over the step, or follow the derivatives a master sets with
 """
 
 
-from tmr_core.mathfn import rk4, substeps
+from tmr_core.mathfn import ramped, rk4, substeps
 from tmr_core.plant import STATE_NAMES, RobotParams, lumped_disturbances, robot_rhs
 from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
 
@@ -62,16 +62,7 @@ class TrackedRobot(Fmi2Slave):
     def advance(self, t, h):
         p = self.params
         u = (self.tau_l, self.tau_r, self.d_x, self.d_y, self.d_theta)
-        du = self.slopes(_INPUTS)
-        if du is None:  # held inputs
-            f = lambda _t, s: robot_rhs(s, *u, p)  # noqa: E731
-        else:  # on their ramps: u + du (t - t_k), written out (tmr_core.mathfn.ramp's terms)
-            (tl, tr, dx, dy, dth), (s_tl, s_tr, s_dx, s_dy, s_dth) = u, du
-
-            def f(ti, s):
-                dt = ti - t
-                return robot_rhs(s, tl + s_tl * dt, tr + s_tr * dt, dx + s_dx * dt,
-                                 dy + s_dy * dt, dth + s_dth * dt, p)
+        f = ramped(robot_rhs, u, self.slopes(_INPUTS), t, p)  # held, or on their ramps
         self.state = rk4(f, t, self.state, h, substeps(h, self.max_step))
 
     def compute_outputs(self):

@@ -31,6 +31,20 @@ def ramp(u: Sequence[float], du: Sequence[float], dt: float) -> State:
     return tuple(a + b * dt for a, b in zip(u, du))
 
 
+def ramped(rhs, u: Sequence[float], du, t: float, p):
+    """``f(ti, s)`` for :func:`rk4`: ``rhs(s, *u, p)`` with the five inputs ``u`` held
+    (``du`` None) or on their ramps ``u + du (ti - t)`` from the communication point ``t``,
+    written out (the same operations as :func:`ramp`: the same bits, at less cost)."""
+    if du is None:
+        return lambda _t, s: rhs(s, *u, p)
+    (a, b, c, d, e), (sa, sb, sc, sd, se) = u, du
+
+    def f(ti, s):
+        dt = ti - t
+        return rhs(s, a + sa * dt, b + sb * dt, c + sc * dt, d + sd * dt, e + se * dt, p)
+    return f
+
+
 def rk4(f: Callable[[float, Sequence[float]], Sequence[float]], t: float, x: Sequence[float],
         h: float, n: int) -> State:
     """Advance ``x' = f(t, x)`` from ``t`` over ``h`` with ``n`` equal classical RK4 steps."""

@@ -6,7 +6,7 @@ depend directly on ``x, y, theta``), then ``psi_hat, theta_hat``.
 """
 from __future__ import annotations
 
-from .mathfn import rk4, substeps
+from .mathfn import ramped, rk4, substeps
 from .observers import STATE_NAMES, ObserverParams, initial_state, iotas, observer_rhs
 from .slave import BlockSlave, inp, out, param
 
@@ -80,16 +80,8 @@ class ObserverSlave(BlockSlave):
     def advance(self, t, h):
         p = self.params
         u = (self.x, self.y, self.theta, self.tau_l, self.tau_r)
-        du = self.slopes(_INPUTS)
-        if du is None:  # held inputs
-            f = lambda _t, s: observer_rhs(s, *u, p)  # noqa: E731
-        else:  # the measurement and the torques on their ramps, u + du (t - t_k), written out
-            (x, y, th, tl, tr), (s_x, s_y, s_th, s_tl, s_tr) = u, du
-
-            def f(ti, s):
-                dt = ti - t
-                return observer_rhs(s, x + s_x * dt, y + s_y * dt, th + s_th * dt,
-                                    tl + s_tl * dt, tr + s_tr * dt, p)
+        # the measurement and the torques held, or on their ramps (input interpolation)
+        f = ramped(observer_rhs, u, self.slopes(_INPUTS), t, p)
         self.state = rk4(f, t, self.state, h, substeps(h, self.max_step))
 
     def compute_outputs(self):

@@ -22,7 +22,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from tmr_core.controllers import FXZNNParams, KinematicParams, fxznn_control, kinematic_control
-from tmr_core.mathfn import ramp, rk4, substeps
+from tmr_core.mathfn import ramp, ramped, rk4, substeps
 from tmr_core.observers import ObserverParams, initial_state, iotas, observer_rhs
 from tmr_core.plant import RobotParams, lumped_disturbances, robot_rhs
 from tmr_core.reference import FigureEightParams, figure_eight, unwrap_near
@@ -112,17 +112,6 @@ class LoopConfig:
         return io, kin, ctl
 
 
-def _ramped(rhs, u, du, t, p):
-    """``f(ti, s) = rhs(s, u + du (ti - t), p)`` for five inputs, written out as the blocks
-    write it (the same operations: the same bits, and the same cost)."""
-    (a, b, c, d, e), (sa, sb, sc, sd, se) = u, du
-
-    def f(ti, s):
-        dt = ti - t
-        return rhs(s, a + sa * dt, b + sb * dt, c + sc * dt, d + sd * dt, e + se * dt, p)
-    return f
-
-
 class SampledLoop:
     """The co-simulated loop's exact semantics without FMI (see the module docstring)."""
 
@@ -175,12 +164,12 @@ class SampledLoop:
                 dtau = ((tau[0] - tau_prev[0]) / h, (tau[1] - tau_prev[1]) / h) if k else \
                     (0.0, 0.0)
                 dd = tuple((b - a) / h for a, b in zip(d, d_next))
-                robot = rk4(_ramped(robot_rhs, (tau[0], tau[1], *d), (*dtau, *dd), t, rp), t,
+                robot = rk4(ramped(robot_rhs, (tau[0], tau[1], *d), (*dtau, *dd), t, rp), t,
                             robot, h, n_robot)
                 d = ramp(d, dd, h)  # what the robot holds after the step
                 x, y, th = robot[0], robot[1], robot[2]
                 dq = tuple((b - a) / h for a, b in zip(q, (x, y, th)))
-                obs = rk4(_ramped(observer_rhs, (*q, tau[0], tau[1]), (*dq, *dtau), t, op), t,
+                obs = rk4(ramped(observer_rhs, (*q, tau[0], tau[1]), (*dq, *dtau), t, op), t,
                           obs, h, n_obs)
                 seen = ramp(q, dq, h)
             else:

@@ -952,94 +952,33 @@ FMI2_EXPORT fmi2Status fmi2Reset(fmi2Component c)
 }
 
 /* ------------------------------------------------------------------ FMI: values */
-#define VALUE_SHELL(fn, ptr_name)                                                        \
-    Instance *s = c;                                                                     \
-    if (!allowed(s, fn))                                                                 \
-        return fmi2Error;                                                                \
-    if (nvr == 0)                                                                        \
-        return fmi2OK;                                                                   \
-    if (!nonnull(s, fn, vr, "vr[]") || !nonnull(s, fn, value, ptr_name))                 \
-        return fmi2Error;
+/* The eight get/set functions: a shell (state, nvr = 0, pointers), then get_values or
+ * set_values with the GIL held. */
+#define VALUE_FUNCTION(name, fn, kind, ctype, direction)                                   \
+    FMI2_EXPORT fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
+                                ctype value[])                                           \
+    {                                                                                    \
+        Instance *s = c;                                                                 \
+        if (!allowed(s, fn))                                                             \
+            return fmi2Error;                                                            \
+        if (nvr == 0)                                                                    \
+            return fmi2OK;                                                               \
+        if (!nonnull(s, fn, vr, "vr[]") || !nonnull(s, fn, value, "value[]"))            \
+            return fmi2Error;                                                            \
+        PyGILState_STATE g = py_enter();                                                 \
+        fmi2Status status = direction##_values(s, fn, kind, vr, nvr, value);             \
+        py_leave(g);                                                                     \
+        return status;                                                                   \
+    }
 
-FMI2_EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                   fmi2Real value[])
-{
-    VALUE_SHELL(F_GetReal, "value[]")
-    PyGILState_STATE g = py_enter();
-    fmi2Status status = get_values(s, F_GetReal, K_REAL, vr, nvr, value);
-    py_leave(g);
-    return status;
-}
-
-FMI2_EXPORT fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[],
-                                      size_t nvr, fmi2Integer value[])
-{
-    VALUE_SHELL(F_GetInteger, "value[]")
-    PyGILState_STATE g = py_enter();
-    fmi2Status status = get_values(s, F_GetInteger, K_INTEGER, vr, nvr, value);
-    py_leave(g);
-    return status;
-}
-
-FMI2_EXPORT fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[],
-                                      size_t nvr, fmi2Boolean value[])
-{
-    VALUE_SHELL(F_GetBoolean, "value[]")
-    PyGILState_STATE g = py_enter();
-    fmi2Status status = get_values(s, F_GetBoolean, K_BOOLEAN, vr, nvr, value);
-    py_leave(g);
-    return status;
-}
-
-FMI2_EXPORT fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[],
-                                     size_t nvr, fmi2String value[])
-{
-    VALUE_SHELL(F_GetString, "value[]")
-    PyGILState_STATE g = py_enter();
-    fmi2Status status = get_values(s, F_GetString, K_STRING, vr, nvr, value);
-    py_leave(g);
-    return status;
-}
-
-FMI2_EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                                   const fmi2Real value[])
-{
-    VALUE_SHELL(F_SetReal, "value[]")
-    PyGILState_STATE g = py_enter();
-    fmi2Status status = set_values(s, F_SetReal, K_REAL, vr, nvr, value);
-    py_leave(g);
-    return status;
-}
-
-FMI2_EXPORT fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[],
-                                      size_t nvr, const fmi2Integer value[])
-{
-    VALUE_SHELL(F_SetInteger, "value[]")
-    PyGILState_STATE g = py_enter();
-    fmi2Status status = set_values(s, F_SetInteger, K_INTEGER, vr, nvr, value);
-    py_leave(g);
-    return status;
-}
-
-FMI2_EXPORT fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[],
-                                      size_t nvr, const fmi2Boolean value[])
-{
-    VALUE_SHELL(F_SetBoolean, "value[]")
-    PyGILState_STATE g = py_enter();
-    fmi2Status status = set_values(s, F_SetBoolean, K_BOOLEAN, vr, nvr, value);
-    py_leave(g);
-    return status;
-}
-
-FMI2_EXPORT fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[],
-                                     size_t nvr, const fmi2String value[])
-{
-    VALUE_SHELL(F_SetString, "value[]")
-    PyGILState_STATE g = py_enter();
-    fmi2Status status = set_values(s, F_SetString, K_STRING, vr, nvr, value);
-    py_leave(g);
-    return status;
-}
+VALUE_FUNCTION(fmi2GetReal, F_GetReal, K_REAL, fmi2Real, get)
+VALUE_FUNCTION(fmi2GetInteger, F_GetInteger, K_INTEGER, fmi2Integer, get)
+VALUE_FUNCTION(fmi2GetBoolean, F_GetBoolean, K_BOOLEAN, fmi2Boolean, get)
+VALUE_FUNCTION(fmi2GetString, F_GetString, K_STRING, fmi2String, get)
+VALUE_FUNCTION(fmi2SetReal, F_SetReal, K_REAL, const fmi2Real, set)
+VALUE_FUNCTION(fmi2SetInteger, F_SetInteger, K_INTEGER, const fmi2Integer, set)
+VALUE_FUNCTION(fmi2SetBoolean, F_SetBoolean, K_BOOLEAN, const fmi2Boolean, set)
+VALUE_FUNCTION(fmi2SetString, F_SetString, K_STRING, const fmi2String, set)
 
 /* ------------------------------------------------------------------ FMI: FMU states */
 static Snapshot *snapshot_of(Instance *s, Fn fn, fmi2FMUstate state)
