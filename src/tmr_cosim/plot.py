@@ -17,9 +17,7 @@ import numpy as np
 
 FIGURES = ("trajectory", "pose", "velocities", "disturbances", "torques", "errors")
 THRESHOLD = 1e-5
-#: how long the start-up transient is taken to last, for axis limits [s]
-TRANSIENT = 0.5
-#: the zoom panels show the first ZOOM seconds
+#: the zoom panels show the first ZOOM seconds; the full run's limits fit what follows them
 ZOOM = 2.0
 STYLES = [dict(ls="-", marker=None), dict(ls="--", marker="o"), dict(ls=":", marker="s"),
           dict(ls="-.", marker="^")]
@@ -48,7 +46,7 @@ def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
     return paths
 
 
-def _limits(t, series, after=TRANSIENT, pad=0.08):
+def _limits(t, series, after=ZOOM, pad=0.08):
     """y-limits that fit the curves after ``after`` seconds (all of them for short runs)."""
     late = t >= min(after, t[-1] * 0.5)
     values = np.concatenate([np.asarray(s)[late] for s in series])
@@ -137,9 +135,9 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
             ax = axes[row, 0]
             for col, style in present:
                 ax.plot(t, res[col], **style)
-            lim = _limits(t, [res[c] for c, _ in present])
+            lim = _limits(t, [res[c] for c, _ in present], after=ZOOM)
             if lim and zoom:
-                ax.set_ylim(*lim)  # the transient is in the zoom panel
+                ax.set_ylim(*lim)  # the first seconds are in the zoom panel
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
             if zoom:
