@@ -172,6 +172,33 @@ def _accessor(names: tuple, what: str):
     return namespace[f"{what}_"]
 
 
+def _ramp_setter(names: tuple):
+    """``set_(self, orders, values)`` for the inputs ``names``: stores their first derivatives
+    and returns True, or returns None (orders other than 1, a non-finite value, derivatives
+    already set this step) for the general path.  Compiled like :func:`_accessor`."""
+    for name in names:
+        if not name.isidentifier():
+            raise ValueError(f"variable name {name!r} is not an identifier")
+    n = len(names)
+    vals = ", ".join(f"v{i}" for i in range(n)) + ("," if n == 1 else "")
+    items = ", ".join(f"{name!r}: v{i}" for i, name in enumerate(names))
+    ends = "".join(f"    self.{name} = self.{name} + s[{i}] * h\n"
+                   for i, name in enumerate(names))
+    source = (f"def end_(self, h, s):\n{ends or '    pass'}\n"
+              f"def set_(self, orders, values):\n"
+              f"    if self._slopes or orders.count(1) != {n}:\n"
+              f"        return None\n"
+              f"    {vals} = values\n"
+              f"    if not isfinite({' + '.join(f'v{i}' for i in range(n)) or '0.0'}):\n"
+              f"        return None\n"
+              f"    self._slopes = {{{items}}}\n"
+              f"    self._ramp = (NAMES, values, end_)\n"
+              f"    return True\n")
+    namespace = {"isfinite": math.isfinite, "NAMES": names}
+    exec(source, namespace)  # noqa: S102 (identifiers only, see above)
+    return namespace["set_"]
+
+
 class BlockSlave(Fmi2Slave):
     """Base of every block FMU; see the module docstring."""
 
@@ -203,6 +230,8 @@ class BlockSlave(Fmi2Slave):
         self._init_mode = False
         self._dirty = True
         self._slopes = {}
+        self._ramp = None  # (names, slopes, end-of-step updater) when set in one call
+        self._ramp_setters = {}
         self._real_get = {}
         self._real_set = {}
         self._inputs = {}
@@ -313,8 +342,24 @@ class BlockSlave(Fmi2Slave):
                              f"derivative {bad[1]} is not finite")
         if self._slopes:
             self._slopes.update(zip(names, map(float, values)))
+            self._ramp = None  # merged from several calls: the general path
         else:
             self._slopes = dict(zip(names, map(float, values)))
+
+    def _tmr_derivative_setter(self, vrs):
+        """A function ``(orders, values)`` storing the derivatives of ``vrs`` (for tmr-fmi2),
+        compiled for them: the common case (first derivatives, all finite, one call per step)
+        at a fraction of :meth:`set_real_input_derivatives`'s cost; anything else goes there."""
+        names = self._derivative_names.get(vrs) or self._derivative_inputs(vrs)
+        fn = self._ramp_setters.get(names)
+        if fn is None:
+            fn = self._ramp_setters[names] = _ramp_setter(names)
+        full = self.set_real_input_derivatives
+
+        def setter(orders, values):
+            if fn(self, orders, values) is None:
+                full(vrs, orders, values)
+        return setter
 
     def _derivative_inputs(self, vrs):
         """The input names of ``vrs`` (checked, and cached per tuple)."""
@@ -339,6 +384,9 @@ class BlockSlave(Fmi2Slave):
         slopes = self._slopes
         if not slopes:
             return None
+        ramp = self._ramp
+        if ramp is not None and ramp[0] == names:  # set in one call, in this order
+            return ramp[1]
         try:  # the common case: a master ramps all of them
             return tuple(map(slopes.__getitem__, names))
         except KeyError:
@@ -391,8 +439,12 @@ class BlockSlave(Fmi2Slave):
         try:
             self.advance(current_time, step_size)
             if slopes:  # the inputs end the step at the end of their ramps
-                for name, slope in slopes.items():
-                    setattr(self, name, getattr(self, name) + slope * step_size)
+                ramp = self._ramp
+                if ramp is not None:
+                    ramp[2](self, step_size, ramp[1])
+                else:
+                    for name, slope in slopes.items():
+                        setattr(self, name, getattr(self, name) + slope * step_size)
             self.compute_outputs()
         except (ArithmeticError, ValueError) as exc:
             what = (f"overflow ({exc.args[-1]})" if isinstance(exc, OverflowError) and exc.args
@@ -402,6 +454,7 @@ class BlockSlave(Fmi2Slave):
         finally:
             if slopes:
                 self._slopes = {}
+                self._ramp = None
         state = self.state
         if state and not math.isfinite(sum(state)):  # one test in the common case
             bad = first_non_finite(self.STATE_NAMES, state)
@@ -420,7 +473,7 @@ class BlockSlave(Fmi2Slave):
     # ----------------------------------------------------------- FMU states
     #: attributes that are caches or bindings, not state: kept as they are by _set_fmu_state
     _NOT_STATE = frozenset({"vars", "log_queue", "_getters", "_setters", "_last_get",
-                            "_last_set", "_derivative_names"})
+                            "_last_set", "_derivative_names", "_ramp_setters"})
 
     def _get_fmu_state(self):
         """A snapshot of everything the block holds (``fmi2GetFMUstate``).  The blocks keep

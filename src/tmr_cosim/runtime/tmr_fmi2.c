@@ -22,7 +22,8 @@
  * Hot path.  fmi2GetReal/fmi2SetReal reuse one tuple of value references per distinct array
  *   (compared with memcmp, four kept per instance), so a slave sees the same object every
  *   step; a slave that offers _tmr_real_getter(vrs) / _tmr_real_setter(vrs) (tmr_core's
- *   BlockSlave does) is called through the accessors it returns, outside Initialization Mode;
+ *   BlockSlave does) is called through the accessors it returns, outside Initialization Mode
+ *   (and _tmr_derivative_setter(vrs) for fmi2SetRealInputDerivatives);
  *   calls go through vectorcall; the log queue is drained only when it holds something.
  * Threads.  In a Python host (fmpy, libcosimpy) the calling thread usually has a thread state
  *   already and the call takes the GIL with PyGILState_Ensure.  A host thread without one (a
@@ -143,7 +144,7 @@ typedef enum {
     M_terminate, M_get_real, M_set_real, M_get_integer, M_set_integer, M_get_boolean,
     M_set_boolean, M_get_string, M_set_string, M_get_fmu_state, M_set_fmu_state,
     M_set_real_input_derivatives, M_get_real_output_derivatives, M_tmr_real_getter,
-    M_tmr_real_setter, M_COUNT
+    M_tmr_real_setter, M_tmr_derivative_setter, M_COUNT
 } Method;
 
 static const struct {
@@ -169,6 +170,7 @@ static const struct {
     [M_get_real_output_derivatives] = {"get_real_output_derivatives", 0},
     [M_tmr_real_getter] = {"_tmr_real_getter", 0},
     [M_tmr_real_setter] = {"_tmr_real_setter", 0},
+    [M_tmr_derivative_setter] = {"_tmr_derivative_setter", 0},
 };
 
 /* ------------------------------------------------------------------ the instance */
@@ -180,6 +182,7 @@ typedef struct {
     PyObject *tuple;          /* the same value references as a tuple of ints */
     PyObject *getter;         /* the slave's accessors for them, made on first use */
     PyObject *setter;
+    PyObject *dsetter;        /* ... and of their input derivatives */
 } VrEntry;
 
 typedef struct {
@@ -485,6 +488,7 @@ static void clear_entry(VrEntry *e)
     Py_CLEAR(e->tuple);
     Py_CLEAR(e->getter);
     Py_CLEAR(e->setter);
+    Py_CLEAR(e->dsetter);
     free(e->vrs);
     e->vrs = NULL;
     e->n = 0;
@@ -1145,7 +1149,20 @@ FMI2_EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component c,
             PyTuple_SET_ITEM(values, (Py_ssize_t)i, v);
         ok = o && v;
     }
-    if (ok) {
+    if (ok && s->m[M_tmr_derivative_setter]) {  /* the slave's compiled setter for these */
+        if (!e->dsetter)
+            e->dsetter = PyObject_CallOneArg(s->m[M_tmr_derivative_setter], e->tuple);
+        PyObject *args[2] = {orders, values};
+        PyObject *result = e->dsetter ? PyObject_Vectorcall(e->dsetter, args, 2, NULL) : NULL;
+        if (!result) {
+            status = python_failed(s, F_SetRealInputDerivatives,
+                                   METHODS[M_set_real_input_derivatives].name);
+        } else {
+            Py_DECREF(result);
+            flush(s);
+            status = fmi2OK;
+        }
+    } else if (ok) {
         PyObject *args[3] = {e->tuple, orders, values};
         status = invoke(s, F_SetRealInputDerivatives, M_set_real_input_derivatives, args, 3, 0);
     } else {
