@@ -476,3 +476,27 @@ def test_fmpys_simulate_fmu_sets_no_derivatives_and_gets_held_inputs(robot):
     _, (x, v, w) = inst.get("Real", "x", "v", "omega")
     inst.free()
     assert (res["x"][-1], res["v"][-1], res["omega"][-1]) == (x, v, w)
+
+
+def test_derivatives_set_in_two_calls_equal_one_call(robot):
+    """The compiled setter (one call per step) and the general path (several calls merged)
+    ramp the inputs alike, to the last bit."""
+    finals = []
+    for split in (False, True):
+        inst = robot.instantiate(f"split{split}")
+        inst.setup()
+        inst.call("fmi2EnterInitializationMode")
+        inst.call("fmi2ExitInitializationMode")
+        for k in range(20):
+            t = k * 0.01
+            inst.set("Real", tau_l=1.0 + t, tau_r=2.0 - t, d_x=0.5)
+            if split:
+                assert inst.set_derivatives(tau_l=1.0) == H.OK
+                assert inst.set_derivatives(tau_r=-1.0, d_x=0.25) == H.OK
+            else:
+                assert inst.set_derivatives(tau_l=1.0, tau_r=-1.0, d_x=0.25) == H.OK
+            assert inst.step(t, 0.01) == H.OK
+        finals.append(inst.get("Real", "x", "y", "theta", "v", "omega", "rho3")[1])
+        inst.free()
+    assert finals[0] == finals[1]
+    assert finals[0][3] != 0.0
