@@ -361,6 +361,7 @@ def cmd_compare(args):
 
 def _compare(args, inst, scenarios, base, out):
     from .fmu import FMUCache
+    from .outdir import write_text
     from .plot import plot_overlay
     from .results import PAPER_TABLE4, indices_from_integrals, table4_integrals
 
@@ -388,7 +389,7 @@ def _compare(args, inst, scenarios, base, out):
     print(f"\nobserver indices over {base.experiment.start:g}..{t_end:g} s "
           f"(znn: e = z_c - z_hat; estimation: e = z - z_hat); paper: over 0..120 s")
     print(format_indices_table(rows, {k: v for k, v in PAPER_TABLE4.items() if k in rows}))
-    (out / "indices.txt").write_text(format_indices_table(rows) + "\n")
+    write_text(out / "indices.txt", format_indices_table(rows) + "\n")
     if not args.no_plots:
         files = plot_overlay(runs, out, ("png", "pdf") if args.pdf else ("png",))
         print(f"plots: {', '.join(f.name for f in files)} in {out}")

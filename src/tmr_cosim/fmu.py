@@ -28,10 +28,10 @@ from pathlib import Path
 
 from cffi import FFI
 from fmpy import extract, read_model_description
-
-from .build import runtime_of
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, defaultCallbacks, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+from .build import runtime_of
 
 STATUS = ["ok", "warning", "discard", "error", "fatal", "pending"]
 

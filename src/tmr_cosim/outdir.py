@@ -6,8 +6,8 @@ in whole rows and atomic files.
   of a run that died is taken over), and a folder that holds an earlier run's results unless
   ``force`` (then this tool's own files are removed first, so no stale figure is left beside new
   results; other files are kept).
-- :func:`write_json` writes through a temporary file and a rename: a reader sees the old file
-  or the new one, never a torn one.
+- :func:`write_bytes` (and :func:`write_text`, :func:`write_json`) write through a temporary
+  file and a rename: a reader sees the old file or the new one, never a torn one.
 - :class:`CsvWriter` writes whole rows, in chunks; if the disk fills up it cuts the file back to
   the last whole row and raises :class:`DiskFull`, which says how far the file goes.
 """
@@ -139,12 +139,14 @@ class RunFolder:
         self.release()
 
 
-def write_json(path, data) -> None:
-    """``data`` as JSON at ``path``, atomically (a temporary file, then a rename)."""
+def write_bytes(path, data: bytes) -> None:
+    """``data`` at ``path``, atomically: a temporary file beside it, then a rename, so that a
+    reader (or a second process writing the same file) sees the old file or the new one, never a
+    torn one."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        tmp.write_text(json.dumps(data, indent=2, default=float) + "\n")
+        tmp.write_bytes(data)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -152,13 +154,12 @@ def write_json(path, data) -> None:
 
 def write_text(path, text: str) -> None:
     """``text`` at ``path``, atomically."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_bytes(path, text.encode())
+
+
+def write_json(path, data) -> None:
+    """``data`` as JSON at ``path``, atomically."""
+    write_text(path, json.dumps(data, indent=2, default=float) + "\n")
 
 
 def _mount_of(path: Path) -> str:

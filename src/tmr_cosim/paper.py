@@ -8,7 +8,6 @@ and FTESO noisy; the step-size study on the sampled loop, for both couplings.
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from .plot import plot_overlay, plot_overview, plot_results
 from .reference_model import LoopConfig
 from .results import PAPER_TABLE4, read_results, table4_integrals
 from .load import read
+from .outdir import RunFolder, write_json, write_text
 from .scenario import check
 from .study import COUPLINGS, LABEL, QUANTITIES, format_study, step_study
 
@@ -78,8 +78,6 @@ def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False, couplings=COUPLI
     """The report; ``couplings``: the co-simulations to run (held ``none``, interpolated
     ``linear``, or both); the figures come from the last one.  A folder with an earlier report
     is refused unless ``force``."""
-    from .outdir import RunFolder
-
     with RunFolder(out_dir, force=force, markers=("report.md", "data.json")):
         return _run_paper(Path(out_dir), stop, study_stop, quiet, couplings)
 
@@ -148,8 +146,8 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
 
     bound = fixed_time_bound(FXZNNParams())
     data["fixed_time_bound"] = bound
-    (out / "data.json").write_text(json.dumps(data, indent=2, default=float) + "\n")
-    (out / "report.md").write_text(_report(data, study_text, bound))
+    write_json(out / "data.json", data)
+    write_text(out / "report.md", _report(data, study_text, bound))
     return out / "report.md"
 
 

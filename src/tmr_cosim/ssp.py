@@ -181,7 +181,8 @@ def read_ssp(path) -> Scenario:
     is a :class:`ScenarioError` naming the package and the element.
     """
     import hashlib
-    import os
+
+    from .outdir import write_bytes
 
     path = Path(path)
     file = str(path)
@@ -278,9 +279,7 @@ def read_ssp(path) -> Scenario:
             if not target.is_file():
                 try:
                     cache.mkdir(parents=True, exist_ok=True)
-                    tmp = cache / f".{digest}.{os.getpid()}.tmp"
-                    tmp.write_bytes(data)
-                    os.replace(tmp, target)
+                    write_bytes(target, data)
                 except OSError as exc:
                     raise problem(f"cannot store {entry} in the FMU cache {cache}: "
                                   f"{exc.strerror or exc}") from None

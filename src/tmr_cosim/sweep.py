@@ -54,6 +54,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from . import metrics as M
+from .outdir import RunFolder, write_bytes, write_text
 from .scenario import (ALGORITHMS, INTERPOLATIONS, Problem, Scenario, ScenarioError, _toml,
                        check, name_problem, parse)
 
@@ -436,9 +437,7 @@ def _local_fmus(blobs: dict) -> Path:
     for sha, data in blobs.items():
         target = where / f"{sha}.fmu"
         if not target.is_file():
-            tmp = where / f".{sha}.{os.getpid()}.tmp"
-            tmp.write_bytes(data)
-            os.replace(tmp, target)
+            write_bytes(target, data)
     return where
 
 
@@ -508,8 +507,6 @@ class SweepTable:
         return {r["key"]: r for r in rows}
 
     def start(self, kept: list):
-        from .outdir import write_text
-
         buf = io.StringIO()
         w = csv.DictWriter(buf, self.columns, lineterminator="\n")
         w.writeheader()
@@ -558,7 +555,6 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
 
     from .build import FMU_DIR
     from .master import Progress
-    from .outdir import RunFolder
 
     out = Path(out_dir)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
