@@ -82,6 +82,25 @@ def test_the_stepping_kernel_compiles_without_warnings(tmp_path):
     assert len(list(tmp_path.glob("_tmr_stepper-*"))) == 1
 
 
+def test_a_compile_error_names_its_line_and_warnings_are_shown(tmp_path, capsys):
+    """The compile step that the runtime and the stepping kernel share."""
+    from tmr_cosim import runtime
+
+    (tmp_path / "bad.c").write_text("int broken(void) { return 1 +; }\n")
+    with pytest.raises(runtime.RuntimeUnavailable) as info:
+        runtime._compile(tmp_path, "bad.c", "bad.so", "the probe", "probe", [], [])
+    message = str(info.value)
+    assert message.startswith("compiling the probe failed: bad.c:1:")
+    assert "error" in message and "\n" not in message
+    assert not (tmp_path / "bad.so").exists()
+
+    (tmp_path / "warn.c").write_text("int warned(int unused) { return 1; }\n")
+    out = runtime._compile(tmp_path, "warn.c", "warn.so", "the probe", "probe", [], [])
+    assert out == tmp_path / "warn.so" and out.stat().st_size > 0
+    err = capsys.readouterr().err
+    assert err.startswith("probe: compiler warnings:") and "unused" in err
+
+
 def test_the_fmu_says_which_runtime_it_carries(fmu_dir):
     from fmpy import read_model_description
 

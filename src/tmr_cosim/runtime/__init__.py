@@ -139,6 +139,29 @@ def _c_string(text: str) -> str:
     return "\n".join(out) or '""'
 
 
+def _compile(folder: Path, source: str, out_name: str, what: str, label: str, flags,
+             libs) -> Path:
+    """Compile ``folder/source`` into ``folder/out_name`` (a shared library) with the machine's
+    compiler, Python's headers and :data:`CFLAGS`.  Relative names: the temporary folder's name
+    must not end up in the library.  Raises :class:`RuntimeUnavailable` with the compiler's
+    first error line; warnings are printed on stderr under ``label``."""
+    cmd = compiler() + list(CFLAGS) + [f"-I{_include_dir()}", *flags, "-o", out_name, source,
+                                       *libs]
+    out = folder / out_name
+    try:
+        result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=folder)
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        raise RuntimeUnavailable(f"compiling {what} failed: {exc}") from None
+    if result.returncode != 0 or not out.is_file():
+        lines = [ln for ln in result.stderr.splitlines() if "error" in ln] or \
+            result.stderr.splitlines() or ["no output"]
+        raise RuntimeUnavailable(f"compiling {what} failed: {lines[0].strip()}")
+    if result.stderr.strip():
+        # the sources compile without warnings here; say so if another compiler disagrees
+        print(f"{label}: compiler warnings:\n{result.stderr.strip()}", file=sys.stderr)
+    return out
+
+
 def compile_runtime(dest: Path) -> Path:
     """Compile the runtime into ``dest`` (a file path); return it.
 
@@ -146,8 +169,6 @@ def compile_runtime(dest: Path) -> Path:
     same sources, Python, compiler and flags give the same bytes (no debug information, no time
     stamps), which keeps rebuilt FMUs byte-identical.
     """
-    cc = compiler()
-    include = _include_dir()
     dest = Path(dest)
     with tempfile.TemporaryDirectory(prefix="tmr_fmi2_") as tmp:
         tmp = Path(tmp)
@@ -157,21 +178,8 @@ def compile_runtime(dest: Path) -> Path:
         (tmp / "loader_source.h").write_text(
             "/* generated from loader.py by tmr_cosim.runtime.compile_runtime */\n"
             f"static const char TMR_LOADER_SOURCE[] =\n{_c_string(loader)};\n")
-        out = tmp / "tmr_fmi2.so"
-        # relative names: the temporary folder's name must not end up in the library
-        cmd = cc + list(CFLAGS) + [f"-I{include}", "-I.", f'-DTMR_RUNTIME_VERSION="{VERSION}"',
-                                   "-o", out.name, "tmr_fmi2.c", "-lpthread", "-lm"]
-        try:
-            result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise RuntimeUnavailable(f"compiling the runtime failed: {exc}") from None
-        if result.returncode != 0 or not out.is_file():
-            lines = [ln for ln in result.stderr.splitlines() if "error" in ln] or \
-                result.stderr.splitlines() or ["no output"]
-            raise RuntimeUnavailable(f"compiling the runtime failed: {lines[0].strip()}")
-        if result.stderr.strip():
-            # the sources compile without warnings here; say so if another compiler disagrees
-            print(f"tmr-fmi2: compiler warnings:\n{result.stderr.strip()}", file=sys.stderr)
+        out = _compile(tmp, "tmr_fmi2.c", "tmr_fmi2.so", "the runtime", "tmr-fmi2",
+                       ["-I.", f'-DTMR_RUNTIME_VERSION="{VERSION}"'], ["-lpthread", "-lm"])
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(out, dest)
     return dest
@@ -188,7 +196,7 @@ def cache_dir() -> Path:
 
 def _build_stepper() -> Path:
     cc = compiler()
-    include = _include_dir()
+    _include_dir()
     h = hashlib.sha256((HERE / "stepper.c").read_bytes())
     for part in (sys.version, " ".join(cc), " ".join(CFLAGS)):
         h.update(part.encode())
@@ -199,17 +207,8 @@ def _build_stepper() -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="tmr_stepper_", dir=target.parent) as tmp:
         shutil.copyfile(HERE / "stepper.c", Path(tmp) / "stepper.c")
-        out = Path(tmp) / target.name
-        cmd = cc + list(CFLAGS) + [f"-I{include}", "-o", out.name, "stepper.c", "-lm"]
-        try:
-            result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=tmp)
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            raise RuntimeUnavailable(f"compiling the stepping kernel failed: {exc}") from None
-        if result.returncode != 0 or not out.is_file():
-            lines = [ln for ln in result.stderr.splitlines() if "error" in ln] or ["no output"]
-            raise RuntimeUnavailable(f"compiling the stepping kernel failed: {lines[0]}")
-        if result.stderr.strip():
-            print(f"_tmr_stepper: compiler warnings:\n{result.stderr.strip()}", file=sys.stderr)
+        out = _compile(Path(tmp), "stepper.c", target.name, "the stepping kernel",
+                       "_tmr_stepper", [], ["-lm"])
         os.replace(out, target)  # atomic: a concurrent build finds a whole file or none
     return target
 
