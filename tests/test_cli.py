@@ -118,39 +118,17 @@ def test_paper_report_on_a_short_horizon(tmp_path):
     assert (out / "figures" / "noise_free" / "errors.png").is_file()
 
 
-def test_host_env_names_libpython_and_home():
+def test_host_env_says_nothing_is_needed_and_offers_this_python():
+    from tmr_cosim.runtime import building_libpython
+
     r = cli("host-env")
     assert r.returncode == 0, r.stderr
-    assert f"export PYTHONHOME={sys.base_prefix}" in r.stdout
-    assert "LD_PRELOAD=" in r.stdout or "statically" in r.stdout
-
-
-def test_a_c_host_loads_an_fmu_only_with_the_host_env_settings(tmp_path, fmu_dir):
-    """A minimal C host (tests/data/c_host.c): without libpython preloaded the binary does not
-    even load; with `tmr-cosim host-env`'s settings it runs FigureEight to the right value."""
-    import math
-    import os
-    import shutil
-    import zipfile
-
-    gcc = shutil.which("gcc") or shutil.which("cc")
-    assert gcc, "a C compiler is needed for this test"
-    exe = tmp_path / "c_host"
-    subprocess.run([gcc, "-O1", "-o", str(exe), str(ROOT / "tests" / "data" / "c_host.c"),
-                    "-ldl"], check=True)
-    unz = tmp_path / "fe"
-    zipfile.ZipFile(fmu_dir / "FigureEight.fmu").extractall(unz)
-    args = [str(exe), str(unz), "FigureEight", "4", "100"]  # vr 4 = x_d, 100 steps of 0.01 s
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME")}
-    r = subprocess.run(args, capture_output=True, text=True, env=env)
-    assert r.returncode == 3 and "undefined symbol" in r.stderr
-    for line in cli("host-env").stdout.splitlines():
-        if line.startswith("export "):
-            key, _, value = line[len("export "):].partition("=")
-            env[key] = value
-    r = subprocess.run(args, capture_output=True, text=True, env=env)
-    assert r.returncode == 0, r.stderr
-    assert float(r.stdout) == 10.0 * math.sin(1.0 / 20.0)
+    assert r.stdout.startswith("# nothing is needed: the FMUs run in any FMI host as they are")
+    lib = building_libpython()
+    if lib:
+        assert f"export TMR_FMI2_PYTHON={lib}" in r.stdout
+    else:
+        assert "links libpython statically" in r.stdout
 
 
 def test_run_json_says_where_the_run_came_from(tmp_path):

@@ -316,7 +316,7 @@ def test_diverging_state_is_named_in_the_failed_step(fmu_cache, fmu_dir):
     robot.start()
     robot.set(tau_l=1e307, tau_r=1e307)
     with pytest.raises(FMUCallError) as info:
-        robot.inst.do_step(0.0, 100.0)
+        robot.inst.do_step(0.0, 1.0)  # 10 000 sub-steps: within MAX_SUBSTEPS
     import re
 
     assert any(re.search(r"state (x|y|v) became (inf|nan) in the step from t = 0 s", line)

@@ -65,11 +65,12 @@ def test_the_runtime_compiles_without_warnings_and_reproducibly(tmp_path):
             "runtime.compile_runtime(sys.argv[1])")
     libs = []
     for i in range(2):
-        out = tmp_path / f"tmr_fmi2_{i}.so"
+        out = tmp_path / f"build{i}"
         result = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True,
                                 text=True, check=True)
         assert result.stderr == ""  # no warnings under -Wall -Wextra
-        libs.append(out.read_bytes())
+        libs.append({p.name: p.read_bytes() for p in sorted(out.iterdir())})
+    assert sorted(libs[0]) == ["tmr_fmi2_core.so", "tmr_fmi2_shim.so"]
     assert libs[0] == libs[1]
 
 
@@ -250,7 +251,7 @@ def test_illegal_call_sequences_are_refused_and_change_nothing(robot):
                    "fmi2SetupExperiment: illegal call sequence: not allowed in state "
                    "InitializationMode",
                    "fmi2CancelStep: no step is in progress",
-                   "communicationStepSize = -1 must be finite and the step >= 0",
+                   "communicationStepSize = -1: both must be finite and the step > 0",
                    "fmi2SerializedFMUstateSize: not supported by this FMU "
                    "(canSerializeFMUstate = false)",
                    "fmi2DoStep: illegal call sequence: not allowed in state Terminated"):
@@ -451,22 +452,18 @@ def test_a_c_host_keeps_one_thread_state(fmu_dir, tmp_path):
     add memory mappings."""
     from fmpy import extract
 
-    from tmr_cosim.cli import host_settings
-
-    exe = tmp_path / "c_host"
+    exe = tmp_path / "c_hosts"
     subprocess.run([shutil.which("gcc") or "cc", "-O1", "-o", str(exe),
-                    str(ROOT / "tests" / "data" / "c_host.c"), "-ldl"], check=True)
+                    str(ROOT / "tests" / "data" / "c_hosts.c"), "-ldl", "-lpthread"], check=True)
     unzipped = extract(str(fmu_dir / "FigureEight.fmu"))
-    env = dict(os.environ, **host_settings())
     counts = []
     for steps in (1000, 5000):
         trace = tmp_path / f"trace{steps}"
         subprocess.run(["strace", "-f", "-e", "trace=mmap,munmap", "-o", str(trace), str(exe),
-                        unzipped, "FigureEight", "4", str(steps)], env=env, check=True,
-                       capture_output=True)
+                        "run", unzipped, "FigureEight", "4", str(steps)],
+                       env={"PATH": "/usr/bin:/bin"}, check=True, capture_output=True)
         counts.append(len(trace.read_text().splitlines()))
     assert counts[1] - counts[0] < 50, counts
-
 
 
 def test_fmpys_simulate_fmu_sets_no_derivatives_and_gets_held_inputs(robot):

@@ -16,14 +16,30 @@ def sig(x: float, a: float) -> float:
     return 0.0
 
 
+#: the most RK4 sub-steps one communication step may take (about a second of a block's time):
+#: a longer step is refused, so that no single fmi2DoStep runs for ever
+MAX_SUBSTEPS = 100_000
+
+
+class StepTooLong(ValueError):
+    """A communication step that would need more than :data:`MAX_SUBSTEPS` sub-steps."""
+
+
 def substeps(h: float, max_step: float) -> int:
     """Number of equal RK4 sub-steps that splits ``h`` into steps no longer than ``max_step``.
 
     A relative slack of 1e-9 keeps ``h == k * max_step`` from rounding up to ``k + 1``.
+    Raises :class:`StepTooLong` where that is more than :data:`MAX_SUBSTEPS`.
     """
     if h <= 0.0:
         return 0
-    return max(1, math.ceil(h / max_step - 1e-9))
+    n = h / max_step - 1e-9
+    if not n <= MAX_SUBSTEPS:  # also catches nan
+        raise StepTooLong(f"a step of {h:.6g} s needs {n:.3g} RK4 sub-steps of at most "
+                         f"max_step = {max_step:.3g} s, more than the {MAX_SUBSTEPS} that one "
+                         "communication step may take; use a shorter communication step or a "
+                         "larger max_step")
+    return max(1, math.ceil(n))
 
 
 def ramp(u: Sequence[float], du: Sequence[float], dt: float) -> State:

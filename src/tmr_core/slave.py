@@ -58,7 +58,7 @@ from xml.etree.ElementTree import Element, SubElement
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
-from .mathfn import first_non_finite
+from .mathfn import StepTooLong, first_non_finite
 from .params import CHECKS, RELATIONS, check_value, relation_problems
 
 #: SI base-unit exponents of every unit the blocks use (FMI 2.0 ``BaseUnit`` attributes).
@@ -449,7 +449,8 @@ class BlockSlave(Fmi2Slave):
         except (ArithmeticError, ValueError) as exc:
             what = (f"overflow ({exc.args[-1]})" if isinstance(exc, OverflowError) and exc.args
                     else str(exc))
-            self._fail(f"the computation failed {_where(current_time, step_size)}: {what}")
+            self._fail(f"the computation failed {_where(current_time, step_size)}: {what}",
+                       hint=not isinstance(exc, StepTooLong))
             return False
         finally:
             if slopes:
@@ -463,11 +464,11 @@ class BlockSlave(Fmi2Slave):
             return False
         return True
 
-    def _fail(self, what: str):
+    def _fail(self, what: str, hint: bool = True):
         bad_inputs = [f"{v.name} = {getattr(self, v.name)}" for v in self.VARIABLES
                       if v.causality == INPUT and not math.isfinite(getattr(self, v.name))]
         hint = (f"; non-finite inputs: {', '.join(bad_inputs)}" if bad_inputs else
-                "; a smaller communication step (or max_step) may help")
+                "; a smaller communication step (or max_step) may help" if hint else "")
         self.log(f"{self.modelName} {self.instance_name!r}: {what}{hint}", Fmi2Status.error)
 
     # ----------------------------------------------------------- FMU states

@@ -4,9 +4,11 @@ Each ``blocks/<Name>.py`` becomes ``fmus/<Name>.fmu``: PythonFMU's builder packa
 with the ``tmr_core`` package in its resources and writes the model description (our adapter's
 ``to_xml``); then the archive is finished here:
 
-- ``binaries/linux64/<Name>.so`` is the project's runtime, tmr-fmi2 (:mod:`tmr_cosim.runtime`),
-  compiled once per build against the running Python; PythonFMU's ``win64`` binary, which
-  cannot do what the model description then declares, is left out.  Where the runtime cannot
+- ``binaries/linux64/<Name>.so`` is the project's runtime, tmr-fmi2 (:mod:`tmr_cosim.runtime`):
+  its shim, with its core ``tmr_fmi2_core.so`` (CPython's stable ABI: any CPython 3.10 or
+  later) and ``tmr_fmi2_python.txt`` (the building Python's libpython, which the shim tries
+  first in a host without Python) beside it, compiled once per build; PythonFMU's ``win64``
+  binary, which cannot do what the model description then declares, is left out.  Where the runtime cannot
   be compiled (no C compiler, no Python headers), the build says why in one line and keeps
   PythonFMU's stock binaries, and the model description drops the capabilities only tmr-fmi2
   has (``canInterpolateInputs``, ``canGetAndSetFMUstate``).  ``--runtime`` (or the environment
@@ -101,6 +103,18 @@ def runtime_of(fmu) -> str:
         return ""
 
 
+def python_record_of(fmu) -> dict:
+    """What ``binaries/linux64/tmr_fmi2_python.txt`` of an FMU built here says (``version``,
+    ``library``), or ``{}``."""
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            text = zf.read(f"binaries/linux64/{rt.PYTHON_RECORD}").decode()
+    except (KeyError, zipfile.BadZipFile, OSError, UnicodeDecodeError):
+        return {}
+    return dict(line.split("=", 1) for line in text.splitlines()
+                if "=" in line and not line.startswith("#"))
+
+
 def finish_model_description(xml: bytes, plan: rt.Plan) -> bytes:
     """The model description as the FMU carries it: no time stamp, the generation tool with
     the runtime, the capabilities the runtime has, and a GUID derived from the content."""
@@ -121,17 +135,20 @@ def finish_model_description(xml: bytes, plan: rt.Plan) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-def _finish(fmu: Path, digest: str, plan: rt.Plan, library: bytes | None) -> None:
-    """Rewrite ``fmu`` as described in the module docstring."""
+def _finish(fmu: Path, digest: str, plan: rt.Plan, library: dict | None) -> None:
+    """Rewrite ``fmu`` as described in the module docstring.  ``library``: the runtime's
+    ``{"shim": bytes, "core": bytes}``, or None to keep PythonFMU's binaries."""
     with zipfile.ZipFile(fmu) as zf:
         entries = {i.filename: zf.read(i) for i in zf.infolist()
                    if "__pycache__" not in i.filename and not i.filename.endswith("/")}
     if library is not None:
         for name in [n for n in entries if n.startswith("binaries/")]:
             if name.startswith("binaries/linux64/") and name.endswith(".so"):
-                entries[name] = library
+                entries[name] = library["shim"]
             else:
                 del entries[name]
+        entries[f"binaries/linux64/{rt.CORE_FILE}"] = library["core"]
+        entries[f"binaries/linux64/{rt.PYTHON_RECORD}"] = rt.python_record()
     entries["modelDescription.xml"] = finish_model_description(entries["modelDescription.xml"],
                                                                plan)
     entries[HASH_ENTRY] = (digest + "\n").encode()
@@ -146,7 +163,7 @@ def _finish(fmu: Path, digest: str, plan: rt.Plan, library: bytes | None) -> Non
     tmp.replace(fmu)
 
 
-def build_script(script: Path, dest: Path, plan: rt.Plan, library: bytes | None,
+def build_script(script: Path, dest: Path, plan: rt.Plan, library: dict | None,
                  name: str | None = None, **options) -> Path:
     """Build one slave script into ``dest`` with the runtime of ``plan``; return the FMU.
 
@@ -172,15 +189,17 @@ def build_script(script: Path, dest: Path, plan: rt.Plan, library: bytes | None,
 
 
 def prepare_runtime(choice: str | None = None):
-    """``(plan, library bytes or None)`` for a build: compiles tmr-fmi2 where it can, and says
-    in one line (on stderr) why not where ``auto`` falls back to PythonFMU's binary."""
+    """``(plan, {"shim": bytes, "core": bytes} or None)`` for a build: compiles tmr-fmi2 where
+    it can, and says in one line (on stderr) why not where ``auto`` falls back to PythonFMU's
+    binary."""
     choice = runtime_choice(choice)
     plan = rt.plan(choice)
     library = None
     if plan.kind == "tmr":
         with tempfile.TemporaryDirectory(prefix="tmr_fmi2_build_") as tmp:
             try:
-                library = rt.compile_runtime(Path(tmp) / "tmr_fmi2.so").read_bytes()
+                built = rt.compile_runtime(Path(tmp))
+                library = {part: path.read_bytes() for part, path in built.items()}
             except rt.RuntimeUnavailable as exc:
                 if choice == "tmr":
                     raise

@@ -157,10 +157,11 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU")
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
 
-    sub.add_parser("host-env", help="environment a non-Python FMI host needs for these FMUs",
-                   description="Print the shell settings with which a C/C++ FMI host can load "
-                               "the PythonFMU binaries: the libpython to preload and PYTHONHOME, "
-                               "for the interpreter running this command.")
+    sub.add_parser("host-env", help="optional settings for FMI hosts (none are needed)",
+                   description="No host needs settings for these FMUs: they find a Python "
+                               "themselves.  This prints the one optional setting, "
+                               "TMR_FMI2_PYTHON, that makes them start the interpreter running "
+                               "this command in a host that has no Python of its own.")
 
     p = sub.add_parser("plot", help="draw the paper's figures from a results file",
                        description="Draw the figures (trajectory, pose, velocities, "
@@ -419,6 +420,13 @@ def cmd_info(args):
              if iface.can_interpolate_inputs else "held over a step")
           + ("; FMU states can be saved and restored" if iface.can_get_and_set_fmu_state
              else ""))
+    if iface.has_tmr_runtime:
+        from .build import python_record_of
+        from .runtime import PYTHONS
+
+        built = python_record_of(path).get("version")
+        print(f"runs on: {PYTHONS}, in any FMI host" + (f"; built with Python {built}"
+                                                         if built else ""))
     de = iface.default_experiment
     if de is not None:
         print(f"default experiment: {de.startTime} .. {de.stopTime} s, step {de.stepSize} s")
@@ -525,28 +533,31 @@ def cmd_export_ssp(args):
 
 
 def host_settings() -> dict:
-    """The environment a non-Python (C/C++) host needs for these FMUs: ``LD_PRELOAD`` (the
-    shared libpython of this interpreter, when there is one) and ``PYTHONHOME``."""
-    import sysconfig
+    """What a host *may* set for these FMUs: ``TMR_FMI2_PYTHON``, this interpreter's shared
+    libpython, to make FMUs run on this Python in a process that has none (without it they take
+    the Python they were built with, else one they find).  Empty where this Python has no
+    shared libpython.  Nothing is needed: the FMUs find a Python themselves."""
+    from .runtime import building_libpython
 
-    libdir = Path(sysconfig.get_config_var("LIBDIR") or "")
-    name = sysconfig.get_config_var("INSTSONAME") or sysconfig.get_config_var("LDLIBRARY") or ""
-    lib = libdir / name
-    settings = {"PYTHONHOME": sys.base_prefix}
-    if lib.is_file() and ".so" in lib.name:
-        settings = {"LD_PRELOAD": str(lib), **settings}
-    return settings
+    lib = building_libpython()
+    return {"TMR_FMI2_PYTHON": lib} if lib else {}
 
 
 def cmd_host_env(args):
+    from .runtime import PYTHONS
+
+    print("# nothing is needed: the FMUs run in any FMI host as they are, on "
+          f"{PYTHONS};")
+    print("# in a host without Python they start the Python they were built with, else one "
+          "they find (python3.X on PATH, libpython3.X known to the dynamic linker).")
     settings = host_settings()
-    print(f"# for hosts that are not Python processes (Python {sys.version.split()[0]})")
-    if "LD_PRELOAD" not in settings:
-        print("# no shared libpython found: this interpreter links Python statically; "
-              "build Python with --enable-shared for such hosts")
-    for key, value in settings.items():
-        print(f"export {key}={value}")
-    print("# the blocks need no packages: pythonfmu and tmr_core are inside each FMU")
+    if settings:
+        print(f"# optional: make them use this Python ({sys.version.split()[0]}) there:")
+        for key, value in settings.items():
+            print(f"export {key}={value}")
+    else:
+        print(f"# this Python ({sys.version.split()[0]}) links libpython statically, so FMUs "
+              "cannot start it; point TMR_FMI2_PYTHON at a Python built with --enable-shared")
     return 0
 
 
@@ -608,6 +619,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (`tmr-cosim info FTESO | head`)
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except Exception as exc:  # a bug: one line, and the way to the traceback
         if debug:
             raise

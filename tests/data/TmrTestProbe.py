@@ -7,6 +7,9 @@
 - Raises ``RuntimeError("probe raises in METHOD")`` in the slave method named after an ``@`` in
   its instance name (``"probe@do_step"``, ``"probe@__init__"``, ``"probe@get_string"``, ...),
   to test how a runtime reports exceptions from every method.
+- ``quirk`` 1: each step logs a message with a status that fits no C long (2**70); 2: each
+  step logs a 10 000-character message; 3: the String ``label`` becomes a str with a lone
+  surrogate, 4: one with a NUL character (what no FMI string can carry).
 - Has Integer, Boolean and String variables, so every get/set function of FMI has something to
   do; declares input interpolation (the last derivative set is the output ``du``) and FMU
   states (PythonFMU's own snapshot of the variables is the probe's whole state).
@@ -31,6 +34,7 @@ class TmrTestProbe(Fmi2Slave):
         super().__init__(**kwargs)
         self.t_fail = 0.05
         self.mode = 0
+        self.quirk = 0
         self.u = 0.0
         self.y = 0.0
         self.du = 0.0
@@ -43,6 +47,9 @@ class TmrTestProbe(Fmi2Slave):
                                     variability=Fmi2Variability.fixed, description="when"))
         self.register_variable(Integer("mode", causality=Fmi2Causality.parameter,
                                        variability=Fmi2Variability.fixed, description="how"))
+        self.register_variable(Integer("quirk", causality=Fmi2Causality.parameter,
+                                       variability=Fmi2Variability.fixed,
+                                       description="what odd thing to do"))
         self.register_variable(Real("u", causality=Fmi2Causality.input, description="in"))
         self.register_variable(Real("y", causality=Fmi2Causality.output, description="out"))
         self.register_variable(Real("du", causality=Fmi2Causality.output,
@@ -79,6 +86,12 @@ class TmrTestProbe(Fmi2Slave):
         self._maybe_raise("do_step")
         self.count += 1
         self.echo_flag = self.flag
+        if self.quirk == 1:
+            self.log("a message with a huge status", 2 ** 70, "logAll")
+        elif self.quirk == 2:
+            self.log("long:" + "x" * 9997 + "end", Fmi2Status.warning)
+        elif self.quirk in (3, 4):
+            self.label = "x\udcff" if self.quirk == 3 else "a\0b"
         if current_time + step_size > self.t_fail + 1e-12:
             if self.mode == 2:
                 import os

@@ -1,12 +1,17 @@
 """tmr-fmi2, this project's FMI 2.0 Co-Simulation runtime for the Python slaves.
 
-The runtime is one C file (``tmr_fmi2.c``, with ``fmi2_abi.h``) and the Python loader it embeds
-(``loader.py``); see the C file's header for its design.  :func:`compile_runtime` compiles it with
-the machine's C compiler against the running Python's headers into one shared library, which
-:mod:`tmr_cosim.build` copies into every FMU as ``binaries/linux64/<modelIdentifier>.so`` in
-place of PythonFMU's stock binary.  Like the stock binary it leaves libpython's symbols
-unresolved: in a Python host they are the host's; a C or C++ host loads libpython first (see
-``tmr-cosim host-env``).
+The runtime is two shared libraries that every FMU carries in ``binaries/linux64/``:
+
+- the shim (``tmr_fmi2_shim.c``), copied in as ``<modelIdentifier>.so``: the library the host
+  loads.  It refers to no Python symbol, finds the process's CPython or starts one (see the C
+  file's header), then loads the core;
+- the core (``tmr_fmi2_core.c`` with the embedded ``loader.py``), ``tmr_fmi2_core.so``: the FMI
+  functions, built on CPython's stable ABI, so one file serves CPython 3.10 and later.
+
+:func:`compile_runtime` compiles both with the machine's C compiler (the core against the
+running Python's headers) and :mod:`tmr_cosim.build` copies them into every FMU, in place of
+PythonFMU's stock binary, with ``tmr_fmi2_python.txt`` naming the shared libpython of the
+building Python (the first one the shim tries where the process has no Python).
 
 Where no compiler (or no Python headers) is found, :func:`plan` says why in one line and the
 build falls back to PythonFMU's stock binary.
@@ -31,10 +36,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SOURCES = ("tmr_fmi2.c", "fmi2_abi.h", "loader.py")
+SOURCES = ("tmr_fmi2_shim.c", "tmr_fmi2_core.c", "tmr_core_api.h", "tmr_text.h", "fmi2_abi.h",
+           "loader.py")
 #: bumped whenever the runtime's behaviour changes
-VERSION = "1.0"
+VERSION = "2.0"
 NAME = f"tmr-fmi2 {VERSION}"
+#: the oldest CPython the core's stable ABI serves, and the newest the FMUs are tested with
+PYTHON_MIN, PYTHON_TESTED = (3, 10), (3, 13)
+#: what the FMUs say about the Pythons they run on
+PYTHONS = (f"CPython {PYTHON_MIN[0]}.{PYTHON_MIN[1]} or later, stable ABI (tested "
+           f"{PYTHON_MIN[0]}.{PYTHON_MIN[1]} to {PYTHON_TESTED[0]}.{PYTHON_TESTED[1]})")
+CORE_FILE = "tmr_fmi2_core.so"
+PYTHON_RECORD = "tmr_fmi2_python.txt"
+LIMITED_API = "0x030A0000"
 #: what ``resources/tmr_runtime.txt`` of an FMU says when it carries PythonFMU's binary
 STOCK = "pythonfmu-stock"
 CHOICES = ("auto", "tmr", "stock")
@@ -140,13 +154,13 @@ def _c_string(text: str) -> str:
 
 
 def _compile(folder: Path, source: str, out_name: str, what: str, label: str, flags,
-             libs) -> Path:
+             libs, python: bool = True) -> Path:
     """Compile ``folder/source`` into ``folder/out_name`` (a shared library) with the machine's
-    compiler, Python's headers and :data:`CFLAGS`.  Relative names: the temporary folder's name
-    must not end up in the library.  Raises :class:`RuntimeUnavailable` with the compiler's
-    first error line; warnings are printed on stderr under ``label``."""
-    cmd = compiler() + list(CFLAGS) + [f"-I{_include_dir()}", *flags, "-o", out_name, source,
-                                       *libs]
+    compiler, :data:`CFLAGS` and (``python``) Python's headers.  Relative names: the temporary
+    folder's name must not end up in the library.  Raises :class:`RuntimeUnavailable` with the
+    compiler's first error line; warnings are printed on stderr under ``label``."""
+    include = [f"-I{_include_dir()}"] if python else []
+    cmd = compiler() + list(CFLAGS) + [*include, *flags, "-o", out_name, source, *libs]
     out = folder / out_name
     try:
         result = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=folder)
@@ -162,27 +176,60 @@ def _compile(folder: Path, source: str, out_name: str, what: str, label: str, fl
     return out
 
 
-def compile_runtime(dest: Path) -> Path:
-    """Compile the runtime into ``dest`` (a file path); return it.
+def building_libpython() -> str:
+    """The shared libpython of the running Python (a venv's is its base's), or ``""`` where
+    it is linked statically."""
+    if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        return ""
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    for name in (sysconfig.get_config_var("INSTSONAME"), sysconfig.get_config_var("LDLIBRARY")):
+        if name and (Path(libdir) / name).is_file():
+            return str(Path(libdir) / name)
+    return ""
+
+
+def python_record() -> bytes:
+    """``tmr_fmi2_python.txt``: the libpython the shim tries first in a process without one."""
+    return (f"# the Python this FMU was built with (tmr-fmi2 {VERSION}); the FMU runs on "
+            f"{PYTHONS}\nversion={sys.version.split()[0]}\n"
+            f"library={building_libpython()}\n").encode()
+
+
+def write_loader_header(folder: Path) -> Path:
+    """``loader_source.h`` in ``folder``: loader.py as a C string and its digest (the key under
+    which the process keeps one loader module per loader version)."""
+    loader = (HERE / "loader.py").read_bytes()
+    digest = hashlib.sha256(loader).hexdigest()[:16]
+    out = Path(folder) / "loader_source.h"
+    out.write_text("/* generated from loader.py by tmr_cosim.runtime.write_loader_header */\n"
+                   f"#define TMR_LOADER_DIGEST \"{VERSION}-{digest}\"\n"
+                   f"static const char TMR_LOADER_SOURCE[] =\n{_c_string(loader.decode())};\n")
+    return out
+
+
+def compile_runtime(folder: Path) -> dict:
+    """Compile the shim and the core into ``folder``; return ``{"shim": path, "core": path}``.
 
     Raises :class:`RuntimeUnavailable` with the compiler's first error line if it fails.  The
-    same sources, Python, compiler and flags give the same bytes (no debug information, no time
-    stamps), which keeps rebuilt FMUs byte-identical.
+    same sources, Python headers, compiler and flags give the same bytes (no debug information,
+    no time stamps), which keeps rebuilt FMUs byte-identical.
     """
-    dest = Path(dest)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="tmr_fmi2_") as tmp:
         tmp = Path(tmp)
-        for name in ("tmr_fmi2.c", "fmi2_abi.h"):
+        for name in SOURCES:
             shutil.copyfile(HERE / name, tmp / name)
-        loader = (HERE / "loader.py").read_text(encoding="utf-8")
-        (tmp / "loader_source.h").write_text(
-            "/* generated from loader.py by tmr_cosim.runtime.compile_runtime */\n"
-            f"static const char TMR_LOADER_SOURCE[] =\n{_c_string(loader)};\n")
-        out = _compile(tmp, "tmr_fmi2.c", "tmr_fmi2.so", "the runtime", "tmr-fmi2",
-                       ["-I.", f'-DTMR_RUNTIME_VERSION="{VERSION}"'], ["-lpthread", "-lm"])
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(out, dest)
-    return dest
+        write_loader_header(tmp)
+        shim = _compile(tmp, "tmr_fmi2_shim.c", "tmr_fmi2_shim.so", "the runtime's shim",
+                        "tmr-fmi2", ["-I."], ["-ldl", "-lpthread"], python=False)
+        core = _compile(tmp, "tmr_fmi2_core.c", CORE_FILE, "the runtime's core", "tmr-fmi2",
+                        ["-I.", f'-DTMR_RUNTIME_VERSION="{VERSION}"'],
+                        ["-ldl", "-lpthread", "-lm"])
+        out = {"shim": folder / "tmr_fmi2_shim.so", "core": folder / CORE_FILE}
+        shutil.copyfile(shim, out["shim"])
+        shutil.copyfile(core, out["core"])
+    return out
 
 
 _STEPPER = []  # [module or None, reason]

@@ -1,0 +1,1644 @@
+/* tmr-fmi2's core: the FMI 2.0 Co-Simulation functions for Python slaves.
+ *
+ * Built once on CPython's stable ABI (Py_LIMITED_API 3.10), so the same file runs in any
+ * CPython 3.10 or later.  The host never loads it: the shim (tmr_fmi2_shim.c, the FMU's
+ * binaries/linux64/<modelIdentifier>.so) makes sure the process has a started CPython, loads
+ * this library and forwards each call through the table of tmr_core_api.h.  The slaves stay
+ * PythonFMU slaves (pythonfmu.Fmi2Slave subclasses: do_step, get_real, set_real, ...).  Design,
+ * after the Reference-FMUs' fmi2Functions.c and CPython's C API rules:
+ *
+ * Shells.  Every function checks its call against a mask of the states in which it is served
+ *   (the table CALLS), logs "illegal call sequence" and returns fmi2Error otherwise, without
+ *   changing state; checks pointer arguments when nvr > 0 and nvr against MAX_NVR; then calls
+ *   the slave.
+ * Statuses.  A Python exception raised by a slave method gives fmi2Error, with the exception's
+ *   type, message and location sent to the logger after the slave's own queued messages; the
+ *   instance goes to the error state, from which fmi2Terminate, fmi2Reset, fmi2FreeInstance
+ *   and the getters are still served.  do_step returning False gives fmi2Discard (state
+ *   stepFailed).  Refused arguments (a fixed parameter set after initialization, a step that is
+ *   not positive and finite) give fmi2Error without changing state.  fmi2Fatal is never given.
+ * Lifetimes.  One Instance owns its strings, the slave object, its bound methods, the log
+ *   queue, a small cache of value-reference tuples and the FMU states made from it (freed with
+ *   it); every Python reference is owned and released with Py_CLEAR.  No Python object refers
+ *   to code in this library, so the host may unload it once its instances are freed.
+ * Code.  The embedded loader (loader.py) is kept once per process and loader version in the
+ *   module _tmr_fmi2 of sys.modules, whatever library copy compiled it; it loads each FMU's
+ *   Python code from that FMU's resources only (see loader.py).
+ * Hot path.  fmi2GetReal/fmi2SetReal reuse one tuple of value references per distinct array
+ *   (four kept per instance), so a slave sees the same object every step; a slave that offers
+ *   _tmr_real_getter(vrs) / _tmr_real_setter(vrs) (tmr_core's BlockSlave does) is called
+ *   through the accessors they return, outside Initialization Mode (and
+ *   _tmr_derivative_setter(vrs) for fmi2SetRealInputDerivatives); the log queue is drained only
+ *   when it holds something.
+ * Threads.  A thread with a Python thread state (a Python host) takes the GIL with
+ *   PyGILState_Ensure.  A host thread without one gets one on its first call, kept for its
+ *   later calls and deleted when the thread ends (a pthread key's destructor; this library then
+ *   stays loaded so that the destructor stays valid).
+ * Logging.  Messages of status warning or worse always reach the logger; fmi2OK messages only
+ *   with logging on.  Messages are collected while the GIL is held and handed to the logger
+ *   after it is released, so a logger that takes a lock of the host cannot deadlock against
+ *   another thread waiting for the GIL.  They are never cut.  The logger's message is a printf
+ *   format, so every '%' of a message is doubled.
+ */
+#define Py_LIMITED_API 0x030A0000
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#ifndef _GNU_SOURCE
+#define _GNU_SOURCE /* dladdr */
+#endif
+#include <dlfcn.h>
+#include <limits.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "loader_source.h" /* TMR_LOADER_SOURCE, TMR_LOADER_DIGEST: made by the build */
+#include "tmr_core_api.h"
+#include "tmr_text.h"
+
+#ifndef TMR_RUNTIME_VERSION
+#define TMR_RUNTIME_VERSION "0"
+#endif
+#define RUNTIME_NAME "tmr-fmi2 " TMR_RUNTIME_VERSION
+/* the most value references one call takes (a bound on what a host can make it allocate) */
+#define MAX_NVR ((size_t)1 << 24)
+
+/* ------------------------------------------------------------------ the state machine */
+enum {
+    S_INSTANTIATED = 1 << 0,
+    S_INIT = 1 << 1,
+    S_STEP_COMPLETE = 1 << 2,
+    S_STEP_FAILED = 1 << 3,
+    S_STEP_CANCELED = 1 << 4,
+    S_TERMINATED = 1 << 5,
+    S_ERROR = 1 << 6,
+    S_FATAL = 1 << 7,
+};
+#define S_LIVE (S_INSTANTIATED | S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_STEP_CANCELED | \
+                S_TERMINATED | S_ERROR)
+#define S_READABLE (S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_STEP_CANCELED | S_TERMINATED | \
+                    S_ERROR)
+#define S_SETTABLE (S_INSTANTIATED | S_INIT | S_STEP_COMPLETE)
+#define S_STATUS (S_STEP_COMPLETE | S_STEP_FAILED | S_TERMINATED)
+
+static const char *state_name(int state)
+{
+    switch (state) {
+    case S_INSTANTIATED: return "Instantiated";
+    case S_INIT: return "InitializationMode";
+    case S_STEP_COMPLETE: return "StepComplete";
+    case S_STEP_FAILED: return "StepFailed (the last step was discarded)";
+    case S_STEP_CANCELED: return "StepCanceled";
+    case S_TERMINATED: return "Terminated";
+    case S_ERROR: return "Error (an earlier call returned fmi2Error)";
+    default: return "Fatal";
+    }
+}
+
+typedef enum {
+    F_SetDebugLogging, F_SetupExperiment, F_EnterInitializationMode, F_ExitInitializationMode,
+    F_Terminate, F_Reset, F_GetReal, F_GetInteger, F_GetBoolean, F_GetString, F_SetReal,
+    F_SetInteger, F_SetBoolean, F_SetString, F_GetFMUstate, F_SetFMUstate, F_FreeFMUstate,
+    F_SerializedFMUstateSize, F_SerializeFMUstate, F_DeSerializeFMUstate,
+    F_GetDirectionalDerivative, F_SetRealInputDerivatives, F_GetRealOutputDerivatives,
+    F_DoStep, F_CancelStep, F_GetStatus, F_GetRealStatus, F_GetIntegerStatus,
+    F_GetBooleanStatus, F_GetStringStatus, F_COUNT
+} Fn;
+
+/* In which states each function is served (FMI 2.0.4, section 4.2.4), with two leniencies:
+ * fmi2Terminate also in Initialization Mode and in the error state, so that a host can end an
+ * instance whose initialization (or another FMU's) failed the way it ends any other (the
+ * standard allows it from stepComplete and stepFailed only; OMSimulator's error path calls it
+ * in Initialization Mode).  fmi2CancelStep never: fmi2DoStep returns only when it is done. */
+static const struct {
+    const char *name;
+    int mask;
+} CALLS[F_COUNT] = {
+    [F_SetDebugLogging] = {"fmi2SetDebugLogging", S_LIVE},
+    [F_SetupExperiment] = {"fmi2SetupExperiment", S_INSTANTIATED},
+    [F_EnterInitializationMode] = {"fmi2EnterInitializationMode", S_INSTANTIATED},
+    [F_ExitInitializationMode] = {"fmi2ExitInitializationMode", S_INIT},
+    [F_Terminate] = {"fmi2Terminate", S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_ERROR},
+    [F_Reset] = {"fmi2Reset", S_LIVE},
+    [F_GetReal] = {"fmi2GetReal", S_READABLE},
+    [F_GetInteger] = {"fmi2GetInteger", S_READABLE},
+    [F_GetBoolean] = {"fmi2GetBoolean", S_READABLE},
+    [F_GetString] = {"fmi2GetString", S_READABLE},
+    [F_SetReal] = {"fmi2SetReal", S_SETTABLE},
+    [F_SetInteger] = {"fmi2SetInteger", S_SETTABLE},
+    [F_SetBoolean] = {"fmi2SetBoolean", S_SETTABLE},
+    [F_SetString] = {"fmi2SetString", S_SETTABLE},
+    [F_GetFMUstate] = {"fmi2GetFMUstate", S_LIVE},
+    [F_SetFMUstate] = {"fmi2SetFMUstate", S_LIVE},
+    [F_FreeFMUstate] = {"fmi2FreeFMUstate", S_LIVE},
+    [F_SerializedFMUstateSize] = {"fmi2SerializedFMUstateSize", S_LIVE},
+    [F_SerializeFMUstate] = {"fmi2SerializeFMUstate", S_LIVE},
+    [F_DeSerializeFMUstate] = {"fmi2DeSerializeFMUstate", S_LIVE},
+    [F_GetDirectionalDerivative] = {"fmi2GetDirectionalDerivative", S_READABLE},
+    [F_SetRealInputDerivatives] = {"fmi2SetRealInputDerivatives", S_SETTABLE},
+    [F_GetRealOutputDerivatives] = {"fmi2GetRealOutputDerivatives",
+                                    S_STEP_COMPLETE | S_STEP_FAILED | S_STEP_CANCELED |
+                                        S_TERMINATED | S_ERROR},
+    [F_DoStep] = {"fmi2DoStep", S_STEP_COMPLETE},
+    [F_CancelStep] = {"fmi2CancelStep", 0},
+    [F_GetStatus] = {"fmi2GetStatus", S_STATUS},
+    [F_GetRealStatus] = {"fmi2GetRealStatus", S_STATUS},
+    [F_GetIntegerStatus] = {"fmi2GetIntegerStatus", S_STATUS},
+    [F_GetBooleanStatus] = {"fmi2GetBooleanStatus", S_STATUS},
+    [F_GetStringStatus] = {"fmi2GetStringStatus", S_STATUS},
+};
+
+/* ------------------------------------------------------------------ the slave's methods */
+typedef enum {
+    M_setup_experiment, M_enter_initialization_mode, M_exit_initialization_mode, M_do_step,
+    M_terminate, M_get_real, M_set_real, M_get_integer, M_set_integer, M_get_boolean,
+    M_set_boolean, M_get_string, M_set_string, M_get_fmu_state, M_set_fmu_state,
+    M_set_real_input_derivatives, M_get_real_output_derivatives, M_tmr_real_getter,
+    M_tmr_real_setter, M_tmr_derivative_setter, M_COUNT
+} Method;
+
+static const struct {
+    const char *name;
+    int required;
+} METHODS[M_COUNT] = {
+    [M_setup_experiment] = {"setup_experiment", 1},
+    [M_enter_initialization_mode] = {"enter_initialization_mode", 1},
+    [M_exit_initialization_mode] = {"exit_initialization_mode", 1},
+    [M_do_step] = {"do_step", 1},
+    [M_terminate] = {"terminate", 1},
+    [M_get_real] = {"get_real", 1},
+    [M_set_real] = {"set_real", 1},
+    [M_get_integer] = {"get_integer", 1},
+    [M_set_integer] = {"set_integer", 1},
+    [M_get_boolean] = {"get_boolean", 1},
+    [M_set_boolean] = {"set_boolean", 1},
+    [M_get_string] = {"get_string", 1},
+    [M_set_string] = {"set_string", 1},
+    [M_get_fmu_state] = {"_get_fmu_state", 0},
+    [M_set_fmu_state] = {"_set_fmu_state", 0},
+    [M_set_real_input_derivatives] = {"set_real_input_derivatives", 0},
+    [M_get_real_output_derivatives] = {"get_real_output_derivatives", 0},
+    [M_tmr_real_getter] = {"_tmr_real_getter", 0},
+    [M_tmr_real_setter] = {"_tmr_real_setter", 0},
+    [M_tmr_derivative_setter] = {"_tmr_derivative_setter", 0},
+};
+
+/* ------------------------------------------------------------------ the instance */
+typedef enum { K_REAL, K_INTEGER, K_BOOLEAN, K_STRING, K_COUNT } Kind;
+static const char *const KIND_NAME[K_COUNT] = {"Real", "Integer", "Boolean", "String"};
+
+#define VR_CACHE 4
+#define UNCHECKED (-2)
+
+typedef struct {
+    size_t n;                /* 0: unused */
+    fmi2ValueReference *vrs; /* a copy of the host's array */
+    PyObject *tuple;         /* the same value references as a tuple of ints */
+    PyObject *getter;        /* the slave's accessors for them, made on first use */
+    PyObject *setter;
+    PyObject *dsetter;       /* ... and of their input derivatives */
+    long frozen[K_COUNT];    /* index of the first one that is fixed, -1: none; UNCHECKED */
+} VrEntry;
+
+/* Variables that may not be set after fmi2ExitInitializationMode (fixed parameters and
+ * constants), per type, sorted by value reference. */
+typedef struct {
+    size_t n;
+    fmi2ValueReference *vrs;
+    char **names;
+} Frozen;
+
+typedef struct Snapshot {
+    struct Snapshot *next;
+    PyObject *snapshot;
+    int state;
+    double last_successful_time;
+} Snapshot;
+
+typedef struct {
+    int status;
+    char *category, *text;
+} Message;
+
+typedef struct {
+    char *name, *location, *guid;
+    int visible;
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment env;
+    int state;
+    int logging_on;
+    char **categories; /* enabled by fmi2SetDebugLogging; none: all */
+    size_t n_categories;
+    double last_successful_time;
+    /* what the model description declares (read by the loader) */
+    int can_get_set_state, can_interpolate, max_output_order;
+    Frozen frozen[K_COUNT];
+    PyObject *slave, *queue;
+    PyObject *m[M_COUNT];
+    VrEntry cache[VR_CACHE];
+    unsigned next_entry;
+    PyObject *strings; /* the str objects behind the last fmi2GetString's pointers */
+    Snapshot *snapshots; /* the FMU states made from this instance and not freed */
+    /* messages waiting for the GIL to be released (see Logging at the top) */
+    int in_python;
+    Message *pending;
+    size_t n_pending, cap_pending;
+} Instance;
+
+/* the loader's functions (owned references to the process-wide loader module's) */
+static PyObject *g_instantiate, *g_describe, *g_drain;
+
+/* ------------------------------------------------------------------ logging */
+static const char *category_of(fmi2Status status)
+{
+    switch (status) {
+    case fmi2Warning: return "logStatusWarning";
+    case fmi2Discard: return "logStatusDiscard";
+    case fmi2Error: return "logStatusError";
+    case fmi2Fatal: return "logStatusFatal";
+    default: return "logAll";
+    }
+}
+
+static int category_on(const Instance *s, const char *category)
+{
+    if (!s->logging_on)
+        return 0;
+    if (s->n_categories == 0)
+        return 1;
+    for (size_t i = 0; i < s->n_categories; i++)
+        if (!strcmp(s->categories[i], category) || !strcmp(s->categories[i], "logAll"))
+            return 1;
+    return 0;
+}
+
+/* Hands one message to the host's logger, '%' doubled. */
+static void deliver_one(const Instance *s, int status, const char *category, const char *text)
+{
+    char *buf = tmr_printf_safe(text);
+    if (!buf)
+        return;
+    s->logger(s->env, s->name, (fmi2Status)status, category, buf);
+    free(buf);
+}
+
+/* Delivers the messages collected while the GIL was held; call without the GIL. */
+static void deliver(Instance *s)
+{
+    for (size_t i = 0; i < s->n_pending; i++) {
+        Message *m = &s->pending[i];
+        deliver_one(s, m->status, m->category, m->text);
+        free(m->category);
+        free(m->text);
+    }
+    s->n_pending = 0;
+}
+
+static void emit(Instance *s, fmi2Status status, const char *category, const char *text)
+{
+    if (!s->logger || (status < fmi2Warning && !category_on(s, category)))
+        return;
+    if (!s->in_python) {
+        deliver_one(s, status, category, text);
+        return;
+    }
+    if (s->n_pending == s->cap_pending) {
+        size_t cap = s->cap_pending ? 2 * s->cap_pending : 8;
+        Message *p = realloc(s->pending, cap * sizeof *p);
+        if (!p)
+            return;
+        s->pending = p;
+        s->cap_pending = cap;
+    }
+    Message *m = &s->pending[s->n_pending];
+    m->status = status;
+    m->category = strdup(category);
+    m->text = strdup(text);
+    if (m->category && m->text) {
+        s->n_pending++;
+    } else {
+        free(m->category);
+        free(m->text);
+    }
+}
+
+/* printf into a new string (never cut); NULL if out of memory. */
+static char *vformat(const char *fmt, va_list ap)
+{
+    va_list again;
+    va_copy(again, ap);
+    int n = vsnprintf(NULL, 0, fmt, ap);
+    char *buf = n >= 0 ? malloc((size_t)n + 1) : NULL;
+    if (buf)
+        vsnprintf(buf, (size_t)n + 1, fmt, again);
+    va_end(again);
+    return buf;
+}
+
+static void logf_(Instance *s, fmi2Status status, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+static void logf_(Instance *s, fmi2Status status, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    char *text = vformat(fmt, ap);
+    va_end(ap);
+    if (text)
+        emit(s, status, category_of(status), text);
+    free(text);
+}
+
+/* ------------------------------------------------------------------ threads and the GIL */
+static pthread_key_t g_thread_key;
+static int g_thread_key_ok;
+static pthread_once_t g_thread_once = PTHREAD_ONCE_INIT;
+
+/* A host thread ends: its kept thread state goes (see Threads at the top). */
+static void thread_ends(void *tstate)
+{
+    if (!tstate || !Py_IsInitialized())
+        return;
+    PyEval_RestoreThread(tstate);
+    PyThreadState_Clear(tstate);
+    PyEval_SaveThread();
+    PyThreadState_Delete(tstate);
+}
+
+static void make_thread_key(void)
+{
+    g_thread_key_ok = pthread_key_create(&g_thread_key, thread_ends) == 0;
+    if (g_thread_key_ok) { /* the destructor must outlive any unloading of this library */
+        Dl_info info;
+        if (dladdr((void *)make_thread_key, &info) && info.dli_fname)
+            dlopen(info.dli_fname, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE);
+    }
+}
+
+/* Takes the GIL; a host thread without a thread state gets one that is kept. */
+static PyGILState_STATE py_enter(Instance *s)
+{
+    if (PyGILState_GetThisThreadState() == NULL) {
+        PyGILState_Ensure();                      /* a new thread state, counter 1 */
+        PyThreadState *tstate = PyEval_SaveThread(); /* kept at 1: Release never deletes it */
+        pthread_once(&g_thread_once, make_thread_key);
+        if (g_thread_key_ok)
+            pthread_setspecific(g_thread_key, tstate);
+    }
+    PyGILState_STATE g = PyGILState_Ensure();
+    if (s)
+        s->in_python = 1;
+    return g;
+}
+
+static void py_leave(Instance *s, PyGILState_STATE g)
+{
+    if (s)
+        s->in_python = 0;
+    PyGILState_Release(g);
+    if (s)
+        deliver(s);
+}
+
+/* ------------------------------------------------------------------ Python helpers */
+/* The UTF-8 text of a str (borrowed from it), or NULL with the exception cleared. */
+static const char *utf8(PyObject *str, Py_ssize_t *size)
+{
+    Py_ssize_t n = 0;
+    const char *u = str ? PyUnicode_AsUTF8AndSize(str, &n) : NULL;
+    if (!u)
+        PyErr_Clear();
+    if (size)
+        *size = n;
+    return u;
+}
+
+/* The name of an object's type, into buf. */
+static const char *type_name(PyObject *obj, char *buf, size_t size)
+{
+    PyObject *name = PyObject_GetAttrString((PyObject *)Py_TYPE(obj), "__name__");
+    const char *u = utf8(name, NULL);
+    snprintf(buf, size, "%s", u ? u : "?");
+    Py_XDECREF(name);
+    PyErr_Clear();
+    return buf;
+}
+
+static PyObject *call1(PyObject *f, PyObject *arg)
+{
+    return PyObject_CallFunctionObjArgs(f, arg, NULL);
+}
+
+static PyObject *call2(PyObject *f, PyObject *a, PyObject *b)
+{
+    return PyObject_CallFunctionObjArgs(f, a, b, NULL);
+}
+
+/* Fetches and clears the pending exception; returns its description (malloc'd, never NULL).
+ * It runs before any other Python code, so the exception is the slave's. */
+static char *take_exception(void)
+{
+    PyObject *type, *value, *tb;
+    PyErr_Fetch(&type, &value, &tb);
+    if (!type)
+        return strdup("unknown error (no Python exception was set)");
+    PyErr_NormalizeException(&type, &value, &tb);
+    if (tb && value)
+        PyException_SetTraceback(value, tb);
+    char *text = NULL;
+    if (g_describe && value) {
+        PyObject *d = call1(g_describe, value);
+        const char *u = d ? utf8(d, NULL) : NULL;
+        if (u)
+            text = strdup(u);
+        Py_XDECREF(d);
+        PyErr_Clear();
+    }
+    if (!text && value) {
+        PyObject *str = PyObject_Str(value);
+        const char *u = utf8(str, NULL);
+        char tn[128];
+        type_name(value, tn, sizeof tn);
+        if (u) {
+            size_t n = strlen(tn) + strlen(u) + 3;
+            text = malloc(n);
+            if (text)
+                snprintf(text, n, "%s: %s", tn, u);
+        }
+        Py_XDECREF(str);
+        PyErr_Clear();
+    }
+    Py_XDECREF(type);
+    Py_XDECREF(value);
+    Py_XDECREF(tb);
+    return text ? text : strdup("unknown error (the exception could not be formatted)");
+}
+
+/* Queues the slave's log messages for the host; returns how many there were.  Never leaves an
+ * exception set. */
+static Py_ssize_t flush(Instance *s)
+{
+    if (!s->queue || PyList_Size(s->queue) <= 0) {
+        PyErr_Clear();
+        return 0;
+    }
+    PyObject *items = call1(g_drain, s->queue);
+    if (!items || !PyList_Check(items)) {
+        char *text = items ? strdup("the loader's drain returned no list") : take_exception();
+        logf_(s, fmi2Warning, "log messages of the slave were lost: %s", text ? text : "");
+        free(text);
+        Py_XDECREF(items);
+        return 0;
+    }
+    Py_ssize_t n = PyList_Size(items);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *item = PyList_GetItem(items, i);
+        PyObject *st = item ? PyTuple_GetItem(item, 0) : NULL;
+        long status = st ? PyLong_AsLong(st) : -1;
+        if (PyErr_Occurred() || status < fmi2OK || status > fmi2Pending) {
+            PyErr_Clear();
+            status = fmi2Error;
+        }
+        const char *category = item ? utf8(PyTuple_GetItem(item, 1), NULL) : NULL;
+        const char *text = item ? utf8(PyTuple_GetItem(item, 2), NULL) : NULL;
+        PyErr_Clear();
+        if (!text)
+            continue;
+        emit(s, (fmi2Status)status,
+             category && *category ? category : category_of((fmi2Status)status), text);
+    }
+    Py_DECREF(items);
+    return n;
+}
+
+/* A slave method raised: report it after the slave's own messages; the instance is in error. */
+static fmi2Status python_failed(Instance *s, Fn fn, const char *method)
+{
+    char *text = take_exception();
+    flush(s);
+    logf_(s, fmi2Error, "%s: %s raised %s", CALLS[fn].name, method, text);
+    free(text);
+    s->state = S_ERROR;
+    return fmi2Error;
+}
+
+/* The runtime found the slave's answer unusable. */
+static fmi2Status slave_failed(Instance *s, Fn fn, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+static fmi2Status slave_failed(Instance *s, Fn fn, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    char *text = vformat(fmt, ap);
+    va_end(ap);
+    PyErr_Clear();
+    flush(s);
+    logf_(s, fmi2Error, "%s: %s", CALLS[fn].name, text ? text : "out of memory");
+    free(text);
+    s->state = S_ERROR;
+    return fmi2Error;
+}
+
+static int allowed(Instance *s, Fn fn)
+{
+    if (!s)
+        return 0;
+    if (s->state & CALLS[fn].mask)
+        return 1;
+    if (fn == F_CancelStep)
+        logf_(s, fmi2Error, "fmi2CancelStep: no step is in progress (fmi2DoStep of this FMU "
+              "returns only when its step is done)");
+    else
+        logf_(s, fmi2Error, "%s: illegal call sequence: not allowed in state %s",
+              CALLS[fn].name, state_name(s->state));
+    return 0;
+}
+
+static int nonnull(Instance *s, Fn fn, const void *p, const char *what)
+{
+    if (p)
+        return 1;
+    logf_(s, fmi2Error, "%s: %s is NULL", CALLS[fn].name, what);
+    return 0;
+}
+
+static int nvr_ok(Instance *s, Fn fn, size_t nvr)
+{
+    if (nvr <= MAX_NVR)
+        return 1;
+    logf_(s, fmi2Error, "%s: nvr = %zu is more than one call takes (%zu)", CALLS[fn].name, nvr,
+          MAX_NVR);
+    return 0;
+}
+
+static fmi2Status unsupported(Instance *s, Fn fn, const char *why)
+{
+    logf_(s, fmi2Error, "%s: not supported by this FMU (%s)", CALLS[fn].name, why);
+    return fmi2Error;
+}
+
+/* ------------------------------------------------------------------ loader and slave */
+/* The loader's functions, from the process-wide loader module of this loader version. */
+static int load_loader(void)
+{
+    if (g_instantiate)
+        return 1;
+    PyObject *registry = PyImport_AddModule("_tmr_fmi2"); /* borrowed; made if missing */
+    if (!registry)
+        return 0;
+    PyObject *loaders = PyObject_GetAttrString(registry, "loaders");
+    if (!loaders) {
+        PyErr_Clear();
+        loaders = PyDict_New();
+        if (!loaders || PyObject_SetAttrString(registry, "loaders", loaders) < 0) {
+            Py_XDECREF(loaders);
+            return 0;
+        }
+    }
+    PyObject *module = PyDict_GetItemString(loaders, TMR_LOADER_DIGEST); /* borrowed */
+    if (module) {
+        Py_INCREF(module);
+    } else {
+        module = PyModule_New("_tmr_fmi2_loader");
+        PyObject *dict = module ? PyModule_GetDict(module) : NULL; /* borrowed */
+        PyObject *code = NULL, *result = NULL, *name = NULL;
+        int ok = dict && PyDict_SetItemString(dict, "__builtins__", PyEval_GetBuiltins()) == 0;
+        if (ok)
+            ok = (name = PyUnicode_FromString(RUNTIME_NAME)) != NULL &&
+                 PyDict_SetItemString(dict, "RUNTIME", name) == 0;
+        if (ok)
+            ok = (code = Py_CompileString(TMR_LOADER_SOURCE, "tmr_fmi2/loader.py",
+                                          Py_file_input)) != NULL;
+        if (ok)
+            ok = (result = PyEval_EvalCode(code, dict, dict)) != NULL;
+        if (ok)
+            ok = PyDict_SetItemString(loaders, TMR_LOADER_DIGEST, module) == 0;
+        Py_XDECREF(name);
+        Py_XDECREF(result);
+        Py_XDECREF(code);
+        if (!ok)
+            Py_CLEAR(module);
+    }
+    Py_DECREF(loaders);
+    if (!module)
+        return 0;
+    g_instantiate = PyObject_GetAttrString(module, "instantiate");
+    g_describe = PyObject_GetAttrString(module, "describe");
+    g_drain = PyObject_GetAttrString(module, "drain");
+    Py_DECREF(module);
+    if (!g_instantiate || !g_describe || !g_drain) {
+        Py_CLEAR(g_instantiate);
+        Py_CLEAR(g_describe);
+        Py_CLEAR(g_drain);
+        return 0;
+    }
+    return 1;
+}
+
+static void clear_entry(VrEntry *e)
+{
+    Py_CLEAR(e->tuple);
+    Py_CLEAR(e->getter);
+    Py_CLEAR(e->setter);
+    Py_CLEAR(e->dsetter);
+    free(e->vrs);
+    e->vrs = NULL;
+    e->n = 0;
+}
+
+static void clear_frozen(Instance *s)
+{
+    for (int k = 0; k < K_COUNT; k++) {
+        Frozen *f = &s->frozen[k];
+        for (size_t i = 0; i < f->n; i++)
+            free(f->names[i]);
+        free(f->names);
+        free(f->vrs);
+        memset(f, 0, sizeof *f);
+    }
+}
+
+/* Releases the slave and everything bound to it. */
+static void detach(Instance *s)
+{
+    for (int i = 0; i < VR_CACHE; i++)
+        clear_entry(&s->cache[i]);
+    for (int i = 0; i < M_COUNT; i++)
+        Py_CLEAR(s->m[i]);
+    Py_CLEAR(s->queue);
+    Py_CLEAR(s->slave);
+}
+
+static int cmp_vr(const void *a, const void *b)
+{
+    fmi2ValueReference x = *(const fmi2ValueReference *)a, y = *(const fmi2ValueReference *)b;
+    return (x > y) - (x < y);
+}
+
+/* The loader's ((vr, name), ...) per type, sorted by value reference, into s->frozen; 0 with
+ * an exception on failure. */
+static int read_frozen(Instance *s, PyObject *per_kind)
+{
+    Frozen fresh[K_COUNT];
+    memset(fresh, 0, sizeof fresh);
+    int ok = PyTuple_Check(per_kind) && PyTuple_Size(per_kind) == K_COUNT;
+    for (int k = 0; ok && k < K_COUNT; k++) {
+        PyObject *pairs = PyTuple_GetItem(per_kind, k);
+        Py_ssize_t n = pairs && PyTuple_Check(pairs) ? PyTuple_Size(pairs) : -1;
+        Frozen *f = &fresh[k];
+        ok = n >= 0;
+        if (ok && n > 0) {
+            f->vrs = calloc((size_t)n, sizeof *f->vrs);
+            f->names = calloc((size_t)n, sizeof *f->names);
+            ok = f->vrs && f->names;
+        }
+        for (Py_ssize_t i = 0; ok && i < n; i++) {
+            PyObject *pair = PyTuple_GetItem(pairs, i);
+            PyObject *vr = pair && PyTuple_Check(pair) ? PyTuple_GetItem(pair, 0) : NULL;
+            unsigned long v = vr ? PyLong_AsUnsignedLong(vr) : 0;
+            const char *name = vr ? utf8(PyTuple_GetItem(pair, 1), NULL) : NULL;
+            ok = !PyErr_Occurred() && name && v <= UINT_MAX &&
+                 (i == 0 || f->vrs[i - 1] < (fmi2ValueReference)v) &&
+                 (f->names[i] = strdup(name)) != NULL;
+            if (ok) {
+                f->vrs[i] = (fmi2ValueReference)v;
+                f->n = (size_t)i + 1;
+            }
+        }
+    }
+    if (!ok) {
+        PyErr_Clear();
+        PyErr_SetString(PyExc_TypeError, "the loader's list of fixed variables is malformed");
+        for (int k = 0; k < K_COUNT; k++) {
+            for (size_t i = 0; i < fresh[k].n; i++)
+                free(fresh[k].names[i]);
+            free(fresh[k].names);
+            free(fresh[k].vrs);
+        }
+        return 0;
+    }
+    clear_frozen(s);
+    memcpy(s->frozen, fresh, sizeof fresh);
+    return 1;
+}
+
+/* Creates the slave object with the loader; returns 0 with a Python exception set on failure. */
+static int attach_new_slave(Instance *s)
+{
+    PyObject *location = PyUnicode_DecodeFSDefault(s->location);
+    PyObject *guid = PyUnicode_DecodeUTF8(s->guid, (Py_ssize_t)strlen(s->guid), "replace");
+    PyObject *name = PyUnicode_DecodeUTF8(s->name, (Py_ssize_t)strlen(s->name), "replace");
+    PyObject *visible = PyBool_FromLong(s->visible);
+    PyObject *result = NULL;
+    if (location && guid && name && visible)
+        result = PyObject_CallFunctionObjArgs(g_instantiate, location, guid, name, visible,
+                                              NULL);
+    Py_XDECREF(location);
+    Py_XDECREF(guid);
+    Py_XDECREF(name);
+    Py_XDECREF(visible);
+    if (!result)
+        return 0;
+    PyObject *slave, *frozen;
+    int can_state, can_interpolate, max_order;
+    if (!PyArg_ParseTuple(result, "OppiO", &slave, &can_state, &can_interpolate, &max_order,
+                          &frozen) ||
+        !read_frozen(s, frozen)) {
+        Py_DECREF(result);
+        return 0;
+    }
+    PyObject *m[M_COUNT] = {NULL};
+    PyObject *queue = NULL;
+    int ok = 1;
+    for (int i = 0; ok && i < M_COUNT; i++) {
+        m[i] = PyObject_GetAttrString(slave, METHODS[i].name);
+        if (m[i] && !PyCallable_Check(m[i]))
+            Py_CLEAR(m[i]);
+        if (!m[i]) {
+            if (METHODS[i].required) {
+                if (!PyErr_Occurred())
+                    PyErr_Format(PyExc_TypeError, "the slave's %s is not callable",
+                                 METHODS[i].name);
+                ok = 0;
+            } else {
+                PyErr_Clear();
+            }
+        }
+    }
+    if (ok) {
+        queue = PyObject_GetAttrString(slave, "log_queue");
+        if (queue && !PyList_Check(queue)) {
+            PyErr_SetString(PyExc_TypeError, "the slave's log_queue is not a list");
+            Py_CLEAR(queue);
+        }
+        ok = queue != NULL;
+    }
+    if (!ok) {
+        for (int i = 0; i < M_COUNT; i++)
+            Py_XDECREF(m[i]);
+        Py_DECREF(result);
+        return 0;
+    }
+    detach(s);
+    Py_INCREF(slave);
+    s->slave = slave;
+    s->queue = queue;
+    memcpy(s->m, m, sizeof m);
+    s->can_get_set_state = can_state && s->m[M_get_fmu_state] && s->m[M_set_fmu_state];
+    s->can_interpolate = can_interpolate && s->m[M_set_real_input_derivatives];
+    s->max_output_order = s->m[M_get_real_output_derivatives] ? max_order : 0;
+    Py_DECREF(result);
+    return 1;
+}
+
+/* The cached tuple for this array of value references (a new one replaces the oldest). */
+static VrEntry *vr_entry(Instance *s, const fmi2ValueReference *vr, size_t n)
+{
+    for (int i = 0; i < VR_CACHE; i++) {
+        VrEntry *e = &s->cache[i];
+        if (e->n == n && !memcmp(e->vrs, vr, n * sizeof *vr))
+            return e;
+    }
+    VrEntry *e = &s->cache[s->next_entry++ % VR_CACHE];
+    clear_entry(e);
+    e->vrs = malloc(n * sizeof *vr); /* n <= MAX_NVR: no overflow */
+    e->tuple = PyTuple_New((Py_ssize_t)n);
+    if (!e->vrs || !e->tuple) {
+        clear_entry(e);
+        PyErr_NoMemory();
+        return NULL;
+    }
+    memcpy(e->vrs, vr, n * sizeof *vr);
+    for (size_t i = 0; i < n; i++) {
+        PyObject *v = PyLong_FromUnsignedLong(vr[i]);
+        if (!v || PyTuple_SetItem(e->tuple, (Py_ssize_t)i, v) < 0) {
+            clear_entry(e);
+            return NULL;
+        }
+    }
+    for (int k = 0; k < K_COUNT; k++)
+        e->frozen[k] = UNCHECKED;
+    e->n = n;
+    return e;
+}
+
+/* The index in e of the first variable of `kind` that is fixed after initialization, or -1. */
+static long first_frozen(const Instance *s, VrEntry *e, Kind kind)
+{
+    if (e->frozen[kind] == UNCHECKED) {
+        const Frozen *f = &s->frozen[kind];
+        e->frozen[kind] = -1;
+        for (size_t i = 0; f->n && i < e->n; i++)
+            if (bsearch(&e->vrs[i], f->vrs, f->n, sizeof *f->vrs, cmp_vr)) {
+                e->frozen[kind] = (long)i;
+                break;
+            }
+    }
+    return e->frozen[kind];
+}
+
+static const char *frozen_name(const Instance *s, Kind kind, fmi2ValueReference vr)
+{
+    const Frozen *f = &s->frozen[kind];
+    const fmi2ValueReference *hit = bsearch(&vr, f->vrs, f->n, sizeof *f->vrs, cmp_vr);
+    return hit ? f->names[hit - f->vrs] : "?";
+}
+
+/* ------------------------------------------------------------------ values */
+static PyObject *to_python(Kind kind, const void *values, size_t i)
+{
+    switch (kind) {
+    case K_REAL: return PyFloat_FromDouble(((const fmi2Real *)values)[i]);
+    case K_INTEGER: return PyLong_FromLong(((const fmi2Integer *)values)[i]);
+    case K_BOOLEAN: return PyBool_FromLong(((const fmi2Boolean *)values)[i]);
+    default: {
+        const char *text = ((const fmi2String *)values)[i];
+        if (!text) {
+            PyErr_Format(PyExc_ValueError, "value[%zu] is NULL", i);
+            return NULL;
+        }
+        PyObject *str = PyUnicode_DecodeUTF8(text, (Py_ssize_t)strlen(text), "strict");
+        if (!str) {
+            PyErr_Clear();
+            PyErr_Format(PyExc_ValueError, "value[%zu] is not valid UTF-8 (FMI 2.0 strings "
+                         "are UTF-8)", i);
+        }
+        return str;
+    }
+    }
+}
+
+/* Copies the slave's answer into the host's array; 0 with a message in why on failure. */
+static int from_python(Kind kind, PyObject *item, void *values, size_t i, PyObject *strings,
+                       char *why, size_t size)
+{
+    char tn[128];
+    switch (kind) {
+    case K_REAL: {
+        double v = PyFloat_AsDouble(item);
+        if (v == -1.0 && PyErr_Occurred()) {
+            snprintf(why, size, "value %zu is not a number (%s)", i,
+                     type_name(item, tn, sizeof tn));
+            return 0;
+        }
+        ((fmi2Real *)values)[i] = v;
+        return 1;
+    }
+    case K_INTEGER: {
+        long v = PyLong_AsLong(item);
+        if ((v == -1 && PyErr_Occurred()) || v < INT_MIN || v > INT_MAX) {
+            snprintf(why, size, "value %zu is not an integer in the range of fmi2Integer (%s)",
+                     i, type_name(item, tn, sizeof tn));
+            return 0;
+        }
+        ((fmi2Integer *)values)[i] = (fmi2Integer)v;
+        return 1;
+    }
+    case K_BOOLEAN: {
+        int v = PyObject_IsTrue(item);
+        if (v < 0) {
+            snprintf(why, size, "value %zu has no truth value (%s)", i,
+                     type_name(item, tn, sizeof tn));
+            return 0;
+        }
+        ((fmi2Boolean *)values)[i] = v ? fmi2True : fmi2False;
+        return 1;
+    }
+    default: {
+        if (!PyUnicode_Check(item)) {
+            snprintf(why, size, "value %zu is not a str (%s)", i,
+                     type_name(item, tn, sizeof tn));
+            return 0;
+        }
+        Py_ssize_t n;
+        const char *u = utf8(item, &n);
+        if (!u) {
+            snprintf(why, size, "value %zu is a str that has no UTF-8 form (a lone surrogate)",
+                     i);
+            return 0;
+        }
+        if ((size_t)n != strlen(u)) {
+            snprintf(why, size, "value %zu holds a NUL character at index %zu, which an FMI "
+                     "string cannot carry", i, strlen(u));
+            return 0;
+        }
+        if (PyList_Append(strings, item) < 0) {
+            snprintf(why, size, "out of memory");
+            return 0;
+        }
+        ((fmi2String *)values)[i] = u; /* valid while `strings` holds the str */
+        return 1;
+    }
+    }
+}
+
+static PyObject *item_of(PyObject *seq, size_t i)
+{
+    return PyList_Check(seq) ? PyList_GetItem(seq, (Py_ssize_t)i)
+                             : PyTuple_GetItem(seq, (Py_ssize_t)i);
+}
+
+static const Method GETTER[] = {M_get_real, M_get_integer, M_get_boolean, M_get_string};
+static const Method SETTER[] = {M_set_real, M_set_integer, M_set_boolean, M_set_string};
+
+static fmi2Status get_values(Instance *s, Fn fn, Kind kind, const fmi2ValueReference vr[],
+                             size_t nvr, void *values)
+{
+    Method method = GETTER[kind];
+    VrEntry *e = vr_entry(s, vr, nvr);
+    PyObject *result = NULL;
+    if (e) {
+        if (kind == K_REAL && s->m[M_tmr_real_getter] && s->state != S_INIT) {
+            if (!e->getter)
+                e->getter = call1(s->m[M_tmr_real_getter], e->tuple);
+            if (e->getter)
+                result = PyObject_CallNoArgs(e->getter);
+        } else {
+            result = call1(s->m[method], e->tuple);
+        }
+    }
+    if (!result)
+        return python_failed(s, fn, METHODS[method].name);
+    fmi2Status status = fmi2OK;
+    char tn[128];
+    PyObject *seq = PySequence_Fast(result, "");
+    PyObject *strings = kind == K_STRING ? PyList_New(0) : NULL;
+    if (!seq || (kind == K_STRING && !strings)) {
+        status = slave_failed(s, fn, "%s returned a %s, not a sequence of values",
+                              METHODS[method].name, type_name(result, tn, sizeof tn));
+    } else if ((size_t)PySequence_Size(seq) != nvr) {
+        status = slave_failed(s, fn, "%s returned %zd values for %zu value references",
+                              METHODS[method].name, PySequence_Size(seq), nvr);
+    } else {
+        char why[256];
+        for (size_t i = 0; i < nvr; i++) {
+            if (!from_python(kind, item_of(seq, i), values, i, strings, why, sizeof why)) {
+                status = slave_failed(s, fn, "%s for value reference %u: %s",
+                                      METHODS[method].name, vr[i], why);
+                break;
+            }
+        }
+        if (status == fmi2OK && kind == K_STRING) {
+            Py_XDECREF(s->strings);
+            s->strings = strings;
+            strings = NULL;
+        }
+    }
+    Py_XDECREF(strings);
+    Py_XDECREF(seq);
+    Py_DECREF(result);
+    flush(s);
+    return status;
+}
+
+static fmi2Status set_values(Instance *s, Fn fn, Kind kind, const fmi2ValueReference vr[],
+                             size_t nvr, const void *values)
+{
+    Method method = SETTER[kind];
+    VrEntry *e = vr_entry(s, vr, nvr);
+    if (!e)
+        return python_failed(s, fn, METHODS[method].name);
+    if (s->state == S_STEP_COMPLETE) {
+        long bad = first_frozen(s, e, kind);
+        if (bad >= 0) { /* refused; the instance and the value stay as they were */
+            logf_(s, fmi2Error, "%s: %s (value reference %u) is a fixed %s variable: it can "
+                  "be set only before fmi2ExitInitializationMode", CALLS[fn].name,
+                  frozen_name(s, kind, vr[bad]), vr[bad], KIND_NAME[kind]);
+            return fmi2Error;
+        }
+    }
+    PyObject *tuple = PyTuple_New((Py_ssize_t)nvr);
+    PyObject *result = NULL;
+    int ok = tuple != NULL;
+    for (size_t i = 0; ok && i < nvr; i++) {
+        PyObject *v = to_python(kind, values, i);
+        ok = v && PyTuple_SetItem(tuple, (Py_ssize_t)i, v) == 0;
+    }
+    if (ok) {
+        if (kind == K_REAL && s->m[M_tmr_real_setter] && s->state == S_STEP_COMPLETE) {
+            if (!e->setter)
+                e->setter = call1(s->m[M_tmr_real_setter], e->tuple);
+            if (e->setter)
+                result = call1(e->setter, tuple);
+        } else {
+            result = call2(s->m[method], e->tuple, tuple);
+        }
+    }
+    Py_XDECREF(tuple);
+    if (!result)
+        return python_failed(s, fn, METHODS[method].name);
+    Py_DECREF(result);
+    flush(s);
+    return fmi2OK;
+}
+
+/* Calls a method whose result is not used, with the GIL held; `next` is the state after
+ * success (0: unchanged).  `args` is a tuple or NULL. */
+static fmi2Status invoke(Instance *s, Fn fn, Method method, PyObject *args, int next)
+{
+    PyObject *result = args ? PyObject_Call(s->m[method], args, NULL)
+                            : PyObject_CallNoArgs(s->m[method]);
+    if (!result)
+        return python_failed(s, fn, METHODS[method].name);
+    Py_DECREF(result);
+    flush(s);
+    if (next)
+        s->state = next;
+    return fmi2OK;
+}
+
+static fmi2Status call_method(Instance *s, Fn fn, Method method, int next)
+{
+    PyGILState_STATE g = py_enter(s);
+    fmi2Status status = invoke(s, fn, method, NULL, next);
+    py_leave(s, g);
+    return status;
+}
+
+/* ------------------------------------------------------------------ FMI: common */
+static void free_snapshot(Snapshot *snap)
+{
+    Py_CLEAR(snap->snapshot);
+    free(snap);
+}
+
+static void free_instance_memory(Instance *s)
+{
+    for (size_t i = 0; i < s->n_categories; i++)
+        free(s->categories[i]);
+    free(s->categories);
+    deliver(s);
+    free(s->pending);
+    clear_frozen(s);
+    free(s->name);
+    free(s->location);
+    free(s->guid);
+    free(s);
+}
+
+static fmi2Component Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                 fmi2String fmuResourceLocation,
+                                 const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                                 fmi2Boolean loggingOn)
+{
+    Instance *s = calloc(1, sizeof *s);
+    if (!s)
+        return NULL;
+    s->logger = functions ? functions->logger : NULL;
+    s->env = functions ? functions->componentEnvironment : NULL;
+    s->logging_on = loggingOn;
+    s->visible = visible;
+    s->name = strdup(instanceName ? instanceName : "");
+    s->location = strdup(fmuResourceLocation ? fmuResourceLocation : "");
+    s->guid = strdup(fmuGUID ? fmuGUID : "");
+    if (!s->name || !s->location || !s->guid) {
+        free_instance_memory(s);
+        return NULL;
+    }
+    if (!instanceName || !*instanceName) {
+        logf_(s, fmi2Error, "fmi2Instantiate: the instance name is empty");
+    } else if (fmuType != fmi2CoSimulation) {
+        logf_(s, fmi2Error, "fmi2Instantiate: this FMU supports Co-Simulation only "
+              "(fmuType = %d)", (int)fmuType);
+    } else if (!Py_IsInitialized()) {
+        logf_(s, fmi2Error, "fmi2Instantiate: the process's Python is not running");
+    } else {
+        PyGILState_STATE g = py_enter(s);
+        int ok = load_loader() && attach_new_slave(s);
+        if (!ok) {
+            char *text = take_exception();
+            logf_(s, fmi2Error, "fmi2Instantiate: %s", text);
+            free(text);
+        }
+        py_leave(s, g);
+        if (ok) {
+            s->state = S_INSTANTIATED;
+            return s;
+        }
+    }
+    free_instance_memory(s);
+    return NULL;
+}
+
+static void FreeInstance(fmi2Component c)
+{
+    Instance *s = c;
+    if (!s)
+        return;
+    if (Py_IsInitialized()) {
+        PyGILState_STATE g = py_enter(s);
+        if (s->slave)
+            flush(s);
+        while (s->snapshots) {
+            Snapshot *next = s->snapshots->next;
+            free_snapshot(s->snapshots);
+            s->snapshots = next;
+        }
+        detach(s);
+        Py_CLEAR(s->strings);
+        py_leave(s, g);
+    }
+    free_instance_memory(s);
+}
+
+static fmi2Status SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                                  const fmi2String categories[])
+{
+    Instance *s = c;
+    if (!allowed(s, F_SetDebugLogging))
+        return fmi2Error;
+    if (nCategories > 0 && (!nonnull(s, F_SetDebugLogging, categories, "categories[]") ||
+                            !nvr_ok(s, F_SetDebugLogging, nCategories)))
+        return fmi2Error;
+    char **copy = nCategories ? calloc(nCategories, sizeof *copy) : NULL;
+    if (nCategories && !copy)
+        return fmi2Error;
+    size_t n = 0;
+    for (size_t i = 0; i < nCategories; i++)
+        if (categories[i] && (copy[n] = strdup(categories[i])))
+            n++;
+    for (size_t i = 0; i < s->n_categories; i++)
+        free(s->categories[i]);
+    free(s->categories);
+    s->categories = copy;
+    s->n_categories = n;
+    s->logging_on = loggingOn;
+    return fmi2OK;
+}
+
+static fmi2Status SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
+                                  fmi2Real tolerance, fmi2Real startTime,
+                                  fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    Instance *s = c;
+    if (!allowed(s, F_SetupExperiment))
+        return fmi2Error;
+    PyGILState_STATE g = py_enter(s);
+    PyObject *start = PyFloat_FromDouble(startTime);
+    PyObject *stop = stopTimeDefined ? PyFloat_FromDouble(stopTime) : Py_NewRef(Py_None);
+    PyObject *tol = toleranceDefined ? PyFloat_FromDouble(tolerance) : Py_NewRef(Py_None);
+    PyObject *args = start && stop && tol ? PyTuple_Pack(3, start, stop, tol) : NULL;
+    Py_XDECREF(start);
+    Py_XDECREF(stop);
+    Py_XDECREF(tol);
+    fmi2Status status = args ? invoke(s, F_SetupExperiment, M_setup_experiment, args, 0)
+                             : python_failed(s, F_SetupExperiment,
+                                             METHODS[M_setup_experiment].name);
+    Py_XDECREF(args);
+    py_leave(s, g);
+    return status;
+}
+
+static fmi2Status EnterInitializationMode(fmi2Component c)
+{
+    Instance *s = c;
+    if (!allowed(s, F_EnterInitializationMode))
+        return fmi2Error;
+    return call_method(s, F_EnterInitializationMode, M_enter_initialization_mode, S_INIT);
+}
+
+static fmi2Status ExitInitializationMode(fmi2Component c)
+{
+    Instance *s = c;
+    if (!allowed(s, F_ExitInitializationMode))
+        return fmi2Error;
+    return call_method(s, F_ExitInitializationMode, M_exit_initialization_mode,
+                       S_STEP_COMPLETE);
+}
+
+static fmi2Status Terminate(fmi2Component c)
+{
+    Instance *s = c;
+    if (!allowed(s, F_Terminate))
+        return fmi2Error;
+    return call_method(s, F_Terminate, M_terminate, S_TERMINATED);
+}
+
+static fmi2Status Reset(fmi2Component c)
+{
+    Instance *s = c;
+    if (!allowed(s, F_Reset))
+        return fmi2Error;
+    PyGILState_STATE g = py_enter(s);
+    fmi2Status status = fmi2OK;
+    if (s->slave)
+        flush(s);
+    if (!attach_new_slave(s)) { /* the old slave stays attached, for fmi2FreeInstance */
+        status = python_failed(s, F_Reset, "the slave class");
+    } else {
+        s->state = S_INSTANTIATED;
+        s->last_successful_time = 0.0;
+    }
+    py_leave(s, g);
+    return status;
+}
+
+/* ------------------------------------------------------------------ FMI: values */
+/* The eight get/set functions: a shell (state, nvr, pointers), then get_values or set_values
+ * with the GIL held. */
+#define VALUE_FUNCTION(name, fn, kind, ctype, direction)                                     \
+    static fmi2Status name(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,      \
+                           ctype value[])                                                  \
+    {                                                                                      \
+        Instance *s = c;                                                                   \
+        if (!allowed(s, fn))                                                               \
+            return fmi2Error;                                                              \
+        if (nvr == 0)                                                                      \
+            return fmi2OK;                                                                 \
+        if (!nvr_ok(s, fn, nvr) || !nonnull(s, fn, vr, "vr[]") ||                          \
+            !nonnull(s, fn, value, "value[]"))                                             \
+            return fmi2Error;                                                              \
+        PyGILState_STATE g = py_enter(s);                                                  \
+        fmi2Status status = direction##_values(s, fn, kind, vr, nvr, value);               \
+        py_leave(s, g);                                                                    \
+        return status;                                                                     \
+    }
+
+VALUE_FUNCTION(GetReal, F_GetReal, K_REAL, fmi2Real, get)
+VALUE_FUNCTION(GetInteger, F_GetInteger, K_INTEGER, fmi2Integer, get)
+VALUE_FUNCTION(GetBoolean, F_GetBoolean, K_BOOLEAN, fmi2Boolean, get)
+VALUE_FUNCTION(GetString, F_GetString, K_STRING, fmi2String, get)
+VALUE_FUNCTION(SetReal, F_SetReal, K_REAL, const fmi2Real, set)
+VALUE_FUNCTION(SetInteger, F_SetInteger, K_INTEGER, const fmi2Integer, set)
+VALUE_FUNCTION(SetBoolean, F_SetBoolean, K_BOOLEAN, const fmi2Boolean, set)
+VALUE_FUNCTION(SetString, F_SetString, K_STRING, const fmi2String, set)
+
+/* ------------------------------------------------------------------ FMI: FMU states */
+/* `state` if it is an FMU state made from this instance and not freed, else NULL (logged). */
+static Snapshot *snapshot_of(Instance *s, Fn fn, fmi2FMUstate state)
+{
+    for (Snapshot *snap = s->snapshots; snap; snap = snap->next)
+        if (snap == state)
+            return snap;
+    logf_(s, fmi2Error, "%s: the FMU state is not one made by fmi2GetFMUstate of this instance "
+          "and not yet freed", CALLS[fn].name);
+    return NULL;
+}
+
+static fmi2Status GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    Instance *s = c;
+    if (!allowed(s, F_GetFMUstate) || !nonnull(s, F_GetFMUstate, FMUstate, "FMUstate"))
+        return fmi2Error;
+    if (!s->can_get_set_state)
+        return unsupported(s, F_GetFMUstate, "canGetAndSetFMUstate = false");
+    Snapshot *snap = NULL;
+    if (*FMUstate && !(snap = snapshot_of(s, F_GetFMUstate, *FMUstate)))
+        return fmi2Error;
+    PyGILState_STATE g = py_enter(s);
+    fmi2Status status = fmi2OK;
+    PyObject *obj = PyObject_CallNoArgs(s->m[M_get_fmu_state]);
+    if (!obj) {
+        status = python_failed(s, F_GetFMUstate, METHODS[M_get_fmu_state].name);
+    } else {
+        if (!snap && (snap = calloc(1, sizeof *snap)) != NULL) {
+            snap->next = s->snapshots;
+            s->snapshots = snap;
+            *FMUstate = snap;
+        }
+        if (snap) {
+            Py_XDECREF(snap->snapshot);
+            snap->snapshot = obj;
+            snap->state = s->state;
+            snap->last_successful_time = s->last_successful_time;
+            flush(s);
+        } else {
+            Py_DECREF(obj);
+            status = slave_failed(s, F_GetFMUstate, "out of memory");
+        }
+    }
+    py_leave(s, g);
+    return status;
+}
+
+static fmi2Status SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
+{
+    Instance *s = c;
+    if (!allowed(s, F_SetFMUstate))
+        return fmi2Error;
+    if (!s->can_get_set_state)
+        return unsupported(s, F_SetFMUstate, "canGetAndSetFMUstate = false");
+    Snapshot *snap = snapshot_of(s, F_SetFMUstate, FMUstate);
+    if (!snap)
+        return fmi2Error;
+    PyGILState_STATE g = py_enter(s);
+    PyObject *args = PyTuple_Pack(1, snap->snapshot);
+    fmi2Status status = args ? invoke(s, F_SetFMUstate, M_set_fmu_state, args, snap->state)
+                             : python_failed(s, F_SetFMUstate, METHODS[M_set_fmu_state].name);
+    Py_XDECREF(args);
+    py_leave(s, g);
+    if (status == fmi2OK)
+        s->last_successful_time = snap->last_successful_time;
+    return status;
+}
+
+static fmi2Status FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
+{
+    Instance *s = c;
+    if (!allowed(s, F_FreeFMUstate))
+        return fmi2Error;
+    if (!FMUstate || !*FMUstate)
+        return fmi2OK;
+    Snapshot *snap = snapshot_of(s, F_FreeFMUstate, *FMUstate);
+    if (!snap)
+        return fmi2Error;
+    for (Snapshot **p = &s->snapshots; *p; p = &(*p)->next)
+        if (*p == snap) {
+            *p = snap->next;
+            break;
+        }
+    PyGILState_STATE g = py_enter(s);
+    free_snapshot(snap);
+    py_leave(s, g);
+    *FMUstate = NULL;
+    return fmi2OK;
+}
+
+static fmi2Status SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
+{
+    (void)FMUstate;
+    (void)size;
+    Instance *s = c;
+    if (!allowed(s, F_SerializedFMUstateSize))
+        return fmi2Error;
+    return unsupported(s, F_SerializedFMUstateSize, "canSerializeFMUstate = false");
+}
+
+static fmi2Status SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
+                                    fmi2Byte serializedState[], size_t size)
+{
+    (void)FMUstate;
+    (void)serializedState;
+    (void)size;
+    Instance *s = c;
+    if (!allowed(s, F_SerializeFMUstate))
+        return fmi2Error;
+    return unsupported(s, F_SerializeFMUstate, "canSerializeFMUstate = false");
+}
+
+static fmi2Status DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
+                                      size_t size, fmi2FMUstate *FMUstate)
+{
+    (void)serializedState;
+    (void)size;
+    (void)FMUstate;
+    Instance *s = c;
+    if (!allowed(s, F_DeSerializeFMUstate))
+        return fmi2Error;
+    return unsupported(s, F_DeSerializeFMUstate, "canSerializeFMUstate = false");
+}
+
+static fmi2Status GetDirectionalDerivative(fmi2Component c,
+                                           const fmi2ValueReference vUnknown_ref[],
+                                           size_t nUnknown,
+                                           const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                           const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    (void)vUnknown_ref;
+    (void)nUnknown;
+    (void)vKnown_ref;
+    (void)nKnown;
+    (void)dvKnown;
+    (void)dvUnknown;
+    Instance *s = c;
+    if (!allowed(s, F_GetDirectionalDerivative))
+        return fmi2Error;
+    return unsupported(s, F_GetDirectionalDerivative, "providesDirectionalDerivative = false");
+}
+
+/* ------------------------------------------------------------------ FMI: co-simulation */
+static fmi2Status SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                          size_t nvr, const fmi2Integer order[],
+                                          const fmi2Real value[])
+{
+    Instance *s = c;
+    if (!allowed(s, F_SetRealInputDerivatives))
+        return fmi2Error;
+    if (!s->can_interpolate)
+        return unsupported(s, F_SetRealInputDerivatives, "canInterpolateInputs = false");
+    if (nvr == 0)
+        return fmi2OK;
+    if (!nvr_ok(s, F_SetRealInputDerivatives, nvr) ||
+        !nonnull(s, F_SetRealInputDerivatives, vr, "vr[]") ||
+        !nonnull(s, F_SetRealInputDerivatives, order, "order[]") ||
+        !nonnull(s, F_SetRealInputDerivatives, value, "value[]"))
+        return fmi2Error;
+    PyGILState_STATE g = py_enter(s);
+    fmi2Status status;
+    VrEntry *e = vr_entry(s, vr, nvr);
+    PyObject *orders = e ? PyTuple_New((Py_ssize_t)nvr) : NULL;
+    PyObject *values = orders ? PyTuple_New((Py_ssize_t)nvr) : NULL;
+    int ok = values != NULL;
+    for (size_t i = 0; ok && i < nvr; i++) {
+        PyObject *o = PyLong_FromLong(order[i]), *v = PyFloat_FromDouble(value[i]);
+        ok = o && v;
+        if (ok) {
+            PyTuple_SetItem(orders, (Py_ssize_t)i, o);
+            PyTuple_SetItem(values, (Py_ssize_t)i, v);
+        } else {
+            Py_XDECREF(o);
+            Py_XDECREF(v);
+        }
+    }
+    const char *method = METHODS[M_set_real_input_derivatives].name;
+    if (ok && s->m[M_tmr_derivative_setter]) { /* the slave's compiled setter for these */
+        if (!e->dsetter)
+            e->dsetter = call1(s->m[M_tmr_derivative_setter], e->tuple);
+        PyObject *result = e->dsetter ? call2(e->dsetter, orders, values) : NULL;
+        if (!result) {
+            status = python_failed(s, F_SetRealInputDerivatives, method);
+        } else {
+            Py_DECREF(result);
+            flush(s);
+            status = fmi2OK;
+        }
+    } else if (ok) {
+        PyObject *args = PyTuple_Pack(3, e->tuple, orders, values);
+        status = args ? invoke(s, F_SetRealInputDerivatives, M_set_real_input_derivatives,
+                               args, 0)
+                      : python_failed(s, F_SetRealInputDerivatives, method);
+        Py_XDECREF(args);
+    } else {
+        status = python_failed(s, F_SetRealInputDerivatives, method);
+    }
+    Py_XDECREF(orders);
+    Py_XDECREF(values);
+    py_leave(s, g);
+    return status;
+}
+
+static fmi2Status GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                           size_t nvr, const fmi2Integer order[],
+                                           fmi2Real value[])
+{
+    Instance *s = c;
+    if (!allowed(s, F_GetRealOutputDerivatives))
+        return fmi2Error;
+    if (nvr == 0)
+        return fmi2OK;
+    if (!nvr_ok(s, F_GetRealOutputDerivatives, nvr) ||
+        !nonnull(s, F_GetRealOutputDerivatives, vr, "vr[]") ||
+        !nonnull(s, F_GetRealOutputDerivatives, order, "order[]") ||
+        !nonnull(s, F_GetRealOutputDerivatives, value, "value[]"))
+        return fmi2Error;
+    for (size_t i = 0; i < nvr; i++)
+        if (order[i] < 1 || order[i] > s->max_output_order)
+            return unsupported(s, F_GetRealOutputDerivatives,
+                               s->max_output_order ? "an order above maxOutputDerivativeOrder"
+                                                   : "maxOutputDerivativeOrder = 0");
+    PyGILState_STATE g = py_enter(s);
+    fmi2Status status = fmi2OK;
+    VrEntry *e = vr_entry(s, vr, nvr);
+    PyObject *orders = e ? PyTuple_New((Py_ssize_t)nvr) : NULL;
+    PyObject *result = NULL;
+    int ok = orders != NULL;
+    for (size_t i = 0; ok && i < nvr; i++) {
+        PyObject *o = PyLong_FromLong(order[i]);
+        ok = o && PyTuple_SetItem(orders, (Py_ssize_t)i, o) == 0;
+    }
+    if (ok)
+        result = call2(s->m[M_get_real_output_derivatives], e->tuple, orders);
+    Py_XDECREF(orders);
+    if (!result) {
+        status = python_failed(s, F_GetRealOutputDerivatives,
+                               METHODS[M_get_real_output_derivatives].name);
+    } else {
+        PyObject *seq = PySequence_Fast(result, "");
+        char why[256];
+        if (!seq || (size_t)PySequence_Size(seq) != nvr) {
+            status = slave_failed(s, F_GetRealOutputDerivatives,
+                                  "get_real_output_derivatives did not return %zu values", nvr);
+        } else {
+            for (size_t i = 0; i < nvr && status == fmi2OK; i++)
+                if (!from_python(K_REAL, item_of(seq, i), value, i, NULL, why, sizeof why))
+                    status = slave_failed(s, F_GetRealOutputDerivatives, "%s", why);
+        }
+        Py_XDECREF(seq);
+        Py_DECREF(result);
+        if (status == fmi2OK)
+            flush(s);
+    }
+    py_leave(s, g);
+    return status;
+}
+
+static fmi2Status DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
+                         fmi2Real communicationStepSize,
+                         fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    (void)noSetFMUStatePriorToCurrentPoint;
+    Instance *s = c;
+    if (!allowed(s, F_DoStep))
+        return fmi2Error;
+    if (!isfinite(currentCommunicationPoint) || !isfinite(communicationStepSize) ||
+        !(communicationStepSize > 0.0)) {
+        logf_(s, fmi2Error, "fmi2DoStep: currentCommunicationPoint = %g and "
+              "communicationStepSize = %g: both must be finite and the step > 0 (FMI 2.0, "
+              "section 4.2.2)", currentCommunicationPoint, communicationStepSize);
+        return fmi2Error;
+    }
+    PyGILState_STATE g = py_enter(s);
+    fmi2Status status;
+    PyObject *args = Py_BuildValue("(dd)", currentCommunicationPoint, communicationStepSize);
+    PyObject *result = args ? PyObject_Call(s->m[M_do_step], args, NULL) : NULL;
+    Py_XDECREF(args);
+    int done = result ? PyObject_IsTrue(result) : -1;
+    Py_XDECREF(result);
+    if (done < 0) {
+        status = python_failed(s, F_DoStep, METHODS[M_do_step].name);
+    } else if (done) {
+        status = fmi2OK;
+        s->last_successful_time = currentCommunicationPoint + communicationStepSize;
+        flush(s);
+    } else {
+        status = fmi2Discard;
+        s->state = S_STEP_FAILED;
+        if (flush(s) == 0)
+            logf_(s, fmi2Discard, "fmi2DoStep: the slave's do_step returned False for the step "
+                  "from t = %.17g s (step %g s) and said nothing more",
+                  currentCommunicationPoint, communicationStepSize);
+    }
+    py_leave(s, g);
+    return status;
+}
+
+static fmi2Status CancelStep(fmi2Component c)
+{
+    Instance *s = c;
+    allowed(s, F_CancelStep);
+    return fmi2Error;
+}
+
+static fmi2Status GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value)
+{
+    (void)kind;
+    (void)value;
+    Instance *s = c;
+    if (!allowed(s, F_GetStatus))
+        return fmi2Error;
+    return fmi2Discard; /* no asynchronous step: no pending status to report */
+}
+
+static fmi2Status GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value)
+{
+    Instance *s = c;
+    if (!allowed(s, F_GetRealStatus) || !nonnull(s, F_GetRealStatus, value, "value"))
+        return fmi2Error;
+    if (kind != fmi2LastSuccessfulTime)
+        return fmi2Discard;
+    *value = s->last_successful_time;
+    return fmi2OK;
+}
+
+static fmi2Status GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind,
+                                   fmi2Integer *value)
+{
+    (void)kind;
+    (void)value;
+    Instance *s = c;
+    if (!allowed(s, F_GetIntegerStatus))
+        return fmi2Error;
+    return fmi2Discard;
+}
+
+static fmi2Status GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind,
+                                   fmi2Boolean *value)
+{
+    Instance *s = c;
+    if (!allowed(s, F_GetBooleanStatus) || !nonnull(s, F_GetBooleanStatus, value, "value"))
+        return fmi2Error;
+    if (kind != fmi2Terminated)
+        return fmi2Discard;
+    *value = fmi2False; /* a slave never asks to end the simulation */
+    return fmi2OK;
+}
+
+static fmi2Status GetStringStatus(fmi2Component c, const fmi2StatusKind kind,
+                                  fmi2String *value)
+{
+    (void)kind;
+    (void)value;
+    Instance *s = c;
+    if (!allowed(s, F_GetStringStatus))
+        return fmi2Error;
+    return fmi2Discard;
+}
+
+/* ------------------------------------------------------------------ the table */
+#define TMR_ENTRY(name, ret, params, args) .name = name,
+static const TmrCore CORE = {
+    .abi = TMR_CORE_ABI,
+    .version = RUNTIME_NAME,
+    .Instantiate = Instantiate,
+    .FreeInstance = FreeInstance,
+    TMR_FORWARDED(TMR_ENTRY)
+};
+#undef TMR_ENTRY
+
+FMI2_EXPORT const TmrCore *tmr_fmi2_core(void) { return &CORE; }

@@ -1,0 +1,82 @@
+"""Runs the FMUs through fmpy's API alone, for the tests of the FMUs on other Pythons.
+
+Usage: python fmpy_run.py FMU_DIR WIRING.json STEPS
+
+Needs only the standard library and fmpy (it runs on CPython 3.10 to 3.13, in a venv made by
+the test).  Prints one JSON object: for every FMU, fmpy's ``simulate_fmu`` for 0.1 s (the last
+row, as ``float.hex``), and the paper's loop (WIRING.json: blocks and connections, written by
+the test from scenarios/paper.toml) stepped by hand with fmpy's ``FMU2Slave``, Jacobi, held
+inputs, ``STEPS`` steps of 0.1 ms (every output at the end, as ``float.hex``).
+"""
+import json
+import shutil
+import sys
+import tempfile
+
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Slave
+
+
+def hexes(values):
+    return [float(v).hex() for v in values]
+
+
+def simulate_each(fmu_dir, names):
+    out = {}
+    for name in names:
+        result = simulate_fmu(f"{fmu_dir}/{name}.fmu", stop_time=0.1)
+        out[name] = hexes(result[-1].tolist())
+    return out
+
+
+def paper_loop(fmu_dir, wiring, steps, h=1e-4):
+    blocks, connections = wiring["blocks"], wiring["connections"]
+    slaves, variables, reals, folders = {}, {}, {}, []
+    for inst, name in blocks.items():
+        path = f"{fmu_dir}/{name}.fmu"
+        md = read_model_description(path)
+        folder = extract(path)
+        folders.append(folder)
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
+        slave.instantiate()
+        slave.setupExperiment(startTime=0.0)
+        slave.enterInitializationMode()
+        slaves[inst] = slave
+        variables[inst] = {v.name: v.valueReference for v in md.modelVariables}
+        reals[inst] = [v.valueReference for v in md.modelVariables if v.type == "Real"]
+    for slave in slaves.values():
+        slave.exitInitializationMode()
+    links = []
+    for text in connections:
+        src, dst = (part.strip() for part in text.split("->"))
+        (si, sp), (di, dp) = src.split("."), dst.split(".")
+        links.append((si, variables[si][sp], di, variables[di][dp]))
+    for k in range(steps):
+        values = [slaves[si].getReal([svr])[0] for si, svr, _, _ in links]
+        for (_, _, di, dvr), value in zip(links, values):
+            slaves[di].setReal([dvr], [value])
+        for slave in slaves.values():
+            slave.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+    out = {}
+    for inst, slave in slaves.items():
+        out[inst] = hexes(slave.getReal(reals[inst]))
+        slave.terminate()
+        slave.freeInstance()
+    for folder in folders:
+        shutil.rmtree(folder, ignore_errors=True)
+    return out
+
+
+def main():
+    fmu_dir, wiring_file, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    with open(wiring_file) as f:
+        wiring = json.load(f)
+    names = sorted(set(wiring["all"]))
+    print(json.dumps({"python": sys.version.split()[0],
+                      "simulate_fmu": simulate_each(fmu_dir, names),
+                      "loop": paper_loop(fmu_dir, wiring, steps)}))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
