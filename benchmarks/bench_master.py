@@ -52,7 +52,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from tmr_cosim.build import FMU_DIR, ensure_built  # noqa: E402
+from tmr_cosim.build import ensure_built  # noqa: E402
+from tmr_cosim.locations import fmu_dir as _fmu_dir  # noqa: E402
 from tmr_cosim.fmu import FMUCache  # noqa: E402
 from tmr_cosim.master import Execution  # noqa: E402
 from tmr_cosim.reference_model import LoopConfig, SampledLoop  # noqa: E402
@@ -67,7 +68,7 @@ def run_reference(sc) -> float:
     return time.perf_counter() - t
 
 
-def run_cosim(sc, cache, out, fmu_dir=FMU_DIR) -> float:
+def run_cosim(sc, cache, out, fmu_dir=None) -> float:
     checked = check(sc, cache, fmu_dir)
     return Execution(checked, out, cache=cache, quiet=True).run().loop_time
 
@@ -144,7 +145,7 @@ def _first_output(inst) -> str:
     return next(n for n, v in inst.interface.variables.items() if v.causality == "output")
 
 
-def fmi_call_price(sc, cache, fmu_dir=FMU_DIR, calls=20000) -> float:
+def fmi_call_price(sc, cache, fmu_dir=None, calls=20000) -> float:
     """Median over the scenario's blocks of the us of one ``fmi2GetReal`` of one output,
     through the master's raw (cffi) functions: cffi, the runtime, the slave's Python."""
     checked = check(sc, cache, fmu_dir)
@@ -159,13 +160,13 @@ def fmi_call_price(sc, cache, fmu_dir=FMU_DIR, calls=20000) -> float:
     return statistics.median(prices)
 
 
-def cffi_call_price(cache, fmu_dir=FMU_DIR, calls=200000) -> float:
+def cffi_call_price(cache, fmu_dir=None, calls=200000) -> float:
     """us of a cffi call of ``fmi2GetTypesPlatform`` (plain C in every FMU)."""
     from cffi import FFI
 
     ffi = FFI()
     ffi.cdef("const char *fmi2GetTypesPlatform(void);")
-    inst = cache.instantiate("price_cffi", Path(fmu_dir) / "Noise.fmu")
+    inst = cache.instantiate("price_cffi", Path(fmu_dir or _fmu_dir()) / "Noise.fmu")
     platform_fn = ffi.dlopen(inst.slave.dll._name).fmi2GetTypesPlatform
     price = per_call_us(platform_fn, (), calls)
     inst.free()
@@ -192,7 +193,7 @@ def slave_read_price(sc, runtime: str, calls=200000) -> float:
     return statistics.median(prices)
 
 
-def kernel_call_price(sc, cache, fmu_dir=FMU_DIR, calls=50000) -> float:
+def kernel_call_price(sc, cache, fmu_dir=None, calls=50000) -> float:
     """Median over the blocks of the us of one ``fmi2GetReal`` of one output made by the
     master's compiled stepping kernel (C, the GIL held, no cffi): runtime and slave."""
     from tmr_cosim import runtime

@@ -87,7 +87,7 @@ CHECK_CONTINUOUS = (8.7e-10, 2.8e-5, 7.4e-7, 3.03e-4)
 def _three_seconds(fmu_dir, fmu_cache, tmp_path, interpolation):
     import numpy as np
 
-    from tmr_cosim.results import table4_integrals
+    from tmr_cosim.paper_model import table4_integrals
 
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(
         stop=3.0, output_interval=1e-3, input_interpolation=interpolation)

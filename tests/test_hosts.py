@@ -392,8 +392,10 @@ def test_6_unloading_and_reloading_the_library_keeps_nothing(hosts, unzipped):
 
 
 def test_6_a_python_host_extracting_again_and_again_stays_flat(fmu_dir):
-    """A sweep worker's pattern: 300 runs, each with a fresh extraction of the FMU, freed and
-    deleted: Python's memory after 300 runs is what it was after 100."""
+    """A sweep worker's pattern: 400 runs, each with a fresh extraction of the FMU, freed and
+    deleted: Python's memory grows by less than 1 kB per run (the median of the growth over
+    runs 100-200, 200-300 and 300-400, so that one resize of an interpreter table, about 1 MB
+    once, is not taken for a leak)."""
     code = """
 import shutil, sys, tracemalloc, gc
 from fmpy import extract, read_model_description
@@ -401,7 +403,7 @@ from fmpy.fmi2 import FMU2Slave
 path = sys.argv[1]
 md = read_model_description(path)
 sizes = []
-for run in range(300):
+for run in range(401):
     folder = extract(path)
     s = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.modelName,
                   instanceName="run")
@@ -413,7 +415,7 @@ for run in range(300):
     shutil.rmtree(folder)
     if run == 20:
         tracemalloc.start()
-    if run in (100, 299):
+    if run in (100, 200, 300, 400):
         gc.collect()
         sizes.append(tracemalloc.get_traced_memory()[0])
 print(*sizes)
@@ -421,8 +423,9 @@ print(*sizes)
     r = subprocess.run([sys.executable, "-c", code, str(fmu_dir / "TrackedRobot.fmu")],
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
-    at100, at300 = map(int, r.stdout.split())
-    assert (at300 - at100) / 199 < 1024, (at100, at300)  # bytes per run
+    sizes = list(map(int, r.stdout.split()))
+    growth = sorted(b - a for a, b in zip(sizes, sizes[1:]))
+    assert growth[1] / 100 < 1024, sizes  # bytes per run
 
 
 def test_7_a_step_that_would_never_end_is_refused_at_once(hosts, unzipped):

@@ -148,7 +148,7 @@ def test_integrals_on_the_fly_equal_the_trapezoid_of_the_recorded_run(fmu_dir, f
     assert r.integrals["e_v"]["ITAE"] == pytest.approx(itae, rel=1e-12)
     iae, itae = integrals(res["time"], res["robot.omega"] - res["observer.omega_hat"])
     assert r.integrals["est_w"]["IAE"] == pytest.approx(iae, rel=1e-12)
-    from tmr_cosim.results import error_indices
+    from tmr_cosim.paper_model import error_indices
 
     idx = error_indices(res)  # the post-hoc helper agrees on an every-step record
     assert idx["znn"]["IAE_v"] == pytest.approx(r.integrals["e_v"]["IAE"], rel=1e-12)

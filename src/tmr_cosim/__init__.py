@@ -1,7 +1,36 @@
 """tmr-cosim: co-simulation of a tracked mobile robot with an FTESO-based FXZNN controller.
 
-The block FMUs are built from ``blocks/`` (see :mod:`tmr_cosim.build`); the master
-(:mod:`tmr_cosim.master`) steps them on a shared clock, wired by a scenario graph
-(:mod:`tmr_cosim.scenario`).
+The Python API (see docs/api.md)::
+
+    import tmr_cosim
+    run = tmr_cosim.simulate("paper", stop_time=5, swap={"observer": "LESO"})
+    run.data["robot.v"], run.metrics
+
+:func:`simulate`, :func:`compare`, :func:`run_sweep`, :func:`load_scenario`,
+:func:`validate`, :func:`build_fmus` (in :mod:`tmr_cosim.api`, imported on first use; the
+submodules ``tmr_cosim.build`` and ``tmr_cosim.sweep`` keep their names).  The block FMUs are built from
+the block sources (:mod:`tmr_cosim.build`); the master (:mod:`tmr_cosim.master`) steps them on
+a shared clock, wired by a scenario graph (:mod:`tmr_cosim.scenario`).
 """
+from pathlib import Path as _Path
+
 __version__ = "0.1.0"
+
+# Run from a checkout's src/ without installing (build_fmus.py, the benchmarks): the checkout's
+# blocks/, scenarios/ and sweeps/ are this package's data, as an install maps them.
+_checkout = _Path(__file__).resolve().parents[2]
+if not (_Path(__file__).parent / "blocks").exists() and \
+        (_checkout / "blocks" / "__init__.py").is_file():
+    __path__.append(str(_checkout))  # noqa: F821 (a package's own __path__)
+
+_API = ("simulate", "compare", "run_sweep", "load_scenario", "validate", "build_fmus", "scenarios",
+        "Result", "Comparison")
+__all__ = list(_API)
+
+
+def __getattr__(name):
+    if name in _API:
+        from . import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'tmr_cosim' has no attribute {name!r}")

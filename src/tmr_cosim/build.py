@@ -35,19 +35,15 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
+from . import locations
 from . import runtime as rt
+from .blocks import BLOCKS
 
-ROOT = Path(__file__).resolve().parents[2]
-BLOCKS_DIR = ROOT / "blocks"
-CORE_DIR = ROOT / "src" / "tmr_core"
-FMU_DIR = ROOT / "fmus"
+BLOCKS_DIR = locations.blocks_dir()
+CORE_DIR = locations.core_dir()
 HASH_ENTRY = "resources/tmr_source_hash.txt"
 RUNTIME_ENTRY = "resources/tmr_runtime.txt"
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
-
-#: every block of the paper's loop, in the order the docs list them
-BLOCKS = ("TrackedRobot", "FTESO", "LESO", "FESO", "KinematicController", "FXZNN",
-          "FigureEight", "Disturbance", "Noise")
 
 
 class BuildError(RuntimeError):
@@ -55,10 +51,10 @@ class BuildError(RuntimeError):
 
 
 def _check_layout() -> None:
-    if not BLOCKS_DIR.is_dir() or not CORE_DIR.is_dir():
-        raise BuildError(f"block sources not found under {ROOT} (expected blocks/ and "
-                         "src/tmr_core/); install the project from its checkout with "
-                         "'pip install -e .'")
+    missing = [str(d) for d in (BLOCKS_DIR, CORE_DIR) if not d.is_dir()]
+    if missing:
+        raise BuildError(f"the block sources are not installed ({', '.join(missing)} "
+                         "missing): reinstall tmr-cosim")
 
 
 def runtime_choice(choice: str | None = None) -> str:
@@ -80,9 +76,9 @@ def source_hash(script: Path, plan: rt.Plan) -> str:
     return h.hexdigest()
 
 
-def stale(name: str, dest: Path = FMU_DIR, plan: rt.Plan | None = None) -> bool:
+def stale(name: str, dest: Path | None = None, plan: rt.Plan | None = None) -> bool:
     """True if ``dest/<name>.fmu`` is missing or was built from other sources or runtime."""
-    fmu = Path(dest) / f"{name}.fmu"
+    fmu = Path(dest or locations.fmu_dir()) / f"{name}.fmu"
     if not fmu.is_file():
         return True
     try:
@@ -210,9 +206,10 @@ def prepare_runtime(choice: str | None = None):
     return plan, library
 
 
-def build(names=None, dest: Path = FMU_DIR, quiet: bool = False,
+def build(names=None, dest: Path | None = None, quiet: bool = False,
           runtime: str | None = None) -> list[Path]:
-    """Build the named blocks (default: all) into ``dest``; return the FMU paths.
+    """Build the named blocks (default: all) into ``dest`` (default:
+    :func:`tmr_cosim.locations.fmu_dir`); return the FMU paths.
 
     Run this in a process that does not load the FMUs afterwards (see the module docstring).
     """
@@ -226,7 +223,7 @@ def build(names=None, dest: Path = FMU_DIR, quiet: bool = False,
         plan, library = prepare_runtime(runtime)
     except (rt.RuntimeUnavailable, ValueError) as exc:
         raise BuildError(str(exc)) from None
-    dest = Path(dest)
+    dest = Path(dest or locations.fmu_dir())
     dest.mkdir(parents=True, exist_ok=True)
     built = []
     for name in names:
@@ -238,10 +235,11 @@ def build(names=None, dest: Path = FMU_DIR, quiet: bool = False,
     return built
 
 
-def ensure_built(names=None, dest: Path = FMU_DIR, quiet: bool = False,
+def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
                  runtime: str | None = None) -> list[str]:
     """Build, in a child process, the named FMUs that are missing or stale; return their names."""
     _check_layout()
+    dest = Path(dest or locations.fmu_dir())
     try:
         plan = rt.plan(runtime_choice(runtime))
     except (rt.RuntimeUnavailable, ValueError) as exc:
@@ -265,7 +263,8 @@ def main(argv=None) -> int:
         description="Build the block FMUs (FMI 2.0 Co-Simulation, PythonFMU) from blocks/.")
     parser.add_argument("names", nargs="*", metavar="BLOCK",
                         help="blocks to build (default: all): " + ", ".join(BLOCKS))
-    parser.add_argument("--dest", default=str(FMU_DIR), help="output folder (default: fmus/)")
+    parser.add_argument("--dest", "--fmu-dir", help="output folder (default: fmus/ of the "
+                        "checkout, else $TMR_FMU_DIR or the per-user cache)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
     parser.add_argument("--runtime", choices=rt.CHOICES, default=None,
                         help="the FMI runtime inside the FMUs: tmr (the project's tmr-fmi2), "
@@ -273,7 +272,8 @@ def main(argv=None) -> int:
                              "found; default, or $TMR_FMI_RUNTIME)")
     args = parser.parse_args(argv)
     try:
-        build(args.names, Path(args.dest), quiet=args.quiet, runtime=args.runtime)
+        build(args.names, Path(args.dest) if args.dest else None, quiet=args.quiet,
+              runtime=args.runtime)
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

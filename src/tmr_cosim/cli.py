@@ -8,37 +8,66 @@ from pathlib import Path
 from . import __version__
 
 
-def _add_run_options(p):
-    p.add_argument("--start-time", type=float, metavar="T", help="start time [s] (default: "
-                   "the scenario's)")
-    p.add_argument("--stop-time", type=float, metavar="T", help="stop time [s] (default: the "
-                   "scenario's)")
-    p.add_argument("--step-size", type=float, metavar="H", help="communication step [s]")
-    p.add_argument("--output-interval", type=float, metavar="DT",
-                   help="recording interval [s], a multiple of the step")
+def _add_swap(p, compare=False):
+    if compare:
+        p.add_argument("--swap", required=True, metavar="INSTANCE=FMU,FMU,...",
+                       help="the block and its variants, e.g. --swap observer=FTESO,LESO,FESO")
+    else:
+        p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
+                       help="replace a block's FMU (repeatable), e.g. --swap observer=LESO or "
+                            "--swap observer=./MyObserver.fmu")
+
+
+def _add_set(p):
     p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
                    help="set a parameter (repeatable), e.g. --set robot.x0=1.0")
-    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"],
-                   help="coupling algorithm (default: the scenario's, normally gauss-seidel)")
-    _add_interpolation(p)
-    p.add_argument("--out", metavar="DIR", help="output folder (default: out/<scenario name>); "
-                   "a folder with an earlier run's results is refused unless --force")
+
+
+def _add_quiet(p):
+    p.add_argument("--quiet", action="store_true",
+                   help="print nothing but errors (no progress, no summary)")
+
+
+def _add_out(p, default: str, what: str = "output folder"):
+    p.add_argument("--out", metavar="DIR", help=f"{what} (default: {default}); a folder with "
+                   "an earlier run's results is refused unless --force")
     p.add_argument("--force", action="store_true",
                    help="replace the results of an earlier run in the output folder")
+
+
+def _add_experiment(p, only=None):
+    """The experiment options, from the scenario's experiment record (one declaration)."""
+    from .scenario import SETTINGS
+
+    for spec in SETTINGS:
+        if only is not None and spec.name not in only:
+            continue
+        meta = spec.metadata
+        option = "--" + meta["api"].replace("_", "-")
+        unit = f" [{meta['unit']}]" if meta["unit"] else ""
+        if meta["choices"]:
+            p.add_argument(option, choices=meta["choices"],
+                           help=f"{meta['doc']} (default: the scenario's)")
+        else:
+            p.add_argument(option, type=float, metavar="X",
+                           help=f"{meta['doc']}{unit} (default: the scenario's)")
+
+
+def _add_interpolation(p):
+    _add_experiment(p, only=("input_interpolation",))
+
+
+def _add_run_options(p):
+    _add_experiment(p)
+    _add_set(p)
+    _add_out(p, "out/<scenario name>")
     p.add_argument("--no-plots", action="store_true", help="write results only")
     p.add_argument("--metrics", action="store_true",
                    help="sum the per-run metrics at every step (Table 4's IAE and ITAE, Table "
                         "5's settling times, position errors, peak torques) into run.json")
     p.add_argument("--pdf", action="store_true", help="also write the plots as PDF")
-    p.add_argument("--quiet", action="store_true",
-                   help="print nothing but errors (no progress, no summary)")
+    _add_quiet(p)
     p.add_argument("--log", action="store_true", help="print the FMUs' log messages")
-
-
-def _add_interpolation(p):
-    p.add_argument("--input-interpolation", choices=["linear", "none"],
-                   help="inputs of FMUs that can interpolate them: linear (follow the line "
-                        "through their sources' values; the default) or none (held over a step)")
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -48,12 +77,29 @@ def make_parser() -> argparse.ArgumentParser:
                     "FXZNN controller (block FMUs built with PythonFMU, master on fmpy).")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    parser.add_argument("--fmu-dir", metavar="DIR",
+                        help="where the block FMUs are built and found (default: fmus/ of the "
+                             "checkout, else $TMR_FMU_DIR or ~/.cache/tmr-cosim/fmus); also "
+                             "accepted after the command")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    p = sub.add_parser("build", help="build the block FMUs into fmus/",
-                       description="Build the block FMUs (the same as python build_fmus.py).")
+    p = sub.add_parser("scenarios", help="list the built-in scenarios and sweeps",
+                       description="List the scenarios and sweep files that come with "
+                                   "tmr-cosim; run one by name (tmr-cosim run paper).")
+    p = sub.add_parser("init", help="copy the built-in scenarios and sweeps into a folder",
+                       description="Copy the built-in scenarios and sweep files into "
+                                   "DIR/scenarios and DIR/sweeps, to edit and run.")
+    p.add_argument("dir", help="the folder to copy into (made if missing)")
+    p.add_argument("--force", action="store_true", help="replace files that are there")
+
+    p = sub.add_parser("build", help="build the block FMUs",
+                       description="Build the block FMUs (the same as python build_fmus.py) "
+                                   "into fmus/ of the checkout, else the per-user cache, or "
+                                   "--fmu-dir DIR.")
     p.add_argument("names", nargs="*", metavar="BLOCK", help="blocks to build (default: all)")
-    p.add_argument("--dest", help="output folder (default: fmus/)")
+    p.add_argument("--dest", "--fmu-dir", dest="dest", metavar="DIR",
+                   help="output folder (default: fmus/ of the checkout, else $TMR_FMU_DIR or "
+                        "~/.cache/tmr-cosim/fmus)")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
     p.add_argument("--runtime", choices=["auto", "tmr", "stock"],
                    help="the FMI runtime inside the FMUs: tmr (the project's tmr-fmi2), stock "
@@ -63,32 +109,29 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("validate", help="check a scenario, print the stepping order",
                        description="Check a scenario against its FMUs and print the stepping "
                                    "order and which value each input sees. Nothing is run.")
-    p.add_argument("scenario", help="scenario: a TOML file or an SSP package (.ssp)")
-    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
-                   help="replace a block's FMU (repeatable), e.g. --swap observer=LESO")
-    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE",
-                   help="set a parameter (repeatable), e.g. --set robot.x0=1.0")
-    p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"],
-                   help="coupling algorithm (default: the scenario's)")
-    _add_interpolation(p)
+    p.add_argument("scenario", help="scenario: a built-in name (see tmr-cosim scenarios), a TOML file or an "
+                   "SSP package (.ssp)")
+    _add_swap(p)
+    _add_set(p)
+    _add_experiment(p, only=("algorithm", "input_interpolation"))
 
     p = sub.add_parser("run", help="run a scenario: results.csv, the resolved scenario, plots",
                        description="Run a scenario. Writes DIR/results.csv, DIR/scenario.toml "
                                    "(the resolved scenario, to repeat the run exactly), "
                                    "DIR/run.json and the plots. Builds missing or stale FMUs "
                                    "first.")
-    p.add_argument("scenario", help="scenario: a TOML file or an SSP package (.ssp)")
-    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
-                   help="replace a block's FMU (repeatable), e.g. --swap observer=LESO")
+    p.add_argument("scenario", help="scenario: a built-in name (see tmr-cosim scenarios), a TOML file or an "
+                   "SSP package (.ssp)")
+    _add_swap(p)
     _add_run_options(p)
 
     p = sub.add_parser("compare", help="run variants of a scenario and tabulate the indices",
                        description="Run the scenario once per FMU given to --swap and print "
                                    "the paper's Table 4 indices (IAE and ITAE of the ZNN errors "
                                    "and of the velocity estimation errors), with overlay plots.")
-    p.add_argument("scenario", help="scenario: a TOML file or an SSP package (.ssp)")
-    p.add_argument("--swap", required=True, metavar="INSTANCE=FMU,FMU,...",
-                   help="e.g. --swap observer=FTESO,LESO,FESO")
+    p.add_argument("scenario", help="scenario: a built-in name (see tmr-cosim scenarios), a TOML file or an "
+                   "SSP package (.ssp)")
+    _add_swap(p, compare=True)
     _add_run_options(p)
 
     p = sub.add_parser("info", help="ports, units, parameters and defaults of one FMU",
@@ -110,8 +153,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="out/paper_report", metavar="DIR",
                    help="report folder (default out/paper_report)")
     p.add_argument("--force", action="store_true", help="replace an earlier report there")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
-    _add_interpolation(p)
+    _add_quiet(p)
+    p.add_argument("--input-interpolation", choices=("linear", "none"),
+                   help="run only this coupling (default: both, held and interpolated inputs)")
 
     p = sub.add_parser("study", help="step-size study: sampled loop against the continuous loop",
                        description="Run the sampled loop (the co-simulation's exact semantics, "
@@ -125,7 +169,8 @@ def make_parser() -> argparse.ArgumentParser:
                    help="comma-separated communication steps [s] (each must divide 1 ms)")
     p.add_argument("--stop-time", type=float, default=1.0, metavar="T",
                    help="simulated seconds of each run (default 1)")
-    _add_interpolation(p)
+    p.add_argument("--input-interpolation", choices=("linear", "none"),
+                   help="study only this coupling (default: both, held and interpolated inputs)")
 
     p = sub.add_parser("sweep", help="many runs of a scenario (grid, zip, Monte-Carlo) on Dask",
                        description="Run a sweep file (sweeps/*.toml): a base scenario and what "
@@ -133,7 +178,7 @@ def make_parser() -> argparse.ArgumentParser:
                                    "samples), one Dask task per run, on a local cluster or an "
                                    "existing scheduler. Writes DIR/sweep.csv as runs finish "
                                    "(the same command again resumes) and DIR/sweep.png.")
-    p.add_argument("sweep", help="a sweep file (TOML)")
+    p.add_argument("sweep", help="a sweep file (TOML), or a built-in sweep's name (observers)")
     p.add_argument("--workers", type=int, metavar="N",
                    help="worker processes of the local cluster, one thread each (default: "
                         "the machine's cores)")
@@ -146,16 +191,16 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true",
                    help="check the sweep and print its runs, without running anything")
     p.add_argument("--no-plots", action="store_true", help="no sweep.png")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    _add_quiet(p)
 
     p = sub.add_parser("export-ssp", help="write a scenario as an SSP 1.0 package",
                        description="Write SCENARIO (TOML or SSP) as an SSP 1.0 package: "
                                    "SystemStructure.ssd and the FMUs under resources/, with the "
                                    "annotations libcosim and OMSimulator read.")
-    p.add_argument("scenario")
+    p.add_argument("scenario", help="scenario: a built-in name, a TOML file or an SSP package")
     p.add_argument("output", help="the .ssp file to write")
-    p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU")
-    p.add_argument("--set", action="append", default=[], metavar="INSTANCE.PARAM=VALUE")
+    _add_swap(p)
+    _add_set(p)
 
     sub.add_parser("host-env", help="optional settings for FMI hosts (none are needed)",
                    description="No host needs settings for these FMUs: they find a Python "
@@ -201,39 +246,32 @@ def _load(args, swap=()):
 
 
 def _ensure_fmus(sc, quiet):
-    from .build import BLOCKS, ensure_built
+    from .api import ensure_fmus
 
-    names = sorted({b.fmu for b in sc.blocks if b.fmu in BLOCKS})
-    built = ensure_built(names, quiet=True)
+    built = ensure_fmus(sc)
     if built and not quiet:
         print(f"built {', '.join(built)} (missing or stale)")
 
 
-def _check(sc, cache):
-    from .scenario import check
-
-    checked = check(sc, cache)
-    for w in checked.warnings:
+def _warn(warnings):
+    for w in warnings:
         print(w, file=sys.stderr)
-    return checked
 
 
 def cmd_build(args):
-    from .build import FMU_DIR, build
+    from .api import build_fmus
 
-    build(args.names, Path(args.dest) if args.dest else FMU_DIR, quiet=args.quiet,
-          runtime=args.runtime)
+    build_fmus(args.names, fmu_dir=args.dest, quiet=args.quiet, runtime=args.runtime)
     return 0
 
 
 def cmd_validate(args):
-    from .fmu import FMUCache
+    from .api import validate
     from .master import describe_order
 
     sc = _load(args, args.swap)
-    _ensure_fmus(sc, quiet=True)
-    cache = FMUCache()
-    checked = _check(sc, cache)
+    checked = validate(sc)
+    _warn(checked.warnings)
     exp = sc.experiment
     print(f"{sc.file}: OK: {len(sc.blocks)} blocks, {len(sc.connections)} connections, "
           f"{exp.n_steps} steps of {exp.step:g} s from {exp.start:g} to {exp.stop:g} s, "
@@ -256,54 +294,38 @@ def _provenance(args, swap=()) -> dict:
             "overrides": overrides}
 
 
-def _run_one(sc, out_dir, args, cache, integrals=None, swap=()):
-    from .master import Execution
-    from .metrics import DEFAULT
-
-    checked = _check(sc, cache)
-    result = Execution(checked, out_dir, cache=cache, quiet=args.quiet,
-                       echo_log=args.log, integrals=integrals,
-                       provenance=_provenance(args, swap),
-                       overwrite=getattr(args, "force", False),
-                       metrics=DEFAULT if getattr(args, "metrics", False) else None).run()
-    return result
-
-
 #: rows kept for plots and summaries: memory stays bounded whatever the output interval
 PLOT_ROWS = 50_000
 
 
-def _summary(result):
+def _summary(run):
+    from .paper_model import position_error_summary
     from .results import read_results
 
-    res = read_results(result.results, max_rows=PLOT_ROWS)
-    lines = [f"wrote {result.results} ({result.rows} rows, {result.steps} steps in "
-             f"{result.wall_time:.1f} s, {1e6 * result.wall_time / max(result.steps, 1):.0f} "
-             "us per step)"]
-    names = res.dtype.names
-    if "robot.x" in names and "reference.x_d" in names and len(res):
-        import numpy as np
-
-        dist = np.hypot(res["robot.x"] - res["reference.x_d"],
-                        res["robot.y"] - res["reference.y_d"])
-        lines.append(f"final position error {dist[-1]:.3e} m (max over the last 10 % of the "
-                     f"run {dist[int(0.9 * len(dist)):].max():.3e} m)")
+    res = read_results(run.results, max_rows=PLOT_ROWS)
+    rec = run.record
+    steps = rec.get("steps_done", 0)
+    wall = rec.get("wall_time_s", 0.0)
+    lines = [f"wrote {run.results} ({rec.get('rows', 0)} rows, {steps} steps in "
+             f"{wall:.1f} s, {1e6 * wall / max(steps, 1):.0f} us per step)"]
+    extra = position_error_summary(res)
+    if extra:
+        lines.append(extra)
     return res, lines
 
 
 def cmd_run(args):
-    from .fmu import FMUCache
+    from .api import simulate
     from .plot import plot_results
 
     sc = _load(args, args.swap)
     _ensure_fmus(sc, args.quiet)
     out = Path(args.out or Path("out") / sc.name)
-    cache = FMUCache()
-    try:
-        result = _run_one(sc, out, args, cache, swap=args.swap)
-    finally:
-        cache.cleanup()
-    res, lines = _summary(result)
+    run = simulate(sc, out=out, force=args.force, metrics=args.metrics,
+                   progress=not args.quiet, log=args.log, build=False,
+                   provenance=_provenance(args, args.swap))
+    _warn(run.warnings)
+    res, lines = _summary(run)
     for line in lines if not args.quiet else ():
         print(line)
     if not args.no_plots:
@@ -313,37 +335,11 @@ def cmd_run(args):
     return 0
 
 
-def format_indices_table(rows: dict, reference: dict | None = None) -> str:
-    """A text table of ``{label: error_indices(...)}``; ``reference`` adds the paper's values."""
-    keys = [("znn", "IAE_v"), ("znn", "IAE_omega"), ("znn", "ITAE_v"), ("znn", "ITAE_omega"),
-            ("estimation", "IAE_v"), ("estimation", "IAE_omega"), ("estimation", "ITAE_v"),
-            ("estimation", "ITAE_omega")]
-    names = {"IAE_v": "int |e_v| dt", "IAE_omega": "int |e_w| dt", "ITAE_v": "int t|e_v| dt",
-             "ITAE_omega": "int t|e_w| dt"}
-    labels = list(rows)
-    head = f"{'reading':<11} {'index':<14}" + "".join(f"{lab:>13}" for lab in labels)
-    if reference:
-        head += "".join(f"{'paper ' + lab:>15}" for lab in labels if lab in reference)
-    out = [head, "-" * len(head)]
-    for reading, key in keys:
-        line = f"{reading:<11} {names[key]:<14}" + "".join(
-            f"{rows[lab][reading][key]:>13.4g}" for lab in labels)
-        if reference:
-            line += "".join(f"{reference[lab].get(key, float('nan')):>15.4g}" for lab in labels
-                            if lab in reference)
-        out.append(line)
-    return "\n".join(out)
-
-
-def _label(fmu: str) -> str:
-    """A folder name for a variant: the block name, or an FMU file's stem."""
-    return Path(fmu).stem if fmu.lower().endswith(".fmu") else Path(fmu).name
-
-
 def cmd_compare(args):
-    from .fmu import FMUCache
+    from .api import compare
+    from .paper_model import compare_columns
     from .plot import plot_overlay
-    from .results import PAPER_TABLE4, indices_from_integrals, table4_integrals
+    from .results import read_results
     from .scenario import Problem, ScenarioError
 
     inst, _, fmus = args.swap.partition("=")
@@ -351,59 +347,37 @@ def cmd_compare(args):
     if not inst or not variants:
         raise ScenarioError([Problem(args.scenario, "--swap", f"{args.swap!r}: expected "
                                      "INSTANCE=FMU,FMU,...")])
-    scenarios = {f: _load(args, [f"{inst}={f}"]) for f in variants}
-    base = next(iter(scenarios.values()))
+    base = _load(args)
+    if inst not in {b.name for b in base.blocks}:
+        base.with_overrides(swap=[f"{inst}={variants[0]}"])  # raises, blaming --swap
+    for fmu in variants:
+        _ensure_fmus(base.with_overrides(swap=[f"{inst}={fmu}"]), args.quiet)
     out = Path(args.out or Path("out") / f"{base.name}_compare_{inst}")
-    from .outdir import RunFolder
-
-    with RunFolder(out, force=args.force, markers=("indices.txt",)):
-        return _compare(args, inst, scenarios, base, out)
-
-
-def _compare(args, inst, scenarios, base, out):
-    from .fmu import FMUCache
-    from .outdir import write_text
-    from .plot import plot_overlay
-    from .results import PAPER_TABLE4, indices_from_integrals, table4_integrals
-
-    rows, runs = {}, {}
-    for fmu, sc in scenarios.items():
-        _ensure_fmus(sc, args.quiet)
-        cache = FMUCache()
-        try:
-            if not args.quiet:
-                print(f"running {sc.name} with {inst} = {fmu} ...")
-            # the indices are summed at every communication step: the transient of e_v lasts
-            # 1/(gamma g3) = 0.67 ms, far shorter than a recording interval
-            result = _run_one(sc, out / _label(fmu), args, cache, table4_integrals(inst),
-                              swap=[f"{inst}={fmu}"])
-        finally:
-            cache.cleanup()
-        from .results import read_results
-
-        cols = ["robot.x", "robot.y", "robot.v", "robot.omega", f"{inst}.v_hat",
-                f"{inst}.omega_hat", "controller.e_v", "controller.e_omega",
-                "reference.x_d", "reference.y_d"]
-        rows[fmu] = indices_from_integrals(result.integrals)
-        runs[fmu] = read_results(result.results, cols, max_rows=PLOT_ROWS)
-    t_end = base.experiment.stop
-    print(f"\nobserver indices over {base.experiment.start:g}..{t_end:g} s "
+    paths = [f if f.lower().endswith(".fmu") is False else str(Path(f).absolute())
+             for f in variants]
+    result = compare(base, {inst: paths}, out=out, force=args.force, progress=not args.quiet,
+                     log=args.log, build=False, provenance=_provenance(args, [args.swap]))
+    for run in result.runs.values():
+        _warn(run.warnings)
+    print(f"\nobserver indices over {base.experiment.start:g}..{base.experiment.stop:g} s "
           f"(znn: e = z_c - z_hat; estimation: e = z - z_hat); paper: over 0..120 s")
-    print(format_indices_table(rows, {k: v for k, v in PAPER_TABLE4.items() if k in rows}))
-    write_text(out / "indices.txt", format_indices_table(rows) + "\n")
+    print(result.table)
     if not args.no_plots:
+        runs = {label: read_results(run.results, compare_columns(inst), max_rows=PLOT_ROWS)
+                for label, run in result.runs.items()}
         files = plot_overlay(runs, out, ("png", "pdf") if args.pdf else ("png",))
         print(f"plots: {', '.join(f.name for f in files)} in {out}")
     return 0
 
 
 def cmd_info(args):
-    from .build import BLOCKS, FMU_DIR, ensure_built
+    from . import locations
+    from .build import BLOCKS, ensure_built
     from .fmu import FMUInterface
 
     if args.fmu in BLOCKS:
         ensure_built([args.fmu], quiet=True)
-        path = FMU_DIR / f"{args.fmu}.fmu"
+        path = locations.fmu_dir() / f"{args.fmu}.fmu"
     else:
         path = Path(args.fmu)
         if not path.is_file():
@@ -521,13 +495,13 @@ def cmd_sweep(args):
 
 
 def cmd_export_ssp(args):
-    from .fmu import FMUCache
+    from .api import validate
     from .ssp import export_ssp
 
     sc = _load(args, args.swap)
-    _ensure_fmus(sc, quiet=True)
-    cache = FMUCache()
-    path = export_ssp(_check(sc, cache), args.output)
+    checked = validate(sc)
+    _warn(checked.warnings)
+    path = export_ssp(checked, args.output)
     print(f"wrote {path} ({len(sc.blocks)} components, {len(sc.connections)} connections)")
     return 0
 
@@ -561,7 +535,54 @@ def cmd_host_env(args):
     return 0
 
 
-COMMANDS = {"export-ssp": cmd_export_ssp, "host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
+def _description(path) -> str:
+    import tomllib
+
+    try:
+        return str(tomllib.loads(Path(path).read_text()).get("description", ""))
+    except (OSError, ValueError):
+        return ""
+
+
+def cmd_scenarios(args):
+    from . import locations
+
+    for kind, folder, run in (("scenarios", locations.scenarios_dir(), "run"),
+                              ("sweeps", locations.sweeps_dir(), "sweep")):
+        print(f"built-in {kind} (tmr-cosim {run} NAME; in {folder}):")
+        for name in locations.builtin_names(kind):
+            print(f"  {name:<14}{_description(folder / f'{name}.toml')}")
+    print("copy them into a folder to edit: tmr-cosim init DIR")
+    return 0
+
+
+def cmd_init(args):
+    import shutil
+
+    from . import locations
+    from .outdir import OutputError
+
+    dest = Path(args.dir)
+    pairs = [(folder / f"{name}.toml", dest / kind / f"{name}.toml")
+             for kind, folder in (("scenarios", locations.scenarios_dir()),
+                                  ("sweeps", locations.sweeps_dir()))
+             for name in locations.builtin_names(kind)]
+    there = [str(d) for _, d in pairs if d.exists() or d.is_symlink()]
+    if there and not args.force:
+        raise OutputError(f"{dest}: {len(there)} of the files are there already ("
+                          f"{', '.join(there[:3])}{', ...' if len(there) > 3 else ''}); "
+                          "nothing was copied; --force replaces them")
+    for src, dst in pairs:
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if dst.is_symlink():
+            dst.unlink()
+        shutil.copyfile(src, dst)
+    print(f"copied {len(pairs)} files into {dest}/scenarios and {dest}/sweeps; run one with "
+          f"tmr-cosim run {dest}/scenarios/paper.toml")
+    return 0
+
+
+COMMANDS = {"scenarios": cmd_scenarios, "init": cmd_init, "export-ssp": cmd_export_ssp, "host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
             "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot,
             "animate": cmd_animate, "sweep": cmd_sweep}
 
@@ -590,6 +611,26 @@ def _negative_numbers(argv: list) -> list:
     return out
 
 
+def _take_fmu_dir(argv: list) -> list:
+    """``--fmu-dir DIR`` (or ``--fmu-dir=DIR``), before or after the subcommand: where the
+    block FMUs are built and found, for this command and the processes it starts."""
+    import os
+
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--fmu-dir" and i + 1 < len(argv) and argv[0] != "build":
+            os.environ["TMR_FMU_DIR"] = str(Path(argv[i + 1]).expanduser().absolute())
+            i += 2
+            continue
+        if a.startswith("--fmu-dir=") and argv[0] != "build":
+            os.environ["TMR_FMU_DIR"] = str(Path(a.split("=", 1)[1]).expanduser().absolute())
+        else:
+            out.append(a)
+        i += 1
+    return out
+
+
 def main(argv=None) -> int:
     from .build import BuildError
     from .fmu import FMUCallError
@@ -597,8 +638,12 @@ def main(argv=None) -> int:
     from .outdir import OutputError
     from .scenario import ScenarioError
 
+    import matplotlib
+
+    matplotlib.use("Agg")  # the CLI draws into files only; a library user keeps their backend
     parser = make_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
+    argv = _take_fmu_dir(argv)
     debug = "--debug" in argv  # accepted before or after the subcommand
     args = parser.parse_args(_negative_numbers([a for a in argv if a != "--debug"]))
     args.debug = debug

@@ -46,7 +46,7 @@ from tmr_core.mathfn import first_non_finite
 
 from . import runtime
 from .fmu import FMUCache, FMUCallError, address, double_array, int_array
-from .outdir import CsvWriter, DiskFull, RunFolder, write_json, write_text
+from .outdir import CsvWriter, DiskFull, MemoryWriter, RunFolder, write_json, write_text
 from .scenario import Checked
 
 #: what failed, as the stepping kernel numbers it
@@ -55,12 +55,14 @@ _KERNEL_CALLS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal", None,
 
 
 class RunError(RuntimeError):
-    """The run stopped early; ``partial`` is the results file with what was computed."""
+    """The run stopped early; ``partial`` is the results file with what was computed (``data``
+    the rows themselves, for a run without an output folder)."""
 
     what = "the failure"
 
     def __init__(self, message, partial: Path | None = None, rows: int = 0):
         self.message, self.partial, self.rows = message, partial, rows
+        self.data = None
         super().__init__(message)
 
     def __str__(self):
@@ -104,7 +106,7 @@ class _Signals:
 
     def check(self, t, execution):
         if self.caught is not None:
-            raise Interrupted(self.caught, t, execution.out_dir / "results.csv")
+            raise Interrupted(self.caught, t, execution.results_path)
 
     def restore(self):
         for sig, handler in self.old.items():
@@ -141,8 +143,15 @@ class RunResult:
     integrals: dict = field(default_factory=dict)
     #: the requested metrics, by name (see :mod:`tmr_cosim.metrics`)
     metrics: dict = field(default_factory=dict)
+    #: the recorded rows, for a run without an output folder (else ``None``: see ``results``)
+    data: object = None
+    #: the run record (what run.json holds)
+    meta: dict = field(default_factory=dict)
 
     def load(self):
+        """The recorded rows as a numpy structured array."""
+        if self.data is not None:
+            return self.data
         from .results import read_results
         return read_results(self.results)
 
@@ -396,7 +405,11 @@ class Execution:
             self.integral_spec = {**extra_integrals, **self.integral_spec}
             self.peak_spec = {**extra_peaks, **self.peak_spec}
         self.threshold = threshold
-        self.out_dir = Path(out_dir)
+        #: ``None``: a run that writes no files (its rows are kept in memory: ``RunResult.data``)
+        self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.results_path = self.out_dir / "results.csv" if self.out_dir else None
+        #: the run record (what run.json holds), also without an output folder
+        self.meta = {}
         self.cache = cache or FMUCache()
         self._own_cache = cache is None
         self.quiet = quiet
@@ -488,6 +501,8 @@ class Execution:
         final status at the end, each written atomically) and ``results.csv`` (whole rows as
         the run goes).  SIGINT and SIGTERM are noticed between steps: the run ends there with
         status "interrupted" or "terminated", and nothing is blamed on an FMU."""
+        if self.out_dir is None:
+            return self._run()
         folder = RunFolder(self.out_dir, force=self.overwrite).claim()
         try:
             return self._run()
@@ -497,8 +512,9 @@ class Execution:
     def _run(self) -> RunResult:
         sc = self.checked.scenario
         exp = sc.experiment
-        write_text(self.out_dir / "scenario.toml", sc.to_toml())
-        results = self.out_dir / "results.csv"
+        if self.out_dir is not None:
+            write_text(self.out_dir / "scenario.toml", sc.to_toml())
+        results = self.results_path
         n, every, h, t0 = exp.n_steps, exp.record_every, exp.step, exp.start
         rows = 0
         k = 0
@@ -510,7 +526,7 @@ class Execution:
         csv = None
         try:
             try:
-                csv = CsvWriter(results)
+                csv = CsvWriter(results) if results is not None else MemoryWriter()
                 self._instantiate()
                 csv.header(["time"] + self.columns)
                 self._initialize()
@@ -583,8 +599,10 @@ class Execution:
             except (FMUCallError, NonFiniteError) as exc:
                 status = {"status": "failed", "error": str(exc), "step": k}
                 kept = self._keep(csv)
-                raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc}", results,
-                               kept) from exc
+                error = RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc}", results, kept)
+                if isinstance(csv, MemoryWriter):
+                    error.data = csv.array()  # what was recorded up to the failure
+                raise error from exc
             except DiskFull as exc:
                 status = {"status": "failed", "error": exc.message, "step": k}
                 raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc.message}") \
@@ -613,7 +631,8 @@ class Execution:
         return RunResult(results, rows, n, wall, list(self.checked.order), exp.algorithm,
                          self.out_dir, [str(w) for w in self.checked.warnings], self.loop_time,
                          self._integral_values(),
-                         self.metric_values() if self.metric_names else {})
+                         self.metric_values() if self.metric_names else {},
+                         csv.array() if isinstance(csv, MemoryWriter) else None, self.meta)
 
     @staticmethod
     def _keep(csv) -> int:
@@ -645,7 +664,7 @@ class Execution:
         p.inst.failed(_KERNEL_CALLS[what], t, status)
 
     def _record(self, csv, t) -> int:
-        row = [repr(t)]
+        row = [t]
         step = self.checked.scenario.experiment.step
         for p in self.plans:
             if p.rec_buf:
@@ -655,8 +674,8 @@ class Execution:
                     if bad:
                         port, value = bad
                         raise NonFiniteError(p.name, port, t, value, step)
-                row += map(repr, values)
-        csv.row(t, ",".join(row) + "\n")
+                row += values
+        csv.row(t, row)
         return 1
 
     def metric_values(self) -> dict:
@@ -709,6 +728,9 @@ class Execution:
         if self.metric_names and status.get("status") == "done":
             meta["metrics"] = self.metric_values()
         meta["provenance"] = self._provenance()
+        self.meta = meta
+        if self.out_dir is None:
+            return
         try:
             write_json(self.out_dir / "run.json", meta)
         except OSError as exc:  # a full disk: the run's own error says what was kept

@@ -181,6 +181,39 @@ class DiskFull(OSError):
         super().__init__(cause.errno, self.message)
 
 
+class MemoryWriter:
+    """What :class:`CsvWriter` does, into memory: the rows of a run that writes no files
+    (:func:`tmr_cosim.simulate` without ``out``)."""
+
+    def __init__(self):
+        self.names, self.data, self.rows, self.last_time = [], [], 0, None
+
+    def header(self, names):
+        self.names = list(names)
+
+    def row(self, t, values):
+        self.data.append(tuple(values))
+        self.rows += 1
+        self.last_time = t
+
+    def flush(self):
+        pass
+
+    def close(self):
+        pass
+
+    def array(self):
+        """The rows as a numpy structured array, ``time`` then ``block.port`` fields."""
+        import numpy as np
+
+        out = np.zeros(len(self.data), dtype=[(n, "f8") for n in self.names])
+        if self.data:
+            values = np.array(self.data, dtype=float)
+            for i, n in enumerate(self.names):
+                out[n] = values[:, i]
+        return out
+
+
 class CsvWriter:
     """Whole rows to a file, in chunks of about ``chunk`` bytes or every ``every`` s."""
 
@@ -199,8 +232,10 @@ class CsvWriter:
         self._add(",".join(f'"{c}"' for c in names) + "\n", None, row=False)
         self.flush()
 
-    def row(self, t, text: str):
-        self._add(text, t)
+    def row(self, t, values):
+        """One row: ``values`` (the time first) written as ``repr`` of each, which Python
+        reads back to the same bits."""
+        self._add(",".join(map(repr, values)) + "\n", t)
         if self.size >= self.chunk or time.monotonic() - self.last_flush >= self.every:
             self.flush()
 

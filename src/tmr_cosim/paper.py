@@ -14,21 +14,21 @@ import numpy as np
 
 from tmr_core.controllers import FXZNNParams, fixed_time_bound
 
+from . import locations
 from .build import ensure_built
 from .continuous import ContinuousLoop
 from .fmu import FMUCache
 from .master import Execution
 from .plot import plot_overlay, plot_overview, plot_results
 from .reference_model import LoopConfig
-from .results import PAPER_TABLE4, read_results, table4_integrals
+from .paper_model import PAPER_TABLE4, THRESHOLD, table4_integrals
+from .results import read_results
 from .load import read
 from .outdir import RunFolder, write_json, write_text
 from .scenario import check
 from .study import COUPLINGS, LABEL, QUANTITIES, format_study, step_study
 
-ROOT = Path(__file__).resolve().parents[2]
 PAPER_TABLE5 = {"noise-free": (1.11, 1.689), "noisy": (1.115, 1.693)}
-THRESHOLD = 1e-5
 CONT = dict(method="RK45", rtol=1e-7, atol=1e-9)   # verified in the report
 INTEGRALS = table4_integrals()
 KEYS = (("IAE", "v", "IAE_v"), ("IAE", "omega", "IAE_omega"), ("ITAE", "v", "ITAE_v"),
@@ -92,7 +92,7 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
             "couplings": list(couplings), "cases": {}}
     runs = {}
     for label, (file, swap) in cases.items():
-        sc = read(ROOT / "scenarios" / file).with_overrides(
+        sc = read(locations.scenarios_dir() / file).with_overrides(
             stop=stop, swap=[f"observer={swap}"] if swap else ())
         case = data["cases"][label] = {}
         by_coupling = {}
@@ -121,7 +121,7 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
     plot_overlay({k: runs[k] for k in ("FTESO", "LESO", "FESO")}, figs / "observers")
 
     # verify the continuous solver's accuracy on the first second against a tight DOP853
-    sc = read(ROOT / "scenarios" / "paper.toml")
+    sc = read(locations.scenarios_dir() / "paper.toml")
     cfg = LoopConfig.from_scenario(sc)
     horizon = min(1.0, stop)
     a, ia = ContinuousLoop(cfg).run(stop=horizon, record_dt=1e-3, indices=True, **CONT)

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .paper_model import THRESHOLD
+
 FIGURES = ("trajectory", "pose", "velocities", "disturbances", "torques", "errors")
-THRESHOLD = 1e-5
 #: the zoom panels show the first ZOOM seconds; the full run's limits fit what follows them
 ZOOM = 2.0
 STYLES = [dict(ls="-", marker=None), dict(ls="--", marker="o"), dict(ls=":", marker="s"),
@@ -24,9 +25,8 @@ STYLES = [dict(ls="-", marker=None), dict(ls="--", marker="o"), dict(ls=":", mar
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
+    """pyplot, with whatever backend the process has (the CLI chooses Agg; a notebook keeps
+    its own)."""
     import matplotlib.pyplot as plt
 
     return plt

@@ -34,12 +34,13 @@ from __future__ import annotations
 import math
 import re
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 from tmr_core.params import check_value, relation_problems
 
-from .build import BLOCKS, FMU_DIR
+from . import locations
+from .blocks import BLOCKS
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 #: the "file" of a problem caused by --set or --swap
@@ -87,29 +88,86 @@ class Connection:
 
 
 @dataclass(frozen=True)
+class Override:
+    """One change of a scenario: ``kind`` "swap" (``block``'s FMU becomes ``value``), "set"
+    (``block``'s parameter ``name`` becomes ``value``) or "experiment" (setting ``name``);
+    ``origin`` is ``(file, where)`` for messages: ``("command line", "--set robot.m=-1")``, or
+    a sweep file and its key."""
+
+    kind: str
+    block: str | None
+    name: str | None
+    value: object
+    origin: tuple
+
+
+@dataclass(frozen=True)
 class Block:
     name: str
     fmu: str
     parameters: dict = field(default_factory=dict)
 
-    def fmu_path(self, base: Path, fmu_dir: Path = FMU_DIR) -> Path:
+    def fmu_path(self, base: Path, fmu_dir: Path | None = None) -> Path:
         """Where the FMU is: a block name means ``fmu_dir/<name>.fmu``, else a path."""
         if self.fmu in BLOCKS:
-            return Path(fmu_dir) / f"{self.fmu}.fmu"
+            return Path(fmu_dir or locations.fmu_dir()) / f"{self.fmu}.fmu"
         path = Path(self.fmu)
         return path if path.is_absolute() else (base / path)
 
 
+def _setting(default, doc, api, ssp, unit="", choices=()):
+    """One experiment setting: its default and, in ``metadata``, what every path calls it:
+    the TOML and sweep key is the field's name, ``api`` the keyword of :func:`tmr_cosim.simulate`
+    (the CLI option is ``--`` + ``api`` with dashes), ``ssp`` the attribute of the SSP
+    annotation (``org.tmr-cosim``)."""
+    return field(default=default, metadata=dict(doc=doc, api=api, ssp=ssp, unit=unit,
+                                                  choices=tuple(choices)))
+
+
 @dataclass(frozen=True)
 class Experiment:
-    start: float = 0.0
-    stop: float = 120.0
-    step: float = 1e-4
-    output_interval: float = 1e-2
-    algorithm: str = "gauss-seidel"
+    """The experiment settings, declared once: the TOML keys, the sweep keys, the SSP
+    annotation, the CLI options and the API keywords all come from these fields
+    (:data:`SETTINGS`).  A record checks its own values on construction (also on
+    :func:`dataclasses.replace`), so every path gets the same checks and messages; relations
+    between the settings (stop after start, whole multiples) are checked with the FMUs by
+    :func:`check`."""
+
+    start: float = _setting(0.0, "start time", "start_time", "startTime", "s")
+    stop: float = _setting(120.0, "stop time", "stop_time", "stopTime", "s")
+    step: float = _setting(1e-4, "communication step", "step_size", "step", "s")
+    output_interval: float = _setting(1e-2, "recording interval, a multiple of the step",
+                                      "output_interval", "outputInterval", "s")
+    algorithm: str = _setting("gauss-seidel", "coupling algorithm", "algorithm", "algorithm",
+                              choices=ALGORITHMS)
     #: "linear": inputs of FMUs that declare canInterpolateInputs follow straight lines over a
     #: step (see tmr_cosim.master.coupling); "none": every input is held
-    input_interpolation: str = "linear"
+    input_interpolation: str = _setting(
+        "linear", "inputs of FMUs that can interpolate them: linear (follow the line through "
+        "their sources' values) or none (held over a step)", "input_interpolation",
+        "inputInterpolation", choices=INTERPOLATIONS)
+
+    def __post_init__(self):
+        problems = [(k, m) for k, v in vars(self).items() for m in [setting_problem(k, v)] if m]
+        if problems:
+            raise ScenarioError([Problem("experiment", key, message)
+                                 for key, message in problems])
+        for f in SETTINGS:  # numbers as floats, whatever numeric type was given
+            if not f.metadata["choices"]:
+                object.__setattr__(self, f.name, float(getattr(self, f.name)))
+
+    @classmethod
+    def from_values(cls, values: dict, file: str, where: str = "experiment") -> "Experiment":
+        """An experiment from TOML/SSP/sweep values; every problem at once, named
+        ``where.key`` in ``file``."""
+        problems = []
+        for key, value in values.items():
+            message = setting_problem(key, value)
+            if message:
+                problems.append(Problem(file, f"{where}.{key}", message))
+        if problems:
+            raise ScenarioError(problems)
+        return cls(**values)
 
     @property
     def n_steps(self) -> int:
@@ -118,6 +176,33 @@ class Experiment:
     @property
     def record_every(self) -> int:
         return max(1, round(self.output_interval / self.step))
+
+
+#: the experiment settings, in order (``dataclasses.fields`` of :class:`Experiment`)
+SETTINGS = ()
+
+
+def setting_problem(key: str, value) -> str | None:
+    """Why ``value`` cannot be the experiment setting ``key``, or ``None`` if it can."""
+    spec = next((f for f in SETTINGS if f.name == key), None)
+    if spec is None:
+        return f"unknown key (allowed: {', '.join(f.name for f in SETTINGS)})"
+    choices = spec.metadata["choices"]
+    if choices:
+        return None if value in choices else f"{value!r} is not one of {', '.join(choices)}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"{value!r} is not a finite number"
+    try:
+        number = float(value)
+    except OverflowError:
+        return f"{str(value)[:20]}... is too large for a double"
+    if not math.isfinite(number):
+        return f"{value!r} is not a finite number"
+    return None
+
+
+SETTINGS = fields(Experiment)
+BY_API = {f.metadata["api"]: f.name for f in SETTINGS}
 
 
 @dataclass(frozen=True)
@@ -143,26 +228,62 @@ class Scenario:
         raise KeyError(name)
 
     # ----------------------------------------------------------- overrides
-    def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
-                       output_interval=None, input_interpolation=None,
-                       start=None) -> "Scenario":
-        """A copy with ``--swap INSTANCE=FMU``, ``--set INSTANCE.PARAM=VALUE`` and experiment
-        changes applied.  Unknown instances raise a :class:`ScenarioError`."""
+    def apply(self, overrides, note: str = "") -> "Scenario":
+        """A copy with the :class:`Override` items applied (the one place that changes a
+        scenario: the CLI's and the API's ``swap``/``set``/experiment options and every run
+        of a sweep come here).  Every problem at once in a :class:`ScenarioError`, blamed on
+        each override's origin; the origins are kept, so that the checks with the FMUs blame
+        them too.  ``note`` is appended to the description (the resolved scenario says what
+        it runs)."""
         problems = []
         blocks = {b.name: b for b in self.blocks}
         origins = dict(self.origins)
+        experiment = {}
+        for o in overrides:
+            file, where = o.origin
+            if o.kind == "experiment":
+                message = setting_problem(o.name, o.value)
+                if message:
+                    problems.append(Problem(file, where, message))
+                else:
+                    experiment[o.name] = o.value
+                continue
+            if o.block not in blocks:
+                problems.append(Problem(file, where, f"no block named {o.block!r} (blocks: "
+                                        f"{', '.join(blocks)})"))
+                continue
+            if o.kind == "swap":
+                blocks[o.block] = replace(blocks[o.block], fmu=str(o.value))
+                origins[(o.block,)] = o.origin
+            else:
+                params = dict(blocks[o.block].parameters)
+                params[o.name] = o.value
+                blocks[o.block] = replace(blocks[o.block], parameters=params)
+                origins[(o.block, o.name)] = o.origin
+        if problems:
+            raise ScenarioError(problems)
+        description = self.description
+        if note:
+            description = (description + " " if description else "") + note
+        return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks),
+                       experiment=replace(self.experiment, **experiment),
+                       description=description, origins=origins)
+
+    def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
+                       output_interval=None, input_interpolation=None,
+                       start=None) -> "Scenario":
+        """A copy with ``--swap INSTANCE=FMU``, ``--set INSTANCE.PARAM=VALUE`` (strings, as
+        typed) and experiment changes (``None``: unchanged) applied, blamed on the command
+        line; see :meth:`apply`."""
+        overrides, problems = [], []
         for item in swap:
             inst, _, fmu = item.partition("=")
-            if not fmu or inst not in blocks:
-                problems.append(Problem(COMMAND_LINE, f"--swap {item}",
-                                        "expected INSTANCE=FMU" if not fmu else
-                                        f"no block named {inst!r} (blocks: "
-                                        f"{', '.join(blocks)})"))
+            if not fmu:
+                problems.append(Problem(COMMAND_LINE, f"--swap {item}", "expected INSTANCE=FMU"))
                 continue
             if fmu not in BLOCKS:  # a path: from the current folder, where it was typed
                 fmu = str(Path(fmu).expanduser().absolute())
-            blocks[inst] = replace(blocks[inst], fmu=fmu)
-            origins[(inst,)] = (COMMAND_LINE, f"--swap {item}")
+            overrides.append(Override("swap", inst, None, fmu, (COMMAND_LINE, f"--swap {item}")))
         for item in set_:
             target, _, text = item.partition("=")
             inst, _, pname = target.partition(".")
@@ -170,27 +291,19 @@ class Scenario:
                 problems.append(Problem(COMMAND_LINE, f"--set {item}",
                                         "expected INSTANCE.PARAM=VALUE"))
                 continue
-            if inst not in blocks:
-                problems.append(Problem(COMMAND_LINE, f"--set {item}", f"no block named "
-                                        f"{inst!r} (blocks: {', '.join(blocks)})"))
-                continue
-            params = dict(blocks[inst].parameters)
-            params[pname] = parse_value(text)
-            blocks[inst] = replace(blocks[inst], parameters=params)
-            origins[(inst, pname)] = (COMMAND_LINE, f"--set {item}")
+            overrides.append(Override("set", inst, pname, parse_value(text),
+                                      (COMMAND_LINE, f"--set {item}")))
+        given = dict(start=start, stop=stop, step=step, algorithm=algorithm,
+                     output_interval=output_interval, input_interpolation=input_interpolation)
+        for spec in SETTINGS:
+            value = given.get(spec.name)
+            if value is not None:
+                option = "--" + spec.metadata["api"].replace("_", "-")
+                overrides.append(Override("experiment", None, spec.name, value,
+                                          (COMMAND_LINE, f"{option} {value}")))
         if problems:
             raise ScenarioError(problems)
-        description = self.description
-        if swap:  # the resolved scenario says what it runs
-            description = (description + " " if description else "") + \
-                f"[run with --swap {' '.join(swap)}]"
-        exp = self.experiment
-        exp = replace(exp, **{k: v for k, v in dict(
-            start=start, stop=stop, step=step, algorithm=algorithm,
-            output_interval=output_interval,
-            input_interpolation=input_interpolation).items() if v is not None})
-        return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks), experiment=exp,
-                       description=description, origins=origins)
+        return self.apply(overrides, f"[run with --swap {' '.join(swap)}]" if swap else "")
 
     # ------------------------------------------------------------ writing
     def to_toml(self) -> str:
@@ -202,9 +315,8 @@ class Scenario:
         lines += [f"    {_toml(str(c))}," for c in self.connections]
         lines += ["]", "", "[experiment]"]
         e = self.experiment
-        for key in ("start", "stop", "step", "output_interval", "algorithm",
-                    "input_interpolation"):
-            lines.append(f"{key} = {_toml(getattr(e, key))}")
+        for spec in SETTINGS:
+            lines.append(f"{spec.name} = {_toml(getattr(e, spec.name))}")
         for b in self.blocks:
             lines += ["", f"[blocks.{b.name}]", f"fmu = {_toml(b.fmu)}"]
             if b.parameters:
@@ -238,8 +350,6 @@ def parse_value(text: str):
 
 # ---------------------------------------------------------------- parsing
 _TOP_KEYS = {"name", "description", "connections", "experiment", "blocks", "record"}
-_EXP_KEYS = {"start", "stop", "step", "output_interval", "algorithm", "input_interpolation"}
-_EXP_CHOICES = {"algorithm": ALGORITHMS, "input_interpolation": INTERPOLATIONS}
 
 
 def parse(text: str, file: str = "<scenario>") -> Scenario:
@@ -259,27 +369,14 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
             err(key, f"unknown key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})")
 
     exp_data = data.get("experiment", {})
-    values = {}
+    experiment = Experiment()
     if not isinstance(exp_data, dict):
         err("experiment", "must be a table")
-        exp_data = {}
-    for key, value in exp_data.items():
-        if key not in _EXP_KEYS:
-            err(f"experiment.{key}", f"unknown key (allowed: {', '.join(sorted(_EXP_KEYS))})")
-        elif key in _EXP_CHOICES:
-            if value not in _EXP_CHOICES[key]:
-                err(f"experiment.{key}",
-                    f"{value!r} is not one of {', '.join(_EXP_CHOICES[key])}")
-            else:
-                values[key] = value
-        elif isinstance(value, bool) or not isinstance(value, (int, float)):
-            err(f"experiment.{key}", f"{value!r} is not a number")
-        else:
-            try:
-                values[key] = float(value)
-            except OverflowError:
-                err(f"experiment.{key}", f"{str(value)[:20]}... is too large for a double")
-    experiment = Experiment(**values)
+    else:
+        try:
+            experiment = Experiment.from_values(exp_data, file)
+        except ScenarioError as exc:
+            problems.extend(exc.problems)
 
     blocks = []
     blocks_data = data.get("blocks", {})
@@ -359,7 +456,7 @@ class Checked:
     warnings: list
 
 
-def check(scenario: Scenario, cache, fmu_dir: Path = FMU_DIR) -> Checked:
+def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
     """Check the scenario against its FMUs; raise :class:`ScenarioError` with every problem."""
     file = scenario.file
     base = Path(file).resolve().parent if Path(file).exists() else Path.cwd()

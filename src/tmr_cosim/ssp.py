@@ -21,7 +21,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from .scenario import (Block, Connection, Experiment, Problem, Scenario, ScenarioError,
+from .scenario import (SETTINGS, Block, Connection, Experiment, Problem, Scenario, ScenarioError,
                        name_problem)
 
 NS = {
@@ -38,6 +38,10 @@ for _prefix, _uri in NS.items():
 
 def _q(prefix, tag):
     return f"{{{NS[prefix]}}}{tag}"
+
+
+#: the settings that SSP's DefaultExperiment itself carries, by its attribute names
+_IN_DEFAULT_EXPERIMENT = {"start": "startTime", "stop": "stopTime"}
 
 
 def _num(x) -> str:
@@ -112,9 +116,9 @@ def build_ssd(checked) -> ET.Element:
     algo = ET.SubElement(osp, _q("osp", "Algorithm"))
     ET.SubElement(algo, _q("osp", "FixedStepAlgorithm"), baseStepSize=_num(exp.step))
     tmr = ET.SubElement(de_ann, _q("ssc", "Annotation"), type="org.tmr-cosim")
-    ET.SubElement(tmr, _q("tmr", "Experiment"), step=_num(exp.step),
-                  outputInterval=_num(exp.output_interval), algorithm=exp.algorithm,
-                  inputInterpolation=exp.input_interpolation)
+    ET.SubElement(tmr, _q("tmr", "Experiment"), {
+        f.metadata["ssp"]: _num(getattr(exp, f.name)) if not f.metadata["choices"]
+        else getattr(exp, f.name) for f in SETTINGS if f.name not in _IN_DEFAULT_EXPERIMENT})
     return root
 
 
@@ -298,23 +302,27 @@ def read_ssp(path) -> Scenario:
     if de is not None:
         kw = {}
         try:
-            kw["start"] = float(de.get("startTime", exp.start))
-            kw["stop"] = float(de.get("stopTime", exp.stop))
+            for key, attribute in _IN_DEFAULT_EXPERIMENT.items():
+                if de.get(attribute) is not None:
+                    kw[key] = float(de.get(attribute))
             ours = de.find("ssd:Annotations/ssc:Annotation/tmr:Experiment", NS)
             osp = de.find("ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm",
                           NS)
             if ours is not None:
-                kw.update(step=float(ours.get("step", exp.step)),
-                          output_interval=float(ours.get("outputInterval",
-                                                         exp.output_interval)),
-                          algorithm=ours.get("algorithm", exp.algorithm),
-                          # packages written before input interpolation held every input
-                          input_interpolation=ours.get("inputInterpolation", "none"))
-            elif osp is not None:
-                kw["step"] = float(osp.get("baseStepSize", exp.step))
+                # packages written before input interpolation held every input
+                kw["input_interpolation"] = "none"
+                for f in SETTINGS:
+                    text = ours.get(f.metadata["ssp"])
+                    if f.name not in _IN_DEFAULT_EXPERIMENT and text is not None:
+                        kw[f.name] = text if f.metadata["choices"] else float(text)
+            elif osp is not None and osp.get("baseStepSize") is not None:
+                kw["step"] = float(osp.get("baseStepSize"))
         except (TypeError, ValueError) as exc:
             problems.append(Problem(file, "DefaultExperiment", f"cannot be read: {exc}"))
-        exp = Experiment(**kw)
+        try:
+            exp = Experiment.from_values(kw, file, "DefaultExperiment")
+        except ScenarioError as exc:
+            problems.extend(exc.problems)
     name = root.get("name") or path.stem
     bad_name = name_problem(name)
     if bad_name:

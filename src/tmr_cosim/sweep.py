@@ -55,13 +55,12 @@ from pathlib import Path
 
 from . import metrics as M
 from .outdir import RunFolder, write_bytes, write_text
-from .scenario import (ALGORITHMS, INTERPOLATIONS, Problem, Scenario, ScenarioError, _toml,
-                       check, name_problem, parse)
+from .scenario import (SETTINGS, Override, Problem, Scenario, ScenarioError, _toml, check,
+                       name_problem, parse, setting_problem)
+
 
 _TOP = {"name", "description", "scenario", "metrics", "threshold", "experiment", "grid", "zip",
         "random"}
-_EXPERIMENT = {"start": float, "stop": float, "step": float, "output_interval": float,
-               "algorithm": str, "input_interpolation": str}
 _DISTRIBUTIONS = ("uniform", "normal", "loguniform", "choice")
 MAX_RUNS = 100_000
 #: what a block's log says when it refused a step because its numbers blew up
@@ -164,28 +163,18 @@ def _kind_of(key: str):
 
 
 def apply(base: Scenario, values: dict, file: str, where: str, experiment: dict) -> Scenario:
-    """``base`` with the sweep's experiment settings and one run's ``values`` applied; the
-    origins name the sweep file and key, so that the checks blame them."""
-    blocks = {b.name: b for b in base.blocks}
-    origins = dict(base.origins)
-    exp = dict(experiment)
+    """``base`` with the sweep's experiment settings and one run's ``values`` applied (through
+    :meth:`Scenario.apply`, as the command line's are); the origins name the sweep file and
+    key, so that the checks blame them."""
+    overrides = [Override("experiment", None, k, v, (file, f"experiment.{k}"))
+                 for k, v in experiment.items()]
     for key, value in values.items():
         kind, block, name = _kind_of(key)
-        if kind == "experiment":
-            exp[name] = value
-        elif kind == "swap":
-            blocks[block] = replace(blocks[block], fmu=str(value))
-            origins[(block,)] = (file, f"{where} {key} = {_toml(value)}")
-        else:
-            params = dict(blocks[block].parameters)
-            params[name] = value
-            blocks[block] = replace(blocks[block], parameters=params)
-            origins[(block, name)] = (file, f"{where} {key} = {_toml(value)}")
+        origin = (file, f"{where} {key} = {_toml(value)}")
+        overrides.append(Override(kind, block, name, str(value) if kind == "swap" else value,
+                                  origin))
     varied = ", ".join(f"{k} = {_toml(v)}" for k, v in values.items())
-    description = base.description + (f" [sweep: {varied}]" if values else "")
-    return replace(base, blocks=tuple(blocks[b.name] for b in base.blocks),
-                   experiment=replace(base.experiment, **exp), origins=origins,
-                   description=description)
+    return base.apply(overrides, f"[sweep: {varied}]" if values else "")
 
 
 def run_key(scenario: Scenario, metrics, threshold) -> str:
@@ -197,11 +186,11 @@ def run_key(scenario: Scenario, metrics, threshold) -> str:
 
 def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     """Read and check a sweep file; raise :class:`ScenarioError` with every problem."""
-    from .build import FMU_DIR
+    from . import locations
     from .fmu import FMUCache
-    from .load import read
+    from .load import read, resolve
 
-    path = Path(path)
+    path = resolve(path, "sweeps")
     file = str(path)
     problems = []
 
@@ -227,7 +216,8 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     if not isinstance(data.get("scenario"), str):
         raise ScenarioError(problems + [Problem(file, "scenario", "missing: the base scenario, "
                                                 "e.g. scenario = \"../scenarios/paper.toml\"")])
-    scenario_path = (path.parent / data["scenario"]).resolve()
+    given = path.parent / data["scenario"]
+    scenario_path = (given if given.exists() else resolve(data["scenario"])).resolve()
     try:
         base = read(scenario_path)
     except ScenarioError as exc:
@@ -256,22 +246,21 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
         exp_data = {}
     for key, value in exp_data.items():
         _check_experiment(f"experiment.{key}", key, value, err)
-        experiment[key] = float(value) if _EXPERIMENT.get(key) is float and _is_number(value) \
-            else value
+        experiment[key] = value
     if stop is not None:
         experiment["stop"] = float(stop)
 
     blocks = {b.name: b for b in base.blocks}
     cache = cache or FMUCache()
-    fmu_dir = fmu_dir or FMU_DIR
+    fmu_dir = fmu_dir or locations.fmu_dir()
 
     def check_key(where, key, values):
         """Problems of one varied key and its values (the values may be None: random)."""
         kind, block, name = _kind_of(key)
         if kind == "experiment":
-            if name not in _EXPERIMENT:
+            if name not in {f.name for f in SETTINGS}:
                 err(where, f"unknown experiment key {name!r} (allowed: "
-                           f"{', '.join(_EXPERIMENT)})")
+                           f"{', '.join(f.name for f in SETTINGS)})")
             for v in values or ():
                 _check_experiment(where, name, v, err)
             return
@@ -401,15 +390,9 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
 
 
 def _check_experiment(where, key, value, err):
-    want = _EXPERIMENT.get(key)
-    if want is None:
-        err(where, f"unknown experiment key (allowed: {', '.join(_EXPERIMENT)})")
-    elif want is float and not (_is_number(value) and math.isfinite(value)):
-        err(where, f"{value!r} is not a finite number")
-    elif key == "algorithm" and value not in ALGORITHMS:
-        err(where, f"{value!r} is not one of {', '.join(ALGORITHMS)}")
-    elif key == "input_interpolation" and value not in INTERPOLATIONS:
-        err(where, f"{value!r} is not one of {', '.join(INTERPOLATIONS)}")
+    message = setting_problem(key, value)
+    if message:
+        err(where, message)
 
 
 # ------------------------------------------------------------------ running one run (a task)
@@ -553,7 +536,7 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
     """Run the sweep's runs that are not done yet; return a summary."""
     from distributed import Client, LocalCluster, as_completed
 
-    from .build import FMU_DIR
+    from . import locations
     from .master import Progress
 
     out = Path(out_dir)
@@ -569,7 +552,7 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
         summary = {"runs": len(sweep.runs), "skipped": len(kept), "ran": 0, "failed": 0,
                    "wall_time_s": 0.0}
         if todo:
-            blobs, per_run = _fmu_blobs(sweep, fmu_dir or FMU_DIR)
+            blobs, per_run = _fmu_blobs(sweep, fmu_dir or locations.fmu_dir())
             t0 = time.perf_counter()
             cluster = None
             if scheduler:

@@ -144,6 +144,10 @@ def _carried(resources):
     return names - protected  # a resources file never shadows the standard library
 
 
+#: (compiled name, SHA-256 of the source) -> code object; code is immutable, so modules of
+#: different extractions with the same source share it (their globals stay their own)
+_code = {}
+
 #: import root (``_tmr_fmu_<key>``) -> (resources folder, the names it carries, builtins, the
 #: folder name its code is compiled under)
 _roots = {}
@@ -169,7 +173,8 @@ class _Loader(importlib.machinery.SourceFileLoader):
     (``TrackedRobot.fmu/resources/tmr_core/slave.py``; ``__file__`` stays the real path):
     CPython keeps about 100 bytes per distinct file name it ever compiled, which a host that
     extracts FMUs again and again would otherwise pay for every module of every extraction.
-    No bytecode is written into the extraction."""
+    No bytecode is written into the extraction; code is compiled once per process and content
+    (:data:`_code`)."""
 
     def __init__(self, fullname, path, namespace, display):
         super().__init__(fullname, path)
@@ -177,7 +182,12 @@ class _Loader(importlib.machinery.SourceFileLoader):
         self.display = display
 
     def get_code(self, fullname):
-        return compile(self.get_data(self.path), self.display, "exec", dont_inherit=True)
+        source = self.get_data(self.path)
+        key = (self.display, hashlib.sha256(source).digest())
+        code = _code.get(key)
+        if code is None:  # compiled once per process and content: FMUs share tmr_core's code
+            code = _code[key] = compile(source, self.display, "exec", dont_inherit=True)
+        return code
 
     def exec_module(self, module):
         module.__dict__["__builtins__"] = self.namespace

@@ -1,0 +1,266 @@
+"""The Python API: what the command line does, for notebooks and scripts.
+
+The CLI (:mod:`tmr_cosim.cli`) is built on these functions; they print nothing unless asked
+(``progress=True``), write files only where ``out`` is given, and raise the same typed
+exceptions that the CLI turns into one line (:class:`~tmr_cosim.scenario.ScenarioError`,
+:class:`~tmr_cosim.master.RunError`, :class:`~tmr_cosim.fmu.FMUCallError`,
+:class:`~tmr_cosim.build.BuildError`)::
+
+    import tmr_cosim
+    run = tmr_cosim.simulate("paper", stop_time=5, swap={"observer": "LESO"}, metrics=True)
+    run.data["time"], run.data["robot.v"]          # a numpy structured array, as fmpy gives
+    run.metrics["iae_znn_v"]
+
+``scenario`` is a built-in scenario's name (``"paper"``: see :func:`scenarios`), a path to a
+TOML scenario or an SSP package, or a :class:`~tmr_cosim.scenario.Scenario`.  ``swap`` maps a
+block to an FMU (a block name such as ``"LESO"``, or a path to an ``.fmu``), ``set`` maps
+``"block.parameter"`` to a value; the experiment keywords are those of
+:class:`~tmr_cosim.scenario.Experiment` (``start_time``, ``stop_time``, ``step_size``,
+``output_interval``, ``algorithm``, ``input_interpolation``).  All of them go through the one
+override applier (:meth:`Scenario.apply`), with the checks and messages a scenario file gets.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import locations
+from .scenario import BY_API, SETTINGS, Override, Scenario
+
+#: the ``file`` of a problem caused by an argument of these functions
+ARGUMENTS = "arguments"
+
+
+@dataclass
+class Result:
+    """One run: ``data`` (the recorded rows: ``time`` then ``block.port``, a numpy structured
+    array; read from ``out/results.csv`` on first use where the run wrote one), ``metrics``
+    (with ``metrics=``), ``integrals`` (with ``integrals=``), ``record`` (what run.json holds:
+    status, order, rows, wall time, provenance), the resolved ``scenario``, the ``warnings`` of
+    its check and the output folder ``out`` (``None`` when nothing was written)."""
+
+    run: object = field(repr=False)
+    metrics: dict
+    integrals: dict
+    record: dict
+    scenario: Scenario
+    warnings: list = field(default_factory=list)
+    out: Path | None = None
+
+    @property
+    def data(self):
+        if getattr(self, "_data", None) is None:
+            self._data = self.run.load()
+        return self._data
+
+    @property
+    def results(self) -> Path | None:
+        """``out/results.csv``, or ``None``."""
+        return self.run.results
+
+    def __getitem__(self, name):
+        return self.data[name]
+
+    @property
+    def columns(self) -> tuple:
+        return self.data.dtype.names
+
+    def to_pandas(self):
+        """The rows as a pandas DataFrame indexed by time (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("to_pandas needs pandas (pip install pandas); Result.data is a "
+                              "numpy structured array") from None
+        return pd.DataFrame(self.data).set_index("time")
+
+
+@dataclass
+class Comparison:
+    """Variants of one block: ``indices[label]`` are the paper's Table 4 indices of each run
+    (``{"znn": {"IAE_v", ...}, "estimation": {...}}``), ``runs[label]`` its :class:`Result`,
+    ``table`` the text table the CLI prints (with the paper's values where it has them)."""
+
+    block: str
+    indices: dict
+    runs: dict
+    table: str
+    out: Path | None = None
+
+
+def scenarios() -> list[str]:
+    """The names of the built-in scenarios."""
+    return locations.builtin_names("scenarios")
+
+
+def _overrides(swap, set, settings) -> list:
+    out = []
+    for block, fmu in (swap or {}).items():
+        fmu = str(fmu)
+        if fmu.lower().endswith(".fmu"):  # a path: from the current folder
+            fmu = str(Path(fmu).expanduser().absolute())
+        out.append(Override("swap", block, None, fmu, (ARGUMENTS, f"swap {block}={fmu!r}")))
+    for target, value in (set or {}).items():
+        block, _, name = str(target).partition(".")
+        out.append(Override("set", block, name or None, value,
+                            (ARGUMENTS, f"set {target}={value!r}")))
+    for key, value in settings.items():
+        if value is None:
+            continue
+        if key not in BY_API:
+            raise TypeError(f"unknown keyword {key!r} (the experiment keywords are "
+                            f"{', '.join(f.metadata['api'] for f in SETTINGS)})")
+        out.append(Override("experiment", None, BY_API[key], value,
+                            (ARGUMENTS, f"{key}={value!r}")))
+    return out
+
+
+def load_scenario(scenario, *, swap=None, set=None, **settings) -> Scenario:
+    """The scenario (see the module docstring) with ``swap``, ``set`` and the experiment
+    keywords applied; nothing is checked against the FMUs yet (see :func:`validate`)."""
+    from .load import read
+
+    from .scenario import Problem, ScenarioError
+
+    sc = scenario if isinstance(scenario, Scenario) else read(scenario)
+    overrides = _overrides(swap, set, settings)
+    bad = [o for o in overrides if o.kind == "set" and not o.name]
+    if bad:
+        raise ScenarioError([Problem(*o.origin, "expected 'block.parameter'") for o in bad])
+    note = ""
+    if swap:
+        note = "[swapped: " + ", ".join(f"{b} = {f}" for b, f in swap.items()) + "]"
+    return sc.apply(overrides, note)
+
+
+def build_fmus(names=None, *, fmu_dir=None, runtime=None, quiet=True) -> list:
+    """Build the named block FMUs (default: all) into ``fmu_dir`` (default: fmus/ of the
+    checkout, else ``$TMR_FMU_DIR`` or the per-user cache); return their paths."""
+    from .build import build
+
+    return build(names, Path(fmu_dir) if fmu_dir else None, quiet=quiet, runtime=runtime)
+
+
+def ensure_fmus(sc: Scenario, fmu_dir=None) -> list[str]:
+    """Build, in a child process, the blocks of ``sc`` that are missing or stale; their
+    names."""
+    from .blocks import BLOCKS
+    from .build import ensure_built
+
+    names = sorted({b.fmu for b in sc.blocks if b.fmu in BLOCKS})
+    return ensure_built(names, dest=fmu_dir, quiet=True)
+
+
+def validate(scenario, *, swap=None, set=None, fmu_dir=None, build=True, **settings):
+    """Check the scenario against its FMUs (building missing blocks first, unless
+    ``build=False``); return the :class:`~tmr_cosim.scenario.Checked` record (stepping
+    order, interfaces, warnings) or raise a :class:`ScenarioError` with every problem."""
+    from .fmu import FMUCache
+    from .scenario import check
+
+    sc = load_scenario(scenario, swap=swap, set=set, **settings)
+    if build:
+        ensure_fmus(sc, fmu_dir)
+    cache = FMUCache()
+    try:
+        return check(sc, cache, fmu_dir)
+    finally:
+        cache.cleanup()
+
+
+def simulate(scenario, *, swap=None, set=None, start_time=None, stop_time=None,
+             step_size=None, output_interval=None, algorithm=None, input_interpolation=None,
+             metrics=False, integrals=None, out=None, force=False, fmu_dir=None,
+             progress=False, log=False, build=True, provenance=None) -> Result:
+    """Run a scenario once and return its :class:`Result`.
+
+    ``metrics``: ``True`` for the default per-run metrics (Table 4's IAE and ITAE, Table 5's
+    settling times, position errors, peak torques: see :mod:`tmr_cosim.metrics`), or a list of
+    their names.  ``integrals``: ``{name: ("block.port", "block.port" or None)}``, errors
+    integrated at every step.  ``out``: a folder for results.csv, scenario.toml and run.json
+    (an earlier run's results there are refused unless ``force``); without it nothing is
+    written and the rows are kept in memory.  ``progress`` prints a progress line, ``log`` the
+    FMUs' messages.  The data are the same bits as the CLI's results.csv.
+    """
+    from .fmu import FMUCache
+    from .master import Execution
+    from .metrics import DEFAULT
+    from .scenario import check
+
+    sc = load_scenario(scenario, swap=swap, set=set, start_time=start_time,
+                       stop_time=stop_time, step_size=step_size,
+                       output_interval=output_interval, algorithm=algorithm,
+                       input_interpolation=input_interpolation)
+    if build:
+        ensure_fmus(sc, fmu_dir)
+    names = list(DEFAULT) if metrics is True else list(metrics or [])
+    cache = FMUCache()
+    try:
+        checked = check(sc, cache, fmu_dir)
+        run = Execution(checked, out, cache=cache, quiet=not progress, echo_log=log,
+                        integrals=integrals, provenance=provenance, overwrite=force,
+                        metrics=names or None).run()
+    finally:
+        cache.cleanup()
+    return Result(run, run.metrics, run.integrals, run.meta, sc,
+                  [str(w) for w in checked.warnings], Path(out) if out is not None else None)
+
+
+def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **options) -> Comparison:
+    """Run the scenario once per variant of one block, ``swap={"observer": ["FTESO", "LESO",
+    "FESO"]}``, and return the paper's Table 4 indices of each (summed at every communication
+    step) in a :class:`Comparison`.  ``options``: those of :func:`simulate`.  With ``out``,
+    each run goes to ``out/<variant>`` and the table to ``out/indices.txt`` (an earlier
+    comparison there is refused unless ``force``)."""
+    from .outdir import RunFolder, write_text
+    from .paper_model import (PAPER_TABLE4, format_indices_table, indices_from_integrals,
+                              table4_integrals)
+    from .scenario import Problem, ScenarioError
+
+    if not isinstance(swap, dict) or len(swap) != 1:
+        raise ScenarioError([Problem(ARGUMENTS, "swap", "compare varies one block: "
+                                     "swap={'observer': ['FTESO', 'LESO']}")])
+    (block, variants), = swap.items()
+    variants = [variants] if isinstance(variants, (str, Path)) else list(variants)
+    if not variants:
+        raise ScenarioError([Problem(ARGUMENTS, f"swap {block}", "no variants given")])
+    set_ = options.pop("set", None)
+    say = print if progress else (lambda *a, **k: None)
+
+    def run_all():
+        indices, runs = {}, {}
+        for fmu in variants:
+            label = Path(str(fmu)).stem if str(fmu).lower().endswith(".fmu") else str(fmu)
+            say(f"running with {block} = {fmu} ...")
+            run = simulate(scenario, swap={block: fmu}, set=set_, integrals=table4_integrals(block),
+                           out=Path(out) / label if out is not None else None, force=force,
+                           progress=progress, **options)
+            indices[label] = indices_from_integrals(run.integrals)
+            runs[label] = run
+        table = format_indices_table(indices, {k: v for k, v in PAPER_TABLE4.items()
+                                               if k in indices})
+        if out is not None:
+            write_text(Path(out) / "indices.txt", format_indices_table(indices) + "\n")
+        return Comparison(block, indices, runs, table, Path(out) if out is not None else None)
+
+    if out is None:
+        return run_all()
+    with RunFolder(Path(out), force=force, markers=("indices.txt",)):
+        return run_all()
+
+
+def run_sweep(sweep, *, out, workers=None, scheduler=None, stop_time=None, keep_runs=False,
+              fmu_dir=None, progress=False) -> list[dict]:
+    """Run a sweep file (a built-in sweep's name such as ``"observers"``, or a path) on Dask,
+    writing ``out/sweep.csv`` as runs finish (the same call again resumes), and return its
+    rows (one dict per run: the varied values, the metrics, the status)."""
+    from .blocks import BLOCKS
+    from .build import ensure_built
+    from .sweep import load, read_table
+    from .sweep import run_sweep as _run
+
+    ensure_built(list(BLOCKS), dest=fmu_dir, quiet=True)
+    spec = load(sweep, stop=stop_time, fmu_dir=fmu_dir)
+    _run(spec, Path(out), workers=workers, scheduler=scheduler, keep_runs=keep_runs,
+         quiet=not progress, fmu_dir=fmu_dir)
+    return read_table(Path(out) / "sweep.csv")

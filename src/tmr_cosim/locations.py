@@ -1,0 +1,78 @@
+"""Where the project's files are, installed or in a checkout.
+
+The wheel carries the block sources (``blocks/``, as the package data ``tmr_cosim.blocks``),
+``tmr_core`` and the example scenarios and sweeps (``tmr_cosim.scenarios``,
+``tmr_cosim.sweeps``); ``pyproject.toml`` maps the checkout's top-level folders onto those
+packages, so an editable install (``pip install -e .``) reads the checkout's own files.
+
+Built FMUs go to, in this order: ``$TMR_FMU_DIR``; ``fmus/`` of the checkout, when the package
+runs from one (an editable install); else a per-user cache folder (``$TMR_CACHE_DIR``, else
+``$XDG_CACHE_HOME`` or ``~/.cache``, ``/tmr-cosim/fmus``).  Every command that builds or uses
+them takes ``--fmu-dir`` as well.
+"""
+from __future__ import annotations
+
+import os
+from importlib import resources
+from pathlib import Path
+
+
+def _package_dir(name: str) -> Path:
+    return Path(str(resources.files(name)))
+
+
+def blocks_dir() -> Path:
+    """The folder of the block slave scripts (``TrackedRobot.py``, ...)."""
+    return _package_dir("tmr_cosim.blocks")
+
+
+def core_dir() -> Path:
+    """The folder of the ``tmr_core`` package that every FMU carries."""
+    return _package_dir("tmr_core")
+
+
+def scenarios_dir() -> Path:
+    """The built-in scenarios (``paper.toml``, ...)."""
+    return _package_dir("tmr_cosim.scenarios")
+
+
+def sweeps_dir() -> Path:
+    """The built-in sweep files (``observers.toml``, ...)."""
+    return _package_dir("tmr_cosim.sweeps")
+
+
+def checkout() -> Path | None:
+    """The project checkout the package runs from (an editable install), or ``None``."""
+    root = blocks_dir().parent
+    if (root / "pyproject.toml").is_file() and (root / "build_fmus.py").is_file():
+        return root
+    return None
+
+
+def cache_dir() -> Path:
+    """This tool's per-user cache folder (``$TMR_CACHE_DIR``, else ``~/.cache/tmr-cosim``)."""
+    base = os.environ.get("TMR_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "tmr-cosim")
+    return Path(base)
+
+
+def fmu_dir() -> Path:
+    """Where the block FMUs are built and found by default (see the module docstring)."""
+    given = os.environ.get("TMR_FMU_DIR")
+    if given:
+        return Path(given).expanduser()
+    root = checkout()
+    return root / "fmus" if root is not None else cache_dir() / "fmus"
+
+
+def builtin_names(kind: str = "scenarios") -> list[str]:
+    """The names of the built-in scenarios (or ``kind="sweeps"``)."""
+    folder = scenarios_dir() if kind == "scenarios" else sweeps_dir()
+    return sorted(p.stem for p in folder.glob("*.toml"))
+
+
+def builtin(name: str, kind: str = "scenarios") -> Path | None:
+    """The built-in scenario (or sweep) file called ``name`` (``paper``), or ``None``."""
+    folder = scenarios_dir() if kind == "scenarios" else sweeps_dir()
+    path = folder / f"{name}.toml"
+    return path if path.is_file() and "/" not in name else None

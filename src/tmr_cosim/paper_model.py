@@ -1,0 +1,114 @@
+"""What the paper's model means, in one place: the names of its signals and indices, its
+Table 4, its settling threshold, and how a run of the paper's loop is summarized.
+
+The CLI, the API, the plots, the paper report and the sweeps take the vocabulary from here, so
+that Table 4's indices have one spelling (``IAE_v``, ``IAE_omega``, ``ITAE_v``, ``ITAE_omega``
+in two readings, ``znn`` and ``estimation``) and the threshold one value.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .results import integrals
+
+#: the paper's settling threshold for |e| (its Table 5)
+THRESHOLD = 1e-5
+
+#: Table 4's indices: key -> how it is written in text tables
+INDICES = {"IAE_v": "int |e_v| dt", "IAE_omega": "int |e_w| dt", "ITAE_v": "int t|e_v| dt",
+           "ITAE_omega": "int t|e_w| dt"}
+#: the two readings of the paper's e_c: the ZNN error z_c - z_hat, and the estimation error
+READINGS = ("znn", "estimation")
+
+#: The paper's Table 4 (docs/model.md), "e_c1" as the linear, "e_c2" as the angular channel.
+PAPER_TABLE4 = {
+    "FTESO": {"IAE_v": 5.2872e-4, "IAE_omega": 5.39e-3, "ITAE_v": 2.61e-3, "ITAE_omega": 1.4131e-4},
+    "LESO": {"IAE_v": 0.02994, "IAE_omega": 0.05634, "ITAE_v": 1.4943, "ITAE_omega": 0.03808},
+    "FESO": {"IAE_v": 0.13891, "IAE_omega": 0.60107, "ITAE_v": 5.17001, "ITAE_omega": 39.38684},
+}
+
+
+def compare_columns(observer: str = "observer") -> list[str]:
+    """The columns a comparison of variants of ``observer`` keeps of each run."""
+    return ["robot.x", "robot.y", "robot.v", "robot.omega", f"{observer}.v_hat",
+            f"{observer}.omega_hat", "controller.e_v", "controller.e_omega",
+            "reference.x_d", "reference.y_d"]
+
+
+def error_indices(res: np.ndarray, observer="observer", controller="controller",
+                  robot="robot", kinematic="kinematic") -> dict:
+    """The paper's Table 4 indices in both readings of its ``e_c``, from a results file.
+
+    The sums run over the *recorded* grid: with the paper's gains the first transient lasts
+    about 0.7 ms, so record every step, or let the master sum at every communication step
+    (``Execution(..., integrals=table4_integrals())``, as ``compare`` and ``paper`` do).
+
+    ``znn``: the ZNN error ``z_c - z_hat`` (``controller.e_v``, ``controller.e_omega``);
+    ``estimation``: ``z - z_hat`` (``robot.v - observer.v_hat``, ``robot.omega - observer.omega_hat``).
+    Returns ``{reading: {"IAE_v", "IAE_omega", "ITAE_v", "ITAE_omega"}}``.
+    """
+    t = res["time"]
+    pairs = {
+        "znn": (res[f"{controller}.e_v"], res[f"{controller}.e_omega"]),
+        "estimation": (res[f"{robot}.v"] - res[f"{observer}.v_hat"],
+                       res[f"{robot}.omega"] - res[f"{observer}.omega_hat"]),
+    }
+    out = {}
+    for reading, (ev, ew) in pairs.items():
+        iae_v, itae_v = integrals(t, ev)
+        iae_w, itae_w = integrals(t, ew)
+        out[reading] = {"IAE_v": iae_v, "IAE_omega": iae_w, "ITAE_v": itae_v,
+                        "ITAE_omega": itae_w}
+    return out
+
+
+#: The paper's Table 4 (MODEL.md), "e_c1" as the linear, "e_c2" as the angular channel.
+PAPER_TABLE4 = {
+    "FTESO": {"IAE_v": 5.2872e-4, "IAE_omega": 5.39e-3, "ITAE_v": 2.61e-3, "ITAE_omega": 1.4131e-4},
+    "LESO": {"IAE_v": 0.02994, "IAE_omega": 0.05634, "ITAE_v": 1.4943, "ITAE_omega": 0.03808},
+    "FESO": {"IAE_v": 0.13891, "IAE_omega": 0.60107, "ITAE_v": 5.17001, "ITAE_omega": 39.38684},
+}
+
+
+def table4_integrals(observer="observer") -> dict:
+    """The integrals of the paper's Table 4, both readings, for the master's on-the-fly sums."""
+    return {"znn_v": ("controller.e_v", None), "znn_omega": ("controller.e_omega", None),
+            "estimation_v": ("robot.v", f"{observer}.v_hat"),
+            "estimation_omega": ("robot.omega", f"{observer}.omega_hat")}
+
+
+def indices_from_integrals(integrals: dict) -> dict:
+    """``{reading: {IAE_v, IAE_omega, ITAE_v, ITAE_omega}}`` from a run's integrals."""
+    return {reading: {f"{kind}_{ch}": integrals[f"{reading}_{ch}"][kind]
+                      for kind in ("IAE", "ITAE") for ch in ("v", "omega")}
+            for reading in ("znn", "estimation")}
+
+
+def format_indices_table(rows: dict, reference: dict | None = None) -> str:
+    """A text table of ``{label: indices}`` (as :func:`indices_from_integrals` gives them);
+    ``reference`` adds the paper's values (:data:`PAPER_TABLE4`)."""
+    labels = list(rows)
+    head = f"{'reading':<11} {'index':<14}" + "".join(f"{lab:>13}" for lab in labels)
+    if reference:
+        head += "".join(f"{'paper ' + lab:>15}" for lab in labels if lab in reference)
+    out = [head, "-" * len(head)]
+    for reading in READINGS:
+        for key, name in INDICES.items():
+            line = f"{reading:<11} {name:<14}" + "".join(
+                f"{rows[lab][reading][key]:>13.4g}" for lab in labels)
+            if reference:
+                line += "".join(f"{reference[lab].get(key, float('nan')):>15.4g}"
+                                for lab in labels if lab in reference)
+            out.append(line)
+    return "\n".join(out)
+
+
+def position_error_summary(res) -> str | None:
+    """One line on how far the robot ended from the reference, or ``None`` where the results
+    are not of the paper's loop."""
+    names = res.dtype.names
+    if "robot.x" not in names or "reference.x_d" not in names or not len(res):
+        return None
+    dist = np.hypot(res["robot.x"] - res["reference.x_d"], res["robot.y"] - res["reference.y_d"])
+    return (f"final position error {dist[-1]:.3e} m (max over the last 10 % of the run "
+            f"{dist[int(0.9 * len(dist)):].max():.3e} m)")
