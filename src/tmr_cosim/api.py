@@ -93,8 +93,12 @@ def scenarios() -> list[str]:
     return locations.builtin_names("scenarios")
 
 
-def _overrides(swap, set, settings) -> list:
+def _overrides(swap, set, settings, no_feedthrough=None) -> list:
     out = []
+    for block, outputs in (no_feedthrough or {}).items():
+        outputs = [outputs] if isinstance(outputs, str) else list(outputs)
+        out.append(Override("no_feedthrough", block, None, outputs,
+                            (ARGUMENTS, f"no_feedthrough {block}={outputs!r}")))
     for block, fmu in (swap or {}).items():
         fmu = str(fmu)
         if fmu.lower().endswith(".fmu"):  # a path: from the current folder
@@ -115,15 +119,18 @@ def _overrides(swap, set, settings) -> list:
     return out
 
 
-def load_scenario(scenario, *, swap=None, set=None, **settings) -> Scenario:
-    """The scenario (see the module docstring) with ``swap``, ``set`` and the experiment
-    keywords applied; nothing is checked against the FMUs yet (see :func:`validate`)."""
+def load_scenario(scenario, *, swap=None, set=None, no_feedthrough=None,
+                  **settings) -> Scenario:
+    """The scenario (see the module docstring) with ``swap``, ``set``, ``no_feedthrough``
+    (``{"observer": ["v_hat", ...]}``: outputs of an FMU that declares no dependencies that
+    depend on none of its inputs, see docs/own-block.md) and the experiment keywords applied;
+    nothing is checked against the FMUs yet (see :func:`validate`)."""
     from .load import read
 
     from .scenario import Problem, ScenarioError
 
     sc = scenario if isinstance(scenario, Scenario) else read(scenario)
-    overrides = _overrides(swap, set, settings)
+    overrides = _overrides(swap, set, settings, no_feedthrough)
     bad = [o for o in overrides if o.kind == "set" and not o.name]
     if bad:
         raise ScenarioError([Problem(*o.origin, "expected 'block.parameter'") for o in bad])
@@ -144,21 +151,22 @@ def build_fmus(names=None, *, fmu_dir=None, runtime=None, quiet=True) -> list:
 def ensure_fmus(sc: Scenario, fmu_dir=None) -> list[str]:
     """Build, in a child process, the blocks of ``sc`` that are missing or stale; their
     names."""
-    from .blocks import BLOCKS
     from .build import ensure_built
 
-    names = sorted({b.fmu for b in sc.blocks if b.fmu in BLOCKS})
+    known = set(locations.block_names())
+    names = sorted({b.fmu for b in sc.blocks if b.fmu in known})
     return ensure_built(names, dest=fmu_dir, quiet=True)
 
 
-def validate(scenario, *, swap=None, set=None, fmu_dir=None, build=True, **settings):
+def validate(scenario, *, swap=None, set=None, no_feedthrough=None, fmu_dir=None, build=True,
+             **settings):
     """Check the scenario against its FMUs (building missing blocks first, unless
     ``build=False``); return the :class:`~tmr_cosim.scenario.Checked` record (stepping
     order, interfaces, warnings) or raise a :class:`ScenarioError` with every problem."""
     from .fmu import FMUCache
     from .scenario import check
 
-    sc = load_scenario(scenario, swap=swap, set=set, **settings)
+    sc = load_scenario(scenario, swap=swap, set=set, no_feedthrough=no_feedthrough, **settings)
     if build:
         ensure_fmus(sc, fmu_dir)
     cache = FMUCache()
@@ -168,7 +176,8 @@ def validate(scenario, *, swap=None, set=None, fmu_dir=None, build=True, **setti
         cache.cleanup()
 
 
-def simulate(scenario, *, swap=None, set=None, start_time=None, stop_time=None,
+def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=None,
+             stop_time=None,
              step_size=None, output_interval=None, algorithm=None, input_interpolation=None,
              metrics=False, integrals=None, out=None, force=False, fmu_dir=None,
              progress=False, log=False, build=True, provenance=None) -> Result:
@@ -187,7 +196,8 @@ def simulate(scenario, *, swap=None, set=None, start_time=None, stop_time=None,
     from .metrics import DEFAULT
     from .scenario import check
 
-    sc = load_scenario(scenario, swap=swap, set=set, start_time=start_time,
+    sc = load_scenario(scenario, swap=swap, set=set, no_feedthrough=no_feedthrough,
+                       start_time=start_time,
                        stop_time=stop_time, step_size=step_size,
                        output_interval=output_interval, algorithm=algorithm,
                        input_interpolation=input_interpolation)
@@ -254,12 +264,11 @@ def run_sweep(sweep, *, out, workers=None, scheduler=None, stop_time=None, keep_
     """Run a sweep file (a built-in sweep's name such as ``"observers"``, or a path) on Dask,
     writing ``out/sweep.csv`` as runs finish (the same call again resumes), and return its
     rows (one dict per run: the varied values, the metrics, the status)."""
-    from .blocks import BLOCKS
     from .build import ensure_built
     from .sweep import load, read_table
     from .sweep import run_sweep as _run
 
-    ensure_built(list(BLOCKS), dest=fmu_dir, quiet=True)
+    ensure_built(locations.block_names(), dest=fmu_dir, quiet=True)
     spec = load(sweep, stop=stop_time, fmu_dir=fmu_dir)
     _run(spec, Path(out), workers=workers, scheduler=scheduler, keep_runs=keep_runs,
          quiet=not progress, fmu_dir=fmu_dir)

@@ -86,7 +86,8 @@ def stale(name: str, dest: Path | None = None, plan: rt.Plan | None = None) -> b
             built = zf.read(HASH_ENTRY).decode().strip()
     except (KeyError, zipfile.BadZipFile, OSError):
         return True
-    return built != source_hash(BLOCKS_DIR / f"{name}.py", plan or rt.plan(runtime_choice()))
+    source = locations.block_sources().get(name)
+    return source is None or built != source_hash(source, plan or rt.plan(runtime_choice()))
 
 
 def runtime_of(fmu) -> str:
@@ -214,11 +215,12 @@ def build(names=None, dest: Path | None = None, quiet: bool = False,
     Run this in a process that does not load the FMUs afterwards (see the module docstring).
     """
     _check_layout()
-    names = list(names or BLOCKS)
-    unknown = [n for n in names if n not in BLOCKS]
+    sources = locations.block_sources()
+    names = list(names or locations.block_names())
+    unknown = [n for n in names if n not in sources]
     if unknown:
         raise BuildError(f"unknown block(s) {', '.join(unknown)}; the blocks are "
-                         + ", ".join(BLOCKS))
+                         + ", ".join(locations.block_names()))
     try:
         plan, library = prepare_runtime(runtime)
     except (rt.RuntimeUnavailable, ValueError) as exc:
@@ -227,7 +229,7 @@ def build(names=None, dest: Path | None = None, quiet: bool = False,
     dest.mkdir(parents=True, exist_ok=True)
     built = []
     for name in names:
-        target = build_script(BLOCKS_DIR / f"{name}.py", dest, plan, library, name)
+        target = build_script(sources[name], dest, plan, library, name)
         built.append(target)
         if not quiet:
             print(f"built {target} ({target.stat().st_size // 1024} KiB, "
@@ -244,7 +246,8 @@ def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
         plan = rt.plan(runtime_choice(runtime))
     except (rt.RuntimeUnavailable, ValueError) as exc:
         raise BuildError(str(exc)) from None
-    todo = [n for n in (names or BLOCKS) if n in BLOCKS and stale(n, dest, plan)]
+    known = locations.block_names()
+    todo = [n for n in (names or known) if n in known and stale(n, dest, plan)]
     if todo:
         cmd = [sys.executable, "-m", "tmr_cosim.build", "--dest", str(dest),
                "--runtime", runtime_choice(runtime)]
@@ -262,7 +265,8 @@ def main(argv=None) -> int:
         prog="build_fmus.py",
         description="Build the block FMUs (FMI 2.0 Co-Simulation, PythonFMU) from blocks/.")
     parser.add_argument("names", nargs="*", metavar="BLOCK",
-                        help="blocks to build (default: all): " + ", ".join(BLOCKS))
+                        help="blocks to build (default: all, the paper's and yours): "
+                             + ", ".join(BLOCKS))
     parser.add_argument("--dest", "--fmu-dir", help="output folder (default: fmus/ of the "
                         "checkout, else $TMR_FMU_DIR or the per-user cache)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")

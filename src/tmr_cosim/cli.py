@@ -9,6 +9,7 @@ from . import __version__
 
 
 def _add_swap(p, compare=False):
+    _add_no_feedthrough(p)
     if compare:
         p.add_argument("--swap", required=True, metavar="INSTANCE=FMU,FMU,...",
                        help="the block and its variants, e.g. --swap observer=FTESO,LESO,FESO")
@@ -16,6 +17,15 @@ def _add_swap(p, compare=False):
         p.add_argument("--swap", action="append", default=[], metavar="INSTANCE=FMU",
                        help="replace a block's FMU (repeatable), e.g. --swap observer=LESO or "
                             "--swap observer=./MyObserver.fmu")
+
+
+def _add_no_feedthrough(p):
+    p.add_argument("--no-feedthrough", action="append", default=[],
+                   metavar="INSTANCE=OUTPUT,...",
+                   help="outputs of a block's FMU that depend on none of its inputs directly, "
+                        "for an FMU that declares no dependencies (e.g. one built with plain "
+                        "PythonFMU): --no-feedthrough observer=v_hat,omega_hat, or "
+                        "observer='*' for all; see docs/own-block.md")
 
 
 def _add_set(p):
@@ -91,6 +101,19 @@ def make_parser() -> argparse.ArgumentParser:
                                    "DIR/scenarios and DIR/sweeps, to edit and run.")
     p.add_argument("dir", help="the folder to copy into (made if missing)")
     p.add_argument("--force", action="store_true", help="replace files that are there")
+
+    p = sub.add_parser("new-block", help="start a new block with the ports of an existing one",
+                       description="Write blocks/NAME.py, a block on this project's adapter "
+                                   "with the ports, units, parameter defaults and declared "
+                                   "output dependencies of the block (or .fmu) it copies, and a "
+                                   "model body to replace. build, info, run --swap, compare, "
+                                   "sweep and export-ssp then know it by name. Never overwrites "
+                                   "a file or an existing block. See docs/own-block.md.")
+    p.add_argument("name", help="the new block's name, a class name (e.g. MyObserver)")
+    p.add_argument("--like", required=True, metavar="BLOCK",
+                   help="the block (or .fmu file) whose ports to copy, e.g. FTESO")
+    p.add_argument("--dir", metavar="DIR", help="where to write it (default: blocks/ of the "
+                   "checkout, else ./blocks)")
 
     p = sub.add_parser("build", help="build the block FMUs",
                        description="Build the block FMUs (the same as python build_fmus.py) "
@@ -237,6 +260,7 @@ def _load(args, swap=()):
 
     sc = read(args.scenario)
     return sc.with_overrides(swap=swap, set_=getattr(args, "set", []),
+                             no_feedthrough=getattr(args, "no_feedthrough", []),
                              start=getattr(args, "start_time", None),
                              stop=getattr(args, "stop_time", None),
                              step=getattr(args, "step_size", None),
@@ -272,6 +296,8 @@ def cmd_validate(args):
     sc = _load(args, args.swap)
     checked = validate(sc)
     _warn(checked.warnings)
+    for note in checked.notes:
+        print(f"note: {note}", file=sys.stderr)
     exp = sc.experiment
     print(f"{sc.file}: OK: {len(sc.blocks)} blocks, {len(sc.connections)} connections, "
           f"{exp.n_steps} steps of {exp.step:g} s from {exp.start:g} to {exp.stop:g} s, "
@@ -372,16 +398,17 @@ def cmd_compare(args):
 
 def cmd_info(args):
     from . import locations
-    from .build import BLOCKS, ensure_built
+    from .build import ensure_built
     from .fmu import FMUInterface
 
-    if args.fmu in BLOCKS:
+    names = locations.block_names()
+    if args.fmu in names:
         ensure_built([args.fmu], quiet=True)
         path = locations.fmu_dir() / f"{args.fmu}.fmu"
     else:
         path = Path(args.fmu)
         if not path.is_file():
-            raise FileNotFoundError(f"{args.fmu}: not a block ({', '.join(BLOCKS)}) and no "
+            raise FileNotFoundError(f"{args.fmu}: not a block ({', '.join(names)}) and no "
                                     "such file")
     try:
         iface = FMUInterface.read(path)
@@ -473,10 +500,11 @@ def cmd_study(args):
 
 
 def cmd_sweep(args):
-    from .build import BLOCKS, ensure_built
+    from . import locations
+    from .build import ensure_built
     from .sweep import dry_run_text, load, plot_sweep, read_table, run_sweep
 
-    ensure_built(list(BLOCKS), quiet=True)
+    ensure_built(locations.block_names(), quiet=True)
     sweep = load(args.sweep, stop=args.stop_time)
     if args.dry_run:
         print(dry_run_text(sweep))
@@ -582,7 +610,18 @@ def cmd_init(args):
     return 0
 
 
-COMMANDS = {"scenarios": cmd_scenarios, "init": cmd_init, "export-ssp": cmd_export_ssp, "host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
+def cmd_new_block(args):
+    from .newblock import new_block
+
+    path = new_block(args.name, args.like, args.dir)
+    print(f"wrote {path}: replace its model (reset_state, advance, compute_outputs), then "
+          f"tmr-cosim run scenarios/paper.toml --swap observer={args.name}"
+          if "observer" in args.like.lower() or args.like in ("FTESO", "LESO", "FESO")
+          else f"wrote {path}: replace its model, then tmr-cosim build {args.name}")
+    return 0
+
+
+COMMANDS = {"new-block": cmd_new_block, "scenarios": cmd_scenarios, "init": cmd_init, "export-ssp": cmd_export_ssp, "host-env": cmd_host_env, "paper": cmd_paper, "study": cmd_study, "build": cmd_build, "validate": cmd_validate, "run": cmd_run,
             "compare": cmd_compare, "info": cmd_info, "plot": cmd_plot,
             "animate": cmd_animate, "sweep": cmd_sweep}
 

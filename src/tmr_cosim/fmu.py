@@ -71,6 +71,9 @@ class Variable:
     start: object
     #: for outputs: names of the inputs this output depends on directly (feedthrough)
     depends: tuple = ()
+    #: for outputs: False where the model description declares no dependencies (FMI 2.0 then
+    #: has the output depend on every input: ``depends`` lists them all)
+    declared: bool = True
 
 
 def _typed(fmi_type: str, start):
@@ -151,7 +154,8 @@ class FMUInterface:
             variables[v.name] = Variable(
                 v.name, v.valueReference, v.causality, v.type,
                 getattr(v, "unit", None) or (v.declaredType.unit if v.declaredType else None),
-                v.description or "", _typed(v.type, v.start), inputs if d is None else d)
+                v.description or "", _typed(v.type, v.start), inputs if d is None else d,
+                d is not None)
         cs = md.coSimulation
         checks, relations = _declared_checks(path)
         return cls(path, md.modelName, md.guid, md.description or "", variables,

@@ -65,6 +65,39 @@ def fmu_dir() -> Path:
     return root / "fmus" if root is not None else cache_dir() / "fmus"
 
 
+def block_dirs() -> list[Path]:
+    """The folders of block slave scripts: the built-in one, then ``$TMR_BLOCKS_DIR`` (folders
+    separated by ``:``) and ``./blocks`` of the current folder (where ``tmr-cosim new-block``
+    writes outside a checkout), each once."""
+    dirs = [blocks_dir()]
+    extra = [Path(d).expanduser() for d in os.environ.get("TMR_BLOCKS_DIR", "").split(
+        os.pathsep) if d] + [Path("blocks")]
+    for d in extra:
+        if d.is_dir() and all(d.resolve() != known.resolve() for known in dirs):
+            dirs.append(d)
+    return dirs
+
+
+def block_sources() -> dict:
+    """``{block name: slave script}`` of every block this tool can build (a script named like
+    its class, ``TrackedRobot.py``); a name in an earlier folder wins."""
+    found = {}
+    for d in block_dirs():
+        for script in sorted(d.glob("*.py")):
+            if script.stem.isidentifier() and not script.stem.startswith("_"):
+                found.setdefault(script.stem, script)
+    return found
+
+
+def block_names() -> list[str]:
+    """The names of every block this tool knows: the paper's, then any user blocks."""
+    from .blocks import BLOCKS
+
+    names = list(BLOCKS)
+    names += [n for n in block_sources() if n not in names]
+    return names
+
+
 def builtin_names(kind: str = "scenarios") -> list[str]:
     """The names of the built-in scenarios (or ``kind="sweeps"``)."""
     folder = scenarios_dir() if kind == "scenarios" else sweeps_dir()

@@ -40,7 +40,6 @@ from pathlib import Path
 from tmr_core.params import check_value, relation_problems
 
 from . import locations
-from .blocks import BLOCKS
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 #: the "file" of a problem caused by --set or --swap
@@ -106,10 +105,13 @@ class Block:
     name: str
     fmu: str
     parameters: dict = field(default_factory=dict)
+    #: outputs of the FMU that depend on none of its inputs directly, for an FMU that declares
+    #: no output dependencies (FMI 2.0 then has every output depend on every input); "*": all
+    no_feedthrough: tuple = ()
 
     def fmu_path(self, base: Path, fmu_dir: Path | None = None) -> Path:
         """Where the FMU is: a block name means ``fmu_dir/<name>.fmu``, else a path."""
-        if self.fmu in BLOCKS:
+        if self.fmu in locations.block_names():
             return Path(fmu_dir or locations.fmu_dir()) / f"{self.fmu}.fmu"
         path = Path(self.fmu)
         return path if path.is_absolute() else (base / path)
@@ -255,6 +257,9 @@ class Scenario:
             if o.kind == "swap":
                 blocks[o.block] = replace(blocks[o.block], fmu=str(o.value))
                 origins[(o.block,)] = o.origin
+            elif o.kind == "no_feedthrough":
+                blocks[o.block] = replace(blocks[o.block], no_feedthrough=tuple(o.value))
+                origins[(o.block, "no_feedthrough")] = o.origin
             else:
                 params = dict(blocks[o.block].parameters)
                 params[o.name] = o.value
@@ -271,7 +276,7 @@ class Scenario:
 
     def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
                        output_interval=None, input_interpolation=None,
-                       start=None) -> "Scenario":
+                       start=None, no_feedthrough=()) -> "Scenario":
         """A copy with ``--swap INSTANCE=FMU``, ``--set INSTANCE.PARAM=VALUE`` (strings, as
         typed) and experiment changes (``None``: unchanged) applied, blamed on the command
         line; see :meth:`apply`."""
@@ -281,7 +286,7 @@ class Scenario:
             if not fmu:
                 problems.append(Problem(COMMAND_LINE, f"--swap {item}", "expected INSTANCE=FMU"))
                 continue
-            if fmu not in BLOCKS:  # a path: from the current folder, where it was typed
+            if fmu not in locations.block_names():  # a path: from the current folder
                 fmu = str(Path(fmu).expanduser().absolute())
             overrides.append(Override("swap", inst, None, fmu, (COMMAND_LINE, f"--swap {item}")))
         for item in set_:
@@ -293,6 +298,15 @@ class Scenario:
                 continue
             overrides.append(Override("set", inst, pname, parse_value(text),
                                       (COMMAND_LINE, f"--set {item}")))
+        for item in no_feedthrough:
+            inst, _, outputs = item.partition("=")
+            names = [o for o in outputs.split(",") if o]
+            if not names:
+                problems.append(Problem(COMMAND_LINE, f"--no-feedthrough {item}",
+                                        "expected INSTANCE=OUTPUT,OUTPUT,... (or INSTANCE=*)"))
+                continue
+            overrides.append(Override("no_feedthrough", inst, None, names,
+                                      (COMMAND_LINE, f"--no-feedthrough {item}")))
         given = dict(start=start, stop=stop, step=step, algorithm=algorithm,
                      output_interval=output_interval, input_interpolation=input_interpolation)
         for spec in SETTINGS:
@@ -322,6 +336,8 @@ class Scenario:
             if b.parameters:
                 items = ", ".join(f"{k} = {_toml(v)}" for k, v in b.parameters.items())
                 lines.append(f"parameters = {{ {items} }}")
+            if b.no_feedthrough:
+                lines.append(f"no_feedthrough = [{', '.join(map(_toml, b.no_feedthrough))}]")
         if self.record is not None:
             lines += ["", "[record]", "variables = ["]
             lines += [f"    {_toml(v)}," for v in self.record]
@@ -388,8 +404,8 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
             err(name, "a block must be a table with fmu = ... and parameters = {...}")
             continue
         for key in spec:
-            if key not in ("fmu", "parameters"):
-                err(name, f"unknown key {key!r} (allowed: fmu, parameters)")
+            if key not in ("fmu", "parameters", "no_feedthrough"):
+                err(name, f"unknown key {key!r} (allowed: fmu, parameters, no_feedthrough)")
         fmu = spec.get("fmu")
         if not isinstance(fmu, str) or not fmu:
             err(name, "missing fmu = \"<block name or path to .fmu>\"")
@@ -398,7 +414,12 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
         if not isinstance(params, dict):
             err(f"{name}.parameters", "must be a table of NAME = value")
             params = {}
-        blocks.append(Block(name, fmu, dict(params)))
+        nof = spec.get("no_feedthrough", [])
+        if not isinstance(nof, list) or not all(isinstance(o, str) and o for o in nof):
+            err(f"{name}.no_feedthrough", "must be a list of output names (or [\"*\"]: all "
+                "outputs), e.g. no_feedthrough = [\"v_hat\", \"omega_hat\"]")
+            nof = []
+        blocks.append(Block(name, fmu, dict(params), tuple(nof)))
 
     connections = []
     conn_data = data.get("connections", [])
@@ -454,6 +475,8 @@ class Checked:
     order: list             # block names in Gauss-Seidel order
     record: list            # "block.port" names to record
     warnings: list
+    #: things worth saying once (``validate`` prints them), not warnings
+    notes: list = field(default_factory=list)
 
 
 def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
@@ -513,8 +536,9 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
             err(b.name, f"fmu = {b.fmu[:60]!r}{'...' if len(b.fmu) > 60 else ''}: not a "
                 f"usable path ({exc.strerror})", origin=swapped)
             continue
-        if b.fmu not in BLOCKS and not exists:
-            err(b.name, f"unknown FMU {b.fmu!r}: not one of the blocks ({', '.join(BLOCKS)}) "
+        if b.fmu not in locations.block_names() and not exists:
+            err(b.name, f"unknown FMU {b.fmu!r}: not one of the blocks "
+                f"({', '.join(locations.block_names())}) "
                 f"and no file {path}", origin=swapped)
             continue
         if not exists:
@@ -525,6 +549,11 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
         except Exception as exc:  # fmpy raises many kinds on a broken FMU
             err(b.name, f"cannot read the FMU {path}: {exc}", origin=swapped)
             continue
+        if b.no_feedthrough:
+            iface, problem = _without_feedthrough(iface, b.no_feedthrough)
+            if problem:
+                err(f"{b.name}.no_feedthrough", problem,
+                    origin=origins.get((b.name, "no_feedthrough")))
         interfaces[b.name], paths[b.name] = iface, path
         typed_ok = True
         for pname, value in b.parameters.items():
@@ -562,6 +591,8 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
                     err(b.name, problem, origin=origin)
 
     fed: dict[tuple, Connection] = {}
+    missing: dict[str, list] = {}  # block -> [(connection, port, "output" or "input")]
+    unitless: dict[str, int] = {}  # block -> connections with a unit on one side only
     for c in scenario.connections:
         ok = True
         for inst, port, role in ((c.src, c.src_port, "source"), (c.dst, c.dst_port, "target")):
@@ -570,10 +601,8 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
                     err(f"{inst}.{port}", f"connection {c}: no block named {inst!r}")
                 ok = False
             elif port not in interfaces[inst].variables:
-                iface = interfaces[inst]
-                want = "outputs" if role == "source" else "inputs"
-                err(f"{inst}.{port}", f"connection {c}: {iface.model_name} has no port {port!r} "
-                    f"({want}: {', '.join(iface.names(want[:-1]))})")
+                missing.setdefault(inst, []).append(
+                    (c, port, "output" if role == "source" else "input"))
                 ok = False
         if not ok:
             continue
@@ -595,15 +624,36 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
         elif sv.type != "Real" and ok:
             err(f"{c.dst}.{c.dst_port}", f"connection {c}: only Real connections are supported")
             ok = False
-        if ok and (sv.unit or "") != (dv.unit or ""):
-            err(f"{c.dst}.{c.dst_port}", f"connection {c}: unit mismatch, {sv.unit or '-'} -> "
-                f"{dv.unit or '-'}", warning=True)
+        if ok and sv.unit and dv.unit and sv.unit != dv.unit:
+            err(f"{c.dst}.{c.dst_port}", f"connection {c}: unit mismatch, {sv.unit} -> "
+                f"{dv.unit}", warning=True)
+        elif ok and bool(sv.unit) != bool(dv.unit):  # not a mismatch: one side says nothing
+            side = c.dst if sv.unit else c.src
+            unitless[side] = unitless.get(side, 0) + 1
         key = (c.dst, c.dst_port)
         if key in fed:
             err(f"{c.dst}.{c.dst_port}", f"input fed twice: by {fed[key].src}."
                 f"{fed[key].src_port} and by {c.src}.{c.src_port}")
         elif ok:
             fed[key] = c
+
+    for inst, items in missing.items():
+        iface = interfaces[inst]
+        if len(items) == 1:
+            c, port, kind = items[0]
+            err(f"{inst}.{port}", f"connection {c}: {iface.model_name} has no port {port!r} "
+                f"({kind}s: {', '.join(iface.names(kind))})", origin=origins.get((inst,)))
+            continue
+        wanted = {kind: sorted({p for _, p, k in items if k == kind})
+                  for kind in ("input", "output")}
+        what = "; ".join(f"{kind}s {', '.join(ps)}" for kind, ps in wanted.items() if ps)
+        err(inst, f"{iface.model_name} lacks {len(items)} ports the scenario's connections use "
+            f"({what}); it has inputs {', '.join(iface.names('input')) or 'none'} and outputs "
+            f"{', '.join(iface.names('output')) or 'none'}", origin=origins.get((inst,)))
+
+    notes = [f"{n} connection{'s' if k > 1 else ''} of {interfaces[b].model_name} (block {b}) "
+             f"{'have' if k > 1 else 'has'} a unit on one side only: not compared"
+             for b, k in unitless.items() for n in [k]]
 
     for name, iface in interfaces.items():
         for port in iface.names("input"):
@@ -637,7 +687,27 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
     if errors:
         raise ScenarioError(problems)
     return Checked(scenario, interfaces, paths, order, record,
-                   [p for p in problems if p.warning])
+                   [p for p in problems if p.warning], notes)
+
+
+def _without_feedthrough(iface, outputs):
+    """``iface`` with ``outputs`` (``"*"``: all) depending on no input, where the FMU declares
+    no dependencies for them; ``(iface, problem or None)``."""
+    names = iface.names("output")
+    chosen = names if "*" in outputs else list(outputs)
+    unknown = [o for o in chosen if o not in names]
+    if unknown:
+        return iface, (f"{iface.model_name} has no output {', '.join(map(repr, unknown))} "
+                       f"(outputs: {', '.join(names)})")
+    variables = dict(iface.variables)
+    for o in chosen:
+        var = variables[o]
+        if var.declared and var.depends:
+            return iface, (f"{iface.model_name} declares that {o} depends on "
+                           f"{', '.join(var.depends)}: no_feedthrough cannot undo what an FMU "
+                           "declares")
+        variables[o] = replace(var, depends=(), declared=True)
+    return replace(iface, variables=variables), None
 
 
 def _short(value) -> str:
@@ -668,9 +738,14 @@ def _type_problem(fmi_type: str, value) -> str | None:
 
 def _order(scenario, interfaces, connections, err) -> list:
     """Gauss-Seidel order: a topological order of the direct-feedthrough graph, ties broken
-    by the order of the blocks in the file.  Reports algebraic loops with the cycle spelled out.
+    by the order of the blocks in the file.  Reports algebraic loops with the cycle spelled out;
+    a loop that exists only because an FMU declares no output dependencies names that FMU and
+    the ways out.  Under Jacobi every input reads the previous step's outputs, so a loop is no
+    obstacle: the order (the blocks' initialization order) is then the file's, where the graph
+    has one.
     """
     names = [b.name for b in scenario.blocks if b.name in interfaces]
+    jacobi = scenario.experiment.algorithm == "jacobi"
     # port-level graph: source output -> target input -> target outputs depending on it
     feeds = {}
     for c in connections:
@@ -692,9 +767,27 @@ def _order(scenario, interfaces, connections, err) -> list:
     cycle = _find_cycle([(n, p) for n in names for p in interfaces[n].variables
                          if interfaces[n].variables[p].causality in ("input", "output")],
                         successors)
+    if cycle and jacobi:
+        return names
     if cycle:
         text = " -> ".join(f"{b}.{p}" for b, p in cycle)
-        err(cycle[0][0], f"algebraic loop (every step of it is direct feedthrough): {text}")
+        assumed = sorted({b for b, p in cycle if interfaces[b].variables[p].causality ==
+                          "output" and not interfaces[b].variables[p].declared})
+        if assumed:
+            who = ", ".join(f"{interfaces[b].model_name} (block {b})" for b in assumed)
+            outs = {b: [p for bb, p in cycle if bb == b and
+                        interfaces[b].variables[p].causality == "output"] for b in assumed}
+            example = assumed[0]
+            err(example, f"algebraic loop only because {who} declares no output dependencies "
+                "(FMI 2.0 then has every output depend on every input): " + text + "; run with "
+                f"--algorithm jacobi, or say which outputs do not depend on its inputs "
+                f"directly: in the scenario, [blocks.{example}] no_feedthrough = "
+                f"[{', '.join(repr(o).replace(chr(39), chr(34)) for o in outs[example])}] (or "
+                f"[\"*\"]), or on the command line, --no-feedthrough "
+                f"{example}={','.join(outs[example])}",
+                origin=scenario.origins.get((example,)))
+        else:
+            err(cycle[0][0], f"algebraic loop (every step of it is direct feedthrough): {text}")
         return []
 
     # block-level: a must step before b if a output feeds a direct-feedthrough input of b
@@ -708,6 +801,8 @@ def _order(scenario, interfaces, connections, err) -> list:
     while len(order) < len(names):
         ready = [n for n in names if n not in done and before[n] <= done]
         if not ready:
+            if jacobi:
+                return names
             rest = [n for n in names if n not in done]
             cyc = _find_cycle(rest, lambda n: [m for m in rest if n in before[m]])
             text = " -> ".join(f"{a} ({via[(a, b)]})" for a, b in zip(cyc, cyc[1:]))

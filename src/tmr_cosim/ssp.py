@@ -87,6 +87,10 @@ def build_ssd(checked) -> ET.Element:
                     ET.SubElement(p, _q("ssv", "Boolean"), value=str(bool(value)).lower())
                 else:
                     ET.SubElement(p, _q("ssv", "Real"), value=_num(value))
+        if b.no_feedthrough:  # the scenario's declaration for an FMU that declares none
+            ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")),
+                                _q("ssc", "Annotation"), type="org.tmr-cosim")
+            ET.SubElement(ann, _q("tmr", "Block"), noFeedthrough=" ".join(b.no_feedthrough))
     connections = ET.SubElement(system, _q("ssd", "Connections"))
     for c in sc.connections:
         ET.SubElement(connections, _q("ssd", "Connection"), startElement=c.src,
@@ -287,7 +291,9 @@ def read_ssp(path) -> Scenario:
                 except OSError as exc:
                     raise problem(f"cannot store {entry} in the FMU cache {cache}: "
                                   f"{exc.strerror or exc}") from None
-            blocks.append(Block(name, str(target), params))
+            ours = comp.find("ssd:Annotations/ssc:Annotation/tmr:Block", NS)
+            nof = tuple((ours.get("noFeedthrough") or "").split()) if ours is not None else ()
+            blocks.append(Block(name, str(target), params, nof))
     connections = []
     for i, c in enumerate(system.findall("ssd:Connections/ssd:Connection", NS)):
         ends = [c.get(k) for k in ("startElement", "startConnector", "endElement",

@@ -1,0 +1,126 @@
+"""HOSMO FMU: a higher-order sliding-mode observer (Levant's robust exact differentiator as the
+extended state observer's injections), the fourth observer beside FTESO, LESO and FESO.
+
+Made with ``tmr-cosim new-block HOSMO --like FTESO`` (the FTESO's ports, units and declared
+output dependencies), then given its own gains and model: the worked example of
+docs/own-block.md.  The paper does not compare against it.
+
+Same structure as the other observers (docs/model.md, "Observers"): per channel (angular, on
+``theta``; linear, on ``psi = x cos(theta) + y sin(theta)``) a third-order extended state
+observer whose third state is the lumped disturbance.  With ``e`` the innovation, the known
+model terms as in docs/model.md, and ``z3`` the disturbance in acceleration units (``rho4 / I``,
+``rho3 / m``), the injections are those of Levant's second-order robust exact differentiator in
+its non-recursive form::
+
+    A1(e) = lambda1 L^(1/3) sig^(2/3)(e)
+    A2(e) = lambda2 L^(2/3) sig^(1/3)(e)
+    z3'   = lambda3 L sign(e)              (rho_hat' = M lambda3 L sign(e), M = I or m)
+
+A. Levant, "Higher-order sliding modes, differentiation and output-feedback control",
+Int. J. Control 76 (2003) 924-941; the gains lambda = (2, 2.12, 1.1) are the ones given there
+for this order (the recursive form's 2, 1.5, 1.1, with 2.12 = 1.5 sqrt(2) in the non-recursive
+form).  In exact arithmetic the estimates become exact in finite time when the unknown part of
+the measurement's third derivative, ``d/dt (rho / M)``, stays below ``L``.  The gains are not
+tuned: ``L = 1`` (m/s^3, rad/s^3) is 50 times the bound that the paper's disturbance gives for
+``|d(rho3/m)/dt|`` (about 0.02 m/s^3; ``rho4`` is a constant), a margin for the observer's own
+transient; it was fixed before any run of the loop.  The velocity injections ``iota_v = A2(psi -
+psi_hat)``, ``iota_omega = A2(theta - theta_hat)`` are output for the FXZNN as the other
+observers' are.
+"""
+import math
+
+from tmr_core.mathfn import ramped, rk4, substeps
+from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
+
+_MEAS = ("x", "y", "theta")
+_INPUTS = _MEAS + ("tau_l", "tau_r")
+
+
+def _sig(e, a):
+    return math.copysign(abs(e) ** a, e) if e else 0.0
+
+
+def _sign(e):
+    return (e > 0.0) - (e < 0.0)
+
+
+def _injections(e, L, p):
+    """``(A1, A2, z3')`` of one channel for the innovation ``e`` and the bound ``L``."""
+    return (p[0] * L ** (1.0 / 3.0) * _sig(e, 2.0 / 3.0),
+            p[1] * L ** (2.0 / 3.0) * _sig(e, 1.0 / 3.0),
+            p[2] * L * _sign(e))
+
+
+def _rhs(state, x, y, theta, tau_l, tau_r, k):
+    """The observer's state derivative (state order as the other observers':
+    theta_hat, omega_hat, rho4_hat, psi_hat, v_hat, rho3_hat)."""
+    m, inertia, b, r, l_theta, l_psi, lam = k
+    th_h, w_h, r4_h, psi_h, v_h, r3_h = state
+    c, s = math.cos(theta), math.sin(theta)
+    a1, a2, a3 = _injections(theta - th_h, l_theta, lam)
+    b1, b2, b3 = _injections(x * c + y * s - psi_h, l_psi, lam)
+    return (w_h + a1,
+            b / (inertia * r) * (tau_l - tau_r) + r4_h / inertia + a2,
+            inertia * a3,
+            v_h + w_h * (-x * s + y * c) + b1,
+            (tau_l + tau_r) / (m * r) + r3_h / m + b2,
+            m * b3)
+
+
+class HOSMO(Fmi2Slave):
+    """Higher-order sliding-mode observer (Levant's robust exact differentiator)."""
+
+    VARIABLES = (
+        param("m", 150.0, "kg", "Model mass", "positive"),
+        param("I", 35.0, "kg.m2", "Model yaw moment of inertia", "positive"),
+        param("b", 0.25, "m", "Model half the distance between the tracks", "positive"),
+        param("r", 0.1, "m", "Model sprocket radius", "positive"),
+        param("L_theta", 1.0, "rad/s3", "Bound L of the angular channel: |d(rho4/I)/dt| "
+              "below it gives exact estimates", "positive"),
+        param("L_psi", 1.0, "m/s3", "Bound L of the linear channel: |d(rho3/m)/dt| "
+              "below it gives exact estimates", "positive"),
+        param("lambda1", 2.0, "", "Levant's gain of A1 (2 for this order)", "positive"),
+        param("lambda2", 2.12, "", "Levant's gain of A2 (2.12 for this order)", "positive"),
+        param("lambda3", 1.1, "", "Levant's gain of the sign term (1.1 for this order)",
+              "positive"),
+        param("max_step", 1e-4, "s", "Largest internal RK4 step; each communication step is "
+              "split into equal sub-steps no longer than this", "positive"),
+        inp("x", "m", "Measured x position"),
+        inp("y", "m", "Measured y position"),
+        inp("theta", "rad", "Measured heading"),
+        inp("tau_l", "N.m", "Applied left track torque"),
+        inp("tau_r", "N.m", "Applied right track torque"),
+        out("v_hat", "m/s", "Estimated linear velocity"),
+        out("omega_hat", "rad/s", "Estimated angular velocity"),
+        out("rho3_hat", "N", "Estimated lumped linear disturbance"),
+        out("rho4_hat", "N.m", "Estimated lumped angular disturbance"),
+        out("iota_v", "m/s2", "Linear velocity injection A2(psi - psi_hat) for the current "
+            "measurement", depends=_MEAS),
+        out("iota_omega", "rad/s2", "Angular velocity injection A2(theta - theta_hat) for the "
+            "current measurement", depends=("theta",)),
+        out("psi_hat", "m", "Estimated auxiliary output psi = x cos(theta) + y sin(theta)",
+            init_depends=_MEAS),
+        out("theta_hat", "rad", "Estimated heading", init_depends=("theta",)),
+    )
+    STATE_NAMES = ("theta_hat", "omega_hat", "rho4_hat", "psi_hat", "v_hat", "rho3_hat")
+    INTERPOLATES = True  # advance() follows the input ramps a master sets
+
+    def reset_state(self):
+        self.k = (self.m, self.I, self.b, self.r, self.L_theta, self.L_psi,
+                  (self.lambda1, self.lambda2, self.lambda3))
+        psi = self.x * math.cos(self.theta) + self.y * math.sin(self.theta)
+        self.state = (self.theta, 0.0, 0.0, psi, 0.0, 0.0)
+
+    def advance(self, t, h):
+        u = (self.x, self.y, self.theta, self.tau_l, self.tau_r)
+        f = ramped(_rhs, u, self.slopes(_INPUTS), t, self.k)
+        self.state = rk4(f, t, self.state, h, substeps(h, self.max_step))
+
+    def compute_outputs(self):
+        th_h, w_h, r4_h, psi_h, v_h, r3_h = self.state
+        self.theta_hat, self.omega_hat, self.rho4_hat = th_h, w_h, r4_h
+        self.psi_hat, self.v_hat, self.rho3_hat = psi_h, v_h, r3_h
+        psi = self.x * math.cos(self.theta) + self.y * math.sin(self.theta)
+        lam = self.k[6]
+        self.iota_v = _injections(psi - psi_h, self.L_psi, lam)[1]
+        self.iota_omega = _injections(self.theta - th_h, self.L_theta, lam)[1]

@@ -1,0 +1,126 @@
+/* A user's own observer written in C against the FMI 2.0 interface (tests only): velocities by
+ * finite differences of the measured pose, like tests/data/MyObserver.py, and no disturbance
+ * estimate.  Value references: inputs x 0, y 1, theta 2, tau_l 3, tau_r 4; outputs v_hat 5,
+ * omega_hat 6, rho3_hat 7, rho4_hat 8, iota_v 9, iota_omega 10.  Its model description declares
+ * that no output depends on an input directly (dependencies=""), so it swaps into the paper's
+ * loop under Gauss-Seidel with no declaration in the scenario. */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmi2_abi.h"
+
+#define NV 11
+typedef struct {
+    double v[NV], prev[3];
+    int have_prev;
+    fmi2CallbackLogger logger;
+    void *env;
+} Obs;
+
+FMI2_EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
+FMI2_EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+
+FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid,
+                                          fmi2String location,
+                                          const fmi2CallbackFunctions *f, fmi2Boolean visible,
+                                          fmi2Boolean logging)
+{
+    (void)name; (void)guid; (void)location; (void)visible; (void)logging;
+    if (type != fmi2CoSimulation)
+        return NULL;
+    Obs *o = calloc(1, sizeof *o);
+    if (o && f) {
+        o->logger = f->logger;
+        o->env = f->componentEnvironment;
+    }
+    return o;
+}
+
+FMI2_EXPORT void fmi2FreeInstance(fmi2Component c) { free(c); }
+
+#define OK_FN(name, ...) FMI2_EXPORT fmi2Status name(fmi2Component c, ##__VA_ARGS__) \
+    { (void)c; return fmi2OK; }
+#define NO_FN(name, ...) FMI2_EXPORT fmi2Status name(fmi2Component c, ##__VA_ARGS__) \
+    { (void)c; return fmi2Error; }
+
+FMI2_EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
+                                           const fmi2String cat[])
+{ (void)c; (void)on; (void)n; (void)cat; return fmi2OK; }
+FMI2_EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol,
+                                           fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
+{ (void)c; (void)td; (void)tol; (void)t0; (void)sd; (void)t1; return fmi2OK; }
+OK_FN(fmi2EnterInitializationMode)
+OK_FN(fmi2ExitInitializationMode)
+OK_FN(fmi2Terminate)
+FMI2_EXPORT fmi2Status fmi2Reset(fmi2Component c)
+{
+    Obs *o = c;
+    memset(o->v, 0, sizeof o->v);
+    o->have_prev = 0;
+    return fmi2OK;
+}
+
+FMI2_EXPORT fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                   fmi2Real value[])
+{
+    Obs *o = c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] >= NV)
+            return fmi2Error;
+        value[i] = o->v[vr[i]];
+    }
+    return fmi2OK;
+}
+
+FMI2_EXPORT fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+                                   const fmi2Real value[])
+{
+    Obs *o = c;
+    for (size_t i = 0; i < n; i++) {
+        if (vr[i] > 4)
+            return fmi2Error; /* only the inputs are settable */
+        o->v[vr[i]] = value[i];
+    }
+    return fmi2OK;
+}
+
+NO_FN(fmi2GetInteger, const fmi2ValueReference vr[], size_t n, fmi2Integer v[])
+NO_FN(fmi2GetBoolean, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[])
+NO_FN(fmi2GetString, const fmi2ValueReference vr[], size_t n, fmi2String v[])
+NO_FN(fmi2SetInteger, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[])
+NO_FN(fmi2SetBoolean, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[])
+NO_FN(fmi2SetString, const fmi2ValueReference vr[], size_t n, const fmi2String v[])
+NO_FN(fmi2GetFMUstate, fmi2FMUstate *s)
+NO_FN(fmi2SetFMUstate, fmi2FMUstate s)
+NO_FN(fmi2FreeFMUstate, fmi2FMUstate *s)
+NO_FN(fmi2SerializedFMUstateSize, fmi2FMUstate s, size_t *n)
+NO_FN(fmi2SerializeFMUstate, fmi2FMUstate s, fmi2Byte b[], size_t n)
+NO_FN(fmi2DeSerializeFMUstate, const fmi2Byte b[], size_t n, fmi2FMUstate *s)
+NO_FN(fmi2GetDirectionalDerivative, const fmi2ValueReference u[], size_t nu,
+      const fmi2ValueReference k[], size_t nk, const fmi2Real dk[], fmi2Real du[])
+NO_FN(fmi2SetRealInputDerivatives, const fmi2ValueReference vr[], size_t n,
+      const fmi2Integer o[], const fmi2Real v[])
+NO_FN(fmi2GetRealOutputDerivatives, const fmi2ValueReference vr[], size_t n,
+      const fmi2Integer o[], fmi2Real v[])
+NO_FN(fmi2CancelStep)
+NO_FN(fmi2GetStatus, const fmi2StatusKind k, fmi2Status *v)
+NO_FN(fmi2GetRealStatus, const fmi2StatusKind k, fmi2Real *v)
+NO_FN(fmi2GetIntegerStatus, const fmi2StatusKind k, fmi2Integer *v)
+NO_FN(fmi2GetBooleanStatus, const fmi2StatusKind k, fmi2Boolean *v)
+NO_FN(fmi2GetStringStatus, const fmi2StatusKind k, fmi2String *v)
+
+FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean ns)
+{
+    (void)t; (void)ns;
+    Obs *o = c;
+    if (!(h > 0.0))
+        return fmi2Error;
+    if (o->have_prev) {
+        o->v[5] = hypot(o->v[0] - o->prev[0], o->v[1] - o->prev[1]) / h;
+        o->v[6] = (o->v[2] - o->prev[2]) / h;
+    }
+    memcpy(o->prev, o->v, sizeof o->prev);
+    o->have_prev = 1;
+    return fmi2OK;
+}
