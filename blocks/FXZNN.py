@@ -1,4 +1,4 @@
-"""FXZNN FMU: the fixed-time zeroing-neural-network torque law (eq. 22-26, MODEL.md).
+"""FXZNN FMU: the fixed-time zeroing-neural-network torque law (eq. 22-26, docs/model.md).
 
 Algebraic: every output is a function of the inputs set before the step, computed in
 ``do_step`` (and, in Initialization Mode, as soon as the inputs are set).  Error

@@ -1,4 +1,4 @@
-"""FigureEight FMU: the figure-eight reference trajectory (eq. 42, MODEL.md "FigureEight").
+"""FigureEight FMU: the figure-eight reference trajectory (eq. 42, docs/model.md "FigureEight").
 
 ``x_d = A_x sin(t / T_x)``, ``y_d = A_y sin(t / T_y)`` with the desired heading, speed and turn
 rate and their analytic derivatives.  ``theta_d`` is output continuous (unwrapped: the paper's

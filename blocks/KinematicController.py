@@ -1,4 +1,4 @@
-"""KinematicController FMU: Kanayama's tracking law (eq. 21) and its derivative (MODEL.md).
+"""KinematicController FMU: Kanayama's tracking law (eq. 21) and its derivative (docs/model.md).
 
 Algebraic: every output is a function of the inputs set before the step (direct feedthrough),
 computed in ``do_step`` (and, in Initialization Mode, as soon as the inputs are set).  The

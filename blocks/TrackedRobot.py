@@ -1,4 +1,4 @@
-"""TrackedRobot FMU: the tracked mobile robot with lateral skid (MODEL.md "TrackedRobot").
+"""TrackedRobot FMU: the tracked mobile robot with lateral skid (docs/model.md "TrackedRobot").
 
 Inputs ``tau_l, tau_r`` (N m, track torques) and ``d_x, d_y`` (N), ``d_theta`` (N m), the
 external generalized force.  Outputs ``x, y, theta`` (the measured pose) and the true

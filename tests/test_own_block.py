@@ -252,3 +252,47 @@ def test_hosmo_injections_against_their_definition(fmu_dir):
     assert iota == pytest.approx(2.12 * 8.0 ** (2 / 3) * math.copysign(abs(e) ** (1 / 3), e),
                                  rel=1e-12)
     inst.free()
+
+
+# ------------------------------------------------------------------ the tutorial
+def _bash_blocks(text: str) -> list[str]:
+    import re
+
+    lines = []
+    for block in re.findall(r"```bash\n(.*?)```", text, re.S):
+        for line in block.splitlines():
+            line = line.split("  #")[0].strip()
+            if line and not line.startswith("#"):
+                lines.append(line)
+    return lines
+
+
+def test_every_command_of_the_own_block_tutorial_runs_as_written(tmp_path):
+    """docs/own-block.md's commands in order, in an empty folder outside the checkout (the
+    FMUs into a temporary folder), stop times cut to 0.05 s; the plain-PythonFMU file is the
+    one the page shows (tests/data/MyObserver.py, checked to be the same text)."""
+    import os
+    import re
+    import shlex
+
+    page = (ROOT / "docs" / "own-block.md").read_text()
+    shown = re.search(r"```python\n(.*?)```", page, re.S).group(1)
+    assert shown == (DATA / "MyObserver.py").read_text()
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "MyObserver.py").write_text(shown)
+    env = dict(os.environ, TMR_FMU_DIR=str(tmp_path / "fmus"), MPLBACKEND="Agg")
+    lines = _bash_blocks(page.split("## Four observers")[0])
+    assert lines[0] == "tmr-cosim new-block MyObserver --like FTESO"
+    for line in lines:
+        words = shlex.split(line)
+        for i, w in enumerate(words[:-1]):
+            if w == "--stop-time":
+                words[i + 1] = "0.05"
+        prog = {"tmr-cosim": "tmr_cosim.cli", "pythonfmu": "pythonfmu"}[words[0]]
+        r = subprocess.run([sys.executable, "-m", prog, *words[1:]], cwd=work,
+                           capture_output=True, text=True, timeout=900, env=env)
+        assert r.returncode == 0, f"{line}\n{r.stderr[-2000:]}"
+    for out in ("mine", "mine_vs_fteso", "fd_jacobi", "fd_gs"):
+        assert (work / "out" / out).is_dir(), out
+    assert (work / "out" / "mine_vs_fteso" / "indices.txt").is_file()

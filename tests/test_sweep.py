@@ -161,7 +161,7 @@ def test_random_samples_are_seeded_and_bounded():
 
 
 def test_the_example_sweeps_check_clean():
-    shapes = {"observers": 15, "gains": 16, "initial_pose": 50}
+    shapes = {"observers": 20, "gains": 16, "initial_pose": 50}  # observers: 4 x 5 kinds
     for name, n in shapes.items():
         assert len(load(ROOT / "sweeps" / f"{name}.toml").runs) == n
 

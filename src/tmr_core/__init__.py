@@ -4,7 +4,7 @@ Every equation of the paper's closed loop lives here, as plain functions on
 floats (``math``, no numpy), so that the same code serves the PythonFMU slaves
 under ``blocks/``, the monolithic reference model and the tests.  The
 equations, parameter values and corrections to the paper's misprints follow
-``MODEL.md`` (see the README for the list of fixes).
+``docs/model.md`` (every fix of the paper, and why, is there).
 
 Modules
 -------

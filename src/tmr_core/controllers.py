@@ -1,4 +1,4 @@
-"""Kinematic controller (eq. 21) and the FXZNN torque law (eq. 22-26), MODEL.md.
+"""Kinematic controller (eq. 21) and the FXZNN torque law (eq. 22-26), docs/model.md.
 
 Kinematic controller (Kanayama's law), errors in the robot frame::
 
@@ -57,7 +57,7 @@ class FXZNNParams:
 
 def kinematic_control(x, y, theta, x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d,
                       v_hat, omega_hat, p: KinematicParams = KinematicParams()):
-    """``(v_c, omega_c, dv_c, domega_c, x_e, y_e, theta_e)``, MODEL.md "KinematicController"."""
+    """``(v_c, omega_c, dv_c, domega_c, x_e, y_e, theta_e)``, docs/model.md "KinematicController"."""
     c, s = math.cos(theta), math.sin(theta)
     dx, dy = x_d - x, y_d - y
     x_e = c * dx + s * dy
@@ -89,7 +89,7 @@ def fixed_time_bound(p: FXZNNParams = FXZNNParams()) -> float:
 
 def fxznn_control(v_c, omega_c, dv_c, domega_c, v_hat, omega_hat, rho3_hat, rho4_hat,
                   iota_v, iota_omega, n_v, n_omega, p: FXZNNParams = FXZNNParams()):
-    """``(tau_l, tau_r, tau_v, tau_omega, e_v, e_omega)``, MODEL.md "FXZNN controller"."""
+    """``(tau_l, tau_r, tau_v, tau_omega, e_v, e_omega)``, docs/model.md "FXZNN controller"."""
     e_v = v_c - v_hat
     e_w = omega_c - omega_hat
     tau_v = p.m * p.r * (dv_c + p.gamma * phi(e_v, p) - n_v - rho3_hat / p.m - iota_v)

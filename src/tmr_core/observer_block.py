@@ -27,7 +27,7 @@ _GAINS = {  # name -> (default, description, check)
     "beta3": (1.6, "Exponent beta3 of A3, > 1", "gt1"),
     "Y": (0.1, "Gain of the Y tanh(e) term of A3", "nonnegative"),
 }
-#: the gains each observer kind uses (MODEL.md "Observers")
+#: the gains each observer kind uses (docs/model.md "Observers")
 GAINS_OF = {
     "FTESO": tuple(_GAINS),
     "LESO": ("mu1", "mu2", "mu3"),

@@ -1,4 +1,4 @@
-"""Extended state observers: FTESO (the paper's), LESO and FESO (MODEL.md "Observers").
+"""Extended state observers: FTESO (the paper's), LESO and FESO (docs/model.md "Observers").
 
 All three estimate ``(v, omega, rho3, rho4)`` from the measured pose ``(x, y, theta)`` and the
 applied torques, with model knowledge ``m, I, b, r``.  State order::

@@ -1,4 +1,4 @@
-"""The tracked mobile robot (the plant), MODEL.md section "TrackedRobot".
+"""The tracked mobile robot (the plant), docs/model.md, section "TrackedRobot".
 
 States ``(x, y, theta, v, omega)`` in m, m, rad, m/s, rad/s.
 

@@ -1,4 +1,4 @@
-"""The figure-eight reference trajectory (eq. 42, MODEL.md "FigureEight").
+"""The figure-eight reference trajectory (eq. 42, docs/model.md "FigureEight").
 
 ``x_d = A_x sin(t / T_x)``, ``y_d = A_y sin(t / T_y)``; the desired heading, speed and turn rate
 follow from the derivatives (**fix**: the paper prints ``x_d^2 + y_d^2`` where the squared speed

@@ -122,7 +122,7 @@ class NonFiniteError(RuntimeError):
         msg = (f"{block}.{port} = {value} after the step to t = {t:.9g} s; the run is stopped")
         if step > 2e-5:
             msg += (f". With the paper's gains a communication step of {step:g} s may be too "
-                    f"large (MODEL.md: 1 ms is unstable); try --step-size {step / 10:g}")
+                    f"large (docs/model.md: 1 ms is unstable); try --step-size {step / 10:g}")
         super().__init__(msg)
 
 

@@ -295,8 +295,8 @@ def _report(data, study_text, bound) -> str:
           "- **IAE is dominated by the first milliseconds**: e_v(0) = v_c(0) - 0 = 0.5 m/s and "
           "e_omega(0) = 4 rad/s decay with the time constant 1/(γ g₃) = 0.67 ms. The paper's "
           "figures are therefore mostly the transient's area, which depends on the (unstated) "
-          "kinematic gains k₁, k₂, k₃ through v_c(0), ω_c(0): we use MODEL.md's choice.",
-          "- LESO and FESO are the paper's references [41], [26] implemented as MODEL.md "
+          "kinematic gains k₁, k₂, k₃ through v_c(0), ω_c(0): we use docs/model.md's choice.",
+          "- LESO and FESO are the paper's references [41], [26] implemented as docs/model.md "
           "chooses (same gains); their indices depend on that choice. Here FESO comes out "
           "almost equal to FTESO: the FTESO's extra ε sig^β terms act on large innovations, "
           "and the observers start on the first measurement, so innovations stay small. The "

@@ -28,6 +28,34 @@ PAPER_TABLE4 = {
 }
 
 
+#: what each per-run metric (tmr_cosim.metrics) is, with its unit, for figures and tables
+_ERR_TEXT = {"znn_v": ("e_v", "ZNN error", "m/s"), "znn_omega": ("e_ω", "ZNN error", "rad/s"),
+             "estimation_v": ("v − v̂", "estimation error", "m/s"),
+             "estimation_omega": ("ω − ω̂", "estimation error", "rad/s")}
+_TIMES_S = {"m/s": "m", "rad/s": "rad"}
+
+
+def metric_label(metric: str) -> str:
+    """``"∫|e_v| dt, ZNN error [m]"`` for ``iae_znn_v``, and so on for every metric."""
+    kind, _, err = metric.partition("_")
+    if err in _ERR_TEXT:
+        sym, what, unit = _ERR_TEXT[err]
+        if kind == "iae":
+            return f"∫|{sym}| dt, {what} [{_TIMES_S[unit]}]"
+        if kind == "itae":
+            return f"∫t|{sym}| dt, {what} [{_TIMES_S[unit]}·s]"
+        if kind == "settle":
+            return f"|{sym}| below {THRESHOLD:g} from [s]"
+    return {"max_position_error": "largest position error [m]",
+            "final_position_error": "final position error [m]",
+            "peak_tau_l": "largest |τ_l| [N·m]", "peak_tau_r": "largest |τ_r| [N·m]"}.get(
+        metric, metric.replace("_", " "))
+
+
+#: names of the values of categorical parameters, for axis labels
+CATEGORY_NAMES = {"noise.kind": ("none", "the paper's", "constant", "periodic", "vanishing")}
+
+
 def compare_columns(observer: str = "observer") -> list[str]:
     """The columns a comparison of variants of ``observer`` keeps of each run."""
     return ["robot.x", "robot.y", "robot.v", "robot.omega", f"{observer}.v_hat",
@@ -62,7 +90,7 @@ def error_indices(res: np.ndarray, observer="observer", controller="controller",
     return out
 
 
-#: The paper's Table 4 (MODEL.md), "e_c1" as the linear, "e_c2" as the angular channel.
+#: The paper's Table 4 (docs/model.md), "e_c1" as the linear, "e_c2" as the angular channel.
 PAPER_TABLE4 = {
     "FTESO": {"IAE_v": 5.2872e-4, "IAE_omega": 5.39e-3, "ITAE_v": 2.61e-3, "ITAE_omega": 1.4131e-4},
     "LESO": {"IAE_v": 0.02994, "IAE_omega": 0.05634, "ITAE_v": 1.4943, "ITAE_omega": 0.03808},

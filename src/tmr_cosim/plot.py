@@ -100,7 +100,7 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
         ax.plot(res["robot.x"], res["robot.y"], "C0", lw=1.3, label="robot")
         ax.plot(res["robot.x"][:1], res["robot.y"][:1], "C0o", ms=5, label="start")
         ax.set(xlabel="x [m]", ylabel="y [m]", title="Trajectory" + suffix, aspect="equal")
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="best", fontsize=8)  # where it covers the least of the path
         ax.grid(alpha=0.3)
         files += _save(fig, out_dir, "trajectory", formats)
 
@@ -238,7 +238,7 @@ def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
         ax.plot(res["robot.x"], res["robot.y"], lw=1.1, ls=st["ls"], marker=st["marker"],
                 markevery=_markevery(res["time"]), ms=4, label=label, color=f"C{i}")
     ax.set(xlabel="x [m]", ylabel="y [m]", title="Trajectories", aspect="equal")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="best", fontsize=8)  # where it covers the least of the paths
     ax.grid(alpha=0.3)
     files += _save(fig, out_dir, "compare_trajectory", formats)
 
@@ -265,7 +265,7 @@ def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
             ax.set_ylim(*lim)
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
-    axes[0, 0].legend(loc="upper right", fontsize=8)
+    handles, names = axes[0, 0].get_legend_handles_labels()  # one legend, below the panels
     # differences from the first run, where curves coincide on the log axes
     base = runs[labels[0]]
     for col, (key, unit) in enumerate((("v", "m/s"), ("omega", "rad/s"))):
@@ -284,11 +284,13 @@ def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
         ax.set_ylabel(f"|difference of {sym}|\nfrom {labels[0]} [{unit}]")
         ax.grid(alpha=0.3, which="both")
         ax.set_xlabel("t [s]")
-        if len(runs) > 1:
-            ax.legend(loc="upper right", fontsize=8)
     axes[0, 0].set_title("linear channel")
     axes[0, 1].set_title("angular channel")
-    fig.tight_layout()
+    if len(runs) > 1:
+        axes[2, 0].set_title(f"each run's difference from {labels[0]}", fontsize=9)
+        axes[2, 1].set_title(f"each run's difference from {labels[0]}", fontsize=9)
+    fig.legend(handles, names, loc="lower center", ncol=len(names), fontsize=9, frameon=False)
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     files += _save(fig, out_dir, "compare_errors", formats)
     return files
 

@@ -615,7 +615,26 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
                 if cluster is not None:
                     cluster.close()
             summary["wall_time_s"] = time.perf_counter() - t0
+        _sort_table(out / "sweep.csv")
     return summary
+
+
+def _sort_table(path):
+    """``sweep.csv`` in the sweep's order (rows are appended as runs finish), rewritten in one
+    atomic write; a torn last line stays out, as on reading."""
+    try:
+        with open(path, newline="") as f:
+            reader = csv.DictReader(f)
+            fields, rows = reader.fieldnames, [r for r in reader if r.get("index", "").isdigit()]
+    except OSError:
+        return
+    if not fields or rows == sorted(rows, key=lambda r: int(r["index"])):
+        return
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(sorted(rows, key=lambda r: int(r["index"])))
+    write_text(path, buf.getvalue())
 
 
 def read_table(path) -> list[dict]:
@@ -633,10 +652,15 @@ def _number(text):
 
 
 def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
-    """Figures chosen by the sweep's shape: box plots for Monte-Carlo studies, a heat map for a
-    grid of two numbers, metric against the parameter for one number, bars for categories."""
+    """``sweep.png``, chosen by the sweep's shape: box plots for Monte-Carlo studies, a heat
+    map for a grid of two continuous numbers, the metric against the parameter for one, and
+    for categories (a swap, an integer parameter such as ``noise.kind``) markers at one
+    category axis, one series per combination of the others, offset so that none hides
+    another, or bars on a linear axis from zero where one category is all there is.  One panel
+    per metric, every metric, titled with its unit; categories in the sweep's order."""
     import numpy as np
 
+    from .paper_model import CATEGORY_NAMES, metric_label
     from .plot import STYLES, _plt
 
     plt = _plt()
@@ -644,38 +668,70 @@ def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
     done = [r for r in rows if r.get("status") == "done"]
     if not done:
         return []
-    numeric = [k for k in sweep.varied
-               if _kind_of(k)[0] != "swap" and all(_number(r[k]) is not None for r in done)]
+    first_values = sweep.runs[0].values if sweep.runs else {}
+
+    def is_category(k):
+        v = first_values.get(k)
+        return _kind_of(k)[0] == "swap" or isinstance(v, (str, bool)) or (
+            isinstance(v, int) and not isinstance(v, bool))
+
+    numeric = [k for k in sweep.varied if not is_category(k)
+               and all(_number(r[k]) is not None for r in done)]
     categorical = [k for k in sweep.varied if k not in numeric]
-    metrics = [m for m in sweep.metrics if any(_number(r.get(m)) is not None for r in done)][:6]
+    metrics = [m for m in sweep.metrics if any(_number(r.get(m)) is not None for r in done)]
     if not metrics:
         return []
+    order = {k: [] for k in sweep.varied}  # each key's values in the sweep's order
+    for run in sweep.runs:
+        for k, v in run.values.items():
+            if str(v) not in order[k]:
+                order[k].append(str(v))
 
-    def group(r):
-        return ", ".join(f"{k}={r[k]}" for k in categorical) or "all runs"
+    def shown(k, v):
+        names = CATEGORY_NAMES.get(k)
+        try:
+            return names[int(v)] if names else str(v)
+        except (ValueError, IndexError):
+            return str(v)
 
-    groups = sorted({group(r) for r in done}, key=lambda g: [r for r in done
-                                                            if group(r) == g][0]["index"])
-    ncols = min(3, len(metrics))
-    nrows = -(-len(metrics) // ncols)
-    files = []
     if sweep.shape["random"]:
         kind = "boxes"
     elif len(numeric) == 2 and all(k in sweep.shape["grid"] for k in numeric):
         kind = "heatmap"
     elif len(numeric) == 1:
         kind = "lines"
-    else:
+    elif len(categorical) == 1:
         kind = "bars"
-    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 4.0 * nrows), squeeze=False)
+    else:
+        kind = "points"
+    # the category on the x axis (the one with most values); the others make the series
+    axis_key = max(categorical, key=lambda k: len(order[k])) if kind == "points" else None
+    series_keys = [k for k in categorical if k != axis_key]
+
+    def group(r, keys=None):
+        keys = categorical if keys is None else keys
+        return ", ".join(f"{k} = {shown(k, r[k])}" for k in keys) or "all runs"
+
+    groups = []
+    for r in sorted(done, key=lambda r: int(r["index"])):
+        if group(r, series_keys if kind == "points" else None) not in groups:
+            groups.append(group(r, series_keys if kind == "points" else None))
+    ncols = min(4, len(metrics))
+    nrows = -(-len(metrics) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(4.6 * ncols, 3.8 * nrows), squeeze=False)
     for ax, m in zip(axes.flat, metrics):
-        label = m.replace("_", " ")
+        label = metric_label(m)
+        values = [v for r in done if (v := _number(r.get(m))) is not None]
+        # a log axis only where the values span a decade or more (else its labels say little)
+        positive = bool(values) and min(values) > 0 and max(values) >= 10 * min(values)
+        if len(values) < len(done) and m.startswith("settle_"):
+            label += " (missing: never below)"
         if kind == "boxes":
             data = [[v for r in done if group(r) == g if (v := _number(r[m])) is not None]
                     for g in groups]
             ax.boxplot(data, showfliers=True)
-            ax.set_xticks(range(1, len(groups) + 1), groups, rotation=20, fontsize=7)
-            ax.set_yscale("log" if all(v > 0 for d in data for v in d) else "linear")
+            ax.set_xticks(range(1, len(groups) + 1), groups, fontsize=8)
+            ax.set_yscale("log" if positive else "linear")
         elif kind == "heatmap":
             kx, ky = numeric
             first = [r for r in done if group(r) == groups[0]]
@@ -686,13 +742,13 @@ def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
                 v = _number(r[m])
                 if v is not None:
                     grid[ys.index(_number(r[ky])), xs.index(_number(r[kx]))] = v
-            positive = np.nanmin(grid) > 0 if np.isfinite(grid).any() else False
-            shown = np.log10(grid) if positive else grid
-            im = ax.imshow(shown, origin="lower", aspect="auto", cmap="viridis")
-            ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], fontsize=7)
-            ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=7)
+            pos = np.nanmin(grid) > 0 if np.isfinite(grid).any() else False
+            im = ax.imshow(np.log10(grid) if pos else grid, origin="lower", aspect="auto",
+                           cmap="viridis")
+            ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], fontsize=8)
+            ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=8)
             ax.set(xlabel=kx, ylabel=ky)
-            fig.colorbar(im, ax=ax, label=("log10 " if positive else "") + label)
+            fig.colorbar(im, ax=ax, label="log10 of the value" if pos else "value")
             if len(groups) > 1:
                 label += f" ({groups[0]})"
         elif kind == "lines":
@@ -705,29 +761,54 @@ def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
                     ax.plot(*zip(*pts), marker=st["marker"] or "o", ls=st["ls"], ms=5,
                             color=f"C{i}", label=g)
             ax.set_xlabel(k)
-            values = [_number(r[m]) for r in done if _number(r[m]) is not None]
-            if values and min(values) > 0:
+            if positive:
                 ax.set_yscale("log")
-            if len(groups) > 1:
-                ax.legend(fontsize=7)
-        else:
-            values = [_number(r[m]) for r in done]
-            names = [group(r) for r in done]
-            ax.bar(range(len(values)), [v if v is not None else np.nan for v in values],
-                   color="C0")
-            ax.set_xticks(range(len(values)), names, rotation=60, ha="right", fontsize=6)
-            if all(v is not None and v > 0 for v in values):
+        elif kind == "points":
+            cats = order[axis_key]
+            width = 0.7 / max(1, len(groups))
+            for i, g in enumerate(groups):
+                xs, ys = [], []
+                for r in done:
+                    v = _number(r[m])
+                    if group(r, series_keys) == g and v is not None:
+                        xs.append(cats.index(str(r[axis_key])) + (i - (len(groups) - 1) / 2)
+                                  * width)
+                        ys.append(v)
+                st = STYLES[i % len(STYLES)]
+                ax.plot(xs, ys, ls="none", marker=st["marker"] or "o", ms=6, color=f"C{i}",
+                        label=g)
+            ax.set_xticks(range(len(cats)), [shown(axis_key, c) for c in cats], fontsize=8)
+            ax.set_xlabel(axis_key)
+            if positive:
                 ax.set_yscale("log")
-        ax.set_title(label, fontsize=9)
+        else:  # bars: one category, a linear axis from zero
+            (k,) = categorical
+            cats = order[k]
+            heights = []
+            for c in cats:
+                v = next((_number(r[m]) for r in done if str(r[k]) == c), None)
+                heights.append(np.nan if v is None else v)
+            ax.bar(range(len(cats)), heights, color=[f"C{i}" for i in range(len(cats))])
+            ax.set_xticks(range(len(cats)), [shown(k, c) for c in cats], fontsize=9)
+            ax.set_ylim(0, None)
+            ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4))
+        if not positive and kind in ("lines", "points", "boxes"):
+            ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4), useOffset=False)
+        ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3, which="both")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
     for ax in list(axes.flat)[len(metrics):]:
         ax.set_visible(False)
     failed = len(rows) - len(done)
     fig.suptitle(f"sweep {sweep.name}: {len(done)} runs done"
                  + (f", {failed} failed (not shown)" if failed else ""))
-    fig.tight_layout()
+    if handles and len(groups) > 1 and kind in ("lines", "points"):
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5),
+                   fontsize=9, frameon=False)
+        fig.tight_layout(rect=(0, 0.06, 1, 1))
+    else:
+        fig.tight_layout()
     path = out / "sweep.png"
     fig.savefig(path, dpi=110, bbox_inches="tight")
     plt.close(fig)
-    files.append(path)
-    return files
+    return [path]
