@@ -291,7 +291,7 @@ def test_an_ssd_name_must_be_a_folder_name(tmp_path):
 @pytest.mark.parametrize("edit,needle", [
     (("stop = 120.0", "stop = 1" + "0" * 400), "experiment.stop: error: 1000000000"),
     (("start = 0.0", "start = -1e308"), None),
-    (("step = 1e-4", "step = 5e-324"), "more than 1e+10 steps"),
+    (("step = 1e-4", "step = 5e-324"), "more than the 1e+08 a run may take (set TMR_MAX_STEPS"),
     (("output_interval = 1e-2", "output_interval = 1e308"), "experiment.output_interval"),
     (('fmu = "TrackedRobot"', 'fmu = "' + "a" * 300 + '"'), "robot: error: fmu = 'aaaa"),
     (('fmu = "TrackedRobot"\n', 'fmu = "TrackedRobot"\nparameters = { x0 = 1' + "0" * 400

@@ -240,4 +240,4 @@ metrics = []
     assert r.returncode == 0, r.stderr
     rows = _rows(out / "sweep.csv")
     assert [x["status"] for x in rows] == ["done", "failed"], rows
-    assert "the worker running it failed" in rows[1]["error"]
+    assert rows[1]["error"] == "its worker died (the process running it ended: a crash or a kill)"

@@ -260,7 +260,7 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
 
 
 def run_sweep(sweep, *, out, workers=None, scheduler=None, stop_time=None, keep_runs=False,
-              fmu_dir=None, progress=False) -> list[dict]:
+              fmu_dir=None, progress=False, force=False) -> list[dict]:
     """Run a sweep file (a built-in sweep's name such as ``"observers"``, or a path) on Dask,
     writing ``out/sweep.csv`` as runs finish (the same call again resumes), and return its
     rows (one dict per run: the varied values, the metrics, the status)."""
@@ -271,5 +271,5 @@ def run_sweep(sweep, *, out, workers=None, scheduler=None, stop_time=None, keep_
     ensure_built(locations.block_names(), dest=fmu_dir, quiet=True)
     spec = load(sweep, stop=stop_time, fmu_dir=fmu_dir)
     _run(spec, Path(out), workers=workers, scheduler=scheduler, keep_runs=keep_runs,
-         quiet=not progress, fmu_dir=fmu_dir)
+         quiet=not progress, fmu_dir=fmu_dir, force=force)
     return read_table(Path(out) / "sweep.csv")

@@ -136,7 +136,7 @@ def make_parser() -> argparse.ArgumentParser:
                    "SSP package (.ssp)")
     _add_swap(p)
     _add_set(p)
-    _add_experiment(p, only=("algorithm", "input_interpolation"))
+    _add_experiment(p)
 
     p = sub.add_parser("run", help="run a scenario: results.csv, the resolved scenario, plots",
                        description="Run a scenario. Writes DIR/results.csv, DIR/scenario.toml "
@@ -211,6 +211,9 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--stop-time", type=float, metavar="T", help="stop time of every run [s]")
     p.add_argument("--keep-runs", action="store_true",
                    help="keep each run's results folder under DIR/runs/")
+    p.add_argument("--force", action="store_true",
+                   help="replace a sweep.csv of another sweep in DIR (the same sweep resumes "
+                        "without it)")
     p.add_argument("--dry-run", action="store_true",
                    help="check the sweep and print its runs, without running anything")
     p.add_argument("--no-plots", action="store_true", help="no sweep.png")
@@ -511,7 +514,7 @@ def cmd_sweep(args):
         return 0
     out = Path(args.out or Path("out") / sweep.name)
     summary = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler,
-                        keep_runs=args.keep_runs, quiet=args.quiet)
+                        keep_runs=args.keep_runs, quiet=args.quiet, force=args.force)
     rows = read_table(out / "sweep.csv")
     files = [] if args.no_plots else plot_sweep(sweep, rows, out)
     if not args.quiet:
@@ -684,7 +687,11 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     argv = _take_fmu_dir(argv)
     debug = "--debug" in argv  # accepted before or after the subcommand
-    args = parser.parse_args(_negative_numbers([a for a in argv if a != "--debug"]))
+    args, extra = parser.parse_known_args(_negative_numbers([a for a in argv if a != "--debug"]))
+    if extra:  # the subcommand's usage, not the top level's
+        sub = parser._subparsers._group_actions[0].choices.get(args.command) \
+            if args.command else None
+        (sub or parser).error(f"unrecognized arguments: {' '.join(extra)}")
     args.debug = debug
     if not args.command:
         parser.print_help()

@@ -114,6 +114,14 @@ class _Signals:
         self.old.clear()
 
 
+class TimeLimit(RuntimeError):
+    """The stepping took longer than the run's time limit (a sweep's ``run_timeout``)."""
+
+    def __init__(self, t, limit):
+        self.t = t
+        super().__init__(f"the run took more than its time limit of {limit:g} s of wall time")
+
+
 class NonFiniteError(RuntimeError):
     """A block produced a non-finite value."""
 
@@ -386,7 +394,8 @@ class Execution:
     def __init__(self, checked: Checked, out_dir, cache: FMUCache | None = None,
                  quiet: bool = False, echo_log: bool = False, integrals=None,
                  threshold: float = 1e-5, provenance: dict | None = None,
-                 overwrite: bool = False, peaks=None, metrics=None):
+                 overwrite: bool = False, peaks=None, metrics=None,
+                 time_limit: float | None = None):
         """``integrals``: ``{name: ("block.port", "block.port" or None)}``: for each, the error
         ``e = a - b`` (or ``a``) is integrated at every communication step, by the trapezoidal
         rule on the exact time grid, into ``IAE = int |e| dt`` and ``ITAE = int t |e| dt``; the
@@ -421,6 +430,8 @@ class Execution:
         self.provenance = dict(provenance or {})
         #: replace an earlier run's results in ``out_dir`` (``--force``); else refuse
         self.overwrite = overwrite
+        #: seconds of wall time the stepping may take (a sweep's run_timeout); None: no limit
+        self.time_limit = time_limit
 
     # --------------------------------------------------------------- setup
     def _instantiate(self):
@@ -545,6 +556,7 @@ class Execution:
                 steps = [p.step_row() for p in plans] if kernel is None else []
                 snapshots = [p for p in plans if p.keeps_snapshots]
                 isfinite = math.isfinite
+                limit = self.time_limit
                 for k in range(n):
                     t = t0 + k * h
                     if kernel is not None:
@@ -593,6 +605,9 @@ class Execution:
                         progress.update(k + 1, t_next)
                     if signals.caught is not None:
                         signals.check(t0 + (k + 1) * h, self)
+                    if limit is not None and not k & 255 and \
+                            _time.perf_counter() - loop0 > limit:
+                        raise TimeLimit(t0 + (k + 1) * h, limit)
                 k = n
                 self.loop_time = _time.perf_counter() - loop0
                 csv.flush()
@@ -603,6 +618,11 @@ class Execution:
                 if isinstance(csv, MemoryWriter):
                     error.data = csv.array()  # what was recorded up to the failure
                 raise error from exc
+            except TimeLimit as exc:
+                status = {"status": "failed", "error": str(exc), "step": k}
+                kept = self._keep(csv)
+                raise RunError(f"run stopped at t = {exc.t:.9g} s: {exc}", results, kept) \
+                    from None
             except DiskFull as exc:
                 status = {"status": "failed", "error": exc.message, "step": k}
                 raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc.message}") \

@@ -19,13 +19,21 @@ import os
 import time
 from pathlib import Path
 
-from .plot import FIGURES
+from .paper_model import COMPARE_FIGURES, FIGURES
 
 LOCK = ".tmr-cosim.lock"
 #: the files this tool writes into an output folder (removed by --force before a new run)
 OWN_FILES = ("results.csv", "run.json", "scenario.toml", "indices.txt", "animation.gif",
-             "report.md", "data.json")
-OWN_FIGURES = FIGURES + ("compare_trajectory", "compare_errors")
+             "report.md", "data.json", "sweep.csv", "sweep.png")
+OWN_FIGURES = FIGURES + COMPARE_FIGURES
+
+
+def _own_names():
+    yield from OWN_FILES
+    for stem in OWN_FIGURES:
+        for ext in ("png", "pdf"):
+            yield f"{stem}.{ext}"
+    yield "runs"
 
 
 class OutputError(RuntimeError):
@@ -68,9 +76,13 @@ def _earlier(path: Path, markers) -> str | None:
 class RunFolder:
     """One claimed output folder; use as a context manager or call :meth:`release`."""
 
-    def __init__(self, path, force: bool = False, markers=("run.json", "results.csv")):
+    def __init__(self, path, force: bool = False, markers=("run.json", "results.csv"),
+                 links: bool | None = None):
+        """``links``: whether symbolic links at this tool's file names may be removed (default:
+        with ``force``); else they are refused."""
         self.path = Path(path)
         self.force = force
+        self.links = force if links is None else links
         self.markers = markers
         self._lock = None
 
@@ -85,6 +97,7 @@ class RunFolder:
                 from None
         self._take_lock()
         try:
+            self._no_links()
             earlier = _earlier(path, self.markers)
             if earlier and not self.force:
                 raise OutputError(f"{path} holds an earlier run's results ({earlier}); "
@@ -120,6 +133,19 @@ class RunFolder:
             return
         raise OutputError(f"cannot take the lock {lock}")
 
+    def _no_links(self):
+        """A symbolic link at a name this tool writes would send the results elsewhere:
+        refused, or removed (the link, not what it points to) with ``force``."""
+        links = [self.path / n for n in _own_names() if (self.path / n).is_symlink()]
+        if links and not self.links:
+            first = links[0]
+            raise OutputError(f"{first} is a symbolic link (to {os.readlink(first)}); this "
+                              "tool writes only into its output folder: remove the link"
+                              + (f" and {len(links) - 1} more" if len(links) > 1 else "")
+                              + ", or add --force, which removes the links")
+        for link in links:
+            link.unlink()
+
     def _remove_own_files(self):
         for name in OWN_FILES:
             (self.path / name).unlink(missing_ok=True)
@@ -146,7 +172,10 @@ def write_bytes(path, data: bytes) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        tmp.write_bytes(data)
+        tmp.unlink(missing_ok=True)  # a link planted at the temporary name is not followed
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
@@ -160,6 +189,48 @@ def write_text(path, text: str) -> None:
 def write_json(path, data) -> None:
     """``data`` as JSON at ``path``, atomically."""
     write_text(path, json.dumps(data, indent=2, default=float) + "\n")
+
+
+def private_dir(path) -> Path:
+    """A cache folder that only this user can write: made with mode 0700; an existing one that
+    is a link, someone else's, or writable by others is refused (what is in it would be
+    trusted)."""
+    import stat
+
+    path = Path(path)
+    try:
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
+        st = os.lstat(path)
+    except OSError as exc:
+        raise OutputError(f"cannot create the cache folder {path}: {_reason(exc)}") from None
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+        raise OutputError(f"the cache folder {path} is not a folder of its own (a link or a "
+                          "file); remove it")
+    if st.st_uid != os.getuid() or st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise OutputError(f"the cache folder {path} belongs to another user or others may "
+                          "write into it; remove it, or set TMR_CACHE_DIR to a folder of yours")
+    return path
+
+
+def cached_blob(folder, data: bytes, suffix: str = ".fmu") -> Path:
+    """``data`` in the content-addressed cache ``folder`` (see :func:`private_dir`), as
+    ``<sha256><suffix>``; an entry that is there is used only if its bytes have that hash (a
+    truncated or replaced entry is written again)."""
+    import hashlib
+
+    folder = private_dir(folder)
+    digest = hashlib.sha256(data).hexdigest()
+    target = folder / f"{digest}{suffix}"
+    try:
+        if not target.is_symlink() and target.is_file() and \
+                hashlib.sha256(target.read_bytes()).hexdigest() == digest:
+            return target
+    except OSError:
+        pass
+    if target.is_symlink():
+        target.unlink()
+    write_bytes(target, data)
+    return target
 
 
 def _mount_of(path: Path) -> str:
@@ -219,7 +290,15 @@ class CsvWriter:
 
     def __init__(self, path, chunk: int = 1 << 16, every: float = 2.0):
         self.path = Path(path)
-        self.f = open(self.path, "wb", buffering=0)
+        try:  # never through a link (RunFolder refuses one; this covers a planted one)
+            fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW,
+                         0o644)
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise OutputError(f"{self.path} is a symbolic link: refusing to write "
+                                  "through it") from None
+            raise
+        self.f = os.fdopen(fd, "wb", buffering=0)
         self.chunk, self.every = chunk, every
         self.pending, self.size = [], 0
         self.pending_rows, self.pending_t = 0, None

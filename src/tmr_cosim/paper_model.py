@@ -11,6 +11,11 @@ import numpy as np
 
 from .results import integrals
 
+#: the figures of one run of the paper's loop (``tmr_cosim.plot.plot_results``), and of a
+#: comparison (``plot_overlay``)
+FIGURES = ("trajectory", "pose", "velocities", "disturbances", "torques", "errors")
+COMPARE_FIGURES = ("compare_trajectory", "compare_errors")
+
 #: the paper's settling threshold for |e| (its Table 5)
 THRESHOLD = 1e-5
 

@@ -15,9 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .paper_model import THRESHOLD
-
-FIGURES = ("trajectory", "pose", "velocities", "disturbances", "torques", "errors")
+from .paper_model import FIGURES, THRESHOLD  # noqa: F401 (FIGURES: what plot_results draws)
 #: the zoom panels show the first ZOOM seconds; the full run's limits fit what follows them
 ZOOM = 2.0
 STYLES = [dict(ls="-", marker=None), dict(ls="--", marker="o"), dict(ls=":", marker="s"),
@@ -37,10 +35,20 @@ def _have(res, *cols):
 
 
 def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
+    """Each format into ``out_dir/name.fmt`` through a temporary file and a rename, so that a
+    file (or a symbolic link planted) at that name is replaced, never written through."""
+    import os
+
     paths = []
     for fmt in formats:
         p = out_dir / f"{name}.{fmt}"
-        fig.savefig(p, dpi=130, bbox_inches="tight")
+        tmp = out_dir / f".{name}.{os.getpid()}.tmp.{fmt}"
+        try:
+            tmp.unlink(missing_ok=True)
+            fig.savefig(tmp, dpi=130, bbox_inches="tight", format=fmt)
+            os.replace(tmp, p)
+        finally:
+            tmp.unlink(missing_ok=True)
         paths.append(p)
     _plt().close(fig)
     return paths

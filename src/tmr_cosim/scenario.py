@@ -44,8 +44,18 @@ from . import locations
 ALGORITHMS = ("gauss-seidel", "jacobi")
 #: the "file" of a problem caused by --set or --swap
 COMMAND_LINE = "command line"
-#: the most communication steps a run may have (10^10: days of stepping)
-MAX_STEPS = 10**10
+#: the most communication steps a run may have: 10^8 (over an hour at 45 us a step);
+#: $TMR_MAX_STEPS raises it
+def max_steps() -> int:
+    import os
+
+    try:
+        return max(1, int(float(os.environ.get("TMR_MAX_STEPS", "1e8"))))
+    except ValueError:
+        return 10**8
+
+
+MAX_STEPS = max_steps()
 INTERPOLATIONS = ("linear", "none")
 _CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.([A-Za-z_][\w.]*)\s*->\s*([A-Za-z_]\w*)\."
                          r"([A-Za-z_][\w.]*)\s*$")
@@ -68,10 +78,10 @@ class Problem:
 class ScenarioError(ValueError):
     """A scenario that cannot run; ``problems`` lists every error found (and the warnings)."""
 
-    def __init__(self, problems):
+    def __init__(self, problems, what: str = "the scenario"):
         self.problems = list(problems)
         errors = [p for p in self.problems if not p.warning]
-        head = f"{len(errors)} problem{'s' if len(errors) != 1 else ''} in the scenario"
+        head = f"{len(errors)} problem{'s' if len(errors) != 1 else ''} in {what}"
         super().__init__(head + ":\n  " + "\n  ".join(str(p) for p in self.problems))
 
 
@@ -249,6 +259,7 @@ class Scenario:
                     problems.append(Problem(file, where, message))
                 else:
                     experiment[o.name] = o.value
+                    origins[("experiment", o.name)] = o.origin
                 continue
             if o.block not in blocks:
                 problems.append(Problem(file, where, f"no block named {o.block!r} (blocks: "
@@ -501,9 +512,11 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
     if not span_ok:
         err("experiment.stop", f"stop = {exp.stop!r} must be after start = {exp.start!r}")
     n = (exp.stop - exp.start) / exp.step if step_ok and span_ok else None
-    if n is not None and not (math.isfinite(n) and n <= MAX_STEPS):
-        err("experiment.step", f"{exp.step!r} s from {exp.start!r} to {exp.stop!r} s is more "
-            f"than {MAX_STEPS:.0e} steps")
+    limit = max_steps()
+    if n is not None and not (math.isfinite(n) and n <= limit):
+        err("experiment.step", f"{exp.step!r} s from {exp.start!r} to {exp.stop!r} s is "
+            f"{n:.3g} steps, more than the {limit:.0e} a run may take (set TMR_MAX_STEPS to "
+            "allow more)", origin=origins.get(("experiment", "step")))
         n = None
     if not (math.isfinite(exp.output_interval) and exp.output_interval > 0):
         err("experiment.output_interval", f"{exp.output_interval!r} must be positive")
@@ -518,7 +531,9 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
     elif step_ok:
         err("experiment.output_interval", f"{exp.output_interval!r} s is shorter than the step "
             f"{exp.step!r} s")
-    if n is not None and abs(n - round(n)) > 1e-6 * max(n, 1.0):
+    # within a millionth of one step (not of the whole span: 100.00009 s is not 10^6 steps
+    # of 0.1 ms), so that the run ends at its stop time
+    if n is not None and abs(n - round(n)) > 1e-6:
         err("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
             f"number of steps of {exp.step!r} s")
 
@@ -555,6 +570,18 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
                 err(f"{b.name}.no_feedthrough", problem,
                     origin=origins.get((b.name, "no_feedthrough")))
         interfaces[b.name], paths[b.name] = iface, path
+        max_step = iface.variables.get("max_step")
+        if max_step is not None and max_step.causality == "parameter" and step_ok:
+            value = b.parameters.get("max_step", max_step.start)
+            if isinstance(value, (int, float)) and value > 0:
+                from tmr_core.mathfn import MAX_SUBSTEPS
+
+                need = exp.step / value
+                if not need <= MAX_SUBSTEPS:
+                    err(f"{b.name}.max_step", f"max_step = {value!r} s makes each step of "
+                        f"{exp.step!r} s {need:.3g} RK4 sub-steps, more than the "
+                        f"{MAX_SUBSTEPS} one step may take: use a larger max_step",
+                        origin=origins.get((b.name, "max_step")))
         typed_ok = True
         for pname, value in b.parameters.items():
             var = iface.variables.get(pname)

@@ -190,7 +190,7 @@ def read_ssp(path) -> Scenario:
     """
     import hashlib
 
-    from .outdir import write_bytes
+    from .outdir import OutputError, cached_blob, write_bytes
 
     path = Path(path)
     file = str(path)
@@ -282,15 +282,11 @@ def read_ssp(path) -> Scenario:
             except (zipfile.BadZipFile, OSError, EOFError) as exc:
                 problems.append(Problem(file, where, f"{entry} cannot be read: {exc}"))
                 continue
-            digest = hashlib.sha256(data).hexdigest()
-            target = cache / f"{digest}.fmu"
-            if not target.is_file():
-                try:
-                    cache.mkdir(parents=True, exist_ok=True)
-                    write_bytes(target, data)
-                except OSError as exc:
-                    raise problem(f"cannot store {entry} in the FMU cache {cache}: "
-                                  f"{exc.strerror or exc}") from None
+            try:
+                target = cached_blob(cache, data)  # checked against its hash, or rewritten
+            except (OSError, OutputError) as exc:
+                raise problem(f"cannot store {entry} in the FMU cache {cache}: "
+                              f"{getattr(exc, 'strerror', None) or exc}") from None
             ours = comp.find("ssd:Annotations/ssc:Annotation/tmr:Block", NS)
             nof = tuple((ours.get("noFeedthrough") or "").split()) if ours is not None else ()
             blocks.append(Block(name, str(target), params, nof))

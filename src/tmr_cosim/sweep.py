@@ -54,15 +54,18 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from . import metrics as M
-from .outdir import RunFolder, write_bytes, write_text
+from .outdir import OutputError, RunFolder, write_bytes, write_text
 from .scenario import (SETTINGS, Override, Problem, Scenario, ScenarioError, _toml, check,
                        name_problem, parse, setting_problem)
 
 
-_TOP = {"name", "description", "scenario", "metrics", "threshold", "experiment", "grid", "zip",
+_TOP = {"name", "description", "scenario", "metrics", "threshold", "run_timeout", "experiment",
+        "grid", "zip",
         "random"}
 _DISTRIBUTIONS = ("uniform", "normal", "loguniform", "choice")
 MAX_RUNS = 100_000
+#: what a ScenarioError of a sweep file says it is in
+WHAT = "the sweep file"
 #: what a block's log says when it refused a step because its numbers blew up
 _DIVERGED = ("overflow", "became inf", "became nan", "the state overflowed")
 
@@ -88,6 +91,8 @@ class Sweep:
     threshold: float = 1e-5
     description: str = ""
     shape: dict = field(default_factory=dict)  # {"grid": [...], "zip": [...], "random": [...]}
+    #: seconds of stepping a run may take before it is stopped and recorded as failed
+    run_timeout: float | None = None
 
 
 def _is_number(v):
@@ -200,12 +205,12 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     try:
         data = tomllib.loads(path.read_text())
     except OSError as exc:
-        raise ScenarioError([Problem(file, "file", f"cannot read: {exc.strerror or exc}")]) \
-            from None
+        raise ScenarioError([Problem(file, "file", f"cannot read: {exc.strerror or exc}")],
+                            WHAT) from None
     except UnicodeDecodeError:
-        raise ScenarioError([Problem(file, "file", "not a text file")]) from None
+        raise ScenarioError([Problem(file, "file", "not a text file")], WHAT) from None
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError([Problem(file, "TOML", str(exc))]) from None
+        raise ScenarioError([Problem(file, "TOML", str(exc))], WHAT) from None
     for key in data:
         if key not in _TOP:
             err(key, f"unknown key (allowed: {', '.join(sorted(_TOP))})")
@@ -215,7 +220,8 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
         err("name", bad)
     if not isinstance(data.get("scenario"), str):
         raise ScenarioError(problems + [Problem(file, "scenario", "missing: the base scenario, "
-                                                "e.g. scenario = \"../scenarios/paper.toml\"")])
+                                                "e.g. scenario = \"../scenarios/paper.toml\"")],
+                            WHAT)
     given = path.parent / data["scenario"]
     scenario_path = (given if given.exists() else resolve(data["scenario"])).resolve()
     try:
@@ -223,7 +229,7 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     except ScenarioError as exc:
         raise ScenarioError(problems + [Problem(file, "scenario", f"the base scenario "
                                                 f"{scenario_path}: {p}") for p in
-                                        exc.problems]) from None
+                                        exc.problems], WHAT) from None
 
     metrics = data.get("metrics", list(M.DEFAULT))
     if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
@@ -234,6 +240,11 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
         err("metrics", f"unknown {', '.join(map(repr, unknown))} (known: "
                        f"{', '.join(M.METRICS)})")
         metrics = [m for m in metrics if m in M.METRICS]
+    run_timeout = data.get("run_timeout")
+    if run_timeout is not None and not (_is_number(run_timeout) and run_timeout > 0
+                                        and math.isfinite(run_timeout)):
+        err("run_timeout", f"{run_timeout!r} must be a positive number of seconds")
+        run_timeout = None
     threshold = data.get("threshold", 1e-5)
     if not _is_number(threshold) or not threshold > 0:
         err("threshold", f"{threshold!r} must be a positive number")
@@ -367,7 +378,7 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     if n_runs > MAX_RUNS:
         err("grid", f"{n_runs} runs, more than {MAX_RUNS}")
     if problems:
-        raise ScenarioError(problems)
+        raise ScenarioError(problems, WHAT)
 
     varied = list(sections["grid"]) + list(sections["zip"]) + list(distributions)
     runs = []
@@ -382,11 +393,12 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
             except ScenarioError as exc:
                 problems += [p for p in exc.problems if not p.warning]
         if problems:
-            raise ScenarioError(problems)
+            raise ScenarioError(problems, WHAT)
     return Sweep(str(name), file, base, varied, runs, tuple(metrics), float(threshold),
                  str(data.get("description", "")),
                  {"grid": list(sections["grid"]), "zip": list(sections["zip"]),
-                  "random": list(distributions)})
+                  "random": list(distributions)},
+                 float(run_timeout) if run_timeout is not None else None)
 
 
 def _check_experiment(where, key, value, err):
@@ -414,18 +426,21 @@ def _fmu_blobs(sweep: Sweep, fmu_dir) -> tuple[dict, dict]:
 
 
 def _local_fmus(blobs: dict) -> Path:
-    """The worker's copies of the FMUs, by content (written once per machine)."""
-    where = Path(tempfile.gettempdir()) / f"tmr-sweep-fmus-{os.getuid()}"
-    where.mkdir(parents=True, exist_ok=True)
+    """The worker's copies of the FMUs, by content, in a private cache folder of this user
+    (``~/.cache/tmr-cosim/sweep-fmus``, or under ``$TMR_CACHE_DIR``); every entry is checked
+    against its hash before it is used (see :func:`tmr_cosim.outdir.cached_blob`)."""
+    from . import locations
+    from .outdir import cached_blob
+
+    where = locations.cache_dir() / "sweep-fmus"
     for sha, data in blobs.items():
-        target = where / f"{sha}.fmu"
-        if not target.is_file():
-            write_bytes(target, data)
+        if cached_blob(where, data).name != f"{sha}.fmu":
+            raise ValueError(f"an FMU sent to this worker does not have the hash {sha}")
     return where
 
 
 def run_task(index: int, scenario_toml: str, fmus: dict, blobs: dict, metrics, threshold,
-             keep: bool) -> dict:
+             keep: bool, time_limit: float | None = None) -> dict:
     """One run on a worker: the scenario (TOML), its FMUs by content; returns the row."""
     from .fmu import FMUCache, FMUCallError
     from .master import Execution, NonFiniteError, RunError
@@ -444,7 +459,7 @@ def run_task(index: int, scenario_toml: str, fmus: dict, blobs: dict, metrics, t
             out = Path(tmp) / "run"
             try:
                 result = Execution(checked, out, cache=cache, quiet=True, metrics=metrics,
-                                   threshold=threshold).run()
+                                   threshold=threshold, time_limit=time_limit).run()
                 row["metrics"] = result.metrics
             except RunError as exc:
                 cause = exc.__cause__
@@ -478,14 +493,23 @@ class SweepTable:
         self.columns = (["index", "key"] + sweep.varied + list(sweep.metrics)
                         + ["status", "error", "diverged_at", "wall_time_s"])
 
-    def done_rows(self) -> dict:
-        """The rows of finished runs already in the file, by key (a torn last line skipped)."""
+    def done_rows(self, force: bool = False) -> dict:
+        """The rows of finished runs already in the file, by key (a torn last line skipped).
+        A file of another sweep (other columns: other varied keys or metrics) is refused,
+        never replaced, unless ``force``: hours of runs may be in it."""
         if not self.path.is_file():
             return {}
         with open(self.path, newline="") as f:
             reader = csv.DictReader(f)
             if reader.fieldnames != self.columns:
-                return {}
+                if force:
+                    return {}
+                theirs = set(reader.fieldnames or ())
+                diff = sorted(theirs ^ set(self.columns))
+                raise OutputError(
+                    f"{self.path} holds the results of another sweep (its columns differ: "
+                    f"{', '.join(diff[:6])}{', ...' if len(diff) > 6 else ''}); nothing was "
+                    "run: choose another --out, or add --force to replace that file")
             rows = [r for r in reader if r.get("status") == "done" and r.get("key")]
         return {r["key"]: r for r in rows}
 
@@ -532,7 +556,8 @@ def dry_run_text(sweep: Sweep) -> str:
 
 
 def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str | None = None,
-              keep_runs: bool = False, quiet: bool = False, fmu_dir=None) -> dict:
+              keep_runs: bool = False, quiet: bool = False, fmu_dir=None,
+              force: bool = False) -> dict:
     """Run the sweep's runs that are not done yet; return a summary."""
     from distributed import Client, LocalCluster, as_completed
 
@@ -540,10 +565,14 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
     from .master import Progress
 
     out = Path(out_dir)
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise ScenarioError([Problem("command line", f"--workers {workers}",
+                                     "the number of worker processes must be 1 or more")],
+                            "the command line")
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
-    with RunFolder(out, force=True, markers=()):  # a lock; resuming is the point
+    with RunFolder(out, force=True, markers=(), links=False):  # a lock; resuming is the point
         table = SweepTable(out / "sweep.csv", sweep)
-        done = table.done_rows()
+        done = table.done_rows(force)
         kept = [done[r.key] for r in sweep.runs if r.key in done]
         table.start(kept)
         todo = [r for r in sweep.runs if r.key not in done]
@@ -560,24 +589,29 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
                     client = Client(scheduler, timeout="30s")
                 except OSError as exc:
                     raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
-                                                 f"cannot reach the Dask scheduler: {exc}")]) \
-                        from None
+                                                 f"cannot reach the Dask scheduler: {exc}")],
+                                        "the command line") from None
                 try:
                     client.wait_for_workers(1, timeout=120)
                 except Exception:  # dask raises TimeoutError of its own
                     client.close()
                     raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
                                                  "the scheduler has no workers after 120 s; "
-                                                 f"start some with 'dask worker {scheduler}'")]) \
-                        from None
+                                                 f"start some with 'dask worker {scheduler}'")],
+                                        "the command line") from None
             else:
                 n = workers or os.cpu_count() or 1
                 cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                        dashboard_address=":0", silence_logs=40)
                 client = Client(cluster)
             try:
+                try:  # the dashboard needs bokeh: no link where it cannot work
+                    import bokeh  # noqa: F401
+                    board = f", dashboard {client.dashboard_link}"
+                except ImportError:
+                    board = ""
                 say(f"dask: {len(client.scheduler_info()['workers'])} workers, scheduler "
-                    f"{client.scheduler.address}, dashboard {client.dashboard_link}")
+                    f"{client.scheduler.address}{board}")
                 shared = client.scatter(blobs, broadcast=True)
                 futures = {}
                 for run in todo:
@@ -586,6 +620,7 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
                                         {sha: shared[sha] for sha in set(per_run[run.index]
                                                                          .values())},
                                         list(sweep.metrics), sweep.threshold, keep_runs,
+                                        sweep.run_timeout,
                                         key=f"tmr-run-{sweep.name}-{run.index}-{run.key}",
                                         pure=False)
                     futures[fut] = run
@@ -596,15 +631,23 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
                     try:
                         result = fut.result()
                     except Exception as exc:  # the worker died (a crash), or was lost
-                        result = {"status": "failed", "error": f"the worker running it failed "
-                                  f"({type(exc).__name__}: {exc})", "diverged_at": None,
+                        name = type(exc).__name__
+                        why = ("its worker died (the process running it ended: a crash or a "
+                               "kill)" if "Cancelled" in name or "forgotten" in str(exc) or
+                               "KilledWorker" in name else
+                               f"the worker running it failed ({name}: {exc})")
+                        result = {"status": "failed", "error": why, "diverged_at": None,
                                   "metrics": {}, "files": {}, "wall_time_s": float("nan")}
                     table.append(_row(sweep, run, result))
                     if keep_runs and result.get("files"):
                         where = out / "runs" / f"{run.index:04d}"
+                        if where.is_symlink():
+                            raise OutputError(f"{where} is a symbolic link (to "
+                                              f"{os.readlink(where)}); this tool writes only "
+                                              "into its output folder: remove the link")
                         where.mkdir(parents=True, exist_ok=True)
                         for name, data in result["files"].items():
-                            (where / name).write_bytes(data)
+                            write_bytes(where / name, data)
                     summary["ran"] += 1
                     summary["failed"] += result["status"] != "done"
                     finished += 1
