@@ -156,3 +156,134 @@ def test_a_number_of_workers_below_one_is_one_line(tmp_path, n):
             tmp_path / "o", "--no-plots", timeout=120)
     _one_line_error(r, f"error: 1 problem in the command line:\n  command line: --workers {n}: "
                        "error: the number of worker processes must be 1 or more")
+
+
+# ------------------------------------------------------------------ 5. damaged FMUs, deaths
+def test_a_damaged_fmu_is_refused_by_validate_info_and_run(tmp_path, fmu_dir):
+    import zipfile
+
+    damaged = tmp_path / "FTESO.fmu"
+    with zipfile.ZipFile(fmu_dir / "FTESO.fmu") as zin, zipfile.ZipFile(damaged, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item)
+            if item.filename == "binaries/linux64/FTESO.so":
+                data = data[:10000]  # the zip is whole, the library truncated
+            zout.writestr(item, data)
+    want = (f"{damaged} is damaged: binaries/linux64/FTESO.so does not match the checksum its "
+            "build recorded; rebuild it (tmr-cosim build)")
+    for args in (("validate", PAPER, "--swap", f"observer={damaged}"), ("info", damaged),
+                 ("run", PAPER, "--stop-time", "0.01", "--swap", f"observer={damaged}",
+                  "--out", tmp_path / "o")):
+        r = cli(*args)
+        _one_line_error(r, want)
+        assert "warning" not in r.stderr  # no follow-on warnings after the error
+    assert not (tmp_path / "o" / "run.json").exists()
+
+
+def test_a_run_whose_process_died_is_recognized_by_the_next_command(tmp_path):
+    import json
+    import signal
+    import time
+
+    out = tmp_path / "died"
+    p = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "run", str(PAPER),
+                          "--stop-time", "30", "--out", str(out), "--no-plots", "--quiet"],
+                         cwd=ROOT)
+    for _ in range(600):
+        if (out / "run.json").is_file() and json.loads((out / "run.json").read_text())[
+                "status"] == "running":
+            break
+        time.sleep(0.05)
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["pid"] == p.pid and meta["status"] == "running"
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    r = cli("run", PAPER, "--stop-time", "0.01", "--out", out)
+    _one_line_error(r, f"status 'running, but its process {p.pid} is gone: it died (killed, or "
+                       "crashed) after the last rows in results.csv'")
+
+
+# ------------------------------------------------------------------ 6. the review's defects
+def test_an_export_keeps_two_different_fmus_of_one_file_name_and_no_empty_connections(
+        tmp_path, fmu_dir, fmu_cache):
+    import shutil
+    import zipfile
+
+    from lxml import etree
+    import fmpy.ssp
+
+    from tmr_cosim.load import read
+    from tmr_cosim.scenario import check, parse
+    from tmr_cosim.ssp import export_ssp
+
+    for name, block in (("a", "Noise"), ("b", "Disturbance")):
+        (tmp_path / name).mkdir()
+        shutil.copyfile(fmu_dir / f"{block}.fmu", tmp_path / name / "src.fmu")
+    sc = parse(f'[blocks.n]\nfmu = "{tmp_path}/a/src.fmu"\n[blocks.d]\n'
+               f'fmu = "{tmp_path}/b/src.fmu"\n[experiment]\nstop = 0.01\n',
+               str(tmp_path / "two.toml"))
+    ssp = export_ssp(check(sc, fmu_cache, fmu_dir), tmp_path / "two.ssp")
+    with zipfile.ZipFile(ssp) as zf:
+        assert sorted(n for n in zf.namelist() if n.endswith(".fmu")) == [
+            "resources/d/src.fmu", "resources/n/src.fmu"]
+        doc = etree.fromstring(zf.read("SystemStructure.ssd"))
+    xsd = Path(fmpy.ssp.__file__).parent / "schema" / "SystemStructureDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    assert schema.validate(doc), schema.error_log  # no empty <ssd:Connections/>
+    back = read(ssp)
+    assert {b.name: read_model(b.fmu) for b in back.blocks} == {"n": "Noise",
+                                                               "d": "Disturbance"}
+    r = cli("export-ssp", PAPER, ssp)
+    _one_line_error(r, f"{ssp} exists; choose another name, or add --force to replace it")
+    r = cli("export-ssp", PAPER, tmp_path / "paper.toml.bad")
+    _one_line_error(r, "an SSP package's name ends in .ssp")
+
+
+def read_model(path):
+    from fmpy import read_model_description
+
+    return read_model_description(path).modelName
+
+
+# ------------------------------------------------------------------ 7. input files
+@pytest.mark.parametrize("content,needle", [
+    (b"\xff\xfe" + "name = 'x'".encode("utf-16-le"), "is UTF-16 text; scenario and sweep "
+                                                     "files are UTF-8: save it as UTF-8"),
+    (b"a = " + b"[" * 100000 + b"]" * 100000, "tables or arrays nested too deeply"),
+    (b"[experiment]\nstop = " + b"9" * 5000, "an integer of more digits than can be read"),
+    (b"name = 'caf\xe9'", "not UTF-8 text (byte 11 is 0xe9)"),
+])
+def test_odd_scenario_files_are_one_line_errors(tmp_path, content, needle):
+    f = tmp_path / "s.toml"
+    f.write_bytes(content)
+    _one_line_error(cli("validate", f, timeout=60), needle)
+
+
+def test_a_utf8_byte_order_mark_is_accepted(tmp_path):
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + PAPER.read_bytes())
+    r = cli("validate", f, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("target", ["/dev/zero", "fifo"])
+def test_a_device_or_a_fifo_is_not_read(tmp_path, target):
+    if target == "fifo":
+        target = tmp_path / "fifo.toml"
+        os.mkfifo(target)
+    _one_line_error(cli("validate", target, timeout=30),
+                    "not a regular file (a folder, a FIFO or a device)")
+
+
+def test_a_dangling_link_as_out_and_a_flood_of_problems_are_one_clear_error(tmp_path):
+    link = tmp_path / "out"
+    link.symlink_to(tmp_path / "nowhere")
+    _one_line_error(cli("run", PAPER, "--stop-time", "0.01", "--out", link),
+                    f"the output folder {link} is a symbolic link to {tmp_path / 'nowhere'}, "
+                    "which does not exist")
+    f = tmp_path / "many.toml"
+    f.write_text("".join(f"k{i} = 1\n" for i in range(5000)) + '[blocks.a]\nfmu = "Noise"\n')
+    r = cli("validate", f, timeout=120)
+    _one_line_error(r, "error: 5000 problems in the scenario:")
+    assert r.stderr.endswith("  ... and 4975 more\n")  # 5000 unknown keys, 25 listed
+    assert len(r.stderr.splitlines()) == 27  # the head line, 25 problems, the rest counted

@@ -175,7 +175,7 @@ def test_an_unexpected_error_mid_run_is_kept_and_run_json_says_so(fmu_dir, fmu_c
     with pytest.raises(RuntimeError, match="boom"):
         ex.run()
     meta = json.loads((tmp_path / "out" / "run.json").read_text())
-    assert meta["status"] == "interrupted" and "boom" in meta["error"]
+    assert meta["status"] == "failed" and meta["error"] == "RuntimeError: boom"
     assert len(read_results(tmp_path / "out" / "results.csv")) == 2
 
 

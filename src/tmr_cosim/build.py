@@ -42,6 +42,8 @@ from .blocks import BLOCKS
 BLOCKS_DIR = locations.blocks_dir()
 CORE_DIR = locations.core_dir()
 HASH_ENTRY = "resources/tmr_source_hash.txt"
+#: SHA-256 of every other entry of an FMU built here, checked before the FMU is used
+CHECKSUM_ENTRY = "resources/tmr_checksums.txt"
 RUNTIME_ENTRY = "resources/tmr_runtime.txt"
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
@@ -88,6 +90,39 @@ def stale(name: str, dest: Path | None = None, plan: rt.Plan | None = None) -> b
         return True
     source = locations.block_sources().get(name)
     return source is None or built != source_hash(source, plan or rt.plan(runtime_choice()))
+
+
+class DamagedFMU(ValueError):
+    """An FMU built here whose content no longer matches what its build recorded."""
+
+
+def verify(fmu) -> None:
+    """Check every entry of an FMU built here against ``resources/tmr_checksums.txt`` (a
+    truncated or replaced library would otherwise crash the process that loads it, SIGBUS);
+    FMUs built elsewhere, without that record, pass.  Raises :class:`DamagedFMU`."""
+    try:
+        zf = zipfile.ZipFile(fmu)
+    except (zipfile.BadZipFile, OSError):
+        return  # not an archive at all: reading its model description says so
+    with zf:
+        try:
+            record = zf.read(CHECKSUM_ENTRY).decode()
+        except KeyError:
+            return
+        except (zipfile.BadZipFile, OSError, UnicodeDecodeError, EOFError) as exc:
+            raise DamagedFMU(f"{fmu}: its checksums cannot be read ({exc})") from None
+        names = set(zf.namelist())
+        for line in record.splitlines():
+            digest, _, name = line.partition("  ")
+            try:
+                data = zf.read(name) if name in names else None
+            except (zipfile.BadZipFile, OSError, EOFError) as exc:
+                raise DamagedFMU(f"{fmu}: {name} cannot be read ({exc}); rebuild it") from None
+            if data is None or hashlib.sha256(data).hexdigest() != digest:
+                raise DamagedFMU(f"{fmu} is damaged: {name} "
+                                 + ("is missing" if data is None else
+                                    "does not match the checksum its build recorded")
+                                 + "; rebuild it (tmr-cosim build)")
 
 
 def runtime_of(fmu) -> str:
@@ -150,6 +185,8 @@ def _finish(fmu: Path, digest: str, plan: rt.Plan, library: dict | None) -> None
                                                                plan)
     entries[HASH_ENTRY] = (digest + "\n").encode()
     entries[RUNTIME_ENTRY] = ((rt.NAME if plan.kind == "tmr" else plan.tag) + "\n").encode()
+    entries[CHECKSUM_ENTRY] = "".join(
+        f"{hashlib.sha256(entries[n]).hexdigest()}  {n}\n" for n in sorted(entries)).encode()
     tmp = fmu.with_suffix(".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for name in sorted(entries):

@@ -224,7 +224,9 @@ def make_parser() -> argparse.ArgumentParser:
                                    "SystemStructure.ssd and the FMUs under resources/, with the "
                                    "annotations libcosim and OMSimulator read.")
     p.add_argument("scenario", help="scenario: a built-in name, a TOML file or an SSP package")
-    p.add_argument("output", help="the .ssp file to write")
+    p.add_argument("output", help="the .ssp file to write (an existing one is refused unless "
+                   "--force)")
+    p.add_argument("--force", action="store_true", help="replace an existing .ssp file")
     _add_swap(p)
     _add_set(p)
 
@@ -413,8 +415,12 @@ def cmd_info(args):
         if not path.is_file():
             raise FileNotFoundError(f"{args.fmu}: not a block ({', '.join(names)}) and no "
                                     "such file")
+    from .build import DamagedFMU
+
     try:
         iface = FMUInterface.read(path)
+    except DamagedFMU:
+        raise
     except Exception as exc:  # fmpy raises many kinds on what is not an FMU
         raise ValueError(f"{path}: not an FMI 2.0 FMU ({type(exc).__name__}: {exc})") from None
     print(f"{iface.model_name}: {iface.description}")
@@ -532,7 +538,7 @@ def cmd_export_ssp(args):
     sc = _load(args, args.swap)
     checked = validate(sc)
     _warn(checked.warnings)
-    path = export_ssp(checked, args.output)
+    path = export_ssp(checked, args.output, force=args.force)
     print(f"wrote {path} ({len(sc.blocks)} components, {len(sc.connections)} connections)")
     return 0
 

@@ -139,7 +139,10 @@ class FMUInterface:
 
     @classmethod
     def read(cls, path) -> "FMUInterface":
+        from .build import verify
+
         path = Path(path)
+        verify(path)  # an FMU of this project, damaged since its build, is not loaded
         md = read_model_description(str(path))
         variables = {}
         deps = {}

@@ -29,6 +29,47 @@ def resolve(name_or_path, kind: str = "scenarios") -> Path:
     return path
 
 
+#: the largest scenario or sweep file read (a scenario is a few kB)
+MAX_FILE_BYTES = 16 << 20
+
+
+def read_text_file(path, what: str = "the scenario") -> str:
+    """The text of a scenario or sweep file: a regular file (not a FIFO or a device) of at most
+    :data:`MAX_FILE_BYTES`, UTF-8 (with or without a byte-order mark; UTF-16 is named as
+    such).  Every failure is a :class:`ScenarioError` naming the file."""
+    import stat
+
+    path = Path(path)
+    file = str(path)
+
+    def fail(message):
+        return ScenarioError([Problem(file, "file", message)], what)
+
+    try:
+        st = path.stat()
+    except OSError as exc:
+        raise fail(f"cannot read: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise fail("not a regular file (a folder, a FIFO or a device); give a .toml file")
+    if st.st_size > MAX_FILE_BYTES:
+        raise fail(f"{st.st_size} bytes: more than a scenario file can be "
+                   f"({MAX_FILE_BYTES >> 20} MiB)")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise fail(f"cannot read: {exc.strerror or exc}") from None
+    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        raise fail("is UTF-16 text; scenario and sweep files are UTF-8: save it as UTF-8")
+    if data[:3] == b"\xef\xbb\xbf":
+        data = data[3:]  # a UTF-8 byte-order mark, as some editors write: harmless
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise fail(f"not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x}); scenario "
+                   "and sweep files are UTF-8") from None
+
+
 def read(path) -> Scenario:
     """A scenario from a TOML file, or from an SSP package (``.ssp``, see :mod:`.ssp`), or a
     built-in scenario by name (``paper``)."""
@@ -37,11 +78,4 @@ def read(path) -> Scenario:
         from .ssp import read_ssp
 
         return read_ssp(path)
-    try:
-        text = path.read_text()
-    except UnicodeDecodeError:
-        raise ScenarioError([Problem(str(path), "file", "not a text file")]) from None
-    except OSError as exc:
-        raise ScenarioError([Problem(str(path), "file", f"cannot read: "
-                                     f"{exc.strerror or exc}")]) from None
-    return parse(text, str(path))
+    return parse(read_text_file(path), str(path))

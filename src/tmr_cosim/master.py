@@ -35,6 +35,7 @@ loop below; both give the same bits (tested).  ``run.json`` says which ran.
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 import threading
@@ -46,7 +47,8 @@ from tmr_core.mathfn import first_non_finite
 
 from . import runtime
 from .fmu import FMUCache, FMUCallError, address, double_array, int_array
-from .outdir import CsvWriter, DiskFull, MemoryWriter, RunFolder, write_json, write_text
+from .outdir import (CsvWriter, DiskFull, MemoryWriter, OutputError, RunFolder, write_json,
+                     write_text)
 from .scenario import Checked
 
 #: what failed, as the stepping kernel numbers it
@@ -631,8 +633,9 @@ class Execution:
                 status = {"status": exc.status, "error": str(exc), "step": k}
                 exc.rows = self._keep(csv)
                 raise
-            except BaseException as exc:  # a bug: say so, keep the cause
-                status = {"status": "interrupted", "error": repr(exc), "step": k}
+            except BaseException as exc:  # a bug (or Ctrl-C outside the run's own handler)
+                status = {"status": "interrupted" if isinstance(exc, KeyboardInterrupt)
+                          else "failed", "error": f"{type(exc).__name__}: {exc}", "step": k}
                 self._keep(csv)
                 raise
             finally:
@@ -737,7 +740,10 @@ class Execution:
                     machine=f"{platform.system()} {platform.machine()}", fmus=fmus)
 
     def _write_meta(self, status, wall, rows, steps):
+        import socket
+
         meta = dict(status, scenario=self.checked.scenario.name,
+                    pid=os.getpid(), host=socket.gethostname(),
                     algorithm=self.checked.scenario.experiment.algorithm,
                     input_interpolation=self.checked.scenario.experiment.input_interpolation,
                     order=list(self.checked.order), steps_done=steps, rows=rows,
@@ -753,8 +759,12 @@ class Execution:
             return
         try:
             write_json(self.out_dir / "run.json", meta)
-        except OSError as exc:  # a full disk: the run's own error says what was kept
-            self.meta_error = f"run.json could not be written: {exc.strerror or exc}"
+        except OSError as exc:
+            self.meta_error = (f"{self.out_dir / 'run.json'} could not be written: "
+                               f"{exc.strerror or exc}")
+            if status.get("status") == "done":  # else the run's own error is what matters
+                raise OutputError(self.meta_error + " (the results are in "
+                                  f"{self.results_path})") from None
 
     def _free(self):
         self._kernel_obj = None  # its pointers die with the instances

@@ -57,6 +57,12 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def _host() -> str:
+    import socket
+
+    return socket.gethostname()
+
+
 def _earlier(path: Path, markers) -> str | None:
     """A description of the earlier results in ``path``, or None."""
     for name in markers:
@@ -66,9 +72,15 @@ def _earlier(path: Path, markers) -> str | None:
             status = ""
             if name == "run.json":
                 try:
-                    status = json.loads(f.read_text()).get("status", "")
-                except (OSError, ValueError):
-                    status = "unreadable"
+                    meta = json.loads(f.read_text())
+                    status = meta.get("status", "")
+                except (OSError, ValueError, AttributeError):
+                    status, meta = "unreadable", {}
+                pid = meta.get("pid") if isinstance(meta, dict) else None
+                if status == "running" and isinstance(pid, int) and not _alive(pid) and \
+                        meta.get("host") in (None, _host()):
+                    status = (f"running, but its process {pid} is gone: it died (killed, or "
+                              "crashed) after the last rows in results.csv")
             return f"{name} of {when}" + (f", status {status!r}" if status else "")
     return None
 
@@ -88,6 +100,9 @@ class RunFolder:
 
     def claim(self) -> "RunFolder":
         path = self.path
+        if path.is_symlink() and not path.exists():
+            raise OutputError(f"the output folder {path} is a symbolic link to "
+                              f"{os.readlink(path)}, which does not exist; choose another --out")
         if path.exists() and not path.is_dir():
             raise OutputError(f"the output folder {path} is a file; choose another --out")
         try:

@@ -78,11 +78,20 @@ class Problem:
 class ScenarioError(ValueError):
     """A scenario that cannot run; ``problems`` lists every error found (and the warnings)."""
 
+    #: the most problems the message lists (all are in ``problems``)
+    SHOWN = 25
+
     def __init__(self, problems, what: str = "the scenario"):
         self.problems = list(problems)
         errors = [p for p in self.problems if not p.warning]
         head = f"{len(errors)} problem{'s' if len(errors) != 1 else ''} in {what}"
-        super().__init__(head + ":\n  " + "\n  ".join(str(p) for p in self.problems))
+        # the errors only: warnings about what follows from them (an input left unconnected
+        # because its source failed) would bury them
+        shown = errors or self.problems
+        lines = [str(p) for p in shown[:self.SHOWN]]
+        if len(shown) > self.SHOWN:
+            lines.append(f"... and {len(shown) - self.SHOWN} more")
+        super().__init__(head + ":\n  " + "\n  ".join(lines))
 
 
 @dataclass(frozen=True)
@@ -379,6 +388,24 @@ def parse_value(text: str):
 _TOP_KEYS = {"name", "description", "connections", "experiment", "blocks", "record"}
 
 
+def load_toml(text: str, file: str, what: str = "the scenario") -> dict:
+    """TOML to a dict; every failure a :class:`ScenarioError` naming the file (also tables
+    nested past Python's recursion limit and integers of thousands of digits)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError([Problem(file, "TOML", str(exc))], what) from None
+    except RecursionError:
+        raise ScenarioError([Problem(file, "TOML", "tables or arrays nested too deeply")],
+                            what) from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
+        message = str(exc)
+        if "integer string conversion" in message:
+            message = ("an integer of more digits than can be read (Python reads up to 4300); "
+                       "no parameter needs one")
+        raise ScenarioError([Problem(file, "TOML", message)], what) from None
+
+
 def parse(text: str, file: str = "<scenario>") -> Scenario:
     """Parse scenario TOML into records, checking structure only (not the FMUs)."""
     problems = []
@@ -386,10 +413,7 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
     def err(where, message):
         problems.append(Problem(file, where, message))
 
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError([Problem(file, "TOML", str(exc))]) from None
+    data = load_toml(text, file)
 
     for key in data:
         if key not in _TOP_KEYS:

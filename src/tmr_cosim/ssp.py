@@ -52,6 +52,7 @@ def build_ssd(checked) -> ET.Element:
     """The ``SystemStructure.ssd`` tree of a checked scenario (FMUs as ``resources/<file>``)."""
     sc = checked.scenario
     exp = sc.experiment
+    sources = resource_names(checked)
     root = ET.Element(_q("ssd", "SystemStructureDescription"), version="1.0", name=sc.name)
     system = ET.SubElement(root, _q("ssd", "System"), name=sc.name)
     if sc.description:
@@ -61,7 +62,7 @@ def build_ssd(checked) -> ET.Element:
         iface = checked.interfaces[b.name]
         comp = ET.SubElement(elements, _q("ssd", "Component"), name=b.name,
                              type="application/x-fmu-sharedlibrary",
-                             source=f"resources/{checked.paths[b.name].name}")
+                             source=sources[b.name])
         conns = ET.SubElement(comp, _q("ssd", "Connectors"))
         for causality in ("parameter", "input", "output"):
             for port in iface.names(causality):
@@ -91,7 +92,8 @@ def build_ssd(checked) -> ET.Element:
             ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")),
                                 _q("ssc", "Annotation"), type="org.tmr-cosim")
             ET.SubElement(ann, _q("tmr", "Block"), noFeedthrough=" ".join(b.no_feedthrough))
-    connections = ET.SubElement(system, _q("ssd", "Connections"))
+    # the schema wants at least one Connection in a Connections element (OMSimulator too)
+    connections = ET.SubElement(system, _q("ssd", "Connections")) if sc.connections else None
     for c in sc.connections:
         ET.SubElement(connections, _q("ssd", "Connection"), startElement=c.src,
                       startConnector=c.src_port, endElement=c.dst, endConnector=c.dst_port)
@@ -126,18 +128,48 @@ def build_ssd(checked) -> ET.Element:
     return root
 
 
-def export_ssp(checked, out_path) -> Path:
-    """Write the SSP package of a checked scenario; return its path."""
+def resource_names(checked) -> dict:
+    """``{block: "resources/<file>"}``: each FMU once; two different FMUs that share a file name
+    (two blocks' ``src.fmu``) go under their blocks' names, ``resources/<block>/<file>``."""
+    by_name = {}
+    for b in checked.scenario.blocks:
+        by_name.setdefault(checked.paths[b.name].name, set()).add(
+            Path(checked.paths[b.name]).resolve())
+    out = {}
+    for b in checked.scenario.blocks:
+        path = checked.paths[b.name]
+        clash = len(by_name[path.name]) > 1
+        out[b.name] = f"resources/{b.name}/{path.name}" if clash else f"resources/{path.name}"
+    return out
+
+
+def export_ssp(checked, out_path, force: bool = False) -> Path:
+    """Write the SSP package of a checked scenario; return its path.  An existing file is
+    replaced only with ``force``; the name must end in ``.ssp``."""
+    from .outdir import OutputError, write_bytes
+
     out_path = Path(out_path)
+    if out_path.suffix.lower() != ".ssp":
+        raise OutputError(f"{out_path}: an SSP package's name ends in .ssp")
+    if (out_path.exists() or out_path.is_symlink()) and not force:
+        raise OutputError(f"{out_path} exists; choose another name, or add --force to "
+                          "replace it")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     root = build_ssd(checked)
     ET.indent(root)
     xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
-    with zipfile.ZipFile(out_path, "w", zipfile.ZIP_DEFLATED) as zf:
+    import io
+
+    buf = io.BytesIO()
+    sources = resource_names(checked)
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
         zf.writestr("SystemStructure.ssd", xml)
-        for name in sorted({p.name for p in checked.paths.values()}):
-            path = next(p for p in checked.paths.values() if p.name == name)
-            zf.write(path, f"resources/{name}")
+        written = set()
+        for block, arcname in sorted(sources.items(), key=lambda kv: kv[1]):
+            if arcname not in written:
+                zf.write(checked.paths[block], arcname)
+                written.add(arcname)
+    write_bytes(out_path, buf.getvalue())  # atomic; never through a link at that name
     return out_path
 
 

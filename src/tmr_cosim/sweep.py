@@ -202,15 +202,10 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     def err(where, message):
         problems.append(Problem(file, where, message))
 
-    try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise ScenarioError([Problem(file, "file", f"cannot read: {exc.strerror or exc}")],
-                            WHAT) from None
-    except UnicodeDecodeError:
-        raise ScenarioError([Problem(file, "file", "not a text file")], WHAT) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError([Problem(file, "TOML", str(exc))], WHAT) from None
+    from .load import read_text_file
+    from .scenario import load_toml
+
+    data = load_toml(read_text_file(path, WHAT), file, WHAT)
     for key in data:
         if key not in _TOP:
             err(key, f"unknown key (allowed: {', '.join(sorted(_TOP))})")
