@@ -21,6 +21,22 @@ def fmu_dir(tmp_path_factory) -> Path:
     return dest
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _fmus_outside_the_checkout(fmu_dir):
+    """Every command the tests start (the CLI in subprocesses too) builds and finds the FMUs
+    in the session's temporary folder, never in the checkout's fmus/; caches likewise go to a
+    temporary TMR_CACHE_DIR."""
+    saved = {k: os.environ.get(k) for k in ("TMR_FMU_DIR", "TMR_CACHE_DIR")}
+    os.environ["TMR_FMU_DIR"] = str(fmu_dir)
+    os.environ["TMR_CACHE_DIR"] = str(fmu_dir.parent / "tmr-cache")  # never the user's
+    yield
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
 @pytest.fixture()
 def fmu_cache():
     from tmr_cosim.fmu import FMUCache

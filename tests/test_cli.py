@@ -40,7 +40,7 @@ def test_bad_scenario_is_one_clear_message_and_exit_1(tmp_path):
     r = cli("validate", bad)
     assert r.returncode == 1
     assert "Traceback" not in r.stderr
-    assert f"{bad}: a: error: unknown FMU 'Nope'" in r.stderr
+    assert f"{bad}: a: error: unknown block 'Nope'" in r.stderr
     assert f"{bad}: b.u: error: connection a.y -> b.u: no block named 'b'" in r.stderr
     r = cli("--debug", "validate", bad)
     assert "Traceback" in r.stderr
@@ -91,7 +91,8 @@ def test_compare_prints_both_readings(tmp_path):
 def test_info_lists_ports_units_defaults():
     r = cli("info", "TrackedRobot")
     assert r.returncode == 0, r.stderr
-    assert "m           [kg]     Real    Mass = 150" in r.stdout
+    # the default apart from the description, which no longer reads as part of a formula
+    assert "m           [kg]     Real    150      Mass; allowed: > 0" in r.stdout
     assert "rho3" in r.stdout and "depends on d_x, d_y" in r.stdout
     r = cli("info", "NoSuchThing")
     assert r.returncode == 1 and "not a block" in r.stderr

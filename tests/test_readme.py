@@ -50,12 +50,12 @@ def _run(line: str, cwd: Path):
 
 
 @pytest.fixture()
-def workdir(tmp_path):
+def workdir(tmp_path, fmu_dir):
     (tmp_path / "scenarios").symlink_to(ROOT / "scenarios")
     (tmp_path / "sweeps").symlink_to(ROOT / "sweeps")
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "examples").symlink_to(ROOT / "docs" / "examples")
-    (tmp_path / "fmus").symlink_to(ROOT / "fmus", target_is_directory=True)
+    (tmp_path / "fmus").symlink_to(fmu_dir, target_is_directory=True)
     (tmp_path / "out").mkdir()
     return tmp_path
 

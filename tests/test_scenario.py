@@ -80,7 +80,7 @@ def test_every_problem_is_reported_at_once(fmu_dir, fmu_cache):
         "test.toml: kin.k1: error: parameter value 'two' is not a number (Real parameter)",
         "test.toml: kin.k9: error: KinematicController has no parameter 'k9'",
         "test.toml: kin.v_c: error: 'v_c' is an output of KinematicController, not a parameter",
-        "test.toml: bad: error: unknown FMU 'NoSuchBlock'",
+        "test.toml: bad: error: unknown block 'NoSuchBlock'",
     ]
     for e in expected:
         assert any(line.startswith(e) for line in errors), (e, errors)

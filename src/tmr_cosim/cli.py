@@ -160,7 +160,7 @@ def make_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="ports, units, parameters and defaults of one FMU",
                        description="Describe one FMU: a block name (e.g. TrackedRobot) or a "
                                    "path to an .fmu file.")
-    p.add_argument("fmu")
+    p.add_argument("fmu", help="a block name (e.g. FTESO; any case) or a path to an .fmu file")
 
     p = sub.add_parser("paper", help="recompute the paper's Tables 4 and 5, a step-size study "
                        "and the figures into a report folder",
@@ -360,7 +360,10 @@ def cmd_run(args):
     for line in lines if not args.quiet else ():
         print(line)
     if not args.no_plots:
-        files = plot_results(res, out, sc.name, ("png", "pdf") if args.pdf else ("png",))
+        from .paper_model import run_title
+
+        files = plot_results(res, out, run_title(run.record, sc.name),
+                             ("png", "pdf") if args.pdf else ("png",))
         if not args.quiet:
             print(f"plots: {', '.join(f.name for f in files)} in {out}")
     return 0
@@ -407,6 +410,9 @@ def cmd_info(args):
     from .fmu import FMUInterface
 
     names = locations.block_names()
+    by_lower = {n.lower(): n for n in names}
+    if args.fmu not in names and args.fmu.lower() in by_lower and not Path(args.fmu).exists():
+        args.fmu = by_lower[args.fmu.lower()]  # "info fteso" means FTESO
     if args.fmu in names:
         ensure_built([args.fmu], quiet=True)
         path = locations.fmu_dir() / f"{args.fmu}.fmu"
@@ -440,15 +446,24 @@ def cmd_info(args):
     de = iface.default_experiment
     if de is not None:
         print(f"default experiment: {de.startTime} .. {de.stopTime} s, step {de.stepSize} s")
+    from tmr_core.params import CHECKS
+
     for causality in ("parameter", "input", "output"):
         names = iface.names(causality)
         if not names:
             continue
-        print(f"\n{causality}s:")
+        print(f"\n{causality}s:" + ("  (name, unit, type, default; what it is, and the "
+                                    "values it takes)" if causality == "parameter" else ""))
         for n in names:
             v = iface.variables[n]
             unit = f"[{v.unit}]" if v.unit else ""
-            extra = f" = {v.start}" if causality == "parameter" else ""
+            extra = ""
+            if causality == "parameter":
+                allowed = CHECKS.get(iface.checks.get(n, ""), (None, ""))[1]
+                default = f"{v.start:g}" if isinstance(v.start, float) else str(v.start)
+                print(f"  {n:<12}{unit:<9}{v.type:<8}{default:<9}{v.description}"
+                      + (f"; allowed: {allowed}" if allowed else ""))
+                continue
             if causality == "output":
                 extra = (f"  (depends on {', '.join(v.depends)})" if v.depends
                          else "  (state: no direct feedthrough)")
@@ -460,10 +475,19 @@ def cmd_plot(args):
     from .plot import plot_results
     from .results import read_results
 
+    import json
+
+    from .paper_model import run_title
+
     path = Path(args.results)
     res = read_results(path, max_rows=PLOT_ROWS)
     out = Path(args.out) if args.out else path.parent
-    files = plot_results(res, out, path.parent.name, ("png", "pdf") if args.pdf else ("png",))
+    try:  # the run's own record says what it was
+        record = json.loads((path.parent / "run.json").read_text())
+    except (OSError, ValueError):
+        record = {}
+    title = run_title(record if isinstance(record, dict) else {}, path.parent.name)
+    files = plot_results(res, out, title, ("png", "pdf") if args.pdf else ("png",))
     if not files:
         raise ValueError(f"{path}: no figure drawn: the file has none of the paper scenarios' "
                          "columns (robot.x, controller.e_v, ...)")

@@ -284,10 +284,12 @@ def _report(data, study_text, bound) -> str:
           "factor of a few of the continuous loop's); the coupling is then of second order "
           "in h (step-size study). The price: extrapolating the torques makes 0.5 ms "
           "unstable, where held inputs were stable up to 0.5 ms.",
-          "- **e_omega settles near 2e-5 even in continuous time**: the kinematic controller's "
+          "- **e_omega does not settle, even in continuous time**: the kinematic controller's "
           "ω̇_c uses ẏ_e = −ω̂ x_e + v_d sin θ_e, without the skid term −ξ it cannot know, so "
-          "the ZNN is fed an ω̇_c that is off by k₂ v_d ξ ≈ 4 · 1.1 · 0.01 = 0.044 rad/s², and "
-          "ė = −γΦ(e) + 0.044 settles where γ g₃ e ≈ 0.044, e ≈ 3e-5. e_v has no such term.",
+          "the ZNN is fed an ω̇_c that is off by k₂ v_d(t) ξ (0.044 rad/s² at the largest "
+          "v_d ≈ 1.1 m/s), and ė = −γΦ(e) + k₂ v_d ξ keeps |e| ≈ k₂ v_d(t) ξ / (γ g₃), which "
+          "follows the path speed: after 10 s between 8.8e-6 and 2.9e-5 rad/s (median 1.86e-5, "
+          "the FTESO co-simulation). e_v has no such term.",
           "- **With the paper's noise no error can stay below 1e-5**: the design formula is "
           "ė = −γΦ(e) + n(t) and the noise n_v = 0.5 cos(2πt) + 0.5 does not vanish, so |e| "
           "oscillates at about |n|/(γ g₃) ≤ 1/1500 ≈ 7e-4. The paper's 1.115 s and 1.693 s "

@@ -18,6 +18,7 @@ COMPARE_FIGURES = ("compare_trajectory", "compare_errors")
 
 #: the paper's settling threshold for |e| (its Table 5)
 THRESHOLD = 1e-5
+THRESHOLD_TEXT = "1e-5"
 
 #: Table 4's indices: key -> how it is written in text tables
 INDICES = {"IAE_v": "int |e_v| dt", "IAE_omega": "int |e_w| dt", "ITAE_v": "int t|e_v| dt",
@@ -50,7 +51,7 @@ def metric_label(metric: str) -> str:
         if kind == "itae":
             return f"∫t|{sym}| dt, {what} [{_TIMES_S[unit]}·s]"
         if kind == "settle":
-            return f"|{sym}| below {THRESHOLD:g} from [s]"
+            return f"|{sym}| below {THRESHOLD_TEXT} from [s]"
     return {"max_position_error": "largest position error [m]",
             "final_position_error": "final position error [m]",
             "peak_tau_l": "largest |τ_l| [N·m]", "peak_tau_r": "largest |τ_r| [N·m]"}.get(
@@ -59,6 +60,23 @@ def metric_label(metric: str) -> str:
 
 #: names of the values of categorical parameters, for axis labels
 CATEGORY_NAMES = {"noise.kind": ("none", "the paper's", "constant", "periodic", "vanishing")}
+
+
+def run_title(record: dict, fallback: str = "") -> str:
+    """What a run is, for its figures' titles, from its record (run.json): the scenario, the
+    swaps and parameters set on the command line, and the coupling where it is not the
+    default: ``"paper, observer = LESO, held inputs"``."""
+    if not record:
+        return fallback
+    parts = [str(record.get("scenario") or fallback)]
+    over = (record.get("provenance") or {}).get("overrides") or {}
+    parts += [s.replace("=", " = ", 1) for s in over.get("swap", [])]
+    parts += [s.replace("=", " = ", 1) for s in over.get("set", [])]
+    if record.get("input_interpolation") == "none":
+        parts.append("held inputs")
+    if record.get("algorithm") == "jacobi":
+        parts.append("Jacobi")
+    return ", ".join(p for p in parts if p)
 
 
 def compare_columns(observer: str = "observer") -> list[str]:

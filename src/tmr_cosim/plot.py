@@ -11,11 +11,12 @@ threshold 1e-5 (its Table 5) is labelled; the torques are the paper's tau_l and 
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 
-from .paper_model import FIGURES, THRESHOLD  # noqa: F401 (FIGURES: what plot_results draws)
+from .paper_model import FIGURES, THRESHOLD, THRESHOLD_TEXT  # noqa: F401 (FIGURES)
 #: the zoom panels show the first ZOOM seconds; the full run's limits fit what follows them
 ZOOM = 2.0
 STYLES = [dict(ls="-", marker=None), dict(ls="--", marker="o"), dict(ls=":", marker="s"),
@@ -148,6 +149,7 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
                 ax.set_ylim(*lim)  # the first seconds are in the zoom panel
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
+            ax.ticklabel_format(axis="y", useOffset=False)  # no "+1" above the axis
             if zoom:
                 zax = axes[row, 1]
                 for col, style in present:
@@ -195,11 +197,10 @@ def _errors(plt, res, out_dir, suffix, formats):
         lim = _log_limits(t, [e for _, e, _ in present])
         if lim:
             ax.set_ylim(*lim)
-        ax.axhline(THRESHOLD, color="k", lw=0.8, ls=":")
-        ax.annotate("the paper's threshold 1e-5 (Table 5)", (t[-1], THRESHOLD),
-                    xytext=(-4, 3), textcoords="offset points", ha="right", fontsize=7)
+        ax.axhline(THRESHOLD, color="k", lw=0.8, ls=":",
+                   label=f"the paper's threshold {THRESHOLD_TEXT} (Table 5)")
         ax.set_ylabel(ylabel)
-        ax.legend(loc="upper right", fontsize=7)
+        ax.legend(loc="best", fontsize=7)  # where it hides the least
         ax.grid(alpha=0.3, which="both")
     if track:
         ax = axes[len(rows)]
@@ -317,7 +318,20 @@ def animate(res: np.ndarray, path, fps: int = 20, duration: float = 10.0,
     from matplotlib import animation
     from matplotlib.patches import Polygon
 
+    import math
+
     path = Path(path)
+    for name, value in (("--fps", fps), ("--duration", duration), ("--scale", scale)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} {value}: must be a positive number")
+    if fps > 120 or fps * duration > 20_000:
+        raise ValueError(f"--fps {fps} and --duration {duration:g} make "
+                         f"{fps * duration:.0f} frames; at most 120 per second and 20000 in all")
+    suffix = path.suffix.lower()
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"{path}: the animation is written as .gif or .mp4")
+    if suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
+        raise ValueError("writing MP4 needs ffmpeg, which is not installed; write a .gif")
     if not _have(res, "robot.x", "robot.y", "robot.theta"):
         raise ValueError("the results have no robot.x, robot.y, robot.theta to animate")
     t = res["time"]
@@ -372,18 +386,15 @@ def animate(res: np.ndarray, path, fps: int = 20, duration: float = 10.0,
         return [trace, target, body, nose, label] + tracks
 
     anim = animation.FuncAnimation(fig, draw, frames=len(index), blit=False)
-    if path.suffix.lower() == ".mp4":
-        if not animation.writers.is_available("ffmpeg"):
-            plt.close(fig)
-            raise ValueError("writing MP4 needs ffmpeg, which is not installed; write a .gif")
-        writer = animation.FFMpegWriter(fps=fps)
-    elif path.suffix.lower() == ".gif":
-        writer = animation.PillowWriter(fps=fps)
-    else:
-        plt.close(fig)
-        raise ValueError(f"{path}: the animation is written as .gif or .mp4")
+    writer = animation.FFMpegWriter(fps=fps) if suffix == ".mp4" else \
+        animation.PillowWriter(fps=fps)
     path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(str(path), writer=writer)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{suffix}")
+    try:  # through a temporary file: a link at that name is replaced, never written through
+        anim.save(str(tmp), writer=writer)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
     plt.close(fig)
     return path
 
@@ -410,9 +421,8 @@ def plot_overview(runs: dict, path, title="FTESO, noise-free, h = 0.1 ms") -> Pa
         st = STYLES[i % len(STYLES)]
         ex.semilogy(t[pos], np.abs(r["controller.e_v"][pos]), lw=0.9, ls=st["ls"],
                     color=f"C{i + 1}", label=f"|e_v|, {label}")
-    ex.axhline(THRESHOLD, color="k", lw=0.8, ls=":")
-    ex.annotate("the paper's threshold 1e-5", (res["time"][-1], THRESHOLD), xytext=(-4, 3),
-                textcoords="offset points", ha="right", fontsize=7)
+    ex.axhline(THRESHOLD, color="k", lw=0.8, ls=":",
+               label=f"the paper's threshold {THRESHOLD_TEXT}")
     lim = _log_limits(res["time"], [r["controller.e_v"] for r in runs.values()])
     if lim:
         ex.set_ylim(*lim)

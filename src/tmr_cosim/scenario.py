@@ -306,8 +306,8 @@ class Scenario:
             if not fmu:
                 problems.append(Problem(COMMAND_LINE, f"--swap {item}", "expected INSTANCE=FMU"))
                 continue
-            if fmu not in locations.block_names():  # a path: from the current folder
-                fmu = str(Path(fmu).expanduser().absolute())
+            if fmu not in locations.block_names() and _looks_like_path(fmu):
+                fmu = str(Path(fmu).expanduser().absolute())  # from where it was typed
             overrides.append(Override("swap", inst, None, fmu, (COMMAND_LINE, f"--swap {item}")))
         for item in set_:
             target, _, text = item.partition("=")
@@ -575,6 +575,17 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
             err(b.name, f"fmu = {b.fmu[:60]!r}{'...' if len(b.fmu) > 60 else ''}: not a "
                 f"usable path ({exc.strerror})", origin=swapped)
             continue
+        if b.fmu not in locations.block_names() and not exists and \
+                not _looks_like_path(b.fmu):
+            import difflib
+
+            names = locations.block_names()
+            close = difflib.get_close_matches(b.fmu, names, n=1, cutoff=0.6) or \
+                [n for n in names if n.lower() == b.fmu.lower()]
+            err(b.name, f"unknown block {b.fmu!r}" + (f": did you mean {close[0]}?" if close
+                                                       else "") + f" (the blocks: "
+                f"{', '.join(names)}; or give a path to an .fmu file)", origin=swapped)
+            continue
         if b.fmu not in locations.block_names() and not exists:
             err(b.name, f"unknown FMU {b.fmu!r}: not one of the blocks "
                 f"({', '.join(locations.block_names())}) "
@@ -759,6 +770,11 @@ def _without_feedthrough(iface, outputs):
                            "declares")
         variables[o] = replace(var, depends=(), declared=True)
     return replace(iface, variables=variables), None
+
+
+def _looks_like_path(fmu: str) -> bool:
+    """A block's ``fmu`` that names a file (has a folder part or ends in .fmu), not a block."""
+    return "/" in fmu or fmu.lower().endswith(".fmu") or fmu.startswith("~")
 
 
 def _short(value) -> str:
