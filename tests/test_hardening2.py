@@ -287,3 +287,39 @@ def test_a_dangling_link_as_out_and_a_flood_of_problems_are_one_clear_error(tmp_
     _one_line_error(r, "error: 5000 problems in the scenario:")
     assert r.stderr.endswith("  ... and 4975 more\n")  # 5000 unknown keys, 25 listed
     assert len(r.stderr.splitlines()) == 27  # the head line, 25 problems, the rest counted
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig,code,word", [("SIGINT", 130, "interrupted"),
+                                           ("SIGTERM", 143, "terminated")])
+def test_a_signal_stops_a_sweep_in_one_line_and_the_same_command_resumes(tmp_path, sig, code,
+                                                                         word):
+    import signal
+    import time
+
+    f = tmp_path / "s.toml"
+    f.write_text(f'scenario = "{PAPER}"\nmetrics = ["iae_znn_v"]\n[experiment]\nstop = 1.0\n'
+                 '[grid]\n"controller.gamma" = [50.0, 75.0, 100.0, 125.0, 150.0, 175.0, '
+                 '200.0, 225.0]\n')
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "tmr_cosim.cli", "sweep", str(f), "--workers", "2", "--out",
+            str(out), "--no-plots"]
+    p = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    for _ in range(1200):  # until a run is done
+        if (out / "sweep.csv").is_file() and len((out / "sweep.csv").read_text()
+                                                 .splitlines()) >= 2:
+            break
+        time.sleep(0.05)
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    lines = [ln for ln in err.splitlines() if not ln.startswith("progress:")]
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"error: {word}: ") and lines[0].endswith(
+        "runs are in " + str(out / "sweep.csv") + "; the same command resumes the others")
+    assert not (out / ".tmr-cosim.lock").exists()
+    r = subprocess.run(args + ["--quiet"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert len((out / "sweep.csv").read_text().splitlines()) == 9  # header and 8 runs

@@ -67,10 +67,10 @@ def _add_interpolation(p):
     _add_experiment(p, only=("input_interpolation",))
 
 
-def _add_run_options(p):
+def _add_run_options(p, out_default="out/<scenario name>"):
     _add_experiment(p)
     _add_set(p)
-    _add_out(p, "out/<scenario name>")
+    _add_out(p, out_default)
     p.add_argument("--no-plots", action="store_true", help="write results only")
     p.add_argument("--metrics", action="store_true",
                    help="sum the per-run metrics at every step (Table 4's IAE and ITAE, Table "
@@ -155,7 +155,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("scenario", help="scenario: a built-in name (see tmr-cosim scenarios), a TOML file or an "
                    "SSP package (.ssp)")
     _add_swap(p, compare=True)
-    _add_run_options(p)
+    _add_run_options(p, "out/<scenario name>_compare_<block>, one folder per variant in it")
 
     p = sub.add_parser("info", help="ports, units, parameters and defaults of one FMU",
                        description="Describe one FMU: a block name (e.g. TrackedRobot) or a "
@@ -726,9 +726,11 @@ def main(argv=None) -> int:
     if not args.command:
         parser.print_help()
         return 2
+    from .sweep import SweepInterrupted
+
     try:
         return COMMANDS[args.command](args)
-    except Interrupted as exc:
+    except (Interrupted, SweepInterrupted) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return exc.exit_code
     except (ScenarioError, RunError, BuildError, FMUCallError, OutputError, FileNotFoundError,

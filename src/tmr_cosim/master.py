@@ -630,8 +630,8 @@ class Execution:
                 raise RunError(f"run stopped at t = {t0 + k * h:.9g} s: {exc.message}") \
                     from None
             except Interrupted as exc:
+                exc.rows = self._keep(csv)  # first: the message says how many rows are kept
                 status = {"status": exc.status, "error": str(exc), "step": k}
-                exc.rows = self._keep(csv)
                 raise
             except BaseException as exc:  # a bug (or Ctrl-C outside the run's own handler)
                 status = {"status": "interrupted" if isinstance(exc, KeyboardInterrupt)

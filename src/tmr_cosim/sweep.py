@@ -46,6 +46,7 @@ import itertools
 import math
 import os
 import random
+import signal
 import sys
 import tempfile
 import time
@@ -596,9 +597,17 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
                                         "the command line") from None
             else:
                 n = workers or os.cpu_count() or 1
-                cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                       dashboard_address=":0", silence_logs=40)
+                # the workers start with SIGINT ignored (an ignored signal stays ignored in a
+                # child): Ctrl-C in the terminal reaches this process only, which stops the
+                # sweep in order, instead of every worker printing its traceback
+                previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+                try:
+                    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=":0", silence_logs=40)
+                finally:
+                    signal.signal(signal.SIGINT, previous)
                 client = Client(cluster)
+            stop = _SweepSignals().install()
             try:
                 try:  # the dashboard needs bokeh: no link where it cannot work
                     import bokeh  # noqa: F401
@@ -648,13 +657,65 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
                     finished += 1
                     progress.update(finished, finished)
                 progress.close()
+            except KeyboardInterrupt:
+                progress.close()
+                for fut in futures:
+                    fut.cancel()
+                done_now = len(kept) + summary["ran"]
+                raise SweepInterrupted(
+                    f"{stop.name or 'interrupted'}: {done_now} of {len(sweep.runs)} runs are "
+                    f"in {out / 'sweep.csv'}; the same command resumes the others",
+                    stop.code) from None
             finally:
+                stop.restore()
+                import logging
+
+                logging.getLogger("distributed").setLevel(logging.CRITICAL)  # quiet teardown
                 client.close()
                 if cluster is not None:
                     cluster.close()
             summary["wall_time_s"] = time.perf_counter() - t0
         _sort_table(out / "sweep.csv")
     return summary
+
+
+class SweepInterrupted(RuntimeError):
+    """SIGINT or SIGTERM stopped a sweep; the finished runs are kept and the same command
+    resumes.  ``exit_code`` is 130 or 143."""
+
+    def __init__(self, message, exit_code):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+class _SweepSignals:
+    """SIGINT and SIGTERM as KeyboardInterrupt in the sweep's loop, so that the cluster, its
+    semaphores and the folder's lock are released in order."""
+
+    def __init__(self):
+        self.name, self.code, self._saved = None, 130, {}
+
+    def install(self):
+        if threading_main():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        self.name = "terminated" if signum == signal.SIGTERM else "interrupted"
+        self.code = 128 + signum
+        raise KeyboardInterrupt
+
+    def restore(self):
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+        self._saved.clear()
+
+
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 def _sort_table(path):
