@@ -194,6 +194,7 @@ def make_parser() -> argparse.ArgumentParser:
                    help="simulated seconds of each run (default 1)")
     p.add_argument("--input-interpolation", choices=("linear", "none"),
                    help="study only this coupling (default: both, held and interpolated inputs)")
+    _add_out(p, "out/<scenario name>_study", "folder for step_study.png and study.txt")
 
     p = sub.add_parser("sweep", help="many runs of a scenario (grid, zip, Monte-Carlo) on Dask",
                        description="Run a sweep file (sweeps/*.toml): a base scenario and what "
@@ -526,9 +527,18 @@ def cmd_study(args):
 
     steps = [float(x) for x in args.steps.split(",") if x]
     couplings = (args.input_interpolation,) if args.input_interpolation else COUPLINGS
-    rows, info = step_study(read(args.scenario), steps, stop=args.stop_time,
-                            couplings=couplings)
-    print(format_study(rows, info))
+    from .outdir import RunFolder, write_text
+    from .study import plot_study
+
+    sc = read(args.scenario)
+    out = Path(args.out or Path("out") / f"{sc.name}_study")
+    with RunFolder(out, force=args.force, markers=("study.txt", "step_study.png")):
+        rows, info = step_study(sc, steps, stop=args.stop_time, couplings=couplings)
+        text = format_study(rows, info)
+        write_text(out / "study.txt", text + "\n")
+        figure = plot_study(rows, out / "step_study.png")
+    print(text)
+    print(f"wrote {out / 'study.txt'} and {figure}")
     return 0
 
 

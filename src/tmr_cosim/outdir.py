@@ -24,7 +24,7 @@ from .paper_model import COMPARE_FIGURES, FIGURES
 LOCK = ".tmr-cosim.lock"
 #: the files this tool writes into an output folder (removed by --force before a new run)
 OWN_FILES = ("results.csv", "run.json", "scenario.toml", "indices.txt", "animation.gif",
-             "report.md", "data.json", "sweep.csv", "sweep.png")
+             "report.md", "data.json", "sweep.csv", "sweep.png", "study.txt", "step_study.png")
 OWN_FIGURES = FIGURES + COMPARE_FIGURES
 
 

@@ -26,7 +26,7 @@ from .results import read_results
 from .load import read
 from .outdir import RunFolder, write_json, write_text
 from .scenario import check
-from .study import COUPLINGS, LABEL, QUANTITIES, format_study, step_study
+from .study import COUPLINGS, LABEL, QUANTITIES, format_study, plot_study, step_study
 
 PAPER_TABLE5 = {"noise-free": (1.11, 1.689), "noisy": (1.115, 1.693)}
 CONT = dict(method="RK45", rtol=1e-7, atol=1e-9)   # verified in the report
@@ -141,7 +141,7 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
     steps = [1e-3, 5e-4, 2.5e-4, 1e-4, 5e-5, 2.5e-5]
     rows, sinfo = step_study(sc, steps, stop=study_stop, couplings=couplings)
     data["study"] = {"stop": study_stop, "rows": rows}
-    _plot_study(rows, figs / "step_study.png")
+    plot_study(rows, figs / "step_study.png")
     study_text = format_study(rows, sinfo)
 
     bound = fixed_time_bound(FXZNNParams())
@@ -149,35 +149,6 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
     write_json(out / "data.json", data)
     write_text(out / "report.md", _report(data, study_text, bound))
     return out / "report.md"
-
-
-def _plot_study(rows, path):
-    from .plot import _plt
-
-    plt = _plt()
-    couplings = [c for c in COUPLINGS if any(r["coupling"] == c for r in rows)]
-    fig, axes = plt.subplots(1, len(couplings), figsize=(6.5 * len(couplings), 5), sharey=True,
-                             squeeze=False)
-    for ax, coupling in zip(axes[0], couplings):
-        mine = [r for r in rows if r["coupling"] == coupling]
-        ok = [r for r in mine if r["status"] == "ok"]
-        h = np.array([r["h"] for r in ok])
-        for q, marker in zip(QUANTITIES, "osd^v"):
-            ax.loglog(h, [r[q] for r in ok], marker + "-", label=q)
-        for order, style in ((1, "k:"), (2, "k--")):
-            ax.loglog(h, 0.8 * ok[0]["v [m/s]"] * (h / h[0]) ** order, style,
-                      label=f"order {order}")
-        bad = [r["h"] for r in mine if r["status"] != "ok"]
-        for b in bad:
-            ax.axvline(b, color="r", ls="--", lw=0.8)
-        ax.set(xlabel="communication step h [s]",
-               title=LABEL[coupling] + (" (red: unstable)" if bad else ""))
-        ax.grid(alpha=0.3, which="both")
-    axes[0][0].set_ylabel("max difference from the continuous loop (units in the legend)")
-    axes[0][-1].legend(fontsize=8)
-    fig.suptitle("Sampled (co-simulated) loop against the continuous loop")
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
 
 
 def _fmt(x):

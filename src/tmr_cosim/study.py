@@ -12,6 +12,7 @@ coupling.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -117,3 +118,36 @@ def format_study(rows, info) -> str:
     lines.append(f"continuous reference: solve_ivp {info['method']}, rtol {info['rtol']:g}, "
                  f"{info['rhs_evaluations']} evaluations, {info['wall_time_s']:.1f} s")
     return "\n".join(lines)
+
+
+def plot_study(rows, path):
+    """``step_study.png``: each quantity's largest difference from the continuous loop
+    against the step, per coupling, with orders 1 and 2 and the unstable steps marked."""
+    import numpy as np
+
+    from .plot import _plt, _save
+
+    plt = _plt()
+    couplings = [c for c in COUPLINGS if any(r["coupling"] == c for r in rows)]
+    fig, axes = plt.subplots(1, len(couplings), figsize=(6.5 * len(couplings), 5), sharey=True,
+                             squeeze=False)
+    for ax, coupling in zip(axes[0], couplings):
+        mine = [r for r in rows if r["coupling"] == coupling]
+        ok = [r for r in mine if r["status"] == "ok"]
+        h = np.array([r["h"] for r in ok])
+        for q, marker in zip(QUANTITIES, "osd^v"):
+            ax.loglog(h, [r[q] for r in ok], marker + "-", label=q)
+        for order, style in ((1, "k:"), (2, "k--")):
+            ax.loglog(h, 0.8 * ok[0]["v [m/s]"] * (h / h[0]) ** order, style,
+                      label=f"order {order}")
+        bad = [r["h"] for r in mine if r["status"] != "ok"]
+        for b in bad:
+            ax.axvline(b, color="r", ls="--", lw=0.8)
+        ax.set(xlabel="communication step h [s]",
+               title=LABEL[coupling] + (" (red: unstable)" if bad else ""))
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("max difference from the continuous loop (units in the legend)")
+    axes[0][-1].legend(fontsize=8)
+    fig.suptitle("Sampled (co-simulated) loop against the continuous loop")
+    path = Path(path)
+    return _save(fig, path.parent, path.stem, (path.suffix.lstrip(".") or "png",))[0]
