@@ -14,7 +14,11 @@ CHECKS = {
     "nonnegative": (lambda v: v >= 0.0, ">= 0"),
     "open01": (lambda v: 0.0 < v < 1.0, "in (0, 1)"),
     "gt1": (lambda v: v > 1.0, "> 1"),
+    # a limit that inf switches off (TrackMotors' torque, rate and traction limits)
+    "limit": (lambda v: v > 0.0, "> 0, or inf for no limit"),
 }
+#: the checks that admit +inf (meaning: no limit)
+ALLOWS_INF = frozenset({"limit"})
 
 
 def check_value(name: str, value, check: str) -> str | None:
@@ -26,7 +30,7 @@ def check_value(name: str, value, check: str) -> str | None:
             f"{CHECKS[check][1]})"
     except (TypeError, ValueError):
         return f"parameter {name} = {value!r} is not a number"
-    if not math.isfinite(fvalue):
+    if not math.isfinite(fvalue) and not (fvalue == math.inf and check in ALLOWS_INF):
         return f"parameter {name} = {value!r} is not finite (allowed: {CHECKS[check][1]})"
     predicate, allowed = CHECKS[check]
     if not predicate(fvalue):

@@ -12,7 +12,11 @@ numbers back out.
 - Table 5: ``settle_*``: the time from which ``|e|`` stays below the threshold (None if it
   never does within the run).
 - ``max_position_error`` and ``final_position_error``: ``|robot - reference|`` in the plane;
-  ``peak_tau_l``, ``peak_tau_r``: the largest ``|torque|``.
+  ``peak_tau_l``, ``peak_tau_r``: the largest commanded ``|torque|`` (``controller.tau_*``).
+- With track motors (a ``motors`` block, TrackMotors): ``time_saturated``, the time during which
+  a limit held either track's torque back (the integral of ``motors.saturated``, 0 or 1), and
+  ``saturated_until``, the time from which no limit acts any more (None if one still acts at the
+  end).
 """
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ ERRORS = {"znn_v": ("controller.e_v", None), "znn_omega": ("controller.e_omega",
 PEAKS = {"position": ("hypot", ["robot.x", "reference.x_d", "robot.y", "reference.y_d"]),
          "tau_l": ("abs", ["controller.tau_l"]), "tau_r": ("abs", ["controller.tau_r"])}
 
+#: every integral a metric reads: the errors, and the motors' saturation flag
+INTEGRALS = {**ERRORS, "saturated": ("motors.saturated", None)}
 #: metric -> (integral or peak name, what to read)
 METRICS = {}
 for _err in ERRORS:
@@ -30,7 +36,9 @@ for _err in ERRORS:
     METRICS[f"settle_{_err}"] = (_err, "settle")
 METRICS.update({"max_position_error": ("position", "max"),
                 "final_position_error": ("position", "final"),
-                "peak_tau_l": ("tau_l", "max"), "peak_tau_r": ("tau_r", "max")})
+                "peak_tau_l": ("tau_l", "max"), "peak_tau_r": ("tau_r", "max"),
+                "time_saturated": ("saturated", "IAE"),
+                "saturated_until": ("saturated", "settle")})
 #: what a sweep records when it does not say
 DEFAULT = ("iae_znn_v", "iae_znn_omega", "itae_znn_v", "itae_znn_omega", "iae_estimation_v",
            "iae_estimation_omega", "settle_znn_v", "settle_znn_omega", "max_position_error",
@@ -42,8 +50,8 @@ def needed_variables(metrics) -> set:
     out = set()
     for m in metrics:
         source, _ = METRICS[m]
-        if source in ERRORS:
-            out.update(v for v in ERRORS[source] if v)
+        if source in INTEGRALS:
+            out.update(v for v in INTEGRALS[source] if v)
         else:
             out.update(PEAKS[source][1])
     return out
@@ -54,8 +62,8 @@ def specs(metrics) -> tuple[dict, dict]:
     integrals, peaks = {}, {}
     for m in metrics:
         source, _ = METRICS[m]
-        if source in ERRORS:
-            integrals[source] = ERRORS[source]
+        if source in INTEGRALS:
+            integrals[source] = INTEGRALS[source]
         else:
             peaks[source] = PEAKS[source]
     return integrals, peaks

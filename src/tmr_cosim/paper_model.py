@@ -54,7 +54,10 @@ def metric_label(metric: str) -> str:
             return f"|{sym}| below {THRESHOLD_TEXT} from [s]"
     return {"max_position_error": "largest position error [m]",
             "final_position_error": "final position error [m]",
-            "peak_tau_l": "largest |τ_l| [N·m]", "peak_tau_r": "largest |τ_r| [N·m]"}.get(
+            "peak_tau_l": "largest commanded |τ_l| [N·m]",
+            "peak_tau_r": "largest commanded |τ_r| [N·m]",
+            "time_saturated": "time a motor limit acted [s]",
+            "saturated_until": "motor limits act until [s]"}.get(
         metric, metric.replace("_", " "))
 
 

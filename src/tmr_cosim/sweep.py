@@ -10,10 +10,14 @@ A sweep file (TOML, under ``sweeps/``) names a base scenario and what varies::
     [experiment]                            # for every run: stop, step, output_interval,
     stop = 10.0                             # algorithm, input_interpolation
 
+    [parameters]                            # for every run: BLOCK.PARAM = value
+    "motors.mu" = inf
+
     [grid]                                  # the cartesian product of these lists
     observer = ["FTESO", "LESO", "FESO"]    # a block name alone: the FMU it runs (a swap)
     "noise.kind" = [0, 1, 2]                # BLOCK.PARAM: a parameter
     "experiment.step" = [1e-4, 5e-5]        # experiment.KEY: an experiment setting
+    scenario = ["paper", "paper_leso"]      # base scenarios (names or paths): a wiring change
 
     [zip]                                   # lists of one length, taken together
     "robot.x0" = [0.0, 0.5]
@@ -26,7 +30,9 @@ A sweep file (TOML, under ``sweeps/``) names a base scenario and what varies::
     "robot.theta0" = { normal = [0.0, 0.3], low = -1.0, high = 1.0 }  # resampled in bounds
     "controller.gamma" = { loguniform = [50.0, 500.0] }
 
-The runs are every combination of the grid's rows, the zip's rows and the random samples
+A ``scenario`` key in ``[grid]`` or ``[zip]`` varies the base scenario itself (the top-level
+``scenario`` is then the first of them, or may be left out): every key must name blocks that
+every one of them has.  The runs are every combination of the grid's rows, the zip's rows and the random samples
 (each group that is absent counts as one empty row), in that order.  :func:`load` checks a
 sweep file as thoroughly as a scenario: every problem at once, naming the file and the key,
 and every run's resolved scenario checked against its FMUs.
@@ -61,8 +67,9 @@ from .scenario import (SETTINGS, Override, Problem, Scenario, ScenarioError, _to
 
 
 _TOP = {"name", "description", "scenario", "metrics", "threshold", "run_timeout", "experiment",
-        "grid", "zip",
-        "random"}
+        "parameters", "grid", "zip", "random"}
+#: the grid or zip key that varies the base scenario
+SCENARIO_KEY = "scenario"
 _DISTRIBUTIONS = ("uniform", "normal", "loguniform", "choice")
 MAX_RUNS = 100_000
 #: what a ScenarioError of a sweep file says it is in
@@ -159,7 +166,10 @@ def _check_distribution(where, spec, err):
 
 
 def _kind_of(key: str):
-    """``("swap", block, None)``, ``("set", block, param)`` or ``("experiment", None, k)``."""
+    """``("swap", block, None)``, ``("set", block, param)``, ``("experiment", None, k)`` or
+    ``("scenario", None, None)``."""
+    if key == SCENARIO_KEY:
+        return "scenario", None, None
     head, _, tail = key.partition(".")
     if head == "experiment" and tail:
         return "experiment", None, tail
@@ -168,14 +178,22 @@ def _kind_of(key: str):
     return "set", head, tail
 
 
-def apply(base: Scenario, values: dict, file: str, where: str, experiment: dict) -> Scenario:
-    """``base`` with the sweep's experiment settings and one run's ``values`` applied (through
-    :meth:`Scenario.apply`, as the command line's are); the origins name the sweep file and
-    key, so that the checks blame them."""
+def apply(base: Scenario, values: dict, file: str, where: str, experiment: dict,
+          parameters: dict | None = None) -> Scenario:
+    """``base`` with the sweep's experiment settings and fixed parameters and one run's
+    ``values`` applied (through :meth:`Scenario.apply`, as the command line's are); the origins
+    name the sweep file and key, so that the checks blame them.  A ``scenario`` value has
+    chosen ``base`` already."""
     overrides = [Override("experiment", None, k, v, (file, f"experiment.{k}"))
                  for k, v in experiment.items()]
+    for key, value in (parameters or {}).items():
+        _, block, name = _kind_of(key)
+        overrides.append(Override("set", block, name, value,
+                                  (file, f"parameters.{key} = {_toml(value)}")))
     for key, value in values.items():
         kind, block, name = _kind_of(key)
+        if kind == "scenario":
+            continue
         origin = (file, f"{where} {key} = {_toml(value)}")
         overrides.append(Override(kind, block, name, str(value) if kind == "swap" else value,
                                   origin))
@@ -214,18 +232,34 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     bad = name_problem(name)
     if bad:
         err("name", bad)
-    if not isinstance(data.get("scenario"), str):
+    # the base scenarios: the top-level one, and those a grid or zip "scenario" key lists
+    varied_bases = [(f"{section}.{SCENARIO_KEY}", data[section][SCENARIO_KEY])
+                    for section in ("grid", "zip") if isinstance(data.get(section), dict)
+                    and SCENARIO_KEY in data[section]]
+    for where, values in varied_bases:
+        if not isinstance(values, list) or not values or not all(
+                isinstance(v, str) and v for v in values):
+            raise ScenarioError(problems + [Problem(file, where, "must be a non-empty list of "
+                                                    "scenario names or paths")], WHAT)
+    names = ([data["scenario"]] if "scenario" in data else []) + [
+        v for _, values in varied_bases for v in values]
+    if not isinstance(data.get("scenario", ""), str) or not names:
         raise ScenarioError(problems + [Problem(file, "scenario", "missing: the base scenario, "
                                                 "e.g. scenario = \"../scenarios/paper.toml\"")],
                             WHAT)
-    given = path.parent / data["scenario"]
-    scenario_path = (given if given.exists() else resolve(data["scenario"])).resolve()
-    try:
-        base = read(scenario_path)
-    except ScenarioError as exc:
-        raise ScenarioError(problems + [Problem(file, "scenario", f"the base scenario "
-                                                f"{scenario_path}: {p}") for p in
-                                        exc.problems], WHAT) from None
+    bases = {}  # name as written -> (Scenario, its path)
+    for given_name in names:
+        if given_name in bases:
+            continue
+        given = path.parent / given_name
+        try:
+            scenario_path = (given if given.exists() else resolve(given_name)).resolve()
+            bases[given_name] = (read(scenario_path), scenario_path)
+        except ScenarioError as exc:
+            raise ScenarioError(problems + [Problem(file, "scenario", f"the base scenario "
+                                                    f"{given_name}: {p}") for p in
+                                            exc.problems], WHAT) from None
+    base, scenario_path = bases[names[0]]
 
     metrics = data.get("metrics", list(M.DEFAULT))
     if not isinstance(metrics, list) or not all(isinstance(m, str) for m in metrics):
@@ -257,13 +291,31 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     if stop is not None:
         experiment["stop"] = float(stop)
 
-    blocks = {b.name: b for b in base.blocks}
+    fixed = data.get("parameters", {})
+    if not isinstance(fixed, dict):
+        err("parameters", "must be a table of \"BLOCK.PARAM\" = value")
+        fixed = {}
+    for key in fixed:
+        if _kind_of(key)[0] != "set":
+            err(f"parameters.{key}", "must be BLOCK.PARAM (e.g. \"motors.mu\")")
+    fixed = {k: v for k, v in fixed.items() if _kind_of(k)[0] == "set"}
     cache = cache or FMUCache()
     fmu_dir = fmu_dir or locations.fmu_dir()
 
     def check_key(where, key, values):
-        """Problems of one varied key and its values (the values may be None: random)."""
+        """Problems of one varied key and its values (the values may be None: random), in
+        every base scenario."""
+        kind = _kind_of(key)[0]
+        if kind == "scenario":
+            if where.startswith("random"):
+                err(where, "the base scenario cannot be random")
+            return
+        for one, one_path in {str(p): (sc, p) for sc, p in bases.values()}.values():
+            check_in(where, key, values, one, one_path)
+
+    def check_in(where, key, values, base, scenario_path):
         kind, block, name = _kind_of(key)
+        blocks = {b.name: b for b in base.blocks}
         if kind == "experiment":
             if name not in {f.name for f in SETTINGS}:
                 err(where, f"unknown experiment key {name!r} (allowed: "
@@ -352,11 +404,18 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
             check_key(f"{section}.{key}", key, values)
     for key in distributions:
         check_key(f"random.{key}", key, None)
+    for key, value in fixed.items():
+        if key in seen:
+            err(f"parameters.{key}", f"also varied in [{seen[key]}]")
+        check_key(f"parameters.{key}", key, [value])
     needed = {v.partition(".")[0] for v in M.needed_variables(metrics)}
-    missing = sorted(needed - set(blocks))
-    if missing:
-        err("metrics", f"the metrics read blocks {', '.join(missing)}, which {base.file} does "
-                       "not have")
+    for one, _ in {str(p): (sc, p) for sc, p in bases.values()}.values():
+        missing = sorted(needed - {b.name for b in one.blocks})
+        if missing:
+            err("metrics", f"the metrics read blocks {', '.join(missing)}, which {one.file} "
+                           "does not have")
+    # one problem once, though several base scenarios share it
+    problems[:] = list(dict.fromkeys(problems))
 
     grid_rows = [dict(zip(sections["grid"], combo))
                  for combo in itertools.product(*sections["grid"].values())] or [{}]
@@ -380,7 +439,8 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
     runs = []
     for index, (g, z, r) in enumerate(itertools.product(grid_rows, zip_rows, random_rows)):
         values = {**g, **z, **r}
-        sc = apply(base, values, file, f"run {index}:", experiment)
+        run_base = bases[values[SCENARIO_KEY]][0] if SCENARIO_KEY in values else base
+        sc = apply(run_base, values, file, f"run {index}:", experiment, fixed)
         runs.append(Run(index, values, sc, run_key(sc, metrics, threshold)))
     if check_runs:
         for run in runs:
@@ -407,9 +467,9 @@ def _check_experiment(where, key, value, err):
 def _fmu_blobs(sweep: Sweep, fmu_dir) -> tuple[dict, dict]:
     """``({sha256: bytes}, {run index: {block: sha256}})`` of every FMU the runs use."""
     blobs, per_run, by_path = {}, {}, {}
-    base_dir = Path(sweep.base.file).resolve().parent
     for run in sweep.runs:
         mine = {}
+        base_dir = Path(run.scenario.file).resolve().parent
         for b in run.scenario.blocks:
             p = b.fmu_path(base_dir, fmu_dir).resolve()
             if p not in by_path:
@@ -539,7 +599,8 @@ def _row(sweep: Sweep, run: Run, result: dict) -> dict:
 
 
 def dry_run_text(sweep: Sweep) -> str:
-    lines = [f"sweep {sweep.name}: {len(sweep.runs)} runs of {sweep.base.file}, metrics "
+    files = list(dict.fromkeys(r.scenario.file for r in sweep.runs)) or [sweep.base.file]
+    lines = [f"sweep {sweep.name}: {len(sweep.runs)} runs of {', '.join(files)}, metrics "
              f"{', '.join(sweep.metrics)}"]
     cols = ["index"] + sweep.varied
     widths = {c: max(len(c), *(len(_toml(r.values.get(c, ""))) if c != "index" else
