@@ -6,8 +6,8 @@ torque follows it through a first-order lag ``T_m`` whose rate of change is at m
 ``rate_max``, solved exactly over each step with the command held; the ground takes at most
 ``mu m g r / 2`` (a track's share of the weight times friction), so the applied torque
 ``tau_*`` is capped there and the rest slips.  ``sat_*`` is 1 where a limit held the torque
-back during the step (the clip, the rate limit or traction), ``saturated`` is 1 where either
-track's was.  ``tau_max = rate_max = mu = inf`` and ``T_m = 0`` switch every limit off: then
+back during the last step (the clip, the rate limit or traction; at the start time, where the
+command exceeds ``tau_max``), ``saturated`` is 1 where either track's was.  ``tau_max = rate_max = mu = inf`` and ``T_m = 0`` switch every limit off: then
 the applied torques are the commands, bit for bit.
 
 Defaults: ``tau_max`` 50 N m, a motor sized to the traction it can use (``mu m g r / 2`` =
@@ -42,9 +42,11 @@ class TrackMotors(Fmi2Slave):
             init_depends=_LIMITS),
         out("tau_r", "N.m", "Applied right track torque", depends=("tau_r_cmd",),
             init_depends=_LIMITS),
-        out("sat_l", "", "1 where a limit held the left torque back during the step, else 0",
+        out("sat_l", "", "1 where a limit held the left torque back during the last step (at "
+            "the start: where its command exceeds tau_max), else 0",
             depends=("tau_l_cmd",), init_depends=_LIMITS),
-        out("sat_r", "", "1 where a limit held the right torque back during the step, else 0",
+        out("sat_r", "", "1 where a limit held the right torque back during the last step (at "
+            "the start: where its command exceeds tau_max), else 0",
             depends=("tau_r_cmd",), init_depends=_LIMITS),
         out("saturated", "", "1 where either track's limit acted, else 0",
             depends=("tau_l_cmd", "tau_r_cmd"), init_depends=_LIMITS),
@@ -53,12 +55,11 @@ class TrackMotors(Fmi2Slave):
     def reset_state(self):
         p = self.params = MotorParams(self.tau_max, self.rate_max, self.T_m,
                                       traction_limit(self.mu, self.m, self.g, self.r))
-        if instantaneous(p):  # the motor torque is the clipped command from the start
-            self.state = (clip(self.tau_l_cmd, p.tau_max), clip(self.tau_r_cmd, p.tau_max))
-            self._limited = (self.state[0] != self.tau_l_cmd, self.state[1] != self.tau_r_cmd)
-        else:  # the motors start at rest, with no torque
-            self.state = (0.0, 0.0)
-            self._limited = (False, False)
+        s_l, s_r = clip(self.tau_l_cmd, p.tau_max), clip(self.tau_r_cmd, p.tau_max)
+        # at the start, a limit acts where the command is clipped
+        self._limited = (s_l != self.tau_l_cmd, s_r != self.tau_r_cmd)
+        # the motor torque is the clipped command from the start, or the motors start at rest
+        self.state = (s_l, s_r) if instantaneous(p) else (0.0, 0.0)
 
     def advance(self, t, h):
         p = self.params

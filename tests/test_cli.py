@@ -1,4 +1,5 @@
 """The command line, through subprocess, as people use it."""
+import json
 import re
 import subprocess
 import sys
@@ -113,8 +114,16 @@ def test_paper_report_on_a_short_horizon(tmp_path):
     assert r.returncode == 0, r.stderr
     text = (out / "report.md").read_text()
     for needle in ("Table 4", "Table 5", "2.003 s", "znn", "estimation", "Step-size study",
-                   "These runs stop at 0.05 s"):
+                   "These runs stop at 0.05 s", "With track motors",
+                   "| time a motor limit acted [s] | – | "):
         assert needle in text
+    # the unlimited-torque column is the FTESO run of Table 4 (two paths to one number)
+    data = json.loads((out / "data.json").read_text())
+    last = data["couplings"][-1]
+    unlimited = data["motors"]["unlimited torque (paper.toml)"]["metrics"]
+    assert unlimited["iae_znn_v"] == data["cases"]["FTESO"][last]["integrals"]["znn_v"]["IAE"]
+    motors = data["motors"]["default motors, applied torques fed back"]["metrics"]
+    assert 0 < motors["time_saturated"] <= 0.05
     assert (out / "figures" / "step_study.png").is_file()
     assert (out / "figures" / "noise_free" / "errors.png").is_file()
 

@@ -3,6 +3,16 @@
 ``x_d = A_x sin(t / T_x)``, ``y_d = A_y sin(t / T_y)``; the desired heading, speed and turn rate
 follow from the derivatives (**fix**: the paper prints ``x_d^2 + y_d^2`` where the squared speed
 ``x_d'^2 + y_d'^2`` belongs).  ``dv_d`` and ``domega_d`` are analytic.
+
+**Smooth start** (not in the paper; ``t_ramp > 0``, docs/actuators.md): the figure eight is
+followed on a warped clock ``s(t)`` whose rate ``s' = 3u^2 - 2u^3``, ``u = t / t_ramp``, rises
+from 0 to 1 over ``t_ramp`` and stays 1 after (``s = t - t_ramp / 2`` from there on).  The
+reference then starts at rest; the clock's share of its acceleration, ``s'' V(s)``, is at most
+``1.5 V / t_ramp``.  The positions
+and the heading are those of the figure eight at ``s``; ``v_d = s' V(s)``,
+``omega_d = s' W(s)``, ``dv_d = s'' V(s) + s'^2 V'(s)``, ``domega_d = s'' W(s) + s'^2 W'(s)``
+with ``V, W, V', W'`` the figure eight's own speed, turn rate and their derivatives.
+``t_ramp = 0`` is the paper's reference, bit for bit.
 """
 from __future__ import annotations
 
@@ -18,13 +28,31 @@ class FigureEightParams:
     A_y: float = 10.0  # m
     T_x: float = 20.0  # s
     T_y: float = 10.0  # s
+    t_ramp: float = 0.0  # s, the smooth start's duration (0: none, the paper's reference)
+
+
+def smooth_clock(t: float, t_ramp: float) -> tuple[float, float, float]:
+    """``(s, s', s'')`` of the smooth start's clock (``(t, 1, 0)`` once ``t >= t_ramp``)."""
+    if t >= t_ramp:
+        return t - 0.5 * t_ramp, 1.0, 0.0
+    u = max(t, 0.0) / t_ramp
+    return t_ramp * (u ** 3 - 0.5 * u ** 4), u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u) / t_ramp
 
 
 def figure_eight(t: float, p: FigureEightParams = FigureEightParams()):
     """``(x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d)`` at time ``t``.
 
     ``theta_d`` is ``atan2(y_d', x_d')`` in (-pi, pi]; use :func:`unwrap_near` for a continuous one.
+    With ``p.t_ramp > 0``, the smooth start (module docstring).
     """
+    if p.t_ramp > 0.0:
+        s, ds, dds = smooth_clock(t, p.t_ramp)
+        x, y, theta, v, w, dv, dw = _figure_eight(s, p)
+        return x, y, theta, ds * v, ds * w, dds * v + ds * ds * dv, dds * w + ds * ds * dw
+    return _figure_eight(t, p)
+
+
+def _figure_eight(t: float, p: FigureEightParams):
     sx, cx = math.sin(t / p.T_x), math.cos(t / p.T_x)
     sy, cy = math.sin(t / p.T_y), math.cos(t / p.T_y)
     x1, y1 = p.A_x / p.T_x * cx, p.A_y / p.T_y * cy              # first derivatives

@@ -119,6 +119,7 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
         if label == "FTESO noisy":
             plot_results(res, figs / "noisy", "FTESO, noisy" + title)
     plot_overlay({k: runs[k] for k in ("FTESO", "LESO", "FESO")}, figs / "observers")
+    data["motors"] = _motor_runs(out, stop, couplings[-1], quiet)
 
     # verify the continuous solver's accuracy on the first second against a tight DOP853
     sc = read(locations.scenarios_dir() / "paper.toml")
@@ -149,6 +150,58 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
     write_json(out / "data.json", data)
     write_text(out / "report.md", _report(data, study_text, bound))
     return out / "report.md"
+
+
+#: the metrics of the track-motor table (docs/actuators.md)
+MOTOR_METRICS = ("iae_znn_v", "iae_znn_omega", "itae_znn_v", "itae_znn_omega",
+                 "iae_estimation_v", "iae_estimation_omega", "settle_znn_v",
+                 "max_position_error", "final_position_error", "peak_tau_l",
+                 "time_saturated", "saturated_until")
+MOTOR_RUNS = (("unlimited torque (paper.toml)", "paper.toml"),
+              ("default motors, applied torques fed back", "paper_motors.toml"),
+              ("default motors, commanded torques fed back", "paper_motors_commanded.toml"))
+
+
+def _motor_runs(out, stop, coupling, quiet) -> dict:
+    """FTESO with unlimited torque and with the default track motors, both wirings."""
+    runs = {}
+    for label, file in MOTOR_RUNS:
+        sc = read(locations.scenarios_dir() / file).with_overrides(
+            stop=stop, input_interpolation=coupling)
+        wanted = [m for m in MOTOR_METRICS if file != "paper.toml" or "saturated" not in m]
+        _say(quiet, f"[motors] {label}, {stop:g} s ...")
+        cache = FMUCache()
+        try:
+            r = Execution(check(sc, cache), out / "runs" / f"motors_{Path(file).stem}",
+                          cache=cache, quiet=True, metrics=wanted, threshold=THRESHOLD,
+                          overwrite=True).run()
+        finally:
+            cache.cleanup()
+        runs[label] = {"scenario": file, "metrics": r.metrics, "wall_time_s": r.wall_time}
+    return runs
+
+
+def _motor_table(motors: dict) -> list:
+    from .paper_model import metric_label
+
+    labels = list(motors)
+    lines = ["## With track motors (beyond the paper: docs/actuators.md)", "",
+             "FTESO, the paper's gains unchanged, with the TrackMotors block between the FXZNN "
+             "and the robot at its defaults: τ_max = 50 N·m, 2000 N·m/s, a 5 ms lag, traction "
+             "μ = 0.7 (51.5 N·m per track). The largest |τ_l| is the *commanded* torque.", "",
+             "| metric | " + " | ".join(labels) + " |", "|---|" + "---|" * len(labels)]
+    for m in MOTOR_METRICS:
+        cells = []
+        for label in labels:
+            ms = motors[label]["metrics"]
+            if m not in ms:
+                cells.append("–")
+            elif ms[m] is None and m == "saturated_until":
+                cells.append("the end")  # a limit still acts at the last step
+            else:
+                cells.append(_fmt(ms[m]))
+        lines.append(f"| {metric_label(m)} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def _fmt(x):
@@ -225,6 +278,8 @@ def _report(data, study_text, bound) -> str:
             L.append(f"| {key} | {ch} | " + " | ".join(texts[c][ch] for c in couplings)
                      + f" | {cont} | {PAPER_TABLE5[key][i]:g} |")
     cc = data["continuous_check"]
+    if data.get("motors"):
+        L += [""] + _motor_table(data["motors"])
     L += ["", "## The continuous reference's accuracy", "",
           f"Over the first {cc['horizon']:g} s, {CONT['method']} at rtol {CONT['rtol']:g} "
           f"against DOP853 at rtol 1e-10: max position difference "

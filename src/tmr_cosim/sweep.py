@@ -811,6 +811,24 @@ def _number(text):
     return v
 
 
+def _x_axis(values: set):
+    """``(position of a value, ticks)`` of a numeric sweep axis: a log axis where the values
+    are positive and span a decade or more, and ``inf`` (no limit) drawn at the right end, one
+    step beyond the largest finite value, labelled ``∞``; ``ticks`` is ``(scale, positions,
+    labels)``, or ``None`` where matplotlib's own axis does."""
+    finite = sorted(v for v in values if math.isfinite(v))
+    log = bool(finite) and finite[0] > 0 and finite[-1] >= 10 * finite[0]
+    if math.inf not in values or not finite:
+        if not log:
+            return (lambda v: v), None
+        return (lambda v: v), ("log", finite, [f"{v:g}" for v in finite])
+    far = finite[-1] * 10 if log else finite[-1] + max(1.0, finite[-1] - finite[0]) * 0.2
+
+    def at(v):
+        return far if v == math.inf else v
+    return at, ("log" if log else "linear", finite + [far], [f"{v:g}" for v in finite] + ["∞"])
+
+
 def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
     """``sweep.png``, chosen by the sweep's shape: box plots for Monte-Carlo studies, a heat
     map for a grid of two continuous numbers, the metric against the parameter for one, and
@@ -913,14 +931,19 @@ def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
                 label += f" ({groups[0]})"
         elif kind == "lines":
             (k,) = numeric
+            at, ticks = _x_axis({_number(r[k]) for r in done})
             for i, g in enumerate(groups):
-                pts = sorted((_number(r[k]), _number(r[m])) for r in done if group(r) == g)
+                pts = sorted((at(_number(r[k])), _number(r[m])) for r in done if group(r) == g)
                 pts = [(x, y) for x, y in pts if y is not None]
                 if pts:
                     st = STYLES[i % len(STYLES)]
                     ax.plot(*zip(*pts), marker=st["marker"] or "o", ls=st["ls"], ms=5,
                             color=f"C{i}", label=g)
             ax.set_xlabel(k)
+            if ticks:
+                ax.set_xscale(ticks[0])
+                ax.set_xticks(*ticks[1:], fontsize=8)
+                ax.minorticks_off()
             if positive:
                 ax.set_yscale("log")
         elif kind == "points":
