@@ -55,6 +55,10 @@ def plot_indices(rows, path, t_ramp):
 
     fig, axes = plt.subplots(2, 3, figsize=(14, 7.6))
     observers = list(dict.fromkeys(r["observer"] for r in rows))
+    # FTESO's and FESO's numbers agree to about three digits: FTESO wide and pale underneath
+    look = {"FTESO": dict(lw=3.5, alpha=0.45, ms=8), "LESO": dict(lw=1.3, ms=5),
+            "FESO": dict(lw=1.1, ms=4)}
+    diverged = False
     for ax, (metric, label) in zip(axes.flat, PANELS):
         for i, obs in enumerate(observers):
             for wiring, ls, marker in (("paper_motors", "-", "o"),
@@ -63,15 +67,18 @@ def plot_indices(rows, path, t_ramp):
                              for r in rows if r["observer"] == obs and r["scenario"] == wiring
                              and r["status"] == "done" and number(r[metric]) is not None)
                 if pts:
-                    ax.plot(*zip(*pts), ls=ls, marker=marker, ms=4, color=f"C{i}",
-                            label=f"{obs}, {WIRINGS[wiring]}")
+                    ax.plot(*zip(*pts), ls=ls, marker=marker, color=f"C{i}",
+                            label=f"{obs}, {WIRINGS[wiring]}",
+                            **look.get(obs, dict(lw=1.2, ms=5)))
                 bad = [at(number(r["motors.tau_max"])) for r in rows if r["observer"] == obs
                        and r["scenario"] == wiring and r["status"] != "done"]
                 if bad:
+                    diverged = True
                     ax.plot(bad, [0.98] * len(bad), ls="none", marker="x", ms=8,
                             color=f"C{i}", transform=ax.get_xaxis_transform())
         ax.set_xscale("log")
-        ax.set_xticks(finite + [far], [f"{v:g}" for v in finite] + ["∞"], fontsize=8)
+        ax.set_xticks(finite + [far], [f"{v:g}" for v in finite] + ["∞"], fontsize=8,
+                      rotation=45)
         ax.minorticks_off()
         values = [number(r[metric]) for r in rows if number(r[metric]) is not None]
         if values and min(values) > 0 and max(values) >= 10 * min(values):
@@ -83,8 +90,9 @@ def plot_indices(rows, path, t_ramp):
     fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=9, frameon=False)
     start = ("the paper's reference" if t_ramp == 0 else
              f"the reference's smooth start over {t_ramp:g} s (not in the paper)")
-    fig.suptitle(f"Torque limit, 20 s runs, {start} (sweeps/torque_limits.toml; × at the top: "
-                 "the run diverged)", fontsize=11)
+    fig.suptitle(f"Torque limit, 20 s runs, {start} (sweeps/torque_limits.toml"
+                 + ("; × at the top: the run diverged)" if diverged else
+                    "; no run diverged)"), fontsize=11)
     fig.tight_layout(rect=(0, 0.08, 1, 0.97))
     fig.savefig(path, dpi=110)
     plt.close(fig)

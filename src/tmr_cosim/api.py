@@ -218,8 +218,8 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
 
 def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **options) -> Comparison:
     """Run the scenario once per variant of one block, ``swap={"observer": ["FTESO", "LESO",
-    "FESO"]}``, and return the paper's Table 4 indices of each (summed at every communication
-    step) in a :class:`Comparison`.  ``options``: those of :func:`simulate`.  With ``out``,
+    "FESO"]}``, and return the paper's Table 4 indices of each (trapezoid rule over every
+    communication step) in a :class:`Comparison`.  ``options``: those of :func:`simulate`.  With ``out``,
     each run goes to ``out/<variant>`` and the table to ``out/indices.txt`` (an earlier
     comparison there is refused unless ``force``)."""
     from .outdir import RunFolder, write_text

@@ -241,7 +241,7 @@ def make_parser() -> argparse.ArgumentParser:
                        description="Draw the figures (trajectory, pose, velocities, "
                                    "disturbances, torques, errors) from a results.csv written "
                                    "by run, compare or paper.")
-    p.add_argument("results", help="a results.csv of this tool")
+    p.add_argument("results", help="a results.csv of this tool, or the run's folder")
     p.add_argument("--out", metavar="DIR", help="folder for the figures (default: beside it)")
     p.add_argument("--pdf", action="store_true", help="also write PDF")
 
@@ -481,6 +481,10 @@ def cmd_plot(args):
     from .paper_model import run_title
 
     path = Path(args.results)
+    if path.is_dir():  # a run's folder: its results.csv
+        if not (path / "results.csv").is_file():
+            raise ValueError(f"{path} is a folder without a results.csv")
+        path = path / "results.csv"
     res = read_results(path, max_rows=PLOT_ROWS)
     out = Path(args.out) if args.out else path.parent
     try:  # the run's own record says what it was
@@ -501,6 +505,10 @@ def cmd_animate(args):
     from .results import read_results
 
     path = Path(args.results)
+    if path.is_dir():  # a run's folder: its results.csv
+        if not (path / "results.csv").is_file():
+            raise ValueError(f"{path} is a folder without a results.csv")
+        path = path / "results.csv"
     res = read_results(path, max_rows=PLOT_ROWS)
     out = Path(args.out) if args.out else path.parent / "animation.gif"
     animate(res, out, fps=args.fps, duration=args.duration, scale=args.scale)

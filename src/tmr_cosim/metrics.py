@@ -1,5 +1,6 @@
-"""Per-run metrics of the paper's loop, summed or watched by the master at every communication
-step (the recorded grid is too coarse for the first millisecond's transient).
+"""Per-run metrics of the paper's loop, integrated (trapezoid rule) or watched by the master at
+every communication step (the recorded grid is too coarse for the first millisecond's
+transient).
 
 A metric is named by a key of :data:`METRICS`; it refers to the paper scenarios' instance
 names (``controller``, ``robot``, ``observer``, ``reference``).  :func:`specs` turns a list of

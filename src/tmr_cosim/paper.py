@@ -52,7 +52,7 @@ def _settle(t, e, threshold=THRESHOLD):
 
 
 def _cosim(sc, out, label, coupling, quiet):
-    """One co-simulation with the Table 4 integrals summed at every step."""
+    """One co-simulation with the Table 4 integrals (trapezoid rule over every step)."""
     sc = sc.with_overrides(input_interpolation=coupling)
     cache = FMUCache()
     _say(quiet, f"[{label}] co-simulation, {LABEL[coupling]}, h = {sc.experiment.step:g} s, "

@@ -7,7 +7,8 @@ Conventions, after the paper's Figures 3-10: every axis has its unit and shows o
 where the first milliseconds dwarf the rest (the torques, the commanded velocities, the initial
 heading error), the full run is drawn on limits taken after the transient and a second panel
 shows the first seconds; log axes start after t = 0 (the errors are 0 there); the paper's
-threshold 1e-5 (its Table 5) is labelled; the torques are the paper's tau_l and tau_r.
+threshold 1e-5 (its Table 5) is labelled; the torques are the paper's tau_l and tau_r, and with
+track motors (a ``motors`` block) the applied ones next to the commanded.
 """
 from __future__ import annotations
 
@@ -135,6 +136,13 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
             ("τ_l [N·m]", [("controller.tau_l", dict(color="C0", lw=1.0, label=None))]),
             ("τ_r [N·m]", [("controller.tau_r", dict(color="C3", lw=1.0, label=None))])]),
     ]
+    if "motors.tau_l" in res.dtype.names:  # track motors: the commanded and the applied torques
+        cmd = dict(color="k", ls="--", lw=0.9, label="commanded (controller)")
+        figures[-1] = ("torques", "Track torques", [
+            ("τ_l [N·m]", [("controller.tau_l", cmd), ("motors.tau_l", dict(
+                color="C0", lw=1.1, label="applied (motors)"))]),
+            ("τ_r [N·m]", [("controller.tau_r", cmd), ("motors.tau_r", dict(
+                color="C3", lw=1.1, label="applied (motors)"))])])
     for name, heading, panels in figures:
         if not all(any(c in res.dtype.names for c, _ in lines) for _, lines in panels):
             continue
@@ -147,9 +155,13 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
             lim = _limits(t, [res[c] for c, _ in present], after=ZOOM)
             if lim and zoom:
                 ax.set_ylim(*lim)  # the first seconds are in the zoom panel
-            ax.set_ylabel(ylabel)
+            log = name == "torques" and len(present) > 1 and not (lim and zoom)
+            if log:  # commanded 1e5 N m, applied 50 N m: both visible
+                ax.set_yscale("symlog", linthresh=10.0)
+            ax.set_ylabel(ylabel + (" (symmetric log)" if log else ""))
             ax.grid(alpha=0.3)
-            ax.ticklabel_format(axis="y", useOffset=False)  # no "+1" above the axis
+            if not log:
+                ax.ticklabel_format(axis="y", useOffset=False)  # no "+1" above the axis
             if zoom:
                 zax = axes[row, 1]
                 for col, style in present:
