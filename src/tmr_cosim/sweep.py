@@ -853,8 +853,10 @@ def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
         return _kind_of(k)[0] == "swap" or isinstance(v, (str, bool)) or (
             isinstance(v, int) and not isinstance(v, bool))
 
+    # a number with two values (on and off, say) reads better as two series than as an axis
     numeric = [k for k in sweep.varied if not is_category(k)
-               and all(_number(r[k]) is not None for r in done)]
+               and all(_number(r[k]) is not None for r in done)
+               and (len({r[k] for r in done}) > 2 or sweep.shape["random"])]
     categorical = [k for k in sweep.varied if k not in numeric]
     metrics = [m for m in sweep.metrics if any(_number(r.get(m)) is not None for r in done)]
     if not metrics:
@@ -986,9 +988,13 @@ def plot_sweep(sweep: Sweep, rows: list, out_dir) -> list[Path]:
     fig.suptitle(f"sweep {sweep.name}: {len(done)} runs done"
                  + (f", {failed} failed (not shown)" if failed else ""))
     if handles and len(groups) > 1 and kind in ("lines", "points"):
-        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 5),
-                   fontsize=9, frameon=False)
-        fig.tight_layout(rect=(0, 0.06, 1, 1))
+        # as many columns as the figure's width holds (about 13 characters per inch at 9 pt)
+        width = fig.get_size_inches()[0] * 13
+        ncol = max(1, min(len(labels), 5, int(width // (max(map(len, labels)) + 6))))
+        legend_rows = -(-len(labels) // ncol)
+        fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=9, frameon=False)
+        fig.tight_layout(rect=(0, min(0.4, 0.03 + 0.2 * legend_rows / fig.get_size_inches()[1]),
+                               1, 1))
     else:
         fig.tight_layout()
     path = out / "sweep.png"
