@@ -125,9 +125,35 @@ def calls_per_step(sc, cache, out) -> int:
     ex = Execution(checked, out, cache=cache, quiet=True)
     ex._instantiate()
     try:
-        return sum((p.n_in > 0) + 1 + (p.n_link > 0) for p in ex.plans)
+        ex.algorithm.setup(checked, ex.instances, ex.metrics.watched())
+        return sum((p.n_in > 0) + 1 + (p.n_link > 0) for p in ex.algorithm.blocks)
     finally:
         ex._free()
+
+
+def _bench_calls():
+    """``_bench_calls`` (bench_calls.c beside this script), compiled once into the cache."""
+    import hashlib
+    import importlib.util
+    import shutil
+    import sysconfig
+
+    from tmr_cosim import runtime
+
+    source = Path(__file__).with_name("bench_calls.c")
+    key = hashlib.sha256(source.read_bytes() + sys.version.encode()).hexdigest()[:16]
+    target = runtime.cache_dir() / f"_bench_calls-{key}{sysconfig.get_config_var('EXT_SUFFIX')}"
+    if not target.is_file():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
+            shutil.copyfile(source, Path(tmp) / source.name)
+            out = runtime._compile(Path(tmp), source.name, target.name, "bench_calls.c",
+                                   "bench", [], [])
+            out.replace(target)
+    spec = importlib.util.spec_from_file_location("_bench_calls", target)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def per_call_us(fn, args, calls, repeats=5) -> float:
@@ -199,20 +225,18 @@ def kernel_call_price(sc, cache, fmu_dir=None, calls=50000) -> float:
     from tmr_cosim import runtime
     from tmr_cosim.fmu import address
 
-    module = runtime.stepper()
-    if module is None:
+    try:
+        module = _bench_calls()
+    except runtime.RuntimeUnavailable:
         return float("nan")
     checked = check(sc, cache, fmu_dir)
     prices = []
     for name in checked.order:
         inst = _initialized(sc, checked, cache, name, "kprice_")
         buf = inst.real_buffers([_first_output(inst)])
-        row = (address(inst._set_real), address(inst._get_real), address(inst._do_step),
-               address(inst.component), None, None, 0, address(buf.vrs), address(buf.values),
-               1, [], None, None, None, None, None, None, [])
-        kernel = module.Kernel([row], False)
-        prices.append(per_call_us(kernel.repeat, (0, 2, calls), 1) / calls)
-        del kernel
+        args = (address(inst._get_real), address(inst.component), address(buf.vrs),
+                address(buf.values), 1, calls)
+        prices.append(per_call_us(module.repeat_get, args, 1) / calls)
         inst.terminate()
         inst.free()
     return statistics.median(prices)

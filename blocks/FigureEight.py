@@ -21,8 +21,6 @@ class FigureEight(Fmi2Slave):
         param("A_y", 10.0, "m", "Amplitude of y_d", "positive"),
         param("T_x", 20.0, "s", "Time scale of x_d (x_d = A_x sin(t / T_x))", "positive"),
         param("T_y", 10.0, "s", "Time scale of y_d (y_d = A_y sin(t / T_y))", "positive"),
-        param("t_ramp", 0.0, "s", "Smooth start: the reference starts at rest and reaches the "
-              "figure eight's speed after t_ramp (0: none, the paper's)", "nonnegative"),
         out("x_d", "m", "Desired x position", init_depends=("A_x", "T_x", "t_ramp")),
         out("y_d", "m", "Desired y position", init_depends=("A_y", "T_y", "t_ramp")),
         out("theta_d", "rad", "Desired heading atan2(y_d', x_d'), unwrapped (continuous)",
@@ -33,6 +31,9 @@ class FigureEight(Fmi2Slave):
         out("dv_d", "m/s2", "Time derivative of v_d", init_depends=_ALL),
         out("domega_d", "rad/s2", "Time derivative of omega_d",
             init_depends=_ALL),
+        # last, so that the value references of the paper's variables stay as they were
+        param("t_ramp", 0.0, "s", "Smooth start: the reference starts at rest and reaches the "
+              "figure eight's speed after t_ramp (0: none, the paper's)", "nonnegative"),
     )
 
     def reset_state(self):

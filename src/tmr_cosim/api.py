@@ -180,7 +180,8 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
              stop_time=None,
              step_size=None, output_interval=None, algorithm=None, input_interpolation=None,
              metrics=False, integrals=None, out=None, force=False, fmu_dir=None,
-             progress=False, log=False, build=True, provenance=None) -> Result:
+             progress=False, log=False, build=True, provenance=None, step_tolerance=None,
+             step_min=None, step_max=None) -> Result:
     """Run a scenario once and return its :class:`Result`.
 
     ``metrics``: ``True`` for the default per-run metrics (Table 4's IAE and ITAE, Table 5's
@@ -189,7 +190,8 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
     integrated at every step.  ``out``: a folder for results.csv, scenario.toml and run.json
     (an earlier run's results there are refused unless ``force``); without it nothing is
     written and the rows are kept in memory.  ``progress`` prints a progress line, ``log`` the
-    FMUs' messages.  The data are the same bits as the CLI's results.csv.
+    FMUs' messages.  The data are the same bits as the CLI's results.csv.  ``step_tolerance``
+    (with ``step_min``, ``step_max``) turns on the step control (docs/master.md).
     """
     from .fmu import FMUCache
     from .master import Execution
@@ -200,7 +202,8 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
                        start_time=start_time,
                        stop_time=stop_time, step_size=step_size,
                        output_interval=output_interval, algorithm=algorithm,
-                       input_interpolation=input_interpolation)
+                       input_interpolation=input_interpolation, step_tolerance=step_tolerance,
+                       step_min=step_min, step_max=step_max)
     if build:
         ensure_fmus(sc, fmu_dir)
     names = list(DEFAULT) if metrics is True else list(metrics or [])

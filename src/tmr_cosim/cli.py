@@ -272,7 +272,9 @@ def _load(args, swap=()):
                              step=getattr(args, "step_size", None),
                              algorithm=getattr(args, "algorithm", None),
                              output_interval=getattr(args, "output_interval", None),
-                             input_interpolation=getattr(args, "input_interpolation", None))
+                             input_interpolation=getattr(args, "input_interpolation", None),
+                             **{k: getattr(args, k, None) for k in
+                                ("step_tolerance", "step_min", "step_max")})
 
 
 def _ensure_fmus(sc, quiet):

@@ -257,11 +257,25 @@ class FMUInstance:
     def exit_initialization(self):
         self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
 
+    def get_state(self):
+        """``fmi2GetFMUstate``: a saved state (free it with :meth:`free_state`)."""
+        return self._call("fmi2GetFMUstate", self.slave.getFMUState)
+
+    def set_state(self, state):
+        """``fmi2SetFMUstate``: back to a state :meth:`get_state` saved."""
+        self._call("fmi2SetFMUstate", self.slave.setFMUState, state)
+
+    def free_state(self, state):
+        self._call("fmi2FreeFMUstate", self.slave.freeFMUState, state)
+
     def terminate(self):
+        """``fmi2Terminate``; an instance that failed may refuse it (an FMI error status, kept
+        in its log), and freeing it is what matters then."""
         try:
             self.slave.terminate()
-        except Exception:  # an instance that failed may refuse; freeing is what matters
-            pass
+        except FMICallException as exc:
+            self.log.append(f"[{STATUS[exc.status] if 0 <= exc.status < 6 else exc.status}] "
+                            "fmi2Terminate refused")
 
     def free(self):
         """``fmi2FreeInstance``; then the library is unloaded, if it is tmr-fmi2.
@@ -304,27 +318,29 @@ class FMUInstance:
         """Preallocated buffers for repeated get/set of the Real variables ``names``."""
         return RealBuffers([self.interface.variables[p].vr for p in names])
 
-    def get(self, buffers: "RealBuffers"):
-        status = self._get_real(self._component, buffers.vrs, buffers.n, buffers.values)
+    def check(self, function: str, t, status: int):
+        """The one status check of the raw calls: above ``fmi2Warning`` is a failure."""
         if status > 1:
-            self.failed("fmi2GetReal", self.time, status)
+            self.failed(function, t, status)
+
+    def get(self, buffers: "RealBuffers"):
+        self.check("fmi2GetReal", self.time,
+                   self._get_real(self._component, buffers.vrs, buffers.n, buffers.values))
         return buffers.view
 
     def set(self, buffers: "RealBuffers"):
-        status = self._set_real(self._component, buffers.vrs, buffers.n, buffers.values)
-        if status > 1:
-            self.failed("fmi2SetReal", self.time, status)
+        self.check("fmi2SetReal", self.time,
+                   self._set_real(self._component, buffers.vrs, buffers.n, buffers.values))
 
     def failed(self, function: str, t: float, status: int):
-        """Raise the :class:`FMUCallError` of a failed call made through the raw functions."""
+        """Raise the :class:`FMUCallError` of a failed call made through the raw functions
+        (here, in the stepping kernel or in the Python stepping loop)."""
         self.time = t
         raise FMUCallError(self.name, function, t, status, self.log)
 
     def do_step(self, t: float, h: float):
         self.time = t
-        status = self._do_step(self._component, t, h, 1)
-        if status > 1:
-            self.failed("fmi2DoStep", t, status)
+        self.check("fmi2DoStep", t, self._do_step(self._component, t, h, 1))
 
 
 def int_array(values):

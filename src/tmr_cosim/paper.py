@@ -200,7 +200,8 @@ def _motor_table(motors: dict) -> list:
                 cells.append("the end")  # a limit still acts at the last step
             else:
                 cells.append(_fmt(ms[m]))
-        lines.append(f"| {metric_label(m)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {metric_label(m).replace('|', chr(92) + '|')} | "
+                     + " | ".join(cells) + " |")
     return lines + [""]
 
 

@@ -136,13 +136,14 @@ class Block:
         return path if path.is_absolute() else (base / path)
 
 
-def _setting(default, doc, api, ssp, unit="", choices=()):
+def _setting(default, doc, api, ssp, unit="", choices=(), optional=False):
     """One experiment setting: its default and, in ``metadata``, what every path calls it:
     the TOML and sweep key is the field's name, ``api`` the keyword of :func:`tmr_cosim.simulate`
     (the CLI option is ``--`` + ``api`` with dashes), ``ssp`` the attribute of the SSP
-    annotation (``org.tmr-cosim``)."""
+    annotation (``org.tmr-cosim``).  ``optional``: left out of a written scenario at its
+    default (a feature that is off)."""
     return field(default=default, metadata=dict(doc=doc, api=api, ssp=ssp, unit=unit,
-                                                  choices=tuple(choices)))
+                                                  choices=tuple(choices), optional=optional))
 
 
 @dataclass(frozen=True)
@@ -167,6 +168,14 @@ class Experiment:
         "linear", "inputs of FMUs that can interpolate them: linear (follow the line through "
         "their sources' values) or none (held over a step)", "input_interpolation",
         "inputInterpolation", choices=INTERPOLATIONS)
+    #: step control (tmr_cosim.step_control): 0 is the fixed grid of ``step``
+    step_tolerance: float = _setting(
+        0.0, "step control: the error allowed per step, in the outputs one step of h and two "
+        "of h/2 give (0: fixed steps)", "step_tolerance", "stepTolerance", optional=True)
+    step_min: float = _setting(0.0, "step control: the smallest step (0: step / 100)",
+                               "step_min", "stepMin", "s", optional=True)
+    step_max: float = _setting(0.0, "step control: the largest step (0: 5 step)", "step_max",
+                               "stepMax", "s", optional=True)
 
     def __post_init__(self):
         problems = [(k, m) for k, v in vars(self).items() for m in [setting_problem(k, v)] if m]
@@ -192,7 +201,17 @@ class Experiment:
 
     @property
     def n_steps(self) -> int:
+        """Steps on the fixed grid (with step control: of the initial step)."""
         return round((self.stop - self.start) / self.step)
+
+    @property
+    def step_control(self) -> bool:
+        return self.step_tolerance > 0.0
+
+    @property
+    def step_bounds(self) -> tuple[float, float]:
+        """``(step_min, step_max)`` of the step control, defaults filled in."""
+        return (self.step_min or self.step / 100.0, self.step_max or 5.0 * self.step)
 
     @property
     def record_every(self) -> int:
@@ -296,10 +315,13 @@ class Scenario:
 
     def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
                        output_interval=None, input_interpolation=None,
-                       start=None, no_feedthrough=()) -> "Scenario":
+                       start=None, no_feedthrough=(), **settings) -> "Scenario":
         """A copy with ``--swap INSTANCE=FMU``, ``--set INSTANCE.PARAM=VALUE`` (strings, as
-        typed) and experiment changes (``None``: unchanged) applied, blamed on the command
-        line; see :meth:`apply`."""
+        typed) and experiment changes (``None``: unchanged; ``settings``: the others, by
+        their TOML names) applied, blamed on the command line; see :meth:`apply`."""
+        unknown = set(settings) - {f.name for f in SETTINGS}
+        if unknown:
+            raise TypeError(f"unknown experiment settings {', '.join(sorted(unknown))}")
         overrides, problems = [], []
         for item in swap:
             inst, _, fmu = item.partition("=")
@@ -327,7 +349,7 @@ class Scenario:
                 continue
             overrides.append(Override("no_feedthrough", inst, None, names,
                                       (COMMAND_LINE, f"--no-feedthrough {item}")))
-        given = dict(start=start, stop=stop, step=step, algorithm=algorithm,
+        given = dict(settings, start=start, stop=stop, step=step, algorithm=algorithm,
                      output_interval=output_interval, input_interpolation=input_interpolation)
         for spec in SETTINGS:
             value = given.get(spec.name)
@@ -350,7 +372,9 @@ class Scenario:
         lines += ["]", "", "[experiment]"]
         e = self.experiment
         for spec in SETTINGS:
-            lines.append(f"{spec.name} = {_toml(getattr(e, spec.name))}")
+            value = getattr(e, spec.name)
+            if not (spec.metadata["optional"] and value == spec.default):
+                lines.append(f"{spec.name} = {_toml(value)}")
         for b in self.blocks:
             lines += ["", f"[blocks.{b.name}]", f"fmu = {_toml(b.fmu)}"]
             if b.parameters:
@@ -385,6 +409,36 @@ def parse_value(text: str):
 
 
 # ---------------------------------------------------------------- parsing
+#: ``[experiment] step_control = {tolerance = .., min_step = .., max_step = ..}``: the keys of
+#: the table and the settings they stand for
+STEP_CONTROL_KEYS = {"tolerance": "step_tolerance", "min_step": "step_min",
+                     "max_step": "step_max"}
+
+
+def _step_control_table(exp_data: dict, err) -> dict:
+    """``exp_data`` with a ``step_control`` table spelled out as the flat settings
+    (``step_tolerance``, ``step_min``, ``step_max``); a problem for every unknown key of the
+    table and for a setting given both ways."""
+    table = exp_data.get("step_control")
+    if table is None:
+        return exp_data
+    out = {k: v for k, v in exp_data.items() if k != "step_control"}
+    if not isinstance(table, dict):
+        err("experiment.step_control", "must be a table like {tolerance = 1e-3, "
+            "min_step = 1e-6, max_step = 5e-4}")
+        return out
+    for key, value in table.items():
+        flat = STEP_CONTROL_KEYS.get(key)
+        if flat is None:
+            err(f"experiment.step_control.{key}",
+                f"unknown key (allowed: {', '.join(STEP_CONTROL_KEYS)})")
+        elif flat in exp_data:
+            err(f"experiment.step_control.{key}", f"given twice: also as experiment.{flat}")
+        else:
+            out[flat] = value
+    return out
+
+
 _TOP_KEYS = {"name", "description", "connections", "experiment", "blocks", "record"}
 
 
@@ -424,6 +478,7 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
     if not isinstance(exp_data, dict):
         err("experiment", "must be a table")
     else:
+        exp_data = _step_control_table(exp_data, err)
         try:
             experiment = Experiment.from_values(exp_data, file)
         except ScenarioError as exc:
@@ -557,9 +612,24 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
             f"{exp.step!r} s")
     # within a millionth of one step (not of the whole span: 100.00009 s is not 10^6 steps
     # of 0.1 ms), so that the run ends at its stop time
-    if n is not None and abs(n - round(n)) > 1e-6:
+    if n is not None and abs(n - round(n)) > 1e-6 and not exp.step_control:
         err("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
             f"number of steps of {exp.step!r} s")
+    for key in ("step_tolerance", "step_min", "step_max"):
+        if getattr(exp, key) < 0:
+            err(f"experiment.{key}", f"{getattr(exp, key)!r} must not be negative")
+    if exp.step_control and step_ok:
+        lo, hi = exp.step_bounds
+        if not 0 < lo <= exp.step <= hi:
+            err("experiment.step", f"the step control needs step_min <= step <= step_max "
+                f"(here {lo!r} <= {exp.step!r} <= {hi!r})")
+        if exp.algorithm != "gauss-seidel":
+            err("experiment.algorithm", "the step control steps Gauss-Seidel; it needs "
+                "algorithm = \"gauss-seidel\"")
+        if exp.input_interpolation != "none":
+            err("experiment.input_interpolation", "the step control holds the inputs over a "
+                "step (a line through t_k-1 needs equal steps); it needs "
+                "input_interpolation = \"none\"")
 
     interfaces, paths = {}, {}
     seen = set()
@@ -741,6 +811,11 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
             else:
                 record.append(item)
 
+    if exp.step_control:  # a rejected step goes back to saved FMU states
+        for name, iface in interfaces.items():
+            if not iface.can_get_and_set_fmu_state:
+                err(name, f"{iface.model_name} cannot save and restore its state "
+                    "(canGetAndSetFMUstate), which the step control needs")
     order = []
     if not [p for p in problems if not p.warning]:
         order = _order(scenario, interfaces, list(fed.values()), err)

@@ -244,7 +244,7 @@ def cache_dir() -> Path:
 def _build_stepper() -> Path:
     cc = compiler()
     _include_dir()
-    h = hashlib.sha256((HERE / "stepper.c").read_bytes())
+    h = hashlib.sha256((HERE / "stepper.c").read_bytes() + (HERE / "tmr_plan.h").read_bytes())
     for part in (sys.version, " ".join(cc), " ".join(CFLAGS)):
         h.update(part.encode())
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
@@ -253,7 +253,8 @@ def _build_stepper() -> Path:
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="tmr_stepper_", dir=target.parent) as tmp:
-        shutil.copyfile(HERE / "stepper.c", Path(tmp) / "stepper.c")
+        for name in ("stepper.c", "tmr_plan.h"):
+            shutil.copyfile(HERE / name, Path(tmp) / name)
         out = _compile(Path(tmp), "stepper.c", target.name, "the stepping kernel",
                        "_tmr_stepper", [], ["-lm"])
         os.replace(out, target)  # atomic: a concurrent build finds a whole file or none

@@ -1,0 +1,253 @@
+"""Co-simulation algorithms (after libcosim's): how the blocks of a run step and couple.
+
+An :class:`Algorithm` owns the coupling and the step plan.  :meth:`~Algorithm.setup` lays the
+plan out for the instantiated FMUs (which outputs each block reads, where each input comes
+from, which inputs move on a line), :meth:`~Algorithm.initialize` brings every block to
+consistent outputs at the start time, and :meth:`~Algorithm.do_step` advances them from the
+time ``t`` of step ``k`` and returns the time reached.  :meth:`~Algorithm.finished` says
+whether the run is done.  The :class:`~tmr_cosim.master.Execution` owns the life cycle and
+calls only these.
+
+- :class:`FixedStep`: Gauss-Seidel (``gauss-seidel``, the default) or Jacobi (``jacobi``) on
+  the scenario's communication grid ``t_k = t_0 + k h`` (an integer counter), stepping in the
+  compiled kernel where it can be built, else in :func:`tmr_cosim.plan.python_step`; the same
+  bits either way (tested).
+- :class:`StepControl`: Gauss-Seidel with a communication step chosen per step from an error
+  estimate (one step of h against two of h/2, from saved FMU states); see its docstring.
+
+Coupling (:func:`coupling`): every loop is broken at inputs that no output depends on directly;
+over the step from t_k to t_k+1 an input fed by a block earlier in the Gauss-Seidel order sees
+that block's value at t_k+1, one fed by a block later in the order (or under Jacobi) its value
+at t_k.  With ``input_interpolation = "linear"``, an input of an FMU that declares
+``canInterpolateInputs`` follows a line instead (see :func:`coupling`).
+"""
+from __future__ import annotations
+
+import math
+
+from . import runtime
+from .plan import FAILURES, NON_FINITE, BlockPlan, NonFiniteError, StepPlan, python_step
+
+#: how an input moves over a step (:func:`coupling`)
+HELD, HELD_NEXT, INTERPOLATED, EXTRAPOLATED = "held", "held-next", "interpolated", \
+    "extrapolated"
+_WHEN = {HELD: "held at its value at t_k",
+         HELD_NEXT: "held at its value at t_k+1 (the source stepped first)",
+         INTERPOLATED: "interpolated from its values at t_k and t_k+1",
+         EXTRAPOLATED: "extrapolated from its values at t_k-1 and t_k"}
+
+
+def coupling(checked) -> dict:
+    """How each connection's input moves over a step: ``{connection: kind}``.
+
+    ``held`` (at the source's value at t_k) and ``held-next`` (at its value at t_k+1, the
+    source having stepped first): set once per step to the source's latest value
+    (``input_interpolation = "none"``, or an FMU that does not declare
+    ``canInterpolateInputs``).  With ``"linear"``, into an FMU that does: ``interpolated``
+    where the source steps earlier in the Gauss-Seidel order (the input follows the line from
+    the source's value at t_k to its value at t_k+1), ``extrapolated`` where it steps later, or
+    under Jacobi (the line through t_k-1 and t_k).
+
+    The FMI calls, before the block's ``fmi2DoStep(t_k, h)``: ``fmi2SetReal`` gives the input
+    its value at t_k (the source's output at t_k), and ``fmi2SetRealInputDerivatives`` (order
+    1) the slope of that line: ``(y(t_k+1) - y(t_k)) / h`` interpolated, ``(y(t_k) -
+    y(t_k-1)) / h`` extrapolated (0 in the first step, where there is no t_k-1).  FMI 2.0 sets
+    inputs and their derivatives "with respect to the beginning of a communication time step".
+    """
+    sc = checked.scenario
+    exp = sc.experiment
+    pos = {n: i for i, n in enumerate(checked.order)}
+    kinds = {}
+    for c in sc.connections:
+        earlier = exp.algorithm != "jacobi" and pos[c.src] < pos[c.dst]
+        if exp.input_interpolation != "linear" or \
+                not checked.interfaces[c.dst].can_interpolate_inputs:
+            kinds[c] = HELD_NEXT if earlier else HELD
+        else:
+            kinds[c] = INTERPOLATED if earlier else EXTRAPOLATED
+    return kinds
+
+
+def describe_order(checked) -> str:
+    """What ``validate`` prints: the stepping order and how each input moves over a step."""
+    sc = checked.scenario
+    exp = sc.experiment
+    kinds = coupling(checked)
+    lines = [f"algorithm: {exp.algorithm}; input interpolation: {exp.input_interpolation}",
+             "stepping order: " + " -> ".join(checked.order),
+             "over the step from t_k to t_k+1, each input:"]
+    rows = []
+    for name in checked.order:
+        iface = checked.interfaces[name]
+        ft = iface.feedthrough_inputs
+        ins = [c for c in sc.connections if c.dst == name]
+        if not ins:
+            continue
+        rows.append((f"  {name} ({iface.model_name}):",))
+        for c in ins:
+            feed = "direct feedthrough" if c.dst_port in ft else "no direct feedthrough"
+            rows.append((f"    {c.dst_port}", f"<- {c.src}.{c.src_port}", _WHEN[kinds[c]], feed))
+    widths = [max((len(r[i]) for r in rows if len(r) > 1), default=0) for i in range(3)]
+    for r in rows:
+        if len(r) == 1:
+            lines.append(r[0])
+        else:
+            lines.append(f"{r[0]:<{widths[0]}} {r[1]:<{widths[1]}}  {r[2]:<{widths[2]}}  {r[3]}")
+    return "\n".join(lines)
+
+
+class Algorithm:
+    """The protocol :class:`~tmr_cosim.master.Execution` steps a run with (module docstring)."""
+
+    name = ""
+    #: the stepping path, for run.json ("C kernel" or "Python loop (why)")
+    stepper = None
+    _kernel = None
+
+    def __init__(self, checked):
+        self.checked = checked
+
+    @property
+    def record_every(self) -> int:
+        """Record after every this many steps (and after the last)."""
+        return self.checked.scenario.experiment.record_every
+
+    def progress(self, k: int, t: float) -> int:
+        """Steps done, as the progress line counts them (of ``experiment.n_steps``)."""
+        return k
+
+    def summary(self) -> dict:
+        """What run.json adds about the algorithm's run (nothing, for a fixed grid)."""
+        return {}
+
+    def setup(self, checked, instances: dict, watched=()) -> None:
+        """Lay the plan out: ``instances`` by block name; ``watched``: further ``block.port``
+        values to read after every step (the metrics').  Sets :attr:`blocks` (the
+        :class:`~tmr_cosim.plan.BlockPlan` in stepping order), :attr:`columns` (the recorded
+        ``block.port`` names, grouped by block in stepping order) and :attr:`terms`
+        (``{"block.port": (block plan, index)}`` of every value read after a step)."""
+        self.checked = checked
+        sc = checked.scenario
+        plans = {n: BlockPlan(i, n, instances[n]) for i, n in enumerate(checked.order)}
+        for c in sc.connections:
+            src = plans[c.src]
+            if c.src_port not in src.link_names:
+                src.link_names.append(c.src_port)
+        terms = {}
+        for item in watched:  # integrated and watched values are read every step
+            block, _, port = item.partition(".")
+            if block not in plans or port not in checked.interfaces[block].variables:
+                raise ValueError(f"no variable {item} to integrate or watch")
+            if port not in plans[block].link_names:
+                plans[block].link_names.append(port)
+            terms[item] = (plans[block], plans[block].link_names.index(port))
+        kinds = coupling(checked)
+        for c in sc.connections:
+            dst, src = plans[c.dst], plans[c.src]
+            dst.in_names.append(c.dst_port)
+            dst.in_src.append((src, src.link_names.index(c.src_port)))
+            if kinds[c] in (INTERPOLATED, EXTRAPOLATED):
+                dst.ramp_spec.append((len(dst.in_names) - 1, src,
+                                      src.link_names.index(c.src_port),
+                                      kinds[c] == EXTRAPOLATED))
+                src.keeps_snapshots = True
+        for item in checked.record:
+            block, _, port = item.partition(".")
+            plans[block].rec_names.append(port)
+        self.columns = [f"{n}.{p}" for n in checked.order for p in plans[n].rec_names]
+        for p in plans.values():
+            p.allocate()
+        self.blocks = [plans[n] for n in checked.order]
+        self.terms = terms
+        self.plan = StepPlan(self.blocks, sc.experiment.algorithm == "jacobi")
+
+    def initialize(self) -> None:
+        """Initialization Mode: after ``fmi2EnterInitializationMode`` every block's outputs
+        (from start values and parameters) are read; then, in stepping order, each block's
+        inputs are set from its sources and its outputs read again (FMI 2.0 allows
+        set-then-get in Initialization Mode); ``fmi2ExitInitializationMode``; the outputs are
+        read and checked."""
+        blocks = self.blocks
+        for p in blocks:
+            p.inst.enter_initialization()
+        for p in blocks:            # outputs from start values and parameters
+            if p.link_buf:
+                p.inst.get(p.link_buf)
+        for p in blocks:            # then propagate in dependency order
+            if p.n_in:
+                self.plan.gather(p.index)
+                p.inst.set(p.in_buf)
+            if p.link_buf:
+                p.inst.get(p.link_buf)
+        for p in blocks:
+            p.inst.exit_initialization()
+        start = self.checked.scenario.experiment.start
+        for p in blocks:
+            if p.link_buf:
+                p.inst.get(p.link_buf)
+                p.check_links(start, 0.0)
+
+    def finished(self, k: int, t: float) -> bool:
+        raise NotImplementedError
+
+    def do_step(self, k: int, t: float) -> float:
+        raise NotImplementedError
+
+    def release(self) -> None:
+        """Drop what points into the instances (before they are freed)."""
+
+    # ------------------------------------------------------------- shared
+    def _stepper(self):
+        """``step(t, h)`` of the compiled kernel on this plan, or the Python loop's."""
+        module = runtime.stepper()
+        if module is None:
+            self.stepper = f"Python loop ({runtime.stepper_reason()})"
+            plan = self.plan
+            return lambda t, h: python_step(plan, t, h)
+        self.stepper = "C kernel"
+        self._kernel = self.plan.kernel(module)
+        return self._kernel.step
+
+    def raise_failure(self, failed, t: float, t_next: float, h: float):
+        """Turn a failed step ``(block index, what, status)`` from ``t`` to ``t_next`` into
+        the master's errors: :class:`~tmr_cosim.fmu.FMUCallError` or
+        :class:`~tmr_cosim.plan.NonFiniteError`."""
+        i, what, status = failed
+        p = self.blocks[i]
+        if what == NON_FINITE:
+            p.check_links(t_next, h)  # raises NonFiniteError naming the port
+            raise NonFiniteError(p.name, "outputs", t_next, math.inf, h)
+        p.inst.failed(FAILURES[what], t, status)
+
+
+class FixedStep(Algorithm):
+    """Gauss-Seidel or Jacobi on the scenario's fixed communication grid."""
+
+    def setup(self, checked, instances, watched=()):
+        super().setup(checked, instances, watched)
+        exp = checked.scenario.experiment
+        self.name = exp.algorithm
+        self.t0, self.h, self.n = exp.start, exp.step, exp.n_steps
+        self._step = self._stepper()
+
+    def finished(self, k, t):
+        return k >= self.n
+
+    def do_step(self, k, t):
+        failed = self._step(t, self.h)
+        t_next = self.t0 + (k + 1) * self.h
+        if failed is not None:
+            self.raise_failure(failed, t, t_next, self.h)
+        return t_next
+
+    def release(self):
+        self._step = self._kernel = None
+
+
+def for_scenario(checked) -> Algorithm:
+    """The algorithm a scenario asks for."""
+    if checked.scenario.experiment.step_control:
+        from .step_control import StepControl
+
+        return StepControl(checked)
+    return FixedStep(checked)

@@ -1,0 +1,299 @@
+"""Observers of a run (after libcosim's): everything the master does besides stepping.
+
+An :class:`Observer` is told when the run starts (``started``, before the FMUs are
+instantiated), when it is initialized (``initialized``, at the start time, every block's
+outputs consistent), after steps (``step_complete``: after every ``every``-th step and after
+the last one) and at the end (``finished``, with the run's status, also after a failure).
+The :class:`~tmr_cosim.master.Execution` calls them in the order they were added; adding one
+needs no change to its loop.  Raising from ``step_complete`` stops the run (that is how the
+signals and the time limit stop it).
+
+The observers of every run: :class:`RunRecord` (``run.json``), :class:`Recorder`
+(``results.csv`` or the rows in memory), :class:`Metrics` (the integrals and peaks, at every
+step), :class:`ProgressLine`, :class:`SignalWatch` (SIGINT and SIGTERM between steps) and,
+with a limit, :class:`TimeLimitWatch`.
+"""
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time as _time
+
+from tmr_core.mathfn import first_non_finite
+
+from .plan import NonFiniteError
+
+
+class Observer:
+    #: ``step_complete`` is called after every ``every``-th step and after the last one
+    every = 1
+
+    def started(self, execution) -> None:
+        pass
+
+    def initialized(self, execution, t: float) -> None:
+        pass
+
+    def step_complete(self, execution, k: int, t: float) -> None:
+        pass
+
+    def finished(self, execution, status: dict) -> None:
+        pass
+
+
+class Recorder(Observer):
+    """The recorded variables at the start time and every ``every``-th step (and the last),
+    into ``results.csv`` at ``path`` (a :class:`~tmr_cosim.outdir.CsvWriter`, opened when the
+    run starts) or, without a path, into memory (a ``MemoryWriter``: :attr:`writer`)."""
+
+    def __init__(self, path, every: int):
+        self.path, self.every = path, every
+        self.writer = None
+        self.rows = 0
+
+    def started(self, execution):
+        from .outdir import CsvWriter, MemoryWriter
+
+        self.writer = CsvWriter(self.path) if self.path is not None else MemoryWriter()
+
+    def initialized(self, execution, t):
+        self.blocks = execution.algorithm.blocks
+        self.step = execution.checked.scenario.experiment.step
+        self.writer.header(["time"] + execution.columns)
+        execution._record(self.writer, t)
+
+    def step_complete(self, execution, k, t):
+        for p in self.blocks:
+            p.inst.time = t
+        execution._record(self.writer, t)
+
+    def record(self, writer, t) -> int:
+        """One row at ``t`` into ``writer`` (the run's recording hook,
+        :meth:`tmr_cosim.master.Execution._record`, calls this)."""
+        row = [t]
+        for p in self.blocks:
+            if p.rec_buf:
+                values = p.inst.get(p.rec_buf)
+                if not math.isfinite(sum(values)):
+                    bad = first_non_finite(p.rec_names, values)
+                    if bad:
+                        port, value = bad
+                        raise NonFiniteError(p.name, port, t, value, self.step)
+                row += values
+        writer.row(t, row)
+        self.rows += 1
+        return 1
+
+    @property
+    def rows_written(self) -> int:
+        return self.writer.rows if self.writer is not None else 0
+
+    def keep(self) -> int:
+        """Write what is pending (after a failure); the rows on disk."""
+        if self.writer is None:
+            return 0
+        try:
+            self.writer.flush()
+        except OSError:
+            pass
+        return self.writer.rows
+
+    def data(self):
+        """The rows as a numpy structured array, for a run kept in memory (else None)."""
+        from .outdir import MemoryWriter
+
+        return self.writer.array() if isinstance(self.writer, MemoryWriter) else None
+
+    def finished(self, execution, status):
+        if self.writer is None:
+            return
+        try:
+            self.writer.close()
+        except OSError:
+            pass  # reported by the run's error; the file ends on its last whole row
+
+
+class _Integral:
+    """Trapezoidal IAE/ITAE of ``a - b`` (or ``a``) over the communication grid."""
+
+    def __init__(self, name, a, b):
+        """``a``, ``b``: ``(block plan, index into its outputs read)``; ``b`` may be None."""
+        self.name = name
+        self.a_src, self.a_i = a[0].links, a[1]
+        self.b_src, self.b_i = (b[0].links, b[1]) if b else (None, 0)
+        self.iae = self.itae = 0.0
+        self.prev = self.t_prev = 0.0
+        self.last_above = None
+
+    def value(self):
+        e = self.a_src[self.a_i]
+        if self.b_src is not None:
+            e -= self.b_src[self.b_i]
+        return abs(e)
+
+    def start(self, t, threshold):
+        self.t_prev, self.prev = t, self.value()
+        if self.prev >= threshold:
+            self.last_above = t
+
+    def add(self, t, threshold):
+        e = self.value()
+        dt = t - self.t_prev
+        self.iae += 0.5 * dt * (self.prev + e)
+        self.itae += 0.5 * dt * (self.t_prev * self.prev + t * e)
+        if e >= threshold:
+            self.last_above = t
+        self.t_prev, self.prev = t, e
+
+
+class _Peak:
+    """The largest and the final value of ``|a|`` or ``hypot(a - b, c - d)`` over the
+    communication grid (every step, as the integrals)."""
+
+    def __init__(self, name, kind, terms):
+        self.name, self.kind = name, kind
+        self.terms = [(p.links, i) for p, i in terms]
+        self.max = self.final = 0.0
+        self.t_max = None
+
+    def value(self):
+        v = [src[i] for src, i in self.terms]
+        if self.kind == "hypot":
+            return math.hypot(v[0] - v[1], v[2] - v[3])
+        return abs(v[0])
+
+    def start(self, t):
+        self.max = self.final = self.value()
+        self.t_max = t
+
+    def add(self, t):
+        v = self.final = self.value()
+        if v > self.max:
+            self.max, self.t_max = v, t
+
+
+class Metrics(Observer):
+    """The integrals (IAE, ITAE, the last time at or above ``threshold``) and the peaks, at
+    every step, from the outputs the plan reads (``terms``: ``{"block.port": (block plan,
+    index)}``)."""
+
+    def __init__(self, integral_spec: dict, peak_spec: dict, threshold: float):
+        self.integral_spec, self.peak_spec, self.threshold = integral_spec, peak_spec, threshold
+        self.integrals, self.peaks = [], []
+
+    def watched(self) -> list:
+        """The ``block.port`` values the plan must read after every step."""
+        return [item for pair in self.integral_spec.values() for item in pair if item] + \
+            [item for _, items in self.peak_spec.values() for item in items]
+
+    def initialized(self, execution, t):
+        terms = execution.algorithm.terms
+        self.integrals = [_Integral(name, *(terms.get(i) if i else None for i in pair))
+                          for name, pair in self.integral_spec.items()]
+        self.peaks = [_Peak(name, kind, [terms[i] for i in items])
+                      for name, (kind, items) in self.peak_spec.items()]
+        for acc in self.integrals:
+            acc.start(t, self.threshold)
+        for acc in self.peaks:
+            acc.start(t)
+
+    def step_complete(self, execution, k, t):
+        threshold = self.threshold
+        for acc in self.integrals:
+            acc.add(t, threshold)
+        for acc in self.peaks:
+            acc.add(t)
+
+    def values(self) -> dict:
+        values = {a.name: {"IAE": a.iae, "ITAE": a.itae, "last_above": a.last_above,
+                           "final": a.prev} for a in self.integrals}
+        values.update({p.name: {"max": p.max, "t_max": p.t_max, "final": p.final}
+                       for p in self.peaks})
+        return values
+
+
+class ProgressLine(Observer):
+    """:class:`~tmr_cosim.master.Progress` at the recorded steps."""
+
+    def __init__(self, progress, every: int):
+        self.progress, self.every = progress, every
+
+    def step_complete(self, execution, k, t):
+        self.progress.update(execution.algorithm.progress(k, t), t)
+
+    def finished(self, execution, status):
+        self.progress.close()
+
+
+class SignalWatch(Observer):
+    """SIGINT and SIGTERM turned into a flag read between steps (main thread only), so that an
+    interrupt never lands inside an FMU's code; the run stops at the next step with
+    ``interrupted`` (``terminated``) and nothing is blamed on an FMU."""
+
+    def __init__(self, raise_interrupted):
+        self.caught = None
+        self.old = {}
+        self._raise = raise_interrupted  # (signum, t) -> raises
+
+    def install(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        self.caught = signum
+
+    def started(self, execution):
+        self.install()
+
+    def initialized(self, execution, t):
+        if self.caught is not None:
+            self._raise(self.caught, t)
+
+    def step_complete(self, execution, k, t):
+        if self.caught is not None:
+            self._raise(self.caught, t)
+
+    def finished(self, execution, status):
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+        self.old.clear()
+
+
+class TimeLimit(RuntimeError):
+    """The stepping took longer than the run's time limit (a sweep's ``run_timeout``)."""
+
+    def __init__(self, t, limit):
+        self.t = t
+        super().__init__(f"the run took more than its time limit of {limit:g} s of wall time")
+
+
+class TimeLimitWatch(Observer):
+    """Stops the run (:class:`TimeLimit`) once the stepping took ``limit`` s of wall time,
+    checked every 256 steps."""
+
+    every = 256
+
+    def __init__(self, limit: float):
+        self.limit = limit
+
+    def initialized(self, execution, t):
+        self.t0 = _time.perf_counter()
+
+    def step_complete(self, execution, k, t):
+        if _time.perf_counter() - self.t0 > self.limit:
+            raise TimeLimit(t, self.limit)
+
+
+class RunRecord(Observer):
+    """``run.json``: written as "running" when the run starts and with the final status at the
+    end (see :meth:`tmr_cosim.master.Execution.record`)."""
+
+    def started(self, execution):
+        execution.write_record({"status": "running"}, 0.0, 0, 0)
+
+    def finished(self, execution, status):
+        execution.write_record(status, execution.wall_time, execution.recorder.rows_written,
+                               execution.steps_done)

@@ -1,0 +1,225 @@
+"""The step plan of a run: one record (``runtime/tmr_plan.h``) that the compiled stepping
+kernel and the Python loop both read.
+
+:class:`StepPlan` lays out, for the blocks in stepping order, what one communication step
+does: the inputs each block sets (copied as runs of consecutive outputs of one source, or set
+on a line with ``fmi2SetRealInputDerivatives``), the outputs it reads after ``fmi2DoStep`` (the
+ones other blocks, the metrics and the recorder need), and the FMI functions and buffers of its
+instance.  The record is allocated with cffi from the declarations in ``tmr_plan.h``, the same
+text ``stepper.c`` includes; :func:`python_step` is the kernel's step written in Python over the
+same record (the oracle the kernel is tested against, bit for bit, and the path where no
+kernel can be built).  A failing step is ``(block index, what, status)`` in both, ``what`` one
+of :data:`FAILURES` (the enum ``tmr_step_failure``).
+"""
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+from tmr_core.mathfn import first_non_finite
+
+from .fmu import _FFI, double_array, int_array
+
+_HEADER = Path(__file__).resolve().parent / "runtime" / "tmr_plan.h"
+
+
+def _declarations() -> str:
+    text = _HEADER.read_text()
+    body = text.split("/* TMR_PLAN_BEGIN */", 1)[1].split("/* TMR_PLAN_END */", 1)[0]
+    return re.sub(r"/\*.*?\*/", "", body, flags=re.S)
+
+
+_FFI.cdef(_declarations())
+_ENUM = _FFI.typeof("enum tmr_step_failure").relements  # name -> value, as tmr_plan.h has it
+SET_REAL, DO_STEP, GET_REAL, NON_FINITE, SET_DERIVATIVES = (
+    _ENUM[f"TMR_FAIL_{n}"] for n in ("SET_REAL", "DO_STEP", "GET_REAL", "NON_FINITE",
+                                     "SET_DERIVATIVES"))
+#: the FMI function of each failure (None: a non-finite output)
+FAILURES = {SET_REAL: "fmi2SetReal", DO_STEP: "fmi2DoStep", GET_REAL: "fmi2GetReal",
+            NON_FINITE: None, SET_DERIVATIVES: "fmi2SetRealInputDerivatives"}
+#: (sizeof tmr_plan, tmr_block, tmr_copy, tmr_ramp) as cffi lays them out, for the kernel's check
+SIZES = tuple(_FFI.sizeof(t) for t in ("tmr_plan", "tmr_block", "tmr_copy", "tmr_ramp"))
+
+
+#: above this communication step a non-finite output is likely the step's fault: the paper's
+#: gains (gamma g3 = 1500 /s and the activation's cubic term) need steps of 0.1 ms or so
+_STEP_HINT_ABOVE = 2e-5
+
+
+class NonFiniteError(RuntimeError):
+    """A block produced a non-finite value."""
+
+    def __init__(self, block, port, t, value, step):
+        self.block, self.port, self.time, self.value = block, port, t, value
+        msg = (f"{block}.{port} = {value} after the step to t = {t:.9g} s; the run is stopped")
+        if step > _STEP_HINT_ABOVE:
+            msg += (f". With the paper's gains a communication step of {step:g} s may be too "
+                    f"large (docs/model.md: 1 ms is unstable); try --step-size {step / 10:g}")
+        super().__init__(msg)
+
+
+class BlockPlan:
+    """One block of the plan, as Python sees it: names, buffers and their views."""
+
+    def __init__(self, index, name, inst):
+        self.index, self.name, self.inst = index, name, inst
+        self.in_names: list = []
+        self.in_src: list = []     # (source BlockPlan, index into its outputs read)
+        self.link_names: list = []
+        self.rec_names: list = []
+        #: interpolated inputs: (input index, source BlockPlan, its output index, extrapolate)
+        self.ramp_spec: list = []
+        self.keeps_snapshots = False  # a ramp reads this block's outputs at t_k, t_k-1
+
+    def allocate(self):
+        inst = self.inst
+        self.in_buf = inst.real_buffers(self.in_names) if self.in_names else None
+        self.link_buf = inst.real_buffers(self.link_names) if self.link_names else None
+        self.rec_buf = inst.real_buffers(self.rec_names) if self.rec_names else None
+        #: the outputs read after each step (memoryview): what the observers read
+        self.links = self.link_buf.view if self.link_buf else None
+        self.n_in = self.in_buf.n if self.in_buf else 0
+        self.n_link = self.link_buf.n if self.link_buf else 0
+        self.snap = self.prev = None
+        if self.keeps_snapshots:
+            self.snap, self.snap_view = double_array(self.n_link)
+            self.prev, self.prev_view = double_array(self.n_link)
+        self.deriv_buf = self.orders = None
+        if self.ramp_spec:
+            self.deriv_buf = inst.real_buffers([self.in_names[i] for i, *_ in self.ramp_spec])
+            self.orders = int_array([1] * len(self.ramp_spec))
+
+    def copies(self) -> list:
+        """Where the inputs come from, as runs of consecutive inputs fed by consecutive outputs
+        of one source: ``(dst, source index, source offset, count)``."""
+        runs = []
+        for i, (src, j) in enumerate(self.in_src):
+            if runs and runs[-1][1] == src.index and runs[-1][0] + runs[-1][3] == i and \
+                    runs[-1][2] + runs[-1][3] == j:
+                dst, s, off, count = runs[-1]
+                runs[-1] = (dst, s, off, count + 1)
+            else:
+                runs.append((i, src.index, j, 1))
+        return runs
+
+    def check_links(self, t, step):
+        values = self.links
+        if values is not None and not math.isfinite(sum(values)):
+            # no non-finite value among finite ones: the sum overflowed
+            port, value = first_non_finite(self.link_names, values) or ("outputs", float("inf"))
+            raise NonFiniteError(self.name, port, t, value, step)
+
+
+class StepPlan:
+    """The record of a run's step plan (see the module docstring), built from the blocks'
+    :class:`BlockPlan` once they are wired and allocated."""
+
+    def __init__(self, blocks: list, jacobi: bool):
+        self.blocks = blocks
+        self.jacobi = jacobi
+        keep = self._keep = []  # every cffi object the record points into
+        self.record = _FFI.new("tmr_plan *")
+        self.table = _FFI.new("tmr_block[]", max(1, len(blocks)))
+        self.record.blocks = self.table
+        self.record.n_blocks = len(blocks)
+        self.record.jacobi = int(jacobi)
+        self.record.steps = 0
+        for b, p in zip(self.table, blocks):
+            inst = p.inst
+            b.set_real = inst._set_real
+            b.get_real = inst._get_real
+            b.do_step = inst._do_step
+            b.set_derivs = inst._set_derivs
+            b.component = inst.component
+            if p.in_buf:
+                b.in_vrs, b.in_vals, b.n_in = p.in_buf.vrs, p.in_buf.values, p.in_buf.n
+            if p.link_buf:
+                b.link_vrs, b.link_vals, b.n_link = (p.link_buf.vrs, p.link_buf.values,
+                                                     p.link_buf.n)
+            copies = p.copies()
+            if copies:
+                table = _FFI.new("tmr_copy[]", [dict(dst=d, src_block=s, src_off=o, count=c)
+                                                for d, s, o, c in copies])
+                keep.append(table)
+                b.copies, b.n_copies = table, len(copies)
+            if p.snap is not None:
+                b.snap, b.prev = p.snap, p.prev
+            if p.ramp_spec:
+                ramps = _FFI.new("tmr_ramp[]", [dict(input=i, src_block=src.index, src_off=j,
+                                                     extrapolate=int(ex))
+                                                for i, src, j, ex in p.ramp_spec])
+                keep.append(ramps)
+                b.deriv_vrs, b.orders, b.derivs = p.deriv_buf.vrs, p.orders, p.deriv_buf.values
+                b.ramps, b.n_ramps = ramps, len(p.ramp_spec)
+
+    @property
+    def address(self) -> int:
+        return int(_FFI.cast("uintptr_t", self.record))
+
+    def kernel(self, module):
+        """The compiled kernel's ``Kernel`` on this record (it checks the record first)."""
+        return module.Kernel(self.address, SIZES, self)
+
+    def gather(self, i: int):
+        """Copy block ``i``'s inputs from its sources' outputs (as the kernel does)."""
+        b = self.table[i]
+        blocks = self.table
+        for j in range(b.n_copies):
+            c = b.copies[j]
+            _FFI.memmove(b.in_vals + c.dst, blocks[c.src_block].link_vals + c.src_off,
+                         c.count * 8)
+
+
+def python_step(plan: StepPlan, t: float, h: float):
+    """One communication step of every block, as the kernel's ``step`` does it, over the same
+    record: ``None``, or ``(block index, what failed, status)``."""
+    rec = plan.record
+    blocks = plan.table
+    n = rec.n_blocks
+    have_prev = rec.steps > 0
+    rec.steps += 1
+    memmove = _FFI.memmove
+    for i in range(n):
+        b = blocks[i]
+        if b.snap != _FFI.NULL:
+            memmove(b.prev, b.snap, b.n_link * 8)
+            memmove(b.snap, b.link_vals, b.n_link * 8)
+    jacobi = rec.jacobi
+    if jacobi:
+        for i in range(n):
+            plan.gather(i)
+    isfinite = math.isfinite
+    for i in range(n):
+        b = blocks[i]
+        if b.n_in:
+            if not jacobi:
+                plan.gather(i)
+            for j in range(b.n_ramps):
+                r = b.ramps[j]
+                src = blocks[r.src_block]
+                snap = src.snap[r.src_off]
+                b.in_vals[r.input] = snap
+                b.derivs[j] = ((src.link_vals[r.src_off] - snap) / h if not r.extrapolate
+                               else (snap - src.prev[r.src_off]) / h if have_prev else 0.0)
+            rc = b.set_real(b.component, b.in_vrs, b.n_in, b.in_vals)
+            if rc > 1:
+                return i, SET_REAL, rc
+            if b.n_ramps:
+                rc = b.set_derivs(b.component, b.deriv_vrs, b.n_ramps, b.orders, b.derivs)
+                if rc > 1:
+                    return i, SET_DERIVATIVES, rc
+        rc = b.do_step(b.component, t, h, 1)
+        if rc > 1:
+            return i, DO_STEP, rc
+        if b.n_link:
+            rc = b.get_real(b.component, b.link_vrs, b.n_link, b.link_vals)
+            if rc > 1:
+                return i, GET_REAL, rc
+            total = 0.0
+            vals = b.link_vals
+            for j in range(b.n_link):
+                total += vals[j]
+            if not isfinite(total):
+                return i, NON_FINITE, 0
+    return None

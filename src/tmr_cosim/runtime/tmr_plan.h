@@ -1,0 +1,76 @@
+/* tmr_plan.h: the master's step plan, declared once.
+ *
+ * The master (tmr_cosim.plan) allocates these records with cffi and fills them; the stepping
+ * kernel (stepper.c) and the master's Python stepping loop (tmr_cosim.plan.python_step, the
+ * oracle the kernel is tested against bit for bit) both read them.  cffi reads the
+ * declarations between the two TMR_PLAN markers, so that part is plain C declarations only (no
+ * preprocessor lines, no initializers).  One plan holds the blocks in stepping order; each
+ * block holds its FMI functions, its component, its arrays, where its inputs are copied from
+ * (runs of consecutive outputs of one source block) and its interpolated inputs (ramps).
+ * Sources are named by block index and offset, never by address, so that the kernel can check
+ * every range it is given.
+ */
+#ifndef TMR_PLAN_H
+#define TMR_PLAN_H
+#include <stddef.h>
+
+/* TMR_PLAN_BEGIN */
+/* what failed in a step: the master turns these into its FMUCallError or NonFiniteError */
+enum tmr_step_failure {
+    TMR_FAIL_SET_REAL = 0,         /* fmi2SetReal returned more than fmi2Warning */
+    TMR_FAIL_DO_STEP = 1,          /* fmi2DoStep */
+    TMR_FAIL_GET_REAL = 2,         /* fmi2GetReal */
+    TMR_FAIL_NON_FINITE = 3,       /* an output read is not finite (status 0) */
+    TMR_FAIL_SET_DERIVATIVES = 4   /* fmi2SetRealInputDerivatives */
+};
+
+/* inputs in_vals[dst .. dst+count) come from block src_block's link_vals[src_off ..) */
+typedef struct {
+    size_t dst;
+    size_t src_block;
+    size_t src_off;
+    size_t count;
+} tmr_copy;
+
+/* input in_vals[input] follows a line through src_block's link_vals[src_off]: from its value
+ * at t_k (snap) to its value now at t_k+1 (interpolate), or through t_k-1 (prev) and t_k
+ * (extrapolate: the source steps after this block, or Jacobi; slope 0 in the first step) */
+typedef struct {
+    size_t input;
+    size_t src_block;
+    size_t src_off;
+    int extrapolate;
+} tmr_ramp;
+
+typedef struct {
+    int (*set_real)(void *, const unsigned int *, size_t, const double *);
+    int (*get_real)(void *, const unsigned int *, size_t, double *);
+    int (*do_step)(void *, double, double, int);
+    int (*set_derivs)(void *, const unsigned int *, size_t, const int *, const double *);
+    void *component;
+    const unsigned int *in_vrs;     /* n_in inputs set before each fmi2DoStep */
+    double *in_vals;
+    size_t n_in;
+    const unsigned int *link_vrs;   /* n_link outputs read after it (others' inputs, metrics) */
+    double *link_vals;
+    size_t n_link;
+    tmr_copy *copies;
+    size_t n_copies;
+    double *snap;                   /* link_vals at t_k and t_k-1, where a ramp reads them */
+    double *prev;
+    const unsigned int *deriv_vrs;  /* n_ramps: the interpolated inputs' references, */
+    const int *orders;              /* their derivative orders (1) and */
+    double *derivs;                 /* their slopes */
+    tmr_ramp *ramps;
+    size_t n_ramps;
+} tmr_block;
+
+typedef struct {
+    tmr_block *blocks;
+    size_t n_blocks;
+    int jacobi;                     /* 1: every block reads the outputs at t_k */
+    long steps;                     /* steps done (the first has no t_k-1) */
+} tmr_plan;
+/* TMR_PLAN_END */
+
+#endif

@@ -1,0 +1,158 @@
+"""Communication-step control with FMU states: an algorithm, no change to the execution.
+
+``[experiment] step_tolerance = TOL`` (with ``step_min``, ``step_max``; ``step`` is the first
+step) makes the master choose every communication step.  Each step from ``t``:
+
+1. every FMU's state is saved (``fmi2GetFMUstate``) with the outputs the plan read last;
+2. one Gauss-Seidel step of ``h`` is taken and its outputs kept; the states are restored
+   (``fmi2SetFMUstate``), and two steps of ``h/2`` are taken;
+3. the error estimate is the largest difference between the two results over the *state
+   outputs* the plan reads (outputs that declare no dependency on any input: the robot's pose
+   and velocities, the observer's estimates; the algebraic outputs, the torques and the
+   injections, follow the states at a gain of thousands and would measure that gain, not the
+   error), each scaled by ``1 + |y|``: ``err = max |y_h - y_h/2| / (1 + |y_h/2|)``.  With held
+   inputs the coupling is first order, the local error of order 2;
+4. if ``err <= TOL`` (or ``h`` is at ``step_min``), the step is accepted with the two half
+   steps' result (the more accurate one) and recorded; else the states are restored and the
+   step retried with a smaller ``h``.  A step an FMU refuses (a non-finite state, an overflow:
+   beyond its stability limit) is a rejection too, with ``h`` divided by 4.
+5. the next ``h`` is ``h * min(2, max(0.2, 0.9 sqrt(TOL / err)))``, within
+   ``[step_min, step_max]`` and not past the stop time.
+
+It needs held inputs (``input_interpolation = "none"``: a line through t_k-1 and t_k assumes
+equal steps) and FMUs that save and restore their state (``canGetAndSetFMUstate``);
+:func:`tmr_cosim.scenario.check` says so before anything starts.  Every accepted step is
+recorded; the run's record (``run.json``, ``RunResult.meta``) counts the accepted and rejected
+steps.
+"""
+from __future__ import annotations
+
+import math
+
+from .algorithm import Algorithm
+from .fmu import FMUCallError, double_array
+from .plan import NonFiniteError
+
+#: the controller's limits on the change of h per step, and its safety factor
+GROW, SHRINK, SAFETY = 2.0, 0.2, 0.9
+
+
+class StepControl(Algorithm):
+    """Gauss-Seidel with the step chosen per step from one step of h against two of h/2."""
+
+    name = "gauss-seidel, step control"
+
+    def setup(self, checked, instances, watched=()):
+        super().setup(checked, instances, watched)
+        exp = checked.scenario.experiment
+        self.t0, self.stop, self.h = exp.start, exp.stop, exp.step
+        self.tol = exp.step_tolerance
+        self.h_min, self.h_max = exp.step_bounds
+        self._step = self._stepper()
+        self.readers = [p for p in self.blocks if p.n_link]
+        # the state outputs: declared, and depending on no input
+        self.compared = [(p, [i for i, n in enumerate(p.link_names)
+                              if (v := checked.interfaces[p.name].variables[n]).declared
+                              and not v.depends])
+                         for p in self.readers]
+        self.compared = [(p, idx) for p, idx in self.compared if idx]
+        self._saved = {p.name: double_array(p.n_link) for p in self.readers}
+        self._full = {p.name: double_array(p.n_link) for p in self.readers}
+        #: accepted step sizes, and the number of rejected tries
+        self.accepted: list = []
+        self.rejected = 0
+
+    tol = 0.0
+    rejected = 0
+
+    def finished(self, k, t):
+        return t >= self.stop - 1e-12 * max(1.0, abs(self.stop))
+
+    def _save(self):
+        states = {p.name: p.inst.get_state() for p in self.blocks}
+        for p in self.readers:
+            self._saved[p.name][1][:] = p.links
+        return states
+
+    def _restore(self, states):
+        for p in self.blocks:
+            p.inst.set_state(states[p.name])
+        for p in self.readers:
+            p.links[:] = self._saved[p.name][1]
+
+    def _free(self, states):
+        for p in self.blocks:
+            p.inst.free_state(states[p.name])
+
+    def _advance(self, t, h) -> bool:
+        """One plain step; False where an FMU refused it (beyond its stability limit)."""
+        failed = self._step(t, h)
+        if failed is None:
+            return True
+        try:
+            self.raise_failure(failed, t, t + h, h)
+        except (FMUCallError, NonFiniteError) as exc:
+            if isinstance(exc, FMUCallError) and exc.status not in (2, 3):
+                raise  # fatal, or an error other than a refused step
+            return False
+        return False
+
+    def do_step(self, k, t):
+        while True:
+            h = self.h
+            if t + h > self.stop - 0.01 * self.h_min:  # the last step ends at the stop time
+                h = self.stop - t
+            states = self._save()
+            try:
+                ok = self._advance(t, h)
+                if ok:
+                    for p in self.readers:
+                        self._full[p.name][1][:] = p.links
+                    self._restore(states)
+                    ok = self._advance(t, h / 2) and self._advance(t + h / 2, h / 2)
+                err = self._error() if ok else math.inf
+                if err <= self.tol or h <= self.h_min * (1 + 1e-12):
+                    if not ok:  # even the smallest step is refused: the FMU's message
+                        self._restore(states)
+                        failed = self._step(t, h)
+                        self.raise_failure(failed, t, t + h, h) if failed else None
+                    self.accepted.append(h)
+                    self.h = self._next(h, err)
+                    return t + h
+                self.rejected += 1
+                self._restore(states)
+                self.h = max(self.h_min, h / 4 if not ok else h * max(
+                    SHRINK, SAFETY * math.sqrt(self.tol / err)))
+            finally:
+                self._free(states)
+
+    def _error(self) -> float:
+        worst = 0.0
+        for p, idx in self.compared:
+            full, now = self._full[p.name][1], p.links
+            for i in idx:
+                e = abs(full[i] - now[i]) / (1.0 + abs(now[i]))
+                if e > worst:
+                    worst = e
+        return worst
+
+    def _next(self, h, err) -> float:
+        factor = GROW if err == 0 else min(GROW, max(SHRINK, SAFETY * math.sqrt(self.tol / err)))
+        return min(self.h_max, max(self.h_min, h * factor))
+
+    @property
+    def record_every(self) -> int:
+        return 1
+
+    def progress(self, k, t):
+        exp = self.checked.scenario.experiment
+        return round((t - exp.start) / exp.step)
+
+    def summary(self) -> dict:
+        steps = getattr(self, "accepted", [])
+        return {"step_control": {
+                "tolerance": self.tol, "accepted_steps": len(steps),
+                "rejected_steps": self.rejected,
+                "smallest_step": min(steps) if steps else None,
+                "largest_step": max(steps) if steps else None,
+                "median_step": sorted(steps)[len(steps) // 2] if steps else None}}
