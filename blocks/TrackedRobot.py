@@ -58,12 +58,15 @@ class TrackedRobot(Fmi2Slave):
     def reset_state(self):
         self.params = RobotParams(self.m, self.I, self.b, self.r, self.xi)
         self.state = tuple(float(getattr(self, n)) for n in _INIT)
+        self._substeps = (None, 0)  # (h, RK4 sub-steps of h), for advance
 
     def advance(self, t, h):
         p = self.params
         u = (self.tau_l, self.tau_r, self.d_x, self.d_y, self.d_theta)
         f = ramped(robot_rhs, u, self.slopes(_INPUTS), t, p)  # held, or on their ramps
-        self.state = rk4(f, t, self.state, h, substeps(h, self.max_step))
+        if h != self._substeps[0]:  # the sub-steps of this h (a master keeps h)
+            self._substeps = (h, substeps(h, self.max_step))
+        self.state = rk4(f, t, self.state, h, self._substeps[1])
 
     def compute_outputs(self):
         self.x, self.y, self.theta, self.v, self.omega = self.state

@@ -76,13 +76,16 @@ class ObserverSlave(BlockSlave):
         gains = {n: getattr(self, n) for n in GAINS_OF[self.KIND]}
         self.params = ObserverParams(self.KIND, self.m, self.I, self.b, self.r, **gains)
         self.state = initial_state(self.x, self.y, self.theta)
+        self._substeps = (None, 0)  # (h, RK4 sub-steps of h), for advance
 
     def advance(self, t, h):
         p = self.params
         u = (self.x, self.y, self.theta, self.tau_l, self.tau_r)
         # the measurement and the torques held, or on their ramps (input interpolation)
         f = ramped(observer_rhs, u, self.slopes(_INPUTS), t, p)
-        self.state = rk4(f, t, self.state, h, substeps(h, self.max_step))
+        if h != self._substeps[0]:  # the sub-steps of this h (a master keeps h)
+            self._substeps = (h, substeps(h, self.max_step))
+        self.state = rk4(f, t, self.state, h, self._substeps[1])
 
     def compute_outputs(self):
         th_h, w_h, r4_h, psi_h, v_h, r3_h = self.state

@@ -175,10 +175,11 @@ def _accessor(names: tuple, what: str):
     return namespace[f"{what}_"]
 
 
-def _ramp_setter(names: tuple):
-    """``set_(self, orders, values)`` for the inputs ``names``: stores their first derivatives
-    and returns True, or returns None (orders other than 1, a non-finite value, derivatives
-    already set this step) for the general path.  Compiled like :func:`_accessor`."""
+def _ramp_setter(names: tuple, vrs: tuple):
+    """``set_(self, orders, values)`` for the inputs ``names`` (value references ``vrs``):
+    stores their first derivatives, or (orders other than 1, a non-finite value, derivatives
+    already set this step) hands the call to ``set_real_input_derivatives``, the general path
+    with its messages.  Compiled like :func:`_accessor`."""
     for name in names:
         if not name.isidentifier():
             raise ValueError(f"variable name {name!r} is not an identifier")
@@ -190,14 +191,13 @@ def _ramp_setter(names: tuple):
     source = (f"def end_(self, h, s):\n{ends or '    pass'}\n"
               f"def set_(self, orders, values):\n"
               f"    if self._slopes or orders.count(1) != {n}:\n"
-              f"        return None\n"
+              f"        return self.set_real_input_derivatives(VRS, orders, values)\n"
               f"    {vals} = values\n"
               f"    if not isfinite({' + '.join(f'v{i}' for i in range(n)) or '0.0'}):\n"
-              f"        return None\n"
+              f"        return self.set_real_input_derivatives(VRS, orders, values)\n"
               f"    self._slopes = {{{items}}}\n"
-              f"    self._ramp = (NAMES, values, end_)\n"
-              f"    return True\n")
-    namespace = {"isfinite": math.isfinite, "NAMES": names}
+              f"    self._ramp = (NAMES, values, end_)\n")
+    namespace = {"isfinite": math.isfinite, "NAMES": names, "VRS": vrs}
     exec(source, namespace)  # noqa: S102 (identifiers only, see above)
     return namespace["set_"]
 
@@ -354,15 +354,10 @@ class BlockSlave(Fmi2Slave):
         compiled for them: the common case (first derivatives, all finite, one call per step)
         at a fraction of :meth:`set_real_input_derivatives`'s cost; anything else goes there."""
         names = self._derivative_names.get(vrs) or self._derivative_inputs(vrs)
-        fn = self._ramp_setters.get(names)
+        fn = self._ramp_setters.get(vrs)
         if fn is None:
-            fn = self._ramp_setters[names] = _ramp_setter(names)
-        full = self.set_real_input_derivatives
-
-        def setter(orders, values):
-            if fn(self, orders, values) is None:
-                full(vrs, orders, values)
-        return setter
+            fn = self._ramp_setters[vrs] = _ramp_setter(names, vrs)
+        return MethodType(fn, self)
 
     def _derivative_inputs(self, vrs):
         """The input names of ``vrs`` (checked, and cached per tuple)."""

@@ -1545,7 +1545,18 @@ static fmi2Status DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     PyGILState_STATE g = py_enter(s);
     fmi2Status status;
-    PyObject *args = Py_BuildValue("(dd)", currentCommunicationPoint, communicationStepSize);
+    /* the arguments' tuple made directly: Py_BuildValue parses its format at every step */
+    PyObject *args = PyTuple_New(2);
+    PyObject *t = PyFloat_FromDouble(currentCommunicationPoint);
+    PyObject *h = PyFloat_FromDouble(communicationStepSize);
+    if (args && t && h) {
+        PyTuple_SetItem(args, 0, t); /* steals t and h */
+        PyTuple_SetItem(args, 1, h);
+    } else {
+        Py_XDECREF(t);
+        Py_XDECREF(h);
+        Py_CLEAR(args);
+    }
     PyObject *result = args ? PyObject_Call(s->m[M_do_step], args, NULL) : NULL;
     Py_XDECREF(args);
     int done = result ? PyObject_IsTrue(result) : -1;
