@@ -663,8 +663,11 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
                 # sweep in order, instead of every worker printing its traceback
                 previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
                 try:
+                    # the workers log nothing below CRITICAL: a run's failure comes back with
+                    # its future (and a dead worker is said so), while a worker whose heartbeat
+                    # meets the closed scheduler after SIGTERM logged a traceback at ERROR
                     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=":0", silence_logs=40)
+                                           dashboard_address=":0", silence_logs=50)
                 finally:
                     signal.signal(signal.SIGINT, previous)
                 client = Client(cluster)
