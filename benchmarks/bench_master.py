@@ -125,7 +125,7 @@ def calls_per_step(sc, cache, out) -> int:
     ex = Execution(checked, out, cache=cache, quiet=True)
     ex._instantiate()
     try:
-        ex.algorithm.setup(checked, ex.instances, ex.metrics.watched())
+        ex.algorithm.setup(ex.instances, ex.metrics.watched())
         return sum((p.n_in > 0) + 1 + (p.n_link > 0) for p in ex.algorithm.blocks)
     finally:
         ex._free()

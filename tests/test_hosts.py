@@ -333,12 +333,17 @@ def asan(tmp_path_factory, unzipped):
     return exe, fmus, env
 
 
+def _assert_no_sanitizer_report(r):
+    """Neither AddressSanitizer nor UBSan reported anything on the host's stderr."""
+    assert "ERROR: AddressSanitizer" not in r.stderr and "runtime error" not in r.stderr, \
+        r.stderr[-3000:]
+
+
 def test_3_a_freed_or_foreign_fmu_state_is_refused_under_asan(asan):
     exe, fmus, env = asan
     r = host(exe, "states", fmus["TrackedRobot"], "TrackedRobot", fmus["FTESO"], "FTESO",
              env=env)
-    assert "ERROR: AddressSanitizer" not in r.stderr and "runtime error" not in r.stderr, \
-        r.stderr[-3000:]
+    _assert_no_sanitizer_report(r)
     assert r.returncode == 0, r.stderr[-3000:]
     assert r.stdout.strip() == "get 0 free 0 set-freed 3 get-other 0 set-other 3 step 0"
     assert r.stderr.count("fmi2SetFMUstate: the FMU state is not one made by fmi2GetFMUstate "
@@ -348,8 +353,7 @@ def test_3_a_freed_or_foreign_fmu_state_is_refused_under_asan(asan):
 def test_4_an_nvr_that_overflows_is_refused_under_asan(asan):
     exe, fmus, env = asan
     r = host(exe, "nvr", fmus["TrackedRobot"], "TrackedRobot", env=env)
-    assert "ERROR: AddressSanitizer" not in r.stderr and "runtime error" not in r.stderr, \
-        r.stderr[-3000:]
+    _assert_no_sanitizer_report(r)
     assert r.stdout.strip() == "set 3 get 3 step 0"
     huge = (2 ** 64 - 1) // 4 + 2
     for fn in ("fmi2SetReal", "fmi2GetReal"):
@@ -360,8 +364,7 @@ def test_the_whole_paper_loop_of_threads_runs_clean_under_asan(asan):
     exe, fmus, env = asan
     r = host(exe, "threads", fmus["TrackedRobot"], "TrackedRobot", fmus["FTESO"], "FTESO",
              env=env)
-    assert "ERROR: AddressSanitizer" not in r.stderr and "runtime error" not in r.stderr, \
-        r.stderr[-3000:]
+    _assert_no_sanitizer_report(r)
     assert r.stdout.strip() == "ok 2 of 2"
 
 

@@ -54,7 +54,7 @@ def test_the_kernel_checks_the_plan_it_is_given(fmu_dir, fmu_cache):
     ex = Execution(checked, None, cache=fmu_cache, quiet=True)
     ex._instantiate()
     try:
-        ex.algorithm.setup(checked, ex.instances)
+        ex.algorithm.setup(ex.instances)
         plan = ex.algorithm.plan
         plan.kernel(module)  # the plan as laid out is accepted
         b = next(b for b in plan.table if b.n_copies)

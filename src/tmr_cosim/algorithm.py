@@ -102,7 +102,7 @@ class Algorithm:
     name = ""
     #: the stepping path, for run.json ("C kernel" or "Python loop (why)")
     stepper = None
-    _kernel = None
+    _step = _kernel = None
 
     def __init__(self, checked):
         self.checked = checked
@@ -120,13 +120,13 @@ class Algorithm:
         """What run.json adds about the algorithm's run (nothing, for a fixed grid)."""
         return {}
 
-    def setup(self, checked, instances: dict, watched=()) -> None:
+    def setup(self, instances: dict, watched=()) -> None:
         """Lay the plan out: ``instances`` by block name; ``watched``: further ``block.port``
         values to read after every step (the metrics').  Sets :attr:`blocks` (the
         :class:`~tmr_cosim.plan.BlockPlan` in stepping order), :attr:`columns` (the recorded
         ``block.port`` names, grouped by block in stepping order) and :attr:`terms`
         (``{"block.port": (block plan, index)}`` of every value read after a step)."""
-        self.checked = checked
+        checked = self.checked
         sc = checked.scenario
         plans = {n: BlockPlan(i, n, instances[n]) for i, n in enumerate(checked.order)}
         for c in sc.connections:
@@ -160,6 +160,7 @@ class Algorithm:
         self.blocks = [plans[n] for n in checked.order]
         self.terms = terms
         self.plan = StepPlan(self.blocks, sc.experiment.algorithm == "jacobi")
+        self._step = self._stepper()
 
     def initialize(self) -> None:
         """Initialization Mode: after ``fmi2EnterInitializationMode`` every block's outputs
@@ -194,7 +195,8 @@ class Algorithm:
         raise NotImplementedError
 
     def release(self) -> None:
-        """Drop what points into the instances (before they are freed)."""
+        """Drop what points into the instances (before they are freed): the stepper."""
+        self._step = self._kernel = None
 
     # ------------------------------------------------------------- shared
     def _stepper(self):
@@ -223,12 +225,11 @@ class Algorithm:
 class FixedStep(Algorithm):
     """Gauss-Seidel or Jacobi on the scenario's fixed communication grid."""
 
-    def setup(self, checked, instances, watched=()):
-        super().setup(checked, instances, watched)
-        exp = checked.scenario.experiment
+    def setup(self, instances, watched=()):
+        super().setup(instances, watched)
+        exp = self.checked.scenario.experiment
         self.name = exp.algorithm
         self.t0, self.h, self.n = exp.start, exp.step, exp.n_steps
-        self._step = self._stepper()
 
     def finished(self, k, t):
         return k >= self.n
@@ -239,9 +240,6 @@ class FixedStep(Algorithm):
         if failed is not None:
             self.raise_failure(failed, t, t_next, self.h)
         return t_next
-
-    def release(self):
-        self._step = self._kernel = None
 
 
 def for_scenario(checked) -> Algorithm:

@@ -266,7 +266,7 @@ class Execution:
                     obs.started(self)
                 self._instantiate()
                 alg = self.algorithm
-                alg.setup(self.checked, self.instances, self.metrics.watched())
+                alg.setup(self.instances, self.metrics.watched())
                 self.columns = alg.columns
                 alg.initialize()
                 for obs in observers:
@@ -285,18 +285,13 @@ class Execution:
                             obs.step_complete(self, k, t)
                 self.loop_time = _time.perf_counter() - loop0
                 self.recorder.writer.flush()
-            except (FMUCallError, NonFiniteError) as exc:
+            except (FMUCallError, NonFiniteError, TimeLimit) as exc:
                 status = {"status": "failed", "error": str(exc), "step": k}
                 kept = self.recorder.keep()
                 error = RunError(f"run stopped at t = {t:.9g} s: {exc}", self.results_path,
                                  kept)
                 error.data = self.recorder.data()  # in memory: what was recorded so far
                 raise error from exc
-            except TimeLimit as exc:
-                status = {"status": "failed", "error": str(exc), "step": k}
-                kept = self.recorder.keep()
-                raise RunError(f"run stopped at t = {exc.t:.9g} s: {exc}", self.results_path,
-                               kept) from None
             except DiskFull as exc:
                 status = {"status": "failed", "error": exc.message, "step": k}
                 raise RunError(f"run stopped at t = {t:.9g} s: {exc.message}") from None

@@ -265,8 +265,7 @@ class SignalWatch(Observer):
 class TimeLimit(RuntimeError):
     """The stepping took longer than the run's time limit (a sweep's ``run_timeout``)."""
 
-    def __init__(self, t, limit):
-        self.t = t
+    def __init__(self, limit):
         super().__init__(f"the run took more than its time limit of {limit:g} s of wall time")
 
 
@@ -284,7 +283,7 @@ class TimeLimitWatch(Observer):
 
     def step_complete(self, execution, k, t):
         if _time.perf_counter() - self.t0 > self.limit:
-            raise TimeLimit(t, self.limit)
+            raise TimeLimit(self.limit)
 
 
 class RunRecord(Observer):

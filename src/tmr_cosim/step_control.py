@@ -42,13 +42,19 @@ class StepControl(Algorithm):
 
     name = "gauss-seidel, step control"
 
-    def setup(self, checked, instances, watched=()):
-        super().setup(checked, instances, watched)
+    def __init__(self, checked):
+        super().__init__(checked)
+        self.tol = checked.scenario.experiment.step_tolerance
+        #: accepted step sizes, and the number of rejected tries
+        self.accepted: list = []
+        self.rejected = 0
+
+    def setup(self, instances, watched=()):
+        super().setup(instances, watched)
+        checked = self.checked
         exp = checked.scenario.experiment
         self.t0, self.stop, self.h = exp.start, exp.stop, exp.step
-        self.tol = exp.step_tolerance
         self.h_min, self.h_max = exp.step_bounds
-        self._step = self._stepper()
         self.readers = [p for p in self.blocks if p.n_link]
         # the state outputs: declared, and depending on no input
         self.compared = [(p, [i for i, n in enumerate(p.link_names)
@@ -58,12 +64,6 @@ class StepControl(Algorithm):
         self.compared = [(p, idx) for p, idx in self.compared if idx]
         self._saved = {p.name: double_array(p.n_link) for p in self.readers}
         self._full = {p.name: double_array(p.n_link) for p in self.readers}
-        #: accepted step sizes, and the number of rejected tries
-        self.accepted: list = []
-        self.rejected = 0
-
-    tol = 0.0
-    rejected = 0
 
     def finished(self, k, t):
         return t >= self.stop - 1e-12 * max(1.0, abs(self.stop))
@@ -149,7 +149,7 @@ class StepControl(Algorithm):
         return round((t - exp.start) / exp.step)
 
     def summary(self) -> dict:
-        steps = getattr(self, "accepted", [])
+        steps = self.accepted
         return {"step_control": {
                 "tolerance": self.tol, "accepted_steps": len(steps),
                 "rejected_steps": self.rejected,
