@@ -82,14 +82,21 @@ def test_an_fmu_without_declared_dependencies_is_one_clear_error_under_gauss_sei
     assert len(lines) == 2, r.stderr
     assert lines[1].startswith(
         "  command line: --swap observer=")
+    # every output that closes a loop, at once (issue 26: the first message named one, and
+    # each retry one more)
+    outs = ["v_hat", "omega_hat", "rho3_hat", "rho4_hat", "iota_v", "iota_omega"]
     for needle in ("error: algebraic loop only because MyObserver (block observer) declares "
                    "no output dependencies (FMI 2.0 then has every output depend on every "
                    "input): ", "; run with --algorithm jacobi, or say which outputs do not "
-                   "depend on its inputs directly: in the scenario, [blocks.observer] "
-                   "no_feedthrough = [\"v_hat\"] (or [\"*\"]), or on the command line, "
-                   "--no-feedthrough observer=v_hat"):
+                   "depend on its inputs directly (these 6 close loops): in the scenario, "
+                   "[blocks.observer] no_feedthrough = ["
+                   + ", ".join(f'"{o}"' for o in outs) + "] (or [\"*\"]), or on the command "
+                   f"line, --no-feedthrough observer={','.join(outs)}"):
         assert needle in lines[1], lines[1]
     assert "unit mismatch" not in r.stderr  # an FMU without units is not a mismatch
+    pasted = lines[1].rsplit("or on the command line, ", 1)[1].split()
+    r = cli("validate", "paper", "--swap", f"observer={my_observer}", *pasted)
+    assert r.returncode == 0, r.stderr  # the suggestion works when pasted
 
 
 def test_the_plain_pythonfmu_observer_runs_under_jacobi_and_with_the_declaration(

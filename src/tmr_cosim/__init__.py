@@ -25,7 +25,13 @@ if not (_Path(__file__).parent / "blocks").exists() and \
 
 _API = ("simulate", "compare", "run_sweep", "load_scenario", "validate", "build_fmus", "scenarios",
         "Result", "Comparison")
-__all__ = list(_API)
+#: the exceptions the API raises, by the module that defines them (all one-line messages)
+_ERRORS = {"ScenarioError": "scenario", "Problem": "scenario", "RunError": "master",
+           "Interrupted": "master", "FMUCallError": "fmu", "UnsupportedFMU": "fmu",
+           "BuildError": "build", "DamagedFMU": "build", "OutputError": "outdir",
+           "SweepInterrupted": "sweep", "NonFiniteError": "plan", "TableError": "table",
+           "NewBlockError": "newblock"}
+__all__ = list(_API) + list(_ERRORS)
 
 
 def __getattr__(name):
@@ -33,4 +39,8 @@ def __getattr__(name):
         from . import api
 
         return getattr(api, name)
+    if name in _ERRORS:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_ERRORS[name]}", __name__), name)
     raise AttributeError(f"module 'tmr_cosim' has no attribute {name!r}")

@@ -26,7 +26,8 @@ from __future__ import annotations
 import math
 
 from . import runtime
-from .plan import FAILURES, NON_FINITE, BlockPlan, NonFiniteError, StepPlan, python_step
+from .plan import (DO_STEP, FAILURES, FAILURES3, NON_FINITE, TERMINATED, BlockPlan,
+                   NonFiniteError, StepPlan, Terminated, python_step)
 
 #: how an input moves over a step (:func:`coupling`)
 HELD, HELD_NEXT, INTERPOLATED, EXTRAPOLATED = "held", "held-next", "interpolated", \
@@ -61,11 +62,19 @@ def coupling(checked) -> dict:
     for c in sc.connections:
         earlier = exp.algorithm != "jacobi" and pos[c.src] < pos[c.dst]
         if exp.input_interpolation != "linear" or \
-                not checked.interfaces[c.dst].can_interpolate_inputs:
+                not checked.interfaces[c.dst].can_interpolate_inputs or \
+                not is_float64(checked, c.src, c.src_port):
             kinds[c] = HELD_NEXT if earlier else HELD
         else:
             kinds[c] = INTERPOLATED if earlier else EXTRAPOLATED
     return kinds
+
+
+def is_float64(checked, block: str, port: str) -> bool:
+    """Whether ``block.port`` is a Float64 (FMI 2.0 Real) variable: what the step plan's
+    arrays and the C kernel carry."""
+    vtype = checked.interfaces[block].variables[port].vtype
+    return vtype is not None and vtype.canonical == "Float64"
 
 
 def describe_order(checked) -> str:
@@ -129,21 +138,31 @@ class Algorithm:
         checked = self.checked
         sc = checked.scenario
         plans = {n: BlockPlan(i, n, instances[n]) for i, n in enumerate(checked.order)}
+        real = {c: is_float64(checked, c.src, c.src_port) for c in sc.connections}
         for c in sc.connections:
             src = plans[c.src]
-            if c.src_port not in src.link_names:
+            if real[c] and c.src_port not in src.link_names:
                 src.link_names.append(c.src_port)
         terms = {}
         for item in watched:  # integrated and watched values are read every step
             block, _, port = item.partition(".")
             if block not in plans or port not in checked.interfaces[block].variables:
                 raise ValueError(f"no variable {item} to integrate or watch")
+            if not is_float64(checked, block, port):
+                raise ValueError(f"{item} is a {checked.interfaces[block].variables[port].type}"
+                                 " variable: only Float64 (Real) values are integrated or "
+                                 "watched")
             if port not in plans[block].link_names:
                 plans[block].link_names.append(port)
             terms[item] = (plans[block], plans[block].link_names.index(port))
         kinds = coupling(checked)
         for c in sc.connections:
             dst, src = plans[c.dst], plans[c.src]
+            if not real[c]:
+                vtype = checked.interfaces[c.src].variables[c.src_port].vtype
+                dst.typed_in.append((c.dst_port, checked.interfaces[c.dst].variables[
+                    c.dst_port].vtype, src, src.typed_index(c.src_port, vtype)))
+                continue
             dst.in_names.append(c.dst_port)
             dst.in_src.append((src, src.link_names.index(c.src_port)))
             if kinds[c] in (INTERPOLATED, EXTRAPOLATED):
@@ -153,8 +172,9 @@ class Algorithm:
                 src.keeps_snapshots = True
         for item in checked.record:
             block, _, port = item.partition(".")
-            plans[block].rec_names.append(port)
-        self.columns = [f"{n}.{p}" for n in checked.order for p in plans[n].rec_names]
+            plans[block].add_record(port, checked.interfaces[block].variables[port].vtype)
+        self.columns = [f"{n}.{p}" for n in checked.order for p, _ in plans[n].rec_columns]
+        self.column_types = [v for n in checked.order for _, v in plans[n].rec_columns]
         for p in plans.values():
             p.allocate()
         self.blocks = [plans[n] for n in checked.order]
@@ -174,12 +194,18 @@ class Algorithm:
         for p in blocks:            # outputs from start values and parameters
             if p.link_buf:
                 p.inst.get(p.link_buf)
+            if p.typed_out:
+                p.get_typed()
         for p in blocks:            # then propagate in dependency order
             if p.n_in:
                 self.plan.gather(p.index)
                 p.inst.set(p.in_buf)
+            if p.typed_in:
+                p.set_typed(p.gather_typed())
             if p.link_buf:
                 p.inst.get(p.link_buf)
+            if p.typed_out:
+                p.get_typed()
         for p in blocks:
             p.inst.exit_initialization()
         start = self.checked.scenario.experiment.start
@@ -187,6 +213,8 @@ class Algorithm:
             if p.link_buf:
                 p.inst.get(p.link_buf)
                 p.check_links(start, 0.0)
+            if p.typed_out:
+                p.get_typed()
 
     def finished(self, k: int, t: float) -> bool:
         raise NotImplementedError
@@ -201,9 +229,11 @@ class Algorithm:
     # ------------------------------------------------------------- shared
     def _stepper(self):
         """``step(t, h)`` of the compiled kernel on this plan, or the Python loop's."""
-        module = runtime.stepper()
+        module = None if self.plan.typed else runtime.stepper()
         if module is None:
-            self.stepper = f"Python loop ({runtime.stepper_reason()})"
+            why = ("the C kernel moves Float64 values only, and this plan connects ports of "
+                   "other types" if self.plan.typed else runtime.stepper_reason())
+            self.stepper = f"Python loop ({why})"
             plan = self.plan
             return lambda t, h: python_step(plan, t, h)
         self.stepper = "C kernel"
@@ -219,7 +249,17 @@ class Algorithm:
         if what == NON_FINITE:
             p.check_links(t_next, h)  # raises NonFiniteError naming the port
             raise NonFiniteError(p.name, "outputs", t_next, math.inf, h)
-        p.inst.failed(FAILURES[what], t, status)
+        if what == TERMINATED:
+            raise Terminated(p.name, self.table_time(i), i, "terminateSimulation")
+        if what == DO_STEP and status == 2 and not p.inst.fmi3:
+            end = p.inst.terminated_at()
+            if end is not None:
+                raise Terminated(p.name, end, i, "fmi2Terminated")
+        p.inst.failed((FAILURES3 if p.inst.fmi3 else FAILURES)[what], t, status)
+
+    def table_time(self, i: int) -> float:
+        """Block ``i``'s lastSuccessfulTime after its last fmi3DoStep."""
+        return float(self.plan.table[i].last_time)
 
 
 class FixedStep(Algorithm):

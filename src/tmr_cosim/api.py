@@ -58,6 +58,13 @@ class Result:
         """``out/results.csv``, or ``None``."""
         return self.run.results
 
+    @property
+    def terminated(self):
+        """Where an FMU ended the simulation (``.block``, ``.time``), or ``None``: the run then
+        ended there, cleanly, with the rows up to it (``record["status"]`` is
+        ``"terminated"``)."""
+        return self.run.terminated
+
     def __getitem__(self, name):
         return self.data[name]
 
@@ -86,6 +93,8 @@ class Comparison:
     runs: dict
     table: str
     out: Path | None = None
+    #: what the checks of the variants say once (a no_feedthrough a variant ignores)
+    notes: list = field(default_factory=list)
 
 
 def scenarios() -> list[str]:
@@ -215,7 +224,7 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
                         metrics=names or None).run()
     finally:
         cache.cleanup()
-    return Result(run, run.metrics, run.integrals, run.meta, sc,
+    return Result(run, run.metrics, run.integrals, run.meta, checked.scenario,
                   [str(w) for w in checked.warnings], Path(out) if out is not None else None)
 
 
@@ -239,13 +248,16 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
         raise ScenarioError([Problem(ARGUMENTS, f"swap {block}", "no variants given")])
     set_ = options.pop("set", None)
     say = print if progress else (lambda *a, **k: None)
+    base = _lenient(load_scenario(scenario, no_feedthrough=options.pop("no_feedthrough", None)),
+                    block)
+    notes = _check_variants(base, block, variants, set_, options)
 
     def run_all():
         indices, runs = {}, {}
         for fmu in variants:
             label = Path(str(fmu)).stem if str(fmu).lower().endswith(".fmu") else str(fmu)
             say(f"running with {block} = {fmu} ...")
-            run = simulate(scenario, swap={block: fmu}, set=set_, integrals=table4_integrals(block),
+            run = simulate(base, swap={block: fmu}, set=set_, integrals=table4_integrals(block),
                            out=Path(out) / label if out is not None else None, force=force,
                            progress=progress, **options)
             indices[label] = indices_from_integrals(run.integrals)
@@ -254,12 +266,47 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
                                                if k in indices})
         if out is not None:
             write_text(Path(out) / "indices.txt", format_indices_table(indices) + "\n")
-        return Comparison(block, indices, runs, table, Path(out) if out is not None else None)
+        return Comparison(block, indices, runs, table, Path(out) if out is not None else None,
+                          notes)
 
     if out is None:
         return run_all()
     with RunFolder(Path(out), force=force, markers=("indices.txt",)):
         return run_all()
+
+
+def _lenient(sc: Scenario, block: str) -> Scenario:
+    """The scenario with ``block``'s no_feedthrough as a comparison means it: for the variants
+    that declare no dependencies (ignored, with a note, where a variant declares them)."""
+    from dataclasses import replace
+
+    if block not in {b.name for b in sc.blocks}:
+        return sc
+    b = sc.block(block)
+    if not b.no_feedthrough:
+        return sc
+    return replace(sc, blocks=tuple(replace(x, no_feedthrough_lenient=True) if x is b else x
+                                    for x in sc.blocks))
+
+
+def _check_variants(base, block, variants, set_, options):
+    """Every variant of a comparison checked against its FMUs before any runs: all their
+    problems in one :class:`ScenarioError`."""
+    from .scenario import ScenarioError
+
+    settings = {k: v for k, v in options.items() if k in BY_API}
+    problems, notes = [], []
+    for fmu in variants:
+        try:
+            checked = validate(base, swap={block: fmu}, set=set_, fmu_dir=options.get("fmu_dir"),
+                               build=options.get("build", True), **settings)
+        except ScenarioError as exc:
+            problems += [p for p in exc.problems if p not in problems]
+            continue
+        notes += [n for n in checked.notes if "no_feedthrough" in n and n not in notes]
+    if [p for p in problems if not p.warning]:
+        raise ScenarioError(problems, f"the comparison of {len(variants)} variants of {block}")
+    return notes
 
 
 def run_sweep(sweep, *, out, workers=None, scheduler=None, stop_time=None, keep_runs=False,

@@ -306,7 +306,7 @@ def cmd_validate(args):
     _warn(checked.warnings)
     for note in checked.notes:
         print(f"note: {note}", file=sys.stderr)
-    exp = sc.experiment
+    exp = checked.scenario.experiment  # with what the FMUs' DefaultExperiment gave
     print(f"{sc.file}: OK: {len(sc.blocks)} blocks, {len(sc.connections)} connections, "
           f"{exp.n_steps} steps of {exp.step:g} s from {exp.start:g} to {exp.stop:g} s, "
           f"recording {len(checked.record)} variables every {exp.record_every} steps")
@@ -359,6 +359,8 @@ def cmd_run(args):
                    progress=not args.quiet, log=args.log, build=False,
                    provenance=_provenance(args, args.swap))
     _warn(run.warnings)
+    if run.terminated is not None:
+        print(f"note: {run.terminated}; the run ends there", file=sys.stderr)
     res, lines = _summary(run)
     for line in lines if not args.quiet else ():
         print(line)
@@ -396,6 +398,8 @@ def cmd_compare(args):
                      log=args.log, build=False, provenance=_provenance(args, [args.swap]))
     for run in result.runs.values():
         _warn(run.warnings)
+    for note in result.notes:
+        print(f"note: {note}", file=sys.stderr)
     print(f"\nobserver indices over {base.experiment.start:g}..{base.experiment.stop:g} s "
           f"(znn: e = z_c - z_hat; estimation: e = z - z_hat); paper: over 0..120 s")
     print(result.table)

@@ -18,6 +18,14 @@ from pathlib import Path
 
 
 def _package_dir(name: str) -> Path:
+    """The folder of a data package, found without importing it: an imported
+    ``tmr_cosim.scenarios`` would become the package's attribute ``scenarios`` and hide the
+    API's function of that name."""
+    import importlib.util
+
+    spec = importlib.util.find_spec(name)
+    if spec is not None and spec.submodule_search_locations:
+        return Path(list(spec.submodule_search_locations)[0])
     return Path(str(resources.files(name)))
 
 

@@ -41,7 +41,7 @@ from .fmu import FMUCache, FMUCallError
 from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, SignalWatch,
                         TimeLimit, TimeLimitWatch)
 from .outdir import DiskFull, OutputError, RunFolder, write_json, write_text
-from .plan import NonFiniteError
+from .plan import NonFiniteError, Terminated
 from .scenario import Checked
 
 __all__ = ["Execution", "RunError", "Interrupted", "NonFiniteError", "TimeLimit", "RunResult",
@@ -102,6 +102,9 @@ class RunResult:
     data: object = None
     #: the run record (what run.json holds)
     meta: dict = field(default_factory=dict)
+    #: where an FMU ended the simulation: the :class:`~tmr_cosim.plan.Terminated` (block,
+    #: time); else None
+    terminated: object = None
 
     def load(self):
         """The recorded rows as a numpy structured array."""
@@ -213,6 +216,10 @@ class Execution:
         self.metrics = Metrics(integral_spec, peak_spec, threshold)
         self._extra_observers: list = []
         self._writer = None
+        #: the step and time the run came to
+        self.k, self.t = 0, checked.scenario.experiment.start
+        #: where an FMU ended the simulation (a Terminated), else None
+        self.terminated = None
 
     def add_observer(self, observer: Observer) -> None:
         """Another observer of the run (after the built-in ones; see tmr_cosim.observers)."""
@@ -251,83 +258,120 @@ class Execution:
 
     def _run(self) -> RunResult:
         sc = self.checked.scenario
-        exp = sc.experiment
         if self.out_dir is not None:
             write_text(self.out_dir / "scenario.toml", sc.to_toml())
-        t0 = exp.start
-        k, t = 0, t0
+        self.k, self.t = 0, sc.experiment.start
         wall0 = _time.perf_counter()
         observers = []
         status = {"status": "running"}
         try:
             try:
                 observers = self._observers(self.results_path)
-                for obs in observers:
-                    obs.started(self)
-                self._instantiate()
-                alg = self.algorithm
-                alg.setup(self.instances, self.metrics.watched())
-                self.columns = alg.columns
-                alg.initialize()
-                for obs in observers:
-                    obs.initialized(self, t0)
-                due = [(o.every, o) for o in observers
-                       if type(o).step_complete is not Observer.step_complete]
-                loop0 = _time.perf_counter()
-                finished, do_step = alg.finished, alg.do_step
-                last = finished(k, t)
-                while not last:
-                    t = do_step(k, t)
-                    k += 1
-                    last = finished(k, t)
-                    for every, obs in due:
-                        if every == 1 or last or not k % every:
-                            obs.step_complete(self, k, t)
-                self.loop_time = _time.perf_counter() - loop0
-                self.recorder.writer.flush()
+                self._start(observers)
+                self._loop(observers)
+                status = {"status": "done"}
+            except Terminated as exc:
+                status = self._ended(exc)
             except (FMUCallError, NonFiniteError, TimeLimit) as exc:
-                status = {"status": "failed", "error": str(exc), "step": k}
+                status = {"status": "failed", "error": str(exc), "step": self.k}
                 kept = self.recorder.keep()
-                error = RunError(f"run stopped at t = {t:.9g} s: {exc}", self.results_path,
-                                 kept)
+                error = RunError(f"run stopped at t = {self.t:.9g} s: {exc}",
+                                 self.results_path, kept)
                 error.data = self.recorder.data()  # in memory: what was recorded so far
                 raise error from exc
             except DiskFull as exc:
-                status = {"status": "failed", "error": exc.message, "step": k}
-                raise RunError(f"run stopped at t = {t:.9g} s: {exc.message}") from None
+                status = {"status": "failed", "error": exc.message, "step": self.k}
+                raise RunError(f"run stopped at t = {self.t:.9g} s: {exc.message}") from None
             except Interrupted as exc:
                 exc.rows = self.recorder.keep()  # first: the message says how many rows
-                status = {"status": exc.status, "error": str(exc), "step": k}
+                status = {"status": exc.status, "error": str(exc), "step": self.k}
                 raise
             except BaseException as exc:  # a bug (or Ctrl-C outside the run's own handler)
                 status = {"status": "interrupted" if isinstance(exc, KeyboardInterrupt)
-                          else "failed", "error": f"{type(exc).__name__}: {exc}", "step": k}
+                          else "failed", "error": f"{type(exc).__name__}: {exc}",
+                          "step": self.k}
                 if observers:
                     self.recorder.keep()
                 raise
-            status = {"status": "done"}
         finally:
-            self.wall_time = _time.perf_counter() - wall0
-            self.steps_done = k
-            try:
-                for obs in reversed(observers):  # the record last, with the final rows
-                    obs.finished(self, status)
-            finally:
-                self.rows_kept = self.recorder.rows_written if observers else 0
-                self._free()
+            self._finish(observers, status, wall0)
+        return self._result()
+
+    def _start(self, observers):
+        """The observers started, the FMUs instantiated and initialized, the plan laid out."""
+        for obs in observers:
+            obs.started(self)
+        self._instantiate()
+        alg = self.algorithm
+        alg.setup(self.instances, self.metrics.watched())
+        self.columns = alg.columns
+        alg.initialize()
+        for obs in observers:
+            obs.initialized(self, self.t)
+
+    def _loop(self, observers):
+        """The steps (the module docstring); ``self.k`` and ``self.t`` say how far it came."""
+        due = [(o.every, o) for o in observers
+               if type(o).step_complete is not Observer.step_complete]
+        loop0 = _time.perf_counter()
+        finished, do_step = self.algorithm.finished, self.algorithm.do_step
+        k, t = self.k, self.t
+        try:
+            last = finished(k, t)
+            while not last:
+                t = do_step(k, t)
+                k += 1
+                last = finished(k, t)
+                for every, obs in due:
+                    if every == 1 or last or not k % every:
+                        obs.step_complete(self, k, t)
+        finally:
+            self.k, self.t = k, t
+            self.loop_time = _time.perf_counter() - loop0
+        self.recorder.writer.flush()
+
+    def _ended(self, exc: Terminated) -> dict:
+        """An FMU ended the simulation at ``exc.time``: a last row then (the values as the
+        blocks hold them: those after it in the stepping order did not step), the run's end."""
+        self.t = exc.time
+        try:
+            if self.recorder.last_t is None or exc.time > self.recorder.last_t:
+                for p in self.algorithm.blocks:
+                    p.inst.time = exc.time
+                self._record(self.recorder.writer, exc.time)
+        except (FMUCallError, NonFiniteError):
+            pass  # the FMU refuses to be read now: the rows up to the last step stand
+        self.recorder.keep()
+        self.terminated = exc
+        return {"status": "terminated", "by": exc.block, "t": exc.time, "how": exc.how,
+                "message": str(exc), "step": self.k}
+
+    def _finish(self, observers, status, wall0):
+        self.wall_time = _time.perf_counter() - wall0
+        self.steps_done = self.k
+        try:
+            for obs in reversed(observers):  # the record last, with the final rows
+                obs.finished(self, status)
+        finally:
+            self.rows_kept = self.recorder.rows_written if observers else 0
+            self._free()
+
+    def _result(self) -> RunResult:
+        exp = self.checked.scenario.experiment
         return RunResult(self.results_path, self.recorder.rows, exp.n_steps, self.wall_time,
                          list(self.checked.order), exp.algorithm, self.out_dir,
                          [str(w) for w in self.checked.warnings], self.loop_time,
                          self.metrics.values(),
                          self.metric_values() if self.metric_names else {},
-                         self.recorder.data(), self.meta)
+                         self.recorder.data(), self.meta, self.terminated)
 
     # --------------------------------------------------------- life cycle
     def _instantiate(self):
         sc = self.checked.scenario
         exp = sc.experiment
         for name in self.checked.order:
-            inst = self.cache.instantiate(name, self.checked.paths[name], self.echo_log)
+            inst = self.cache.instantiate(name, self.checked.paths[name], self.echo_log,
+                                          self.checked.interfaces[name])
             self.instances[name] = inst
             inst.setup(exp.start, exp.stop)
             inst.set_parameters(sc.block(name).parameters)

@@ -51,6 +51,7 @@ class Recorder(Observer):
         self.path, self.every = path, every
         self.writer = None
         self.rows = 0
+        self.last_t = None  # the time of the last row recorded
 
     def started(self, execution):
         from .outdir import CsvWriter, MemoryWriter
@@ -60,7 +61,8 @@ class Recorder(Observer):
     def initialized(self, execution, t):
         self.blocks = execution.algorithm.blocks
         self.step = execution.checked.scenario.experiment.step
-        self.writer.header(["time"] + execution.columns)
+        self.writer.header(["time"] + execution.columns,
+                           [None] + execution.algorithm.column_types)
         execution._record(self.writer, t)
 
     def step_complete(self, execution, k, t):
@@ -73,16 +75,22 @@ class Recorder(Observer):
         :meth:`tmr_cosim.master.Execution._record`, calls this)."""
         row = [t]
         for p in self.blocks:
-            if p.rec_buf:
+            if p.rec_typed:
+                row += p.recorded()
+                values = p.rec_buf.view if p.rec_buf else ()
+            elif p.rec_buf:
                 values = p.inst.get(p.rec_buf)
-                if not math.isfinite(sum(values)):
-                    bad = first_non_finite(p.rec_names, values)
-                    if bad:
-                        port, value = bad
-                        raise NonFiniteError(p.name, port, t, value, self.step)
                 row += values
+            else:
+                continue
+            if not math.isfinite(sum(values)):
+                bad = first_non_finite(p.rec_names, values)
+                if bad:
+                    port, value = bad
+                    raise NonFiniteError(p.name, port, t, value, self.step)
         writer.row(t, row)
         self.rows += 1
+        self.last_t = t
         return 1
 
     @property

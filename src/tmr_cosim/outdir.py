@@ -273,9 +273,12 @@ class MemoryWriter:
 
     def __init__(self):
         self.names, self.data, self.rows, self.last_time = [], [], 0, None
+        self.types = []
 
-    def header(self, names):
+    def header(self, names, types=None):
+        """``types``: the columns' :class:`~tmr_cosim.fmu.types.VarType` (None: Float64)."""
         self.names = list(names)
+        self.types = list(types or [None] * len(self.names))
 
     def row(self, t, values):
         self.data.append(tuple(values))
@@ -292,11 +295,12 @@ class MemoryWriter:
         """The rows as a numpy structured array, ``time`` then ``block.port`` fields."""
         import numpy as np
 
-        out = np.zeros(len(self.data), dtype=[(n, "f8") for n in self.names])
+        dtypes = [v.dtype if v is not None else "f8" for v in self.types]
+        out = np.zeros(len(self.data), dtype=list(zip(self.names, dtypes)))
         if self.data:
-            values = np.array(self.data, dtype=float)
-            for i, n in enumerate(self.names):
-                out[n] = values[:, i]
+            columns = list(zip(*self.data))
+            for n, column in zip(self.names, columns):
+                out[n] = column
         return out
 
 
@@ -315,6 +319,7 @@ class CsvWriter:
             raise
         self.f = os.fdopen(fd, "wb", buffering=0)
         self.chunk, self.every = chunk, every
+        self.cells = None  # per-column formatting, where some column is not a float
         self.pending, self.size = [], 0
         self.pending_rows, self.pending_t = 0, None
         self.good = 0          # bytes of whole rows on disk
@@ -322,14 +327,26 @@ class CsvWriter:
         self.last_time = None  # the time of the last row on disk
         self.last_flush = time.monotonic()
 
-    def header(self, names):
+    def header(self, names, types=None):
+        """The header row; ``types``: the columns' :class:`~tmr_cosim.fmu.types.VarType`
+        (None: Float64, the default for every column)."""
         self._add(",".join(f'"{c}"' for c in names) + "\n", None, row=False)
         self.flush()
+        self.cells = None
+        if types and any(v is not None and v.kind != "float" for v in types):
+            from .fmu.types import TYPES, csv_cell
+
+            real = TYPES["Float64"]
+            self.cells = [(v or real, csv_cell) for v in types]
 
     def row(self, t, values):
-        """One row: ``values`` (the time first) written as ``repr`` of each, which Python
-        reads back to the same bits."""
-        self._add(",".join(map(repr, values)) + "\n", t)
+        """One row: ``values`` (the time first) written as ``repr`` of each float, which
+        Python reads back to the same bits (other types: :func:`~tmr_cosim.fmu.types.csv_cell`)."""
+        if self.cells is None:
+            self._add(",".join(map(repr, values)) + "\n", t)
+        else:
+            self._add(",".join(cell(v, x) for (v, cell), x in zip(self.cells, values)) + "\n",
+                      t)
         if self.size >= self.chunk or time.monotonic() - self.last_flush >= self.every:
             self.flush()
 

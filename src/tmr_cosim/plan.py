@@ -32,12 +32,15 @@ def _declarations() -> str:
 
 _FFI.cdef(_declarations())
 _ENUM = _FFI.typeof("enum tmr_step_failure").relements  # name -> value, as tmr_plan.h has it
-SET_REAL, DO_STEP, GET_REAL, NON_FINITE, SET_DERIVATIVES = (
+SET_REAL, DO_STEP, GET_REAL, NON_FINITE, SET_DERIVATIVES, TERMINATED, EARLY_RETURN = (
     _ENUM[f"TMR_FAIL_{n}"] for n in ("SET_REAL", "DO_STEP", "GET_REAL", "NON_FINITE",
-                                     "SET_DERIVATIVES"))
-#: the FMI function of each failure (None: a non-finite output)
+                                     "SET_DERIVATIVES", "TERMINATED", "EARLY_RETURN"))
+#: the FMI function of each failure, FMI 2.0's and 3.0's (None: not a failing call)
 FAILURES = {SET_REAL: "fmi2SetReal", DO_STEP: "fmi2DoStep", GET_REAL: "fmi2GetReal",
-            NON_FINITE: None, SET_DERIVATIVES: "fmi2SetRealInputDerivatives"}
+            NON_FINITE: None, SET_DERIVATIVES: "fmi2SetRealInputDerivatives",
+            TERMINATED: None, EARLY_RETURN: "fmi2DoStep"}
+FAILURES3 = {**FAILURES, SET_REAL: "fmi3SetFloat64", DO_STEP: "fmi3DoStep",
+             GET_REAL: "fmi3GetFloat64", EARLY_RETURN: "fmi3DoStep"}
 #: (sizeof tmr_plan, tmr_block, tmr_copy, tmr_ramp) as cffi lays them out, for the kernel's check
 SIZES = tuple(_FFI.sizeof(t) for t in ("tmr_plan", "tmr_block", "tmr_copy", "tmr_ramp"))
 
@@ -59,6 +62,16 @@ class NonFiniteError(RuntimeError):
         super().__init__(msg)
 
 
+class Terminated(Exception):
+    """An FMU ended the simulation (FMI 2.0: ``fmi2Discard`` from ``fmi2DoStep`` with
+    ``fmi2Terminated`` set; FMI 3.0: ``fmi3DoStep``'s ``terminateSimulation``): the run ends
+    there, cleanly, at ``time``."""
+
+    def __init__(self, block: str, time: float, index: int, how: str):
+        self.block, self.time, self.index, self.how = block, time, index, how
+        super().__init__(f"{block} ended the simulation at t = {time:.9g} s ({how})")
+
+
 class BlockPlan:
     """One block of the plan, as Python sees it: names, buffers and their views."""
 
@@ -71,9 +84,80 @@ class BlockPlan:
         #: interpolated inputs: (input index, source BlockPlan, its output index, extrapolate)
         self.ramp_spec: list = []
         self.keeps_snapshots = False  # a ramp reads this block's outputs at t_k, t_k-1
+        #: ports of other types than Float64 (Python loop only): inputs as (port, VarType,
+        #: source BlockPlan, index into its typed_out), outputs read after each step as
+        #: (port, VarType), their values in typed_vals
+        self.typed_in: list = []
+        self.typed_out: list = []
+        self.typed_vals: list = []
+        #: the recorded columns in record order, (port, VarType); rec_names are the Float64
+        #: ones (read into rec_buf), rec_typed the others
+        self.rec_columns: list = []
+        self.rec_typed: list = []
+
+    def add_record(self, port, vtype):
+        self.rec_columns.append((port, vtype))
+        if vtype.canonical == "Float64":
+            self.rec_names.append(port)
+        else:
+            self.rec_typed.append((port, vtype))
+
+    def recorded(self) -> list:
+        """The recorded values now, in record order (a Float64 one non-finite: the caller
+        checks)."""
+        real = self.inst.get(self.rec_buf) if self.rec_buf else ()
+        if not self.rec_typed:
+            return list(real)
+        typed = iter(self._typed_recorded())
+        real = iter(real)
+        return [next(real) if vtype.canonical == "Float64" else next(typed)
+                for _, vtype in self.rec_columns]
+
+    def _typed_recorded(self) -> list:
+        values = [None] * len(self.rec_typed)
+        for vtype, vrs, idx in self._rec_groups:
+            for k, v in zip(idx, self.inst.get_values(vtype, vrs)):
+                values[k] = v
+        return values
+
+    def typed_index(self, port, vtype) -> int:
+        """The index of output ``port`` among the typed outputs read after each step."""
+        for k, (name, _) in enumerate(self.typed_out):
+            if name == port:
+                return k
+        self.typed_out.append((port, vtype))
+        return len(self.typed_out) - 1
+
+    def _groups(self, items):
+        """``[(VarType, [vr...], [index...])]``: one FMI call per type."""
+        groups = {}
+        for k, (port, vtype) in enumerate(items):
+            g = groups.setdefault(vtype.name, (vtype, [], []))
+            g[1].append(self.inst.interface.variables[port].vr)
+            g[2].append(k)
+        return list(groups.values())
+
+    def get_typed(self):
+        """Read the typed outputs (after a step, or in Initialization Mode)."""
+        vals = self.typed_vals
+        for vtype, vrs, idx in self._out_groups:
+            for k, v in zip(idx, self.inst.get_values(vtype, vrs)):
+                vals[k] = v
+
+    def gather_typed(self) -> list:
+        """The typed inputs' values, from their sources' latest typed outputs."""
+        return [src.typed_vals[j] for _, _, src, j in self.typed_in]
+
+    def set_typed(self, values):
+        for vtype, vrs, idx in self._in_groups:
+            self.inst.set_values(vtype, vrs, [values[k] for k in idx])
 
     def allocate(self):
         inst = self.inst
+        self.typed_vals = [None] * len(self.typed_out)
+        self._out_groups = self._groups(self.typed_out)
+        self._in_groups = self._groups([(port, vtype) for port, vtype, _, _ in self.typed_in])
+        self._rec_groups = self._groups(self.rec_typed)
         self.in_buf = inst.real_buffers(self.in_names) if self.in_names else None
         self.link_buf = inst.real_buffers(self.link_names) if self.link_names else None
         self.rec_buf = inst.real_buffers(self.rec_names) if self.rec_names else None
@@ -125,12 +209,19 @@ class StepPlan:
         self.record.n_blocks = len(blocks)
         self.record.jacobi = int(jacobi)
         self.record.steps = 0
+        #: some block moves values of other types (only the Python loop does that)
+        self.typed = any(p.typed_in or p.typed_out for p in blocks)
+        self.flags = _FFI.new("_Bool[3]")  # fmi3DoStep's event, terminate, early return
+        self.ended = None
         for b, p in zip(self.table, blocks):
             inst = p.inst
-            b.set_real = inst._set_real
-            b.get_real = inst._get_real
-            b.do_step = inst._do_step
-            b.set_derivs = inst._set_derivs
+            if inst.fmi3:
+                b.fmi3 = 1
+                b.set_f64, b.get_f64, b.do_step3 = inst._set_real, inst._get_real, inst._do_step
+            else:
+                b.set_real, b.get_real, b.do_step = inst._set_real, inst._get_real, inst._do_step
+                if inst._set_derivs is not None:
+                    b.set_derivs = inst._set_derivs
             b.component = inst.component
             if p.in_buf:
                 b.in_vrs, b.in_vals, b.n_in = p.in_buf.vrs, p.in_buf.values, p.in_buf.n
@@ -173,7 +264,8 @@ class StepPlan:
 
 def python_step(plan: StepPlan, t: float, h: float):
     """One communication step of every block, as the kernel's ``step`` does it, over the same
-    record: ``None``, or ``(block index, what failed, status)``."""
+    record: ``None``, or ``(block index, what failed, status)``.  Values of other types than
+    Float64 (the blocks' typed inputs and outputs) are moved here too, through the instances."""
     rec = plan.record
     blocks = plan.table
     n = rec.n_blocks
@@ -186,40 +278,85 @@ def python_step(plan: StepPlan, t: float, h: float):
             memmove(b.prev, b.snap, b.n_link * 8)
             memmove(b.snap, b.link_vals, b.n_link * 8)
     jacobi = rec.jacobi
+    typed = plan.typed
+    pending = [None] * n
     if jacobi:
         for i in range(n):
             plan.gather(i)
-    isfinite = math.isfinite
+            if typed and plan.blocks[i].typed_in:
+                pending[i] = plan.blocks[i].gather_typed()
     for i in range(n):
         b = blocks[i]
         if b.n_in:
-            if not jacobi:
-                plan.gather(i)
-            for j in range(b.n_ramps):
-                r = b.ramps[j]
-                src = blocks[r.src_block]
-                snap = src.snap[r.src_off]
-                b.in_vals[r.input] = snap
-                b.derivs[j] = ((src.link_vals[r.src_off] - snap) / h if not r.extrapolate
-                               else (snap - src.prev[r.src_off]) / h if have_prev else 0.0)
-            rc = b.set_real(b.component, b.in_vrs, b.n_in, b.in_vals)
-            if rc > 1:
-                return i, SET_REAL, rc
-            if b.n_ramps:
-                rc = b.set_derivs(b.component, b.deriv_vrs, b.n_ramps, b.orders, b.derivs)
-                if rc > 1:
-                    return i, SET_DERIVATIVES, rc
-        rc = b.do_step(b.component, t, h, 1)
+            failed = _set_inputs(plan, i, b, h, have_prev, jacobi)
+            if failed:
+                return failed
+        if typed:
+            p = plan.blocks[i]
+            p.inst.time = t
+            if p.typed_in:
+                p.set_typed(pending[i] if jacobi else p.gather_typed())
+        failed = _step_block(plan, i, b, t, h)
+        if failed:
+            return failed
+        if typed and plan.blocks[i].typed_out:
+            plan.blocks[i].get_typed()
+        if plan.ended is not None:
+            return plan.ended
+    return None
+
+
+def _set_inputs(plan, i, b, h, have_prev, jacobi):
+    """Block ``i``'s Float64 inputs (and the slopes of its ramps) set; None or the failure."""
+    if not jacobi:
+        plan.gather(i)
+    blocks = plan.table
+    for j in range(b.n_ramps):
+        r = b.ramps[j]
+        src = blocks[r.src_block]
+        snap = src.snap[r.src_off]
+        b.in_vals[r.input] = snap
+        b.derivs[j] = ((src.link_vals[r.src_off] - snap) / h if not r.extrapolate
+                       else (snap - src.prev[r.src_off]) / h if have_prev else 0.0)
+    if b.fmi3:
+        rc = b.set_f64(b.component, b.in_vrs, b.n_in, b.in_vals, b.n_in)
+    else:
+        rc = b.set_real(b.component, b.in_vrs, b.n_in, b.in_vals)
+    if rc > 1:
+        return i, SET_REAL, rc
+    if b.n_ramps:
+        rc = b.set_derivs(b.component, b.deriv_vrs, b.n_ramps, b.orders, b.derivs)
         if rc > 1:
-            return i, DO_STEP, rc
-        if b.n_link:
+            return i, SET_DERIVATIVES, rc
+    return None
+
+
+def _step_block(plan, i, b, t, h):
+    """Block ``i``'s step and its Float64 outputs read and checked; None or the failure (an
+    FMI 3.0 block that ends the simulation is noted in ``plan.ended``, its outputs read)."""
+    plan.ended = None
+    if b.fmi3:
+        flags = plan.flags
+        b.last_time = t + h
+        rc = b.do_step3(b.component, t, h, True, flags, flags + 1, flags + 2,
+                        _FFI.addressof(b, "last_time"))
+        if rc <= 1 and (flags[1] or flags[2]):
+            plan.ended = (i, TERMINATED if flags[1] else EARLY_RETURN, rc)
+    else:
+        rc = b.do_step(b.component, t, h, 1)
+    if rc > 1:
+        return i, DO_STEP, rc
+    if b.n_link:
+        if b.fmi3:
+            rc = b.get_f64(b.component, b.link_vrs, b.n_link, b.link_vals, b.n_link)
+        else:
             rc = b.get_real(b.component, b.link_vrs, b.n_link, b.link_vals)
-            if rc > 1:
-                return i, GET_REAL, rc
-            total = 0.0
-            vals = b.link_vals
-            for j in range(b.n_link):
-                total += vals[j]
-            if not isfinite(total):
-                return i, NON_FINITE, 0
+        if rc > 1:
+            return i, GET_REAL, rc
+        total = 0.0
+        vals = b.link_vals
+        for j in range(b.n_link):
+            total += vals[j]
+        if not math.isfinite(total):
+            return i, NON_FINITE, 0
     return None

@@ -1,7 +1,9 @@
 """Results files: CSV with a quoted header (``"time","robot.x",...``), as fmpy writes them.
 
 :func:`read_results` gives a structured numpy array with ``time`` first; fmpy's
-``fmpy.util.read_csv`` reads the same files.  :func:`error_indices` computes the paper's
+``fmpy.util.read_csv`` reads the same files.  Float64 columns are floats (``f8``); a column of
+integers is ``i8`` (``u8`` past int64), of ``true``/``false`` bool, of text an object column
+of str (results.csv quotes a string only where it holds a comma, a quote or a line break).  :func:`error_indices` computes the paper's
 Table 4 indices from a results array.
 """
 from __future__ import annotations
@@ -60,12 +62,73 @@ def read_results(path, columns=None, max_rows: int | None = None) -> np.ndarray:
                 if i % stride == 0 or i == n_rows - 1:
                     yield line
 
+    if n_rows and not _all_floats(first_line(path), use):
+        return _typed(lines(), wanted, use)
     data = np.loadtxt(lines(), delimiter=",", usecols=use, ndmin=2) if n_rows else \
         np.empty((0, len(use)))
     out = np.empty(len(data), dtype=[(n, "f8") for n in wanted])
     for i, n in enumerate(wanted):
         out[n] = data[:, i]
     return out
+
+
+def first_line(path) -> str:
+    """The first data row of a results file."""
+    with open(path) as f:
+        f.readline()
+        return f.readline()
+
+
+def _all_floats(line: str, use) -> bool:
+    """Whether the row's cells at ``use`` are all floats as this tool writes them (``repr`` of
+    a float: a point, an exponent, inf or nan); an Integer, Boolean or String column (or a
+    foreign file's integers) takes the typed reader."""
+    if '"' in line:
+        return False
+    cells = line.rstrip("\n").split(",")
+    for i in use:
+        cell = cells[i].strip().lower() if i < len(cells) else ""
+        if not any(ch in cell for ch in ".en") or cell in ("true", "false"):
+            return False
+        try:
+            float(cell)
+        except ValueError:
+            return False
+    return True
+
+
+def _typed(lines, wanted, use) -> np.ndarray:
+    """The typed reader: each column's type from all its cells (Boolean: true/false; integer:
+    digits only; float: any number; else text), with the csv module's quoting."""
+    import csv
+
+    rows = [[row[i] for i in use] for row in csv.reader(lines)]
+    columns = list(zip(*rows)) if rows else [()] * len(use)
+    fields, values = [], []
+    for name, cells in zip(wanted, columns):
+        dtype, parsed = _column(cells)
+        fields.append((name, dtype))
+        values.append(parsed)
+    out = np.empty(len(rows), dtype=fields)
+    for (name, _), parsed in zip(fields, values):
+        out[name] = parsed
+    return out
+
+
+def _column(cells):
+    low = [c.strip().lower() for c in cells]
+    if low and all(c in ("true", "false") for c in low):
+        return "?", [c == "true" for c in low]
+    try:
+        if low and all(c.lstrip("+-").isdigit() for c in low):
+            numbers = [int(c) for c in low]
+            if all(-2**63 <= n < 2**63 for n in numbers):
+                return "i8", numbers
+            if all(0 <= n < 2**64 for n in numbers):
+                return "u8", numbers
+        return "f8", [float(c) for c in low]
+    except ValueError:
+        return "O", list(cells)
 
 
 def integrals(t: np.ndarray, e: np.ndarray) -> tuple[float, float]:

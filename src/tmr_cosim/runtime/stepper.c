@@ -11,7 +11,10 @@
  * block:
  *
  *   Gauss-Seidel: copy its inputs from the sources' latest outputs, fmi2SetReal, fmi2DoStep,
- *                 fmi2GetReal, check the outputs are finite (their sum)
+ *                 fmi2GetReal, check the outputs are finite (their sum); an FMI 3.0 block
+ *                 the same with fmi3SetFloat64, fmi3DoStep, fmi3GetFloat64, and where its
+ *                 fmi3DoStep says terminateSimulation, the step ends after its outputs are
+ *                 read (TMR_FAIL_TERMINATED, the time in last_time)
  *   Jacobi:       first copy every block's inputs (all sources' outputs at t_k), then the rest
  *
  * Input interpolation (input_interpolation = "linear", for inputs of FMUs that declare
@@ -30,6 +33,7 @@
 #include <Python.h>
 
 #include <math.h>
+#include <stdbool.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -62,12 +66,15 @@ static int check_plan(const tmr_plan *plan, int *interpolate)
     *interpolate = 0;
     for (size_t i = 0; i < plan->n_blocks; i++) {
         const tmr_block *b = &plan->blocks[i];
-        if (!b->do_step)
-            return bad((Py_ssize_t)i, "no fmi2DoStep");
-        if (b->n_in && (!b->set_real || !b->in_vrs || !b->in_vals))
-            return bad((Py_ssize_t)i, "inputs without fmi2SetReal or their arrays");
-        if (b->n_link && (!b->get_real || !b->link_vrs || !b->link_vals))
-            return bad((Py_ssize_t)i, "outputs without fmi2GetReal or their arrays");
+        if (b->fmi3 ? !b->do_step3 : !b->do_step)
+            return bad((Py_ssize_t)i, "no DoStep function");
+        if (b->n_in && ((b->fmi3 ? !b->set_f64 : !b->set_real) || !b->in_vrs || !b->in_vals))
+            return bad((Py_ssize_t)i, "inputs without their setter or their arrays");
+        if (b->n_link && ((b->fmi3 ? !b->get_f64 : !b->get_real) || !b->link_vrs ||
+                          !b->link_vals))
+            return bad((Py_ssize_t)i, "outputs without their getter or their arrays");
+        if (b->fmi3 && b->n_ramps)
+            return bad((Py_ssize_t)i, "an FMI 3.0 block has no input derivatives to ramp");
         if (!b->snap != !b->prev || (b->snap && !b->n_link))
             return bad((Py_ssize_t)i, "snap and prev go together, with outputs");
         if (b->n_copies && !b->copies)
@@ -173,7 +180,7 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
         for (size_t i = 0; i < plan->n_blocks; i++)
             gather(plan, &plan->blocks[i]);
     for (size_t i = 0; i < plan->n_blocks; i++) {
-        const tmr_block *b = &plan->blocks[i];
+        tmr_block *b = &plan->blocks[i];
         int rc;
         if (b->n_in) {
             if (!plan->jacobi)
@@ -187,17 +194,32 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
                                : have_prev    ? (snap - src->prev[r->src_off]) / h
                                               : 0.0;
             }
-            if ((rc = b->set_real(b->component, b->in_vrs, b->n_in, b->in_vals)) > 1)
+            rc = b->fmi3 ? b->set_f64(b->component, b->in_vrs, b->n_in, b->in_vals, b->n_in)
+                         : b->set_real(b->component, b->in_vrs, b->n_in, b->in_vals);
+            if (rc > 1)
                 return failure(i, TMR_FAIL_SET_REAL, rc);
             if (b->n_ramps &&
                 (rc = b->set_derivs(b->component, b->deriv_vrs, b->n_ramps, b->orders,
                                     b->derivs)) > 1)
                 return failure(i, TMR_FAIL_SET_DERIVATIVES, rc);
         }
-        if ((rc = b->do_step(b->component, t, h, 1)) > 1)
+        enum tmr_step_failure ended = TMR_FAIL_DO_STEP;  /* DO_STEP: no, it did not end */
+        if (!b->fmi3)
+            rc = b->do_step(b->component, t, h, 1);
+        else {
+            _Bool event = 0, terminate = 0, early = 0;
+            b->last_time = t + h;
+            rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early, &b->last_time);
+            if (rc <= 1 && (terminate || early))
+                ended = terminate ? TMR_FAIL_TERMINATED : TMR_FAIL_EARLY_RETURN;
+        }
+        if (rc > 1)
             return failure(i, TMR_FAIL_DO_STEP, rc);
         if (b->n_link) {
-            if ((rc = b->get_real(b->component, b->link_vrs, b->n_link, b->link_vals)) > 1)
+            rc = b->fmi3 ? b->get_f64(b->component, b->link_vrs, b->n_link, b->link_vals,
+                                      b->n_link)
+                         : b->get_real(b->component, b->link_vrs, b->n_link, b->link_vals);
+            if (rc > 1)
                 return failure(i, TMR_FAIL_GET_REAL, rc);
             double sum = 0.0;
             for (size_t j = 0; j < b->n_link; j++)
@@ -205,6 +227,8 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
             if (!isfinite(sum))
                 return failure(i, TMR_FAIL_NON_FINITE, 0);
         }
+        if (ended != TMR_FAIL_DO_STEP)   /* its outputs read: the row at last_time has them */
+            return failure(i, ended, rc);
     }
     Py_RETURN_NONE;
 }

@@ -7,6 +7,8 @@
  * preprocessor lines, no initializers).  One plan holds the blocks in stepping order; each
  * block holds its FMI functions, its component, its arrays, where its inputs are copied from
  * (runs of consecutive outputs of one source block) and its interpolated inputs (ramps).
+ * Only Float64 values travel here (FMI 2.0 Real, FMI 3.0 Float64); a plan whose blocks
+ * exchange values of other types is stepped by the Python loop, which handles those too.
  * Sources are named by block index and offset, never by address, so that the kernel can check
  * every range it is given.
  */
@@ -21,7 +23,9 @@ enum tmr_step_failure {
     TMR_FAIL_DO_STEP = 1,          /* fmi2DoStep */
     TMR_FAIL_GET_REAL = 2,         /* fmi2GetReal */
     TMR_FAIL_NON_FINITE = 3,       /* an output read is not finite (status 0) */
-    TMR_FAIL_SET_DERIVATIVES = 4   /* fmi2SetRealInputDerivatives */
+    TMR_FAIL_SET_DERIVATIVES = 4,  /* fmi2SetRealInputDerivatives */
+    TMR_FAIL_TERMINATED = 5,       /* fmi3DoStep set terminateSimulation (at last_time) */
+    TMR_FAIL_EARLY_RETURN = 6      /* fmi3DoStep returned early, which was not allowed */
 };
 
 /* inputs in_vals[dst .. dst+count) come from block src_block's link_vals[src_off ..) */
@@ -42,11 +46,18 @@ typedef struct {
     int extrapolate;
 } tmr_ramp;
 
+/* A block's FMI functions are FMI 2.0's (fmi3 = 0: set_real, get_real, do_step, set_derivs)
+ * or FMI 3.0's (fmi3 = 1: set_f64, get_f64, do_step3; an FMI 3.0 block has no ramps). */
 typedef struct {
+    int fmi3;
     int (*set_real)(void *, const unsigned int *, size_t, const double *);
     int (*get_real)(void *, const unsigned int *, size_t, double *);
     int (*do_step)(void *, double, double, int);
     int (*set_derivs)(void *, const unsigned int *, size_t, const int *, const double *);
+    int (*set_f64)(void *, const unsigned int *, size_t, const double *, size_t);
+    int (*get_f64)(void *, const unsigned int *, size_t, double *, size_t);
+    int (*do_step3)(void *, double, double, _Bool, _Bool *, _Bool *, _Bool *, double *);
+    double last_time;               /* FMI 3.0: lastSuccessfulTime of the last step */
     void *component;
     const unsigned int *in_vrs;     /* n_in inputs set before each fmi2DoStep */
     double *in_vals;

@@ -1,0 +1,61 @@
+"""FMUs as the master sees them: what it reads before a run (:mod:`.interface`), an instance
+while it runs (:mod:`.instance`, FMI 2.0 and 3.0), the variable types (:mod:`.types`), and the
+cache that extracts each FMU once (:class:`FMUCache`)."""
+from __future__ import annotations
+
+import shutil
+import tempfile
+from pathlib import Path
+
+from .instance import (_FFI, STATUS, FMU3Instance, FMUCallError, FMUInstance, RealBuffers,
+                       address, double_array, int_array, stock_binary_loaded)
+from .interface import FMUInterface, UnsupportedFMU, Variable
+from .types import TYPES, VarType, var_type
+
+__all__ = ["STATUS", "TYPES", "FMU3Instance", "FMUCache", "FMUCallError", "FMUInstance",
+           "FMUInterface", "RealBuffers", "UnsupportedFMU", "VarType", "Variable", "address",
+           "double_array", "int_array", "stock_binary_loaded", "var_type", "_FFI"]
+
+
+class FMUCache:
+    """Extracts each FMU once and reads its interface once per master run."""
+
+    def __init__(self):
+        self._dirs: dict[Path, str] = {}
+        self._interfaces: dict[Path, FMUInterface] = {}
+
+    def interface(self, path) -> FMUInterface:
+        """The FMU's interface (a ``.csv`` file: a table block's, see :mod:`tmr_cosim.table`);
+        a table's is read afresh each time, since the checks narrow its column types."""
+        path = Path(path).resolve()
+        if path.suffix.lower() == ".csv":
+            from ..table import read_table
+
+            return read_table(path)
+        if path not in self._interfaces:
+            self._interfaces[path] = FMUInterface.read(path)
+        return self._interfaces[path]
+
+    def unzip_dir(self, path) -> str:
+        from fmpy import extract
+
+        path = Path(path).resolve()
+        if path not in self._dirs:
+            self._dirs[path] = extract(str(path), tempfile.mkdtemp(prefix=f"tmr_{path.stem}_"))
+        return self._dirs[path]
+
+    def instantiate(self, name: str, path, echo_log=False, interface=None) -> FMUInstance:
+        """An instance of the FMU at ``path`` (``interface``: the one the checks settled, a
+        table block's with its column types)."""
+        iface = interface or self.interface(path)
+        if iface.fmi_version == "table":
+            from ..table import TableInstance
+
+            return TableInstance(name, iface)
+        kind = FMU3Instance if iface.fmi3 else FMUInstance
+        return kind(name, iface, self.unzip_dir(path), echo_log)
+
+    def cleanup(self):
+        for d in self._dirs.values():
+            shutil.rmtree(d, ignore_errors=True)
+        self._dirs.clear()

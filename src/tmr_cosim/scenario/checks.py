@@ -1,0 +1,478 @@
+"""A scenario checked against its FMUs (:func:`check`): every problem at once, each naming the
+file (or the command line, or the sweep file, where the value came from), the block and the
+port.  The checks, one function each: the experiment (:func:`_experiment`), every block's FMU
+and parameters (:meth:`_Checker.blocks`), the connections (:meth:`_Checker.connections`), the
+unconnected inputs, the recorded variables and the step control; then the stepping order
+(:mod:`.order`)."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from tmr_core.params import check_value, relation_problems
+
+from .. import locations
+from .experiment import FROM_FMUS, MAX_STEPS, max_steps
+from .order import stepping_order, without_feedthrough
+from .problems import Problem, ScenarioError
+from ..build import DamagedFMU
+from ..fmu.interface import UnsupportedFMU
+from ..fmu.types import value_problem
+from ..table import TableError, typed_for
+from .records import Connection, Scenario, looks_like_path
+
+
+@dataclass
+class Checked:
+    """A scenario with its FMUs' interfaces and the derived stepping plan."""
+
+    scenario: Scenario
+    interfaces: dict        # block name -> FMUInterface
+    paths: dict             # block name -> FMU path
+    order: list             # block names in Gauss-Seidel order
+    record: list            # "block.port" names to record
+    warnings: list
+    #: things worth saying once (``validate`` prints them), not warnings
+    notes: list = field(default_factory=list)
+
+
+def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
+    """Check the scenario against its FMUs; raise :class:`ScenarioError` with every problem."""
+    c = _Checker(scenario)
+    c.blocks(cache, fmu_dir)
+    scenario = c.scenario = c.experiment_from_fmus()
+    _experiment(scenario.experiment, c.err, scenario.origins)
+    for b in scenario.blocks:
+        if b.name in c.interfaces:
+            c.max_step(b, c.interfaces[b.name])
+    c.connections()
+    c.unconnected()
+    record = c.record()
+    c.step_control()
+    order = []
+    if not c.errors():
+        order = stepping_order(scenario, c.interfaces, list(c.fed.values()), c.err)
+    if c.errors():
+        raise ScenarioError(c.problems)
+    return Checked(scenario, c.interfaces, c.paths, order, record,
+                   [p for p in c.problems if p.warning], c.notes)
+
+
+class _Checker:
+    """The state the checks share: the problems found, the FMUs' interfaces, the inputs fed."""
+
+    def __init__(self, scenario: Scenario):
+        self.scenario = scenario
+        self.file = scenario.file
+        self.base = Path(self.file).resolve().parent if Path(self.file).exists() else Path.cwd()
+        self.origins = scenario.origins
+        self.problems: list[Problem] = []
+        self.interfaces, self.paths = {}, {}
+        self.seen = set()
+        self.fed: dict[tuple, Connection] = {}
+        self.notes: list = []
+
+    def err(self, where, message, warning=False, origin=None):
+        if origin:  # a value from the command line or a sweep: blame it, not the file
+            self.problems.append(Problem(origin[0], f"{origin[1]} ({where})", message, warning))
+        else:
+            self.problems.append(Problem(self.file, where, message, warning))
+
+    def errors(self) -> list:
+        return [p for p in self.problems if not p.warning]
+
+    # ------------------------------------------------------------- blocks
+    def blocks(self, cache, fmu_dir):
+        for b in self.scenario.blocks:
+            if b.name in self.seen:
+                self.err(b.name, "block defined twice")
+            self.seen.add(b.name)
+            path = self._fmu_path(b, fmu_dir)
+            if path is None:
+                continue
+            swapped = self.origins.get((b.name,))
+            try:
+                iface = cache.interface(path)
+            except (UnsupportedFMU, TableError, DamagedFMU) as exc:  # one line says why
+                self.err(b.name, str(exc), origin=swapped)
+                continue
+            except Exception as exc:  # fmpy raises many kinds on a broken FMU
+                self.err(b.name, f"cannot read the FMU {path}: {exc}", origin=swapped)
+                continue
+            if b.no_feedthrough:
+                iface, problem, note = without_feedthrough(iface, b.no_feedthrough,
+                                                           b.no_feedthrough_lenient)
+                if problem:
+                    self.err(f"{b.name}.no_feedthrough", problem,
+                             origin=self.origins.get((b.name, "no_feedthrough")))
+                if note:
+                    self.notes.append(f"{b.name}: {note}")
+            self.interfaces[b.name], self.paths[b.name] = iface, path
+            if self._parameters(b, iface):
+                self._relations(b, iface)
+
+    def _fmu_path(self, b, fmu_dir) -> Path | None:
+        """The block's FMU file, or None (the problem reported)."""
+        swapped = self.origins.get((b.name,))
+        names = locations.block_names()
+        path = b.fmu_path(self.base, fmu_dir)
+        if b.table:
+            try:
+                if path.is_file():
+                    return path
+                problem = "no such file" if not path.exists() else "not a regular file"
+            except OSError as exc:
+                problem = exc.strerror or str(exc)
+            self.err(b.name, f"table = {b.table!r}: {problem} ({path})", origin=swapped)
+            return None
+        try:
+            exists = path.is_file()
+        except OSError as exc:  # a name too long, a path through a file
+            self.err(b.name, f"fmu = {b.fmu[:60]!r}{'...' if len(b.fmu) > 60 else ''}: not a "
+                     f"usable path ({exc.strerror})", origin=swapped)
+            return None
+        if b.fmu not in names and not exists and not looks_like_path(b.fmu):
+            import difflib
+
+            close = difflib.get_close_matches(b.fmu, names, n=1, cutoff=0.6) or \
+                [n for n in names if n.lower() == b.fmu.lower()]
+            self.err(b.name, f"unknown block {b.fmu!r}" + (f": did you mean {close[0]}?"
+                                                            if close else "")
+                     + f" (the blocks: {', '.join(names)}; or give a path to an .fmu file)",
+                     origin=swapped)
+            return None
+        if b.fmu not in names and not exists:
+            self.err(b.name, f"unknown FMU {b.fmu!r}: not one of the blocks "
+                     f"({', '.join(names)}) and no file {path}", origin=swapped)
+            return None
+        if not exists:
+            self.err(b.name, f"FMU {b.fmu} is not built ({path} missing): run 'tmr-cosim "
+                     "build'")
+            return None
+        return path
+
+    def max_step(self, b, iface):
+        """A block's RK4 sub-step bound against the communication step."""
+        exp = self.scenario.experiment
+        max_step = iface.variables.get("max_step")
+        step_ok = math.isfinite(exp.step) and exp.step > 0
+        if max_step is None or max_step.causality != "parameter" or not step_ok:
+            return
+        value = b.parameters.get("max_step", max_step.start)
+        if isinstance(value, (int, float)) and value > 0:
+            from tmr_core.mathfn import MAX_SUBSTEPS
+
+            need = exp.step / value
+            if not need <= MAX_SUBSTEPS:
+                self.err(f"{b.name}.max_step", f"max_step = {value!r} s makes each step of "
+                         f"{exp.step!r} s {need:.3g} RK4 sub-steps, more than the "
+                         f"{MAX_SUBSTEPS} one step may take: use a larger max_step",
+                         origin=self.origins.get((b.name, "max_step")))
+
+    def _parameters(self, b, iface) -> bool:
+        """Each parameter value against its variable, its type and its declared range; True
+        when every value is of its type (the relations between them are then checked)."""
+        typed_ok = True
+        for pname, value in b.parameters.items():
+            var = iface.variables.get(pname)
+            origin = self.origins.get((b.name, pname))
+            where = f"{b.name}.{pname}"
+            if var is None:
+                problem = (f"{iface.model_name} has no parameter {pname!r} (parameters: "
+                           f"{', '.join(iface.names('parameter'))})")
+            elif var.causality not in ("parameter", "input"):
+                problem = (f"{pname!r} is an {var.causality} of {iface.model_name}, not a "
+                           "parameter")
+            elif var.usable_problem():
+                problem = var.usable_problem()
+            else:
+                problem = value_problem(var.vtype, value)
+                if problem:
+                    problem = f"parameter value {_short(value)} {problem}"
+                elif pname in iface.checks:
+                    problem = check_value(pname, value, iface.checks[pname])
+                    if problem:
+                        problem += f" (the range {iface.model_name} declares)"
+            if problem:
+                self.err(where, problem, origin=origin)
+                typed_ok = False
+        return typed_ok
+
+    def _relations(self, b, iface):
+        for relation, pnames in iface.relations:
+            values = {p: b.parameters.get(p, iface.variables[p].start)
+                      for p in pnames if p in iface.variables}
+            if len(values) != len(pnames):
+                continue
+            origin = next((self.origins[(b.name, p)] for p in pnames
+                           if (b.name, p) in self.origins), None)
+            for problem in relation_problems(relation, values):
+                self.err(b.name, problem, origin=origin)
+
+    def experiment_from_fmus(self) -> Scenario:
+        """The scenario with the experiment settings it leaves out (start, stop, step) taken
+        from its FMUs' DefaultExperiment where those that declare one agree (a note says so);
+        where they disagree, or none declares stop or step, a problem names the key.  Without
+        either, start is 0."""
+        sc = self.scenario
+        if sc.given is None:
+            return sc
+        values = {}
+        for key, attribute in FROM_FMUS.items():
+            if key in sc.given:
+                continue
+            declared = self._declared(attribute)
+            found = sorted(set(declared.values()))
+            where = f"experiment.{key}"
+            if len(found) == 1:
+                values[key] = found[0]
+                self.notes.append(f"{where} = {found[0]!r} s: not in the scenario; the "
+                                  f"DefaultExperiment of {', '.join(declared)}")
+            elif found:
+                self.err(where, "not in the scenario, and the FMUs' DefaultExperiment "
+                         f"disagree ({', '.join(f'{n} {v!r}' for n, v in declared.items())}): "
+                         f"give {key} = ...")
+            elif key != "start":
+                self.err(where, f"not in the scenario, and no FMU declares a DefaultExperiment "
+                         f"{attribute}: give {key} = ... (s)")
+        if not values:
+            return sc
+        try:
+            experiment = replace(sc.experiment, **values)
+        except ScenarioError as exc:
+            self.problems.extend(exc.problems)
+            return sc
+        return replace(sc, experiment=experiment, given=sc.given | set(values))
+
+    def _declared(self, attribute) -> dict:
+        """``{block: value}`` of one DefaultExperiment attribute, for the FMUs that declare
+        it."""
+        declared = {}
+        for name, iface in self.interfaces.items():
+            text = getattr(iface.default_experiment, attribute, None)
+            try:
+                value = float(text) if text not in (None, "") else None
+            except (TypeError, ValueError):
+                value = None
+            if value is not None and math.isfinite(value):
+                declared[name] = value
+        return declared
+
+    # -------------------------------------------------------- connections
+    def connections(self):
+        missing: dict[str, list] = {}  # block -> [(connection, port, "output" or "input")]
+        unitless: dict[str, int] = {}  # block -> connections with a unit on one side only
+        for c in self.scenario.connections:
+            if not self._ends_exist(c, missing):
+                continue
+            ok = self._connection(c, unitless)
+            key = (c.dst, c.dst_port)
+            if key in self.fed:
+                self.err(f"{c.dst}.{c.dst_port}", f"input fed twice: by {self.fed[key].src}."
+                         f"{self.fed[key].src_port} and by {c.src}.{c.src_port}")
+            elif ok:
+                self.fed[key] = c
+        self._missing_ports(missing)
+        self.notes += [f"{k} connection{'s' if k > 1 else ''} of "
+                       f"{self.interfaces[b].model_name} (block {b}) "
+                       f"{'have' if k > 1 else 'has'} a unit on one side only: not compared"
+                       for b, k in unitless.items()]
+
+    def _ends_exist(self, c, missing) -> bool:
+        ok = True
+        for inst, port, role in ((c.src, c.src_port, "source"), (c.dst, c.dst_port, "target")):
+            if inst not in self.interfaces:
+                if inst not in self.seen:
+                    self.err(f"{inst}.{port}", f"connection {c}: no block named {inst!r}")
+                ok = False
+            elif port not in self.interfaces[inst].variables:
+                missing.setdefault(inst, []).append(
+                    (c, port, "output" if role == "source" else "input"))
+                ok = False
+        return ok
+
+    def _connection(self, c, unitless) -> bool:
+        """Causality, type and unit of one connection whose ends exist."""
+        src_iface = self.interfaces[c.src]
+        dv = self.interfaces[c.dst].variables[c.dst_port]
+        if src_iface.fmi_version == "table" and dv.causality == "input":
+            problem = typed_for(src_iface, c.src_port, dv)
+            if problem:
+                self.err(f"{c.dst}.{c.dst_port}", f"connection {c}: {problem}")
+                return False
+        sv = src_iface.variables[c.src_port]
+        ok = True
+        if sv.causality != "output":
+            self.err(f"{c.src}.{c.src_port}", f"connection {c}: causality mismatch, the start "
+                     f"{c.src}.{c.src_port} is an {sv.causality}, not an output")
+            ok = False
+        if dv.causality != "input":
+            self.err(f"{c.dst}.{c.dst_port}", f"connection {c}: causality mismatch, "
+                     f"{c.dst}.{c.dst_port} is an {dv.causality}"
+                     + (" (output wired to output)" if dv.causality == "output" else "")
+                     + ", not an input")
+            ok = False
+        unusable = [(f"{b}.{p}", v) for b, p, v in ((c.src, c.src_port, sv),
+                                                  (c.dst, c.dst_port, dv)) if v.usable_problem()]
+        for where, v in unusable:
+            self.err(where, f"connection {c}: {v.usable_problem()}")
+            ok = False
+        if not unusable and not _same_type(sv, dv):
+            self.err(f"{c.dst}.{c.dst_port}", f"connection {c}: type mismatch, {sv.type} -> "
+                     f"{dv.type}" + _mismatch_note(sv, dv))
+            ok = False
+        if ok and sv.unit and dv.unit and sv.unit != dv.unit:
+            self.err(f"{c.dst}.{c.dst_port}", f"connection {c}: unit mismatch, {sv.unit} -> "
+                     f"{dv.unit}", warning=True)
+        elif ok and bool(sv.unit) != bool(dv.unit):  # not a mismatch: one side says nothing
+            side = c.dst if sv.unit else c.src
+            unitless[side] = unitless.get(side, 0) + 1
+        return ok
+
+    def _missing_ports(self, missing):
+        for inst, items in missing.items():
+            iface = self.interfaces[inst]
+            origin = self.origins.get((inst,))
+            if len(items) == 1:
+                c, port, kind = items[0]
+                self.err(f"{inst}.{port}", f"connection {c}: {iface.model_name} has no port "
+                         f"{port!r} ({kind}s: {', '.join(iface.names(kind))})", origin=origin)
+                continue
+            wanted = {kind: sorted({p for _, p, k in items if k == kind})
+                      for kind in ("input", "output")}
+            what = "; ".join(f"{kind}s {', '.join(ps)}" for kind, ps in wanted.items() if ps)
+            self.err(inst, f"{iface.model_name} lacks {len(items)} ports the scenario's "
+                     f"connections use ({what}); it has inputs "
+                     f"{', '.join(iface.names('input')) or 'none'} and outputs "
+                     f"{', '.join(iface.names('output')) or 'none'}", origin=origin)
+
+    def unconnected(self):
+        """Inputs no connection feeds keep their start values (a warning) or the value the
+        scenario gives them (``parameters``, ``--set``); a fed input cannot also be given one."""
+        for name, iface in self.interfaces.items():
+            given = self.scenario.block(name).parameters
+            for port in iface.names("input"):
+                if (name, port) in self.fed and port in given:
+                    self.err(f"{name}.{port}", f"{port} is an input fed by the connection "
+                             f"{self.fed[(name, port)]}: it cannot also be given a value",
+                             origin=self.origins.get((name, port)))
+                elif port in given:
+                    continue
+                elif (name, port) not in self.fed:
+                    start = iface.variables[port].start
+                    self.err(f"{name}.{port}", f"input not connected; it keeps its start value "
+                             f"({start if start is not None else 0})", warning=True)
+
+    # ------------------------------------------------ records, step control
+    def record(self) -> list:
+        interfaces = self.interfaces
+        if self.scenario.record is None:  # every output a column can hold
+            return [f"{n}.{p}" for n, i in interfaces.items() for p in i.names("output")
+                    if not i.variables[p].usable_problem()]
+        record = []
+        for item in self.scenario.record:
+            inst, _, port = str(item).partition(".")
+            if inst not in interfaces:
+                if inst not in self.seen:
+                    self.err(f"record.{item}", f"no block named {inst!r}")
+            elif port not in interfaces[inst].variables:
+                self.err(f"record.{item}", f"{interfaces[inst].model_name} has no variable "
+                         f"{port!r}")
+            elif interfaces[inst].variables[port].usable_problem():
+                self.err(f"record.{item}", interfaces[inst].variables[port].usable_problem())
+            else:
+                record.append(item)
+        return record
+
+    def step_control(self):
+        if not self.scenario.experiment.step_control:
+            return
+        for name, iface in self.interfaces.items():  # a rejected step goes back to states
+            if not iface.can_get_and_set_fmu_state:
+                self.err(name, f"{iface.model_name} cannot save and restore its state "
+                         "(canGetAndSetFMUstate), which the step control needs")
+
+
+# ------------------------------------------------------------ experiment
+def _experiment(exp, err, origins):
+    """The settings' relations: stop after start, whole multiples, the step bound."""
+    step_ok = math.isfinite(exp.step) and exp.step > 0
+    if not step_ok:
+        err("experiment.step", f"{exp.step!r} must be a positive number of seconds")
+    span_ok = math.isfinite(exp.stop) and math.isfinite(exp.start) and exp.stop > exp.start
+    if not span_ok:
+        err("experiment.stop", f"stop = {exp.stop!r} must be after start = {exp.start!r}")
+    n = (exp.stop - exp.start) / exp.step if step_ok and span_ok else None
+    limit = max_steps()
+    if n is not None and not (math.isfinite(n) and n <= limit):
+        err("experiment.step", f"{exp.step!r} s from {exp.start!r} to {exp.stop!r} s is "
+            f"{n:.3g} steps, more than the {limit:.0e} a run may take (set TMR_MAX_STEPS to "
+            "allow more)", origin=origins.get(("experiment", "step")))
+        n = None
+    _output_interval(exp, err, step_ok)
+    # within a millionth of one step (not of the whole span: 100.00009 s is not 10^6 steps
+    # of 0.1 ms), so that the run ends at its stop time
+    if n is not None and abs(n - round(n)) > 1e-6 and not exp.step_control:
+        err("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
+            f"number of steps of {exp.step!r} s")
+    _step_control_settings(exp, err, step_ok)
+
+
+def _output_interval(exp, err, step_ok):
+    if exp.output_interval == 0:  # every step
+        return
+    if not (math.isfinite(exp.output_interval) and exp.output_interval > 0):
+        err("experiment.output_interval", f"{exp.output_interval!r} must be positive (or 0: "
+            "every step)")
+    elif not step_ok:
+        return
+    elif exp.output_interval >= exp.step:
+        ratio = exp.output_interval / exp.step
+        if not math.isfinite(ratio) or ratio > MAX_STEPS:
+            err("experiment.output_interval", f"{exp.output_interval!r} s is more than "
+                f"{MAX_STEPS:.0e} steps of {exp.step!r} s")
+        elif abs(ratio - round(ratio)) > 1e-6 * ratio:
+            err("experiment.output_interval", f"{exp.output_interval!r} s is not a whole "
+                f"multiple of the step {exp.step!r} s")
+    else:
+        err("experiment.output_interval", f"{exp.output_interval!r} s is shorter than the "
+            f"step {exp.step!r} s")
+
+
+def _step_control_settings(exp, err, step_ok):
+    for key in ("step_tolerance", "step_min", "step_max"):
+        if getattr(exp, key) < 0:
+            err(f"experiment.{key}", f"{getattr(exp, key)!r} must not be negative")
+    if not (exp.step_control and step_ok):
+        return
+    lo, hi = exp.step_bounds
+    if not 0 < lo <= exp.step <= hi:
+        err("experiment.step", f"the step control needs step_min <= step <= step_max "
+            f"(here {lo!r} <= {exp.step!r} <= {hi!r})")
+    if exp.algorithm != "gauss-seidel":
+        err("experiment.algorithm", "the step control steps Gauss-Seidel; it needs "
+            "algorithm = \"gauss-seidel\"")
+    if exp.input_interpolation != "none":
+        err("experiment.input_interpolation", "the step control holds the inputs over a "
+            "step (a line through t_k-1 needs equal steps); it needs "
+            "input_interpolation = \"none\"")
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _same_type(a, b) -> bool:
+    """Whether a connection may join variables ``a`` and ``b``: the same kind of value (FMI 2.0
+    Real is FMI 3.0 Float64, Integer is Int32), and an Enumeration's declared type on both."""
+    if a.vtype.canonical != b.vtype.canonical:
+        return False
+    return a.vtype.canonical != "Enumeration" or a.declared_type == b.declared_type
+
+
+def _mismatch_note(a, b) -> str:
+    if a.vtype.canonical == b.vtype.canonical:  # two Enumerations of other declared types
+        return f" (enumeration {a.declared_type} -> {b.declared_type})"
+    return ""

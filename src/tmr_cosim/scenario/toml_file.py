@@ -1,0 +1,163 @@
+"""Scenario files: TOML text to a :class:`~.records.Scenario`, structure only (the FMUs are
+checked by :mod:`.checks`).  Writing is :meth:`~.records.Scenario.to_toml`."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from .experiment import Experiment
+from .problems import Problem, ScenarioError
+from .records import Block, Connection, Scenario
+from .values import load_toml
+
+_CONNECTION = re.compile(r"^\s*([A-Za-z_]\w*)\.([A-Za-z_][\w.]*)\s*->\s*([A-Za-z_]\w*)\."
+                         r"([A-Za-z_][\w.]*)\s*$")
+
+# ---------------------------------------------------------------- parsing
+#: ``[experiment] step_control = {tolerance = .., min_step = .., max_step = ..}``: the keys of
+#: the table and the settings they stand for
+STEP_CONTROL_KEYS = {"tolerance": "step_tolerance", "min_step": "step_min",
+                     "max_step": "step_max"}
+
+
+def _step_control_table(exp_data: dict, err) -> dict:
+    """``exp_data`` with a ``step_control`` table spelled out as the flat settings
+    (``step_tolerance``, ``step_min``, ``step_max``); a problem for every unknown key of the
+    table and for a setting given both ways."""
+    table = exp_data.get("step_control")
+    if table is None:
+        return exp_data
+    out = {k: v for k, v in exp_data.items() if k != "step_control"}
+    if not isinstance(table, dict):
+        err("experiment.step_control", "must be a table like {tolerance = 1e-3, "
+            "min_step = 1e-6, max_step = 5e-4}")
+        return out
+    for key, value in table.items():
+        flat = STEP_CONTROL_KEYS.get(key)
+        if flat is None:
+            err(f"experiment.step_control.{key}",
+                f"unknown key (allowed: {', '.join(STEP_CONTROL_KEYS)})")
+        elif flat in exp_data:
+            err(f"experiment.step_control.{key}", f"given twice: also as experiment.{flat}")
+        else:
+            out[flat] = value
+    return out
+
+
+_TOP_KEYS = {"name", "description", "connections", "experiment", "blocks", "record"}
+
+def parse(text: str, file: str = "<scenario>") -> Scenario:
+    """Parse scenario TOML into records, checking structure only (not the FMUs)."""
+    problems = []
+
+    def err(where, message):
+        problems.append(Problem(file, where, message))
+
+    data = load_toml(text, file)
+
+    for key in data:
+        if key not in _TOP_KEYS:
+            err(key, f"unknown key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})")
+
+    exp_data = data.get("experiment", {})
+    experiment = Experiment()
+    if not isinstance(exp_data, dict):
+        err("experiment", "must be a table")
+    else:
+        exp_data = _step_control_table(exp_data, err)
+        try:
+            experiment = Experiment.from_values(exp_data, file)
+        except ScenarioError as exc:
+            problems.extend(exc.problems)
+
+    blocks = []
+    blocks_data = data.get("blocks", {})
+    if not isinstance(blocks_data, dict) or not blocks_data:
+        err("blocks", "no blocks: add [blocks.NAME] tables with an fmu = ... key")
+        blocks_data = {}
+    for name, spec in blocks_data.items():
+        block = _block(name, spec, err)
+        if block is not None:
+            blocks.append(block)
+
+    connections = []
+    conn_data = data.get("connections", [])
+    if not isinstance(conn_data, list):
+        err("connections", "must be a list of \"a.port -> b.port\" strings")
+        conn_data = []
+    for i, item in enumerate(conn_data):
+        m = _CONNECTION.match(item) if isinstance(item, str) else None
+        if not m:
+            err(f"connections[{i}]", f"{item!r} is not of the form \"a.port -> b.port\"")
+            continue
+        connections.append(Connection(*m.groups()))
+
+    record = None
+    if "record" in data:
+        rec = data["record"]
+        if not isinstance(rec, dict) or not isinstance(rec.get("variables", []), list):
+            err("record", "must be a table with variables = [\"block.port\", ...]")
+        else:
+            record = tuple(rec.get("variables", []))
+
+    name = data.get("name", Path(file).stem)
+    problem = name_problem(name)
+    if problem:
+        err("name", problem)
+    if problems:
+        raise ScenarioError(problems)
+    given = frozenset(exp_data) if isinstance(exp_data, dict) else frozenset()
+    return Scenario(str(name), file, tuple(blocks), tuple(connections), experiment, record,
+                    str(data.get("description", "")), given=given)
+
+
+_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]{0,99}$")
+
+
+def name_problem(name) -> str | None:
+    """Why ``name`` cannot be a scenario's name (it is the default output folder's), or None."""
+    if not isinstance(name, str):
+        return f"{name!r} is not a string"
+    if not _NAME.match(name) or name in (".", ".."):
+        return (f"{name!r} is not a folder name: use letters, digits and _ . + - (at most 100, "
+                "not starting with . or -); it names the default output folder out/<name>")
+    return None
+
+
+
+_BLOCK_KEYS = ("fmu", "table", "parameters", "no_feedthrough")
+
+
+def _block(name, spec, err) -> Block | None:
+    """One ``[blocks.NAME]`` table: an FMU (``fmu``, ``parameters``, ``no_feedthrough``) or a
+    table of values (``table = "inputs.csv"``, see :mod:`tmr_cosim.table`)."""
+    if not isinstance(spec, dict):
+        err(name, "a block must be a table with fmu = ... and parameters = {...}")
+        return None
+    for key in spec:
+        if key not in _BLOCK_KEYS:
+            err(name, f"unknown key {key!r} (allowed: {', '.join(_BLOCK_KEYS)})")
+    table = spec.get("table")
+    if table is not None:
+        if not isinstance(table, str) or not table:
+            err(f"{name}.table", "must be the path of a CSV file, e.g. table = \"inputs.csv\"")
+            table = ""
+        for key in ("fmu", "parameters", "no_feedthrough"):
+            if key in spec:
+                err(name, f"a table block has no {key} (it is table = {table!r}: its columns "
+                    "are its outputs)")
+        return Block(name, "", table=table)
+    fmu = spec.get("fmu")
+    if not isinstance(fmu, str) or not fmu:
+        err(name, "missing fmu = \"<block name or path to .fmu>\" (or table = \"<file.csv>\")")
+        fmu = ""
+    params = spec.get("parameters", {})
+    if not isinstance(params, dict):
+        err(f"{name}.parameters", "must be a table of NAME = value")
+        params = {}
+    nof = spec.get("no_feedthrough", [])
+    if not isinstance(nof, list) or not all(isinstance(o, str) and o for o in nof):
+        err(f"{name}.no_feedthrough", "must be a list of output names (or [\"*\"]: all "
+            "outputs), e.g. no_feedthrough = [\"v_hat\", \"omega_hat\"]")
+        nof = []
+    return Block(name, fmu, dict(params), tuple(nof))

@@ -1,0 +1,147 @@
+"""The FMI project's Reference-FMUs through this master, against their published results.
+
+``TMR_REFERENCE_FMUS`` names a folder as ../shared/hosts/build-reference-fmus.sh leaves it:
+``fmi2/*.fmu``, ``fmi3/*.fmu`` and ``src/<Model>/<Model>_out.csv`` (the results fmpy's
+``simulate_fmu`` gives at the model's default step, with ``<Model>_in.csv`` where the model
+takes inputs).  :func:`compare` runs one FMU as the only block of a scenario (its
+DefaultExperiment; where that has no step, the step of the published results), every
+output recorded at every step, and compares each column the published file has.
+:func:`compare_with_inputs` runs an FMU fed by its ``_in.csv`` as a table block under Jacobi
+(the inputs at t_k, as fmpy's ``Input`` sets them) against fmpy's own run.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+def folder() -> Path | None:
+    text = os.environ.get("TMR_REFERENCE_FMUS")
+    return Path(text) if text else None
+
+
+def fmus(root: Path) -> list[tuple[int, str, Path]]:
+    """``(FMI version, model, path)`` of every Reference-FMU in the folder."""
+    return [(v, p.stem, p) for v in (2, 3) for p in sorted((root / f"fmi{v}").glob("*.fmu"))]
+
+
+@dataclass
+class Outcome:
+    version: int
+    model: str
+    result: str          # "equal", "differs", "refused", "failed", "no reference"
+    columns: int = 0     # columns compared
+    rows: int = 0
+    largest: float = 0.0  # the largest difference of a numeric column
+    note: str = ""
+
+
+def _scenario(fmu: Path, step: float | None, table: Path | None = None, inputs=(),
+              algorithm: str = "gauss-seidel"):
+    from tmr_cosim.scenario import parse
+
+    conns = ", ".join(f'"log.{n} -> m.{n}"' for n in inputs)
+    text = (f'name = "ref"\nconnections = [{conns}]\n[experiment]\nalgorithm = "{algorithm}"\n'
+            + (f"step = {step!r}\n" if step else "")
+            + (f'[blocks.log]\ntable = "{table}"\n' if table else "")
+            + f'[blocks.m]\nfmu = "{fmu}"\n')
+    return parse(text, str(fmu.with_suffix(".toml")))
+
+
+def _published_step(times) -> float | None:
+    return float(times[1] - times[0]) if len(times) > 1 else None
+
+
+def _compare_columns(ours, theirs, prefix="m.") -> tuple[int, float, list]:
+    columns, largest, bad = 0, 0.0, []
+    for name in theirs.dtype.names[1:]:
+        col = prefix + name
+        if col not in ours.dtype.names:
+            continue
+        columns += 1
+        a, b = ours[col], theirs[name]
+        if a.dtype.kind in "fiub" and b.dtype.kind in "fiub":
+            diff = np.abs(a.astype(float) - b.astype(float))
+            exact = np.array_equal(a.astype(object), b.astype(object))
+            largest = max(largest, float(diff.max()) if len(diff) else 0.0)
+            if not exact:
+                bad.append(name)
+        elif [str(x) for x in a] != [str(x) for x in b]:
+            bad.append(name)
+    return columns, largest, bad
+
+
+def compare(version: int, model: str, fmu: Path, root: Path) -> Outcome:
+    """One Reference-FMU against its published ``_out.csv``."""
+    import tmr_cosim
+    from tmr_cosim.fmu import FMUCache, UnsupportedFMU
+    from tmr_cosim.results import read_results
+    from tmr_cosim.scenario import ScenarioError
+
+    published = root / "src" / model / f"{model}_out.csv"
+    try:
+        FMUCache().interface(fmu)
+    except UnsupportedFMU as exc:
+        return Outcome(version, model, "refused", note=str(exc))
+    theirs = read_results(published)
+    iface = FMUCache().interface(fmu)
+    if not set(theirs.dtype.names[1:]) & set(iface.names("output")):
+        return Outcome(version, model, "no reference",
+                       note=f"its published {published.name} holds none of its outputs "
+                            f"({', '.join(theirs.dtype.names[1:])})")
+    de = iface.default_experiment
+    step = None if de is not None and de.stepSize else _published_step(theirs["time"])
+    try:
+        run = tmr_cosim.simulate(_scenario(fmu, step), build=False)
+    except (ScenarioError, tmr_cosim.RunError) as exc:
+        return Outcome(version, model, "failed", note=str(exc).splitlines()[-1])
+    ours = run.data
+    arrays = [v.name for v in iface.variables.values()
+              if v.causality == "output" and v.dimensions]
+    columns, largest, bad = _compare_columns(ours, theirs)
+    if not columns and arrays:
+        return Outcome(version, model, "refused", note="its outputs are arrays "
+                       f"({', '.join(arrays)}): this master records scalars only")
+    note = f"array outputs not recorded: {', '.join(arrays)}" if arrays else ""
+    if run.terminated is not None:
+        note = f"ends the run at t = {run.terminated.time:g} s"
+    if len(ours) != len(theirs) or not np.array_equal(ours["time"], theirs["time"]):
+        return Outcome(version, model, "differs", columns, len(ours), largest,
+                       f"{len(ours)} rows, published {len(theirs)}")
+    return Outcome(version, model, "differs" if bad else "equal", columns, len(ours), largest,
+                   note if not bad else f"differs in {', '.join(bad)}")
+
+
+def compare_with_inputs(version: int, model: str, fmu: Path, root: Path) -> Outcome | None:
+    """An FMU fed by its ``_in.csv`` (a table block, Jacobi) against fmpy's ``simulate_fmu``
+    with the same inputs; None where the model has no input file."""
+    import tmr_cosim
+    from fmpy import simulate_fmu
+    from fmpy.util import read_csv
+
+    table = root / "src" / model / f"{model}_in.csv"
+    if not table.is_file():
+        return None
+    names = table.read_text().splitlines()[0].split(",")[1:]
+    from tmr_cosim.fmu import FMUCache
+
+    iface = FMUCache().interface(fmu)
+    names = [n for n in names if n in iface.variables]
+    theirs_in = read_csv(str(table))
+    published = tmr_cosim.results.read_results(root / "src" / model / f"{model}_out.csv")
+    step = _published_step(published["time"])
+    run = tmr_cosim.simulate(_scenario(fmu, step, table, names, "jacobi"), build=False)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        theirs = simulate_fmu(str(fmu), input=theirs_in, output_interval=step)
+    columns, largest, bad = _compare_columns(run.data, theirs)
+    note = "fed by its _in.csv as a table block, Jacobi, against fmpy with the same input"
+    if bad:
+        note += f"; differs in {', '.join(bad)}"
+    return Outcome(version, f"{model} (with {model}_in.csv)", "differs" if bad else "equal",
+                   columns, len(run.data), largest, note)
