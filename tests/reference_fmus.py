@@ -136,8 +136,11 @@ def compare_with_inputs(version: int, model: str, fmu: Path, root: Path) -> Outc
     run = tmr_cosim.simulate(_scenario(fmu, step, table, names, "jacobi"), build=False)
     import warnings
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    import contextlib
+    import io
+
+    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+        warnings.simplefilter("ignore")  # fmpy prints its inputs' warnings to stdout
         theirs = simulate_fmu(str(fmu), input=theirs_in, output_interval=step)
     columns, largest, bad = _compare_columns(run.data, theirs)
     note = "fed by its _in.csv as a table block, Jacobi, against fmpy with the same input"

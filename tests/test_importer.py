@@ -322,3 +322,28 @@ def test_a_table_interpolates_floats_holds_the_rest_and_its_last_row(tmp_path, c
         assert d["src.n"][k] == _table_value(t, "n")
         assert d["src.s"][k] == _table_value(t, "s")
     assert d["src.u"][-1] == 0.0 and d["src.s"][-1] == "end"  # after the last row: held
+
+
+def test_a_recorded_log_replayed_through_a_table_gives_the_observer_the_same_bits(
+        tmp_path, fmu_dir):
+    """docs/master.md's replay: the paper's loop under Jacobi, every step recorded; the pose
+    and the torques written to a CSV and replayed into a lone FTESO, also under Jacobi (each
+    input sees its source at t_k, the table its row at t_k): the same estimates, bit for bit."""
+    run = tmr_cosim.simulate("paper", stop_time=0.02, algorithm="jacobi", output_interval=1e-4,
+                             build=False, out=tmp_path / "loop")
+    d = run.data
+    cols = {"x": "robot.x", "y": "robot.y", "theta": "robot.theta",
+            "tau_l": "controller.tau_l", "tau_r": "controller.tau_r"}
+    lines = ["time," + ",".join(cols)]
+    lines += [",".join(repr(float(v)) for v in (row["time"], *(row[c] for c in cols.values())))
+              for row in d]
+    (tmp_path / "robot_log.csv").write_text("\n".join(lines) + "\n")
+    text = ('name = "replay"\nconnections = [' + ", ".join(
+        f'"log.{n} -> observer.{n}"' for n in cols) + ']\n[experiment]\nstop = 0.02\n'
+        'step = 1e-4\nalgorithm = "jacobi"\n[blocks.log]\ntable = "robot_log.csv"\n'
+        '[blocks.observer]\nfmu = "FTESO"\n')
+    (tmp_path / "replay.toml").write_text(text)
+    replay = tmr_cosim.simulate(tmp_path / "replay.toml", build=False).data
+    assert len(replay) == len(d) == 201
+    for out in ("v_hat", "omega_hat", "rho3_hat", "rho4_hat"):
+        assert np.array_equal(replay[f"observer.{out}"], d[f"observer.{out}"]), out

@@ -84,11 +84,13 @@ def test_an_fmu_without_declared_dependencies_is_one_clear_error_under_gauss_sei
         "  command line: --swap observer=")
     # every output that closes a loop, at once (issue 26: the first message named one, and
     # each retry one more)
-    outs = ["v_hat", "omega_hat", "rho3_hat", "rho4_hat", "iota_v", "iota_omega"]
+    outs = ["v_hat", "omega_hat", "rho3_hat", "rho4_hat", "iota_v", "iota_omega", "psi_hat",
+            "theta_hat"]
     for needle in ("error: algebraic loop only because MyObserver (block observer) declares "
                    "no output dependencies (FMI 2.0 then has every output depend on every "
                    "input): ", "; run with --algorithm jacobi, or say which outputs do not "
-                   "depend on its inputs directly (these 6 close loops): in the scenario, "
+                   "depend on its inputs directly (these 8 stand in the way of a stepping order): in the "
+                   "scenario, "
                    "[blocks.observer] no_feedthrough = ["
                    + ", ".join(f'"{o}"' for o in outs) + "] (or [\"*\"]), or on the command "
                    f"line, --no-feedthrough observer={','.join(outs)}"):
@@ -115,6 +117,26 @@ def test_the_plain_pythonfmu_observer_runs_under_jacobi_and_with_the_declaration
     # its finite-difference speed is the robot's path speed sqrt(v^2 + xi^2) of the step before
     v_path = np.hypot(res["robot.v"], 0.01)
     assert np.all(np.abs(res["observer.v_hat"][2:] - v_path[2:]) < 0.05)
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "validate"])
+def test_the_no_feedthrough_examples_of_the_help_texts_work(my_observer, command):
+    import re
+
+    help_text = " ".join(cli(command, "--help").stdout.split())
+    examples = re.findall(r"--no-feedthrough (observer=\S+?)(?:[,;]? |$)", help_text)
+    assert len(examples) == 2, help_text
+    swap = ["--swap", f"observer=FTESO,{my_observer}" if command == "compare"
+            else f"observer={my_observer}"]
+    for example in examples:
+        example = example.replace("'", "")
+        if command == "compare":
+            r = cli("compare", "paper", *swap, "--no-feedthrough", example, "--stop-time",
+                    "0.002", "--no-plots", "--out", my_observer.parent / f"c_{len(example)}",
+                    "--force")
+        else:
+            r = cli("validate", "paper", *swap, "--no-feedthrough", example)
+        assert r.returncode == 0, (example, r.stderr)
 
 
 def test_the_scenario_declaration_is_checked_and_survives_the_ssp(my_observer, tmp_path):
@@ -300,6 +322,6 @@ def test_every_command_of_the_own_block_tutorial_runs_as_written(tmp_path):
         r = subprocess.run([sys.executable, "-m", prog, *words[1:]], cwd=work,
                            capture_output=True, text=True, timeout=900, env=env)
         assert r.returncode == 0, f"{line}\n{r.stderr[-2000:]}"
-    for out in ("mine", "mine_vs_fteso", "fd_jacobi", "fd_gs"):
+    for out in ("mine", "mine_vs_fteso", "fd_jacobi", "fd_gs", "fd_listed", "fd_compare"):
         assert (work / "out" / out).is_dir(), out
     assert (work / "out" / "mine_vs_fteso" / "indices.txt").is_file()

@@ -24,8 +24,11 @@ def _add_no_feedthrough(p):
                    metavar="INSTANCE=OUTPUT,...",
                    help="outputs of a block's FMU that depend on none of its inputs directly, "
                         "for an FMU that declares no dependencies (e.g. one built with plain "
-                        "PythonFMU): --no-feedthrough observer=v_hat,omega_hat, or "
-                        "observer='*' for all; see docs/own-block.md")
+                        "PythonFMU): --no-feedthrough observer='*' for all, or the outputs an "
+                        "algebraic-loop error lists, e.g. --no-feedthrough observer=v_hat,"
+                        "omega_hat,rho3_hat,rho4_hat,iota_v,iota_omega,psi_hat,theta_hat; in a "
+                        "comparison it "
+                        "applies to the variants that declare nothing; see docs/own-block.md")
 
 
 def _add_set(p):
@@ -80,8 +83,20 @@ def _add_run_options(p, out_default="out/<scenario name>"):
     p.add_argument("--log", action="store_true", help="print the FMUs' log messages")
 
 
+class _Formatter(argparse.HelpFormatter):
+    """argparse's help, with a long option example (a list of outputs) kept whole so that it
+    can be pasted."""
+
+    def _split_lines(self, text, width):
+        import textwrap
+
+        return textwrap.wrap(" ".join(text.split()), width, break_long_words=False,
+                             break_on_hyphens=False)
+
+
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
+        formatter_class=_Formatter,
         prog="tmr-cosim",
         description="FMI 2.0 co-simulation of a tracked mobile robot with an FTESO-based "
                     "FXZNN controller (block FMUs built with PythonFMU, master on fmpy).")
@@ -92,6 +107,8 @@ def make_parser() -> argparse.ArgumentParser:
                              "checkout, else $TMR_FMU_DIR or ~/.cache/tmr-cosim/fmus); also "
                              "accepted after the command")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    add_parser = sub.add_parser
+    sub.add_parser = lambda *a, **k: add_parser(*a, formatter_class=_Formatter, **k)
 
     p = sub.add_parser("scenarios", help="list the built-in scenarios and sweeps",
                        description="List the scenarios and sweep files that come with "
@@ -429,15 +446,18 @@ def cmd_info(args):
             raise FileNotFoundError(f"{args.fmu}: not a block ({', '.join(names)}) and no "
                                     "such file")
     from .build import DamagedFMU
+    from .fmu import UnsupportedFMU
 
     try:
         iface = FMUInterface.read(path)
-    except DamagedFMU:
+    except (DamagedFMU, UnsupportedFMU):
         raise
     except Exception as exc:  # fmpy raises many kinds on what is not an FMU
-        raise ValueError(f"{path}: not an FMI 2.0 FMU ({type(exc).__name__}: {exc})") from None
+        raise ValueError(f"{path}: not an FMI 2.0 FMU, nor 3.0 ({type(exc).__name__}: {exc})") \
+            from None
     print(f"{iface.model_name}: {iface.description}")
     print(f"file: {path}")
+    print(f"FMI {iface.fmi_version} Co-Simulation, model identifier {iface.model_identifier}")
     print(f"runtime: {iface.runtime or 'not built by tmr-cosim'}; inputs "
           + ("interpolated when a master sets their derivatives (canInterpolateInputs)"
              if iface.can_interpolate_inputs else "held over a step")
@@ -452,9 +472,11 @@ def cmd_info(args):
                                                          if built else ""))
     de = iface.default_experiment
     if de is not None:
-        print(f"default experiment: {de.startTime} .. {de.stopTime} s, step {de.stepSize} s")
+        print(f"default experiment: {de.startTime or 0} .. {de.stopTime or '(no stop)'} s, "
+              + (f"step {de.stepSize} s" if de.stepSize else "no step given"))
     from tmr_core.params import CHECKS
 
+    width = max([12] + [len(n) + 1 for n in iface.variables])
     for causality in ("parameter", "input", "output"):
         names = iface.names(causality)
         if not names:
@@ -468,13 +490,15 @@ def cmd_info(args):
             if causality == "parameter":
                 allowed = CHECKS.get(iface.checks.get(n, ""), (None, ""))[1]
                 default = f"{v.start:g}" if isinstance(v.start, float) else str(v.start)
-                print(f"  {n:<12}{unit:<9}{v.type:<8}{default:<9}{v.description}"
+                if v.usable_problem():
+                    default = "(not settable)"
+                print(f"  {n:<{width}}{unit:<9}{v.type:<8}{default:<9}{v.description}"
                       + (f"; allowed: {allowed}" if allowed else ""))
                 continue
             if causality == "output":
                 extra = (f"  (depends on {', '.join(v.depends)})" if v.depends
                          else "  (state: no direct feedthrough)")
-            print(f"  {n:<12}{unit:<9}{v.type:<8}{v.description}{extra}")
+            print(f"  {n:<{width}}{unit:<9}{v.type:<8}{v.description}{extra}")
     return 0
 
 

@@ -48,6 +48,14 @@ def _num(x) -> str:
     return repr(float(x))
 
 
+def _ssc_type(var) -> str:
+    """The SSP connector and parameter type of a variable: Real for FMI 2.0 Real and FMI 3.0
+    Float32/Float64, Integer for every integer type (and an Enumeration, whose declared type
+    SSP would need too), Boolean, String."""
+    kind = var.vtype.kind if var.vtype is not None else "float"
+    return {"float": "Real", "int": "Integer", "bool": "Boolean", "str": "String"}[kind]
+
+
 def build_ssd(checked) -> ET.Element:
     """The ``SystemStructure.ssd`` tree of a checked scenario (FMUs as ``resources/<file>``)."""
     sc = checked.scenario
@@ -68,9 +76,8 @@ def build_ssd(checked) -> ET.Element:
             for port in iface.names(causality):
                 var = iface.variables[port]
                 c = ET.SubElement(conns, _q("ssd", "Connector"), name=port, kind=causality)
-                t = ET.SubElement(c, _q("ssc", var.type if var.type in
-                                        ("Real", "Integer", "Boolean", "String") else "Real"))
-                if var.unit and var.type == "Real":
+                t = ET.SubElement(c, _q("ssc", _ssc_type(var)))
+                if var.unit and _ssc_type(var) == "Real":
                     t.set("unit", var.unit)
         if b.parameters:
             bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
@@ -81,11 +88,13 @@ def build_ssd(checked) -> ET.Element:
             params = ET.SubElement(pset, _q("ssv", "Parameters"))
             for pname, value in b.parameters.items():
                 p = ET.SubElement(params, _q("ssv", "Parameter"), name=pname)
-                vtype = iface.variables[pname].type
-                if vtype == "Integer":
+                kind = _ssc_type(iface.variables[pname])
+                if kind == "Integer":
                     ET.SubElement(p, _q("ssv", "Integer"), value=str(int(value)))
-                elif vtype == "Boolean":
+                elif kind == "Boolean":
                     ET.SubElement(p, _q("ssv", "Boolean"), value=str(bool(value)).lower())
+                elif kind == "String":
+                    ET.SubElement(p, _q("ssv", "String"), value=str(value))
                 else:
                     ET.SubElement(p, _q("ssv", "Real"), value=_num(value))
         if b.no_feedthrough:  # the scenario's declaration for an FMU that declares none
@@ -151,6 +160,10 @@ def export_ssp(checked, out_path, force: bool = False) -> Path:
     out_path = Path(out_path)
     if out_path.suffix.lower() != ".ssp":
         raise OutputError(f"{out_path}: an SSP package's name ends in .ssp")
+    tables = [b.name for b in checked.scenario.blocks if b.table]
+    if tables:
+        raise OutputError(f"block {tables[0]} is a table ({checked.scenario.block(tables[0]).table}"
+                          "): an SSP package holds FMUs only; export the scenario without it")
     if (out_path.exists() or out_path.is_symlink()) and not force:
         raise OutputError(f"{out_path} exists; choose another name, or add --force to "
                           "replace it")
@@ -304,6 +317,8 @@ def read_ssp(path) -> Scenario:
                         params[pname] = text == "true"
                     elif kind == "Real":
                         params[pname] = float(text)
+                    elif kind == "String" and text is not None:
+                        params[pname] = text
                     else:
                         raise ValueError(f"type {kind}")
                 except (TypeError, ValueError):

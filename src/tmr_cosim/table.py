@@ -179,13 +179,16 @@ class TableInstance:
 
     # ------------------------------------------------------------- values
     def value(self, vr: int, t: float):
-        """Column ``vr`` at time ``t``: linear between rows for floats, else held."""
+        """Column ``vr`` at time ``t``: linear between rows for floats, else held.  A time
+        within 1e-12 (relative) of a row's is that row's (``t + h`` is not always the next
+        grid point ``t_0 + (k+1) h`` to the last bit): its values exactly."""
         vtype, values = self.values[vr]
         times = self.times
-        i = bisect.bisect_right(times, t) - 1
+        eps = 1e-12 * max(1.0, abs(t))
+        i = bisect.bisect_right(times, t + eps) - 1
         if i < 0:
             return values[0]
-        if i >= len(times) - 1 or vtype.kind != "float":
+        if i >= len(times) - 1 or vtype.kind != "float" or abs(t - times[i]) <= eps:
             return values[i]
         t0, t1 = times[i], times[i + 1]
         return values[i] + (values[i + 1] - values[i]) * (t - t0) / (t1 - t0)

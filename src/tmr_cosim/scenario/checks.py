@@ -389,9 +389,15 @@ class _Checker:
         if not self.scenario.experiment.step_control:
             return
         for name, iface in self.interfaces.items():  # a rejected step goes back to states
+            if iface.fmi_version == "table":
+                continue
             if not iface.can_get_and_set_fmu_state:
                 self.err(name, f"{iface.model_name} cannot save and restore its state "
                          "(canGetAndSetFMUstate), which the step control needs")
+            if not iface.can_handle_variable_step:
+                self.err(name, f"{iface.model_name} does not declare "
+                         "canHandleVariableCommunicationStepSize: the step control changes "
+                         "the step")
 
 
 # ------------------------------------------------------------ experiment

@@ -41,21 +41,32 @@ def without_feedthrough(iface, outputs, lenient=False):
 def stepping_order(scenario, interfaces, connections, err) -> list:
     """Gauss-Seidel order: a topological order of the direct-feedthrough graph, ties broken
     by the order of the blocks in the file.  Reports algebraic loops with the cycle spelled out;
-    a loop that exists only because FMUs declare no output dependencies names those FMUs, every
-    output of theirs that closes a loop, and the ways out.  Under Jacobi every input reads the
-    previous step's outputs, so a loop is no obstacle: the order (the blocks' initialization
-    order) is then the file's, where the graph has one.
+    a loop (or a cycle of blocks) that exists only because FMUs declare no output dependencies
+    names those FMUs, every output of theirs that closes one, and the ways out.  Under Jacobi
+    every input reads the previous step's outputs, so a loop is no obstacle: the order (the
+    blocks' initialization order) is then the file's, where the graph has one.
     """
     names = [b.name for b in scenario.blocks if b.name in interfaces]
     jacobi = scenario.experiment.algorithm == "jacobi"
-    affected = _affected(names, interfaces)
-    cycle = _port_cycle(names, interfaces, connections, affected)
+    cycle = _port_cycle(names, interfaces, connections)
     if cycle and jacobi:
         return names
-    if cycle:
-        _loop_error(scenario, interfaces, connections, cycle, err)
-        return []
-    return _block_order(names, connections, affected, jacobi, err)
+    if not cycle:
+        order, blocks = _block_order(names, interfaces, connections)
+        if order is not None or jacobi:
+            return order if order is not None else names
+        text = " -> ".join(f"{a} ({c})" for a, c in blocks)
+        what = ("no Gauss-Seidel order exists: these blocks feed each other's "
+                f"direct-feedthrough inputs: {text}")
+    else:
+        text = " -> ".join(f"{b}.{p}" for b, p in cycle)
+        what = f"algebraic loop (every step of it is direct feedthrough): {text}"
+    assumed = _assumed_outputs(names, interfaces, connections)
+    if assumed:
+        _assumed_error(scenario, interfaces, assumed, text, err)
+    else:
+        err(cycle[0][0] if cycle else blocks[0][0], what)
+    return []
 
 
 def _affected(names, interfaces) -> dict:
@@ -70,9 +81,10 @@ def _affected(names, interfaces) -> dict:
     return affected
 
 
-def _port_cycle(names, interfaces, connections, affected):
+def _port_cycle(names, interfaces, connections):
     """A loop of the port-level graph (source output -> target input -> target outputs
     depending on it), or None."""
+    affected = _affected(names, interfaces)
     feeds = {}
     for c in connections:
         feeds.setdefault((c.src, c.src_port), []).append((c.dst, c.dst_port))
@@ -88,73 +100,68 @@ def _port_cycle(names, interfaces, connections, affected):
                       successors)
 
 
-def _loop_error(scenario, interfaces, connections, cycle, err):
-    text = " -> ".join(f"{b}.{p}" for b, p in cycle)
-    assumed = _assumed_outputs(scenario, interfaces, connections)
-    if not assumed:
-        err(cycle[0][0], f"algebraic loop (every step of it is direct feedthrough): {text}")
-        return
-    who = ", ".join(f"{interfaces[b].model_name} (block {b})" for b in assumed)
-    example = next(iter(assumed))
-    flags = " ".join(f"--no-feedthrough {b}={','.join(o)}" for b, o in assumed.items())
-    tables = "; ".join(f"[blocks.{b}] no_feedthrough = [{', '.join(f'{chr(34)}{p}{chr(34)}' for p in o)}]"
-                       for b, o in assumed.items())
-    err(example, f"algebraic loop only because {who} declares no output dependencies "
-        "(FMI 2.0 then has every output depend on every input): " + text + "; run with "
-        "--algorithm jacobi, or say which outputs do not depend on its inputs directly (these "
-        f"{sum(map(len, assumed.values()))} close loops): in the scenario, {tables} (or "
-        f"[\"*\"]), or on the command line, {flags}",
-        origin=scenario.origins.get((example,)))
-
-
-def _assumed_outputs(scenario, interfaces, connections) -> dict:
-    """``{block: [output, ...]}``: every output whose assumed (undeclared) dependencies close
-    a loop, found by cutting them one loop at a time until no loop is left, or one that only
-    declared dependencies close (empty then)."""
-    cut = {name: dict(iface.variables) for name, iface in interfaces.items()}
-    found: dict = {}
-    names = [b.name for b in scenario.blocks if b.name in interfaces]
-    for _ in range(sum(len(v) for v in cut.values()) + 1):
-        views = {n: replace(interfaces[n], variables=cut[n]) for n in names}
-        cycle = _port_cycle(names, views, connections, _affected(names, views))
-        if not cycle:
-            return found
-        assumed = [(b, p) for b, p in cycle if views[b].variables[p].causality == "output"
-                   and not views[b].variables[p].declared]
-        if not assumed:
-            return {}  # a loop of declared feedthrough: no declaration can break it
-        for b, p in assumed:
-            found.setdefault(b, []).append(p)
-            cut[b][p] = replace(cut[b][p], depends=(), declared=True)
-    return found
-
-
-def _block_order(names, connections, affected, jacobi, err) -> list:
-    """Blocks in order: a must step before b if an output of a feeds an input of b that an
-    output of b depends on directly, and that output feeds another block (an output that
-    feeds nothing orders nothing)."""
-    used = {(c.src, c.src_port) for c in connections}
+def _block_order(names, interfaces, connections):
+    """``(order, None)``: the blocks in order, a before b where an output of a feeds an input
+    of b that an output of b depends on directly; or ``(None, cycle)`` where no order exists:
+    ``[(block, connection into the next), ...]``."""
+    affected = _affected(names, interfaces)
     before = {n: set() for n in names}
     via = {}
     for c in connections:
-        if any(o in used for o in affected.get((c.dst, c.dst_port), ())) and c.src != c.dst:
+        if affected.get((c.dst, c.dst_port)) and c.src != c.dst:
             before[c.dst].add(c.src)
             via.setdefault((c.src, c.dst), c)
     order, done = [], set()
     while len(order) < len(names):
         ready = [n for n in names if n not in done and before[n] <= done]
         if not ready:
-            if jacobi:
-                return names
             rest = [n for n in names if n not in done]
             cyc = find_cycle(rest, lambda n: [m for m in rest if n in before[m]])
-            text = " -> ".join(f"{a} ({via[(a, b)]})" for a, b in zip(cyc, cyc[1:]))
-            err(cyc[0], "no Gauss-Seidel order exists: these blocks feed each other's "
-                f"direct-feedthrough inputs: {text}")
-            return []
+            return None, [(a, via[(a, b)]) for a, b in zip(cyc, cyc[1:])]
         order.append(ready[0])
         done.add(ready[0])
-    return order
+    return order, None
+
+
+def _assumed_outputs(names, interfaces, connections) -> dict:
+    """``{block: [output, ...]}``: every output whose assumed (undeclared) dependencies close
+    a loop or a cycle of blocks, found by cutting them until the blocks have an order; empty
+    where declared dependencies alone close one (no declaration can break it)."""
+    cut = {name: dict(interfaces[name].variables) for name in names}
+    found: dict = {}
+    while True:
+        views = {n: replace(interfaces[n], variables=cut[n]) for n in names}
+        cycle = _port_cycle(names, views, connections)
+        if cycle:
+            outs = [(b, p) for b, p in cycle if views[b].variables[p].causality == "output"]
+        else:
+            order, blocks = _block_order(names, views, connections)
+            if order is not None:
+                return found
+            outs = [(c.dst, o) for _, c in blocks
+                    for _, o in _affected(names, views).get((c.dst, c.dst_port), ())]
+        outs = [(b, p) for b, p in outs if not views[b].variables[p].declared]
+        if not outs:
+            return {}
+        for b, p in outs:
+            if p not in found.setdefault(b, []):
+                found[b].append(p)
+            cut[b][p] = replace(cut[b][p], depends=(), declared=True)
+
+
+def _assumed_error(scenario, interfaces, assumed, text, err):
+    who = ", ".join(f"{interfaces[b].model_name} (block {b})" for b in assumed)
+    example = next(iter(assumed))
+    flags = " ".join(f"--no-feedthrough {b}={','.join(o)}" for b, o in assumed.items())
+    tables = "; ".join(f"[blocks.{b}] no_feedthrough = ["
+                       + ", ".join(f'"{p}"' for p in o) + "]" for b, o in assumed.items())
+    err(example, f"algebraic loop only because {who} declares no output dependencies "
+        "(FMI 2.0 then has every output depend on every input): " + text + "; run with "
+        "--algorithm jacobi, or say which outputs do not depend on its inputs directly (these "
+        f"{sum(map(len, assumed.values()))} stand in the way of a stepping order): in the "
+        f"scenario, {tables} (or "
+        f"[\"*\"]), or on the command line, {flags}",
+        origin=scenario.origins.get((example,)))
 
 
 def find_cycle(nodes, successors):

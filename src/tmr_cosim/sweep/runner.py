@@ -1,0 +1,306 @@
+"""The sweep's runner on Dask: one task per run (:func:`run_task`), the FMUs sent to the
+workers by content, the rows appended to sweep.csv as runs finish (:func:`run_sweep`), and
+SIGINT/SIGTERM stopping it in order."""
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+from ..outdir import OutputError, RunFolder, write_bytes
+from ..scenario import Problem, ScenarioError, check, parse
+from .file import Sweep
+from .table import SweepTable, sort_table, table_row
+
+#: what a block's log says when it refused a step because its numbers blew up
+DIVERGED = ("overflow", "became inf", "became nan", "the state overflowed")
+COMMAND_LINE = "the command line"
+
+
+def fmu_blobs(sweep: Sweep, fmu_dir) -> tuple[dict, dict]:
+    """``({sha256: bytes}, {run index: {block: sha256}})`` of every FMU the runs use."""
+    blobs, per_run, by_path = {}, {}, {}
+    for run in sweep.runs:
+        mine = {}
+        base_dir = Path(run.scenario.file).resolve().parent
+        for b in run.scenario.blocks:
+            p = b.fmu_path(base_dir, fmu_dir).resolve()
+            if p not in by_path:
+                data = p.read_bytes()
+                by_path[p] = hashlib.sha256(data).hexdigest()
+                blobs[by_path[p]] = data
+            mine[b.name] = by_path[p]
+        per_run[run.index] = mine
+    return blobs, per_run
+
+
+def _local_fmus(blobs: dict) -> Path:
+    """The worker's copies of the FMUs, by content, in a private cache folder of this user
+    (``~/.cache/tmr-cosim/sweep-fmus``, or under ``$TMR_CACHE_DIR``); every entry is checked
+    against its hash before it is used (see :func:`tmr_cosim.outdir.cached_blob`)."""
+    from .. import locations
+    from ..outdir import cached_blob
+
+    where = locations.cache_dir() / "sweep-fmus"
+    for sha, data in blobs.items():
+        if cached_blob(where, data).name != f"{sha}.fmu":
+            raise ValueError(f"an FMU sent to this worker does not have the hash {sha}")
+    return where
+
+
+def run_task(index: int, scenario_toml: str, fmus: dict, blobs: dict, metrics, threshold,
+             keep: bool, time_limit: float | None = None) -> dict:
+    """One run on a worker: the scenario (TOML), its FMUs by content; returns the row."""
+    from ..fmu import FMUCache
+
+    t0 = time.perf_counter()
+    row = {"index": index, "status": "done", "error": "", "diverged_at": None,
+           "metrics": {}, "files": {}, "host": os.uname().nodename, "pid": os.getpid()}
+    cache = FMUCache()
+    try:
+        local = _local_fmus({sha: blobs[sha] for sha in set(fmus.values())})
+        sc = parse(scenario_toml, f"sweep run {index}")
+        sc = replace(sc, blocks=tuple(replace(b, fmu=str(local / f"{fmus[b.name]}.fmu"))
+                                      for b in sc.blocks))
+        checked = check(sc, cache)
+        with tempfile.TemporaryDirectory(prefix=f"tmr_sweep_{index}_") as tmp:
+            _execute(row, checked, Path(tmp) / "run", cache, metrics, threshold, time_limit,
+                     keep)
+    except ScenarioError as exc:
+        row["status"], row["error"] = "failed", str(exc)
+    finally:
+        cache.cleanup()
+    row["wall_time_s"] = time.perf_counter() - t0
+    return row
+
+
+def _execute(row, checked, out, cache, metrics, threshold, time_limit, keep):
+    """The run itself, into ``row``: its metrics, or how it failed or diverged."""
+    from ..fmu import FMUCallError
+    from ..master import Execution, NonFiniteError, RunError
+
+    try:
+        result = Execution(checked, out, cache=cache, quiet=True, metrics=metrics,
+                           threshold=threshold, time_limit=time_limit).run()
+        row["metrics"] = result.metrics
+    except RunError as exc:
+        cause = exc.__cause__
+        if isinstance(cause, NonFiniteError):
+            row["status"], row["diverged_at"] = "diverged", cause.time
+        elif isinstance(cause, FMUCallError) and cause.status == 2 and any(
+                word in line for line in cause.log for word in DIVERGED):
+            # a block refused its step because its numbers blew up
+            row["status"], row["diverged_at"] = "diverged", cause.time
+        else:
+            row["status"] = "failed"
+        row["error"] = exc.message
+    if keep:
+        for f in ("results.csv", "run.json", "scenario.toml"):
+            if (out / f).is_file():
+                row["files"][f] = (out / f).read_bytes()
+
+
+def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str | None = None,
+              keep_runs: bool = False, quiet: bool = False, fmu_dir=None,
+              force: bool = False) -> dict:
+    """Run the sweep's runs that are not done yet; return a summary."""
+    from .. import locations
+
+    out = Path(out_dir)
+    if workers is not None and (not isinstance(workers, int) or workers < 1):
+        raise ScenarioError([Problem("command line", f"--workers {workers}",
+                                     "the number of worker processes must be 1 or more")],
+                            COMMAND_LINE)
+    say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+    with RunFolder(out, force=True, markers=(), links=False):  # a lock; resuming is the point
+        table = SweepTable(out / "sweep.csv", sweep)
+        done = table.done_rows(force)
+        kept = [done[r.key] for r in sweep.runs if r.key in done]
+        table.start(kept)
+        todo = [r for r in sweep.runs if r.key not in done]
+        say(f"sweep {sweep.name}: {len(sweep.runs)} runs, {len(kept)} already done, "
+            f"{len(todo)} to run")
+        summary = {"runs": len(sweep.runs), "skipped": len(kept), "ran": 0, "failed": 0,
+                   "wall_time_s": 0.0}
+        if todo:
+            blobs = fmu_blobs(sweep, fmu_dir or locations.fmu_dir())  # before any cluster
+            t0 = time.perf_counter()
+            client, cluster = _client(scheduler, workers)
+            _Batch(sweep, table, out, keep_runs, quiet, summary, len(kept)).run(
+                client, cluster, todo, blobs, say)
+            summary["wall_time_s"] = time.perf_counter() - t0
+        sort_table(out / "sweep.csv")
+    return summary
+
+
+def _client(scheduler, workers):
+    """``(client, cluster)``: of the scheduler given, or of a local cluster (cluster None
+    where the scheduler is someone else's)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="30s")
+        except OSError as exc:
+            raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
+                                         f"cannot reach the Dask scheduler: {exc}")],
+                                COMMAND_LINE) from None
+        try:
+            client.wait_for_workers(1, timeout=120)
+        except Exception:  # dask raises TimeoutError of its own
+            client.close()
+            raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
+                                         "the scheduler has no workers after 120 s; start "
+                                         f"some with 'dask worker {scheduler}'")],
+                                COMMAND_LINE) from None
+        return client, None
+    n = workers or os.cpu_count() or 1
+    # the workers start with SIGINT ignored (an ignored signal stays ignored in a child):
+    # Ctrl-C in the terminal reaches this process only, which stops the sweep in order,
+    # instead of every worker printing its traceback
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        # the workers log nothing below CRITICAL: a run's failure comes back with its future
+        # (and a dead worker is said so), while a worker whose heartbeat meets the closed
+        # scheduler after SIGTERM logged a traceback at ERROR
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=50)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    return Client(cluster), cluster
+
+
+class _Batch:
+    """The runs still to do, on one client: submitted, collected into sweep.csv, and
+    stopped in order by SIGINT or SIGTERM."""
+
+    def __init__(self, sweep, table, out, keep_runs, quiet, summary, n_kept):
+        self.sweep, self.table, self.out, self.keep_runs = sweep, table, out, keep_runs
+        self.quiet, self.summary, self.n_kept = quiet, summary, n_kept
+        self.futures = {}
+
+    def run(self, client, cluster, todo, blobs, say):
+        from ..master import Progress
+
+        stop = _SweepSignals().install()
+        progress = Progress(len(todo), not self.quiet, delay=0.0, unit="runs")
+        try:
+            try:  # the dashboard needs bokeh: no link where it cannot work
+                import bokeh  # noqa: F401
+                board = f", dashboard {client.dashboard_link}"
+            except ImportError:
+                board = ""
+            say(f"dask: {len(client.scheduler_info()['workers'])} workers, scheduler "
+                f"{client.scheduler.address}{board}")
+            self.submit(client, todo, *blobs)
+            self.collect(progress)
+            progress.close()
+        except KeyboardInterrupt:
+            progress.close()
+            for fut in self.futures:
+                fut.cancel()
+            done_now = self.n_kept + self.summary["ran"]
+            raise SweepInterrupted(
+                f"{stop.name or 'interrupted'}: {done_now} of {len(self.sweep.runs)} runs are "
+                f"in {self.out / 'sweep.csv'}; the same command resumes the others",
+                stop.code) from None
+        finally:
+            stop.restore()
+            import logging
+
+            logging.getLogger("distributed").setLevel(logging.CRITICAL)  # quiet teardown
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+    def submit(self, client, todo, blobs, per_run):
+        sweep = self.sweep
+        shared = client.scatter(blobs, broadcast=True)
+        for run in todo:
+            mine = per_run[run.index]
+            fut = client.submit(run_task, run.index, run.scenario.to_toml(), mine,
+                                {sha: shared[sha] for sha in set(mine.values())},
+                                list(sweep.metrics), sweep.threshold, self.keep_runs,
+                                sweep.run_timeout,
+                                key=f"tmr-run-{sweep.name}-{run.index}-{run.key}", pure=False)
+            self.futures[fut] = run
+
+    def collect(self, progress):
+        from distributed import as_completed
+
+        finished = 0
+        for fut in as_completed(self.futures):
+            run = self.futures[fut]
+            try:
+                result = fut.result()
+            except Exception as exc:  # the worker died (a crash), or was lost
+                result = _lost(exc)
+            self.table.append(table_row(self.sweep, run, result))
+            if self.keep_runs and result.get("files"):
+                self.keep(run, result["files"])
+            self.summary["ran"] += 1
+            self.summary["failed"] += result["status"] != "done"
+            finished += 1
+            progress.update(finished, finished)
+
+    def keep(self, run, files):
+        where = self.out / "runs" / f"{run.index:04d}"
+        if where.is_symlink():
+            raise OutputError(f"{where} is a symbolic link (to {os.readlink(where)}); this "
+                              "tool writes only into its output folder: remove the link")
+        where.mkdir(parents=True, exist_ok=True)
+        for name, data in files.items():
+            write_bytes(where / name, data)
+
+
+def _lost(exc) -> dict:
+    """The result of a run whose worker died or failed."""
+    name = type(exc).__name__
+    why = ("its worker died (the process running it ended: a crash or a kill)"
+           if "Cancelled" in name or "forgotten" in str(exc) or "KilledWorker" in name else
+           f"the worker running it failed ({name}: {exc})")
+    return {"status": "failed", "error": why, "diverged_at": None, "metrics": {}, "files": {},
+            "wall_time_s": float("nan")}
+
+
+class SweepInterrupted(RuntimeError):
+    """SIGINT or SIGTERM stopped a sweep; the finished runs are kept and the same command
+    resumes.  ``exit_code`` is 130 or 143."""
+
+    def __init__(self, message, exit_code):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+class _SweepSignals:
+    """SIGINT and SIGTERM as KeyboardInterrupt in the sweep's loop, so that the cluster, its
+    semaphores and the folder's lock are released in order."""
+
+    def __init__(self):
+        self.name, self.code, self._saved = None, 130, {}
+
+    def install(self):
+        if threading_main():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._saved[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        self.name = "terminated" if signum == signal.SIGTERM else "interrupted"
+        self.code = 128 + signum
+        raise KeyboardInterrupt
+
+    def restore(self):
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+        self._saved.clear()
+
+
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
