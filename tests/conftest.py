@@ -1,9 +1,12 @@
-"""Shared fixtures: the FMUs built once per test session, in a child process."""
+"""Shared fixtures: the FMUs built once per test run (whatever the number of pytest-xdist
+workers), in a child process; per-worker caches."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -11,24 +14,48 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def pytest_configure(config):
+    """One temporary folder for the whole test run, made by the controlling process (with
+    pytest-xdist, before the workers start: they inherit it): the block FMUs are built there
+    once, by the first worker that needs them (:func:`fmu_dir`)."""
+    if not hasattr(config, "workerinput") and "TMR_TEST_RUN_DIR" not in os.environ:
+        os.environ["TMR_TEST_RUN_DIR"] = tempfile.mkdtemp(prefix="tmr-tests-")
+        config._tmr_run_dir = os.environ["TMR_TEST_RUN_DIR"]
+
+
+def _worker() -> str:
+    return os.environ.get("PYTEST_XDIST_WORKER", "main")
+
+
 @pytest.fixture(scope="session")
-def fmu_dir(tmp_path_factory) -> Path:
-    """All nine FMUs built into a temporary folder by a child process (never build and load
-    in one process: PythonFMU's builder leaves the slave modules imported)."""
-    dest = tmp_path_factory.mktemp("fmus")
-    subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--quiet", "--dest", str(dest)],
-                   check=True)
+def fmu_dir() -> Path:
+    """All the block FMUs, built once per test run into the run's temporary folder by a child
+    process (never build and load in one process: PythonFMU's builder leaves the slave modules
+    imported); the other workers wait for the first one's build (a file lock)."""
+    import fcntl
+
+    base = Path(os.environ["TMR_TEST_RUN_DIR"])
+    dest = base / "fmus"
+    with open(base / "fmus.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not (dest / ".built").is_file():
+            dest.mkdir(exist_ok=True)
+            env = dict(os.environ, TMR_CACHE_DIR=str(base / "build-cache"))
+            subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--quiet", "--dest",
+                            str(dest)], check=True, env=env)
+            (dest / ".built").write_text("")
     return dest
 
 
 @pytest.fixture(scope="session", autouse=True)
 def _fmus_outside_the_checkout(fmu_dir):
     """Every command the tests start (the CLI in subprocesses too) builds and finds the FMUs
-    in the session's temporary folder, never in the checkout's fmus/; caches likewise go to a
-    temporary TMR_CACHE_DIR."""
+    in the run's temporary folder, never in the checkout's fmus/; caches likewise go to a
+    temporary TMR_CACHE_DIR of this worker's own."""
     saved = {k: os.environ.get(k) for k in ("TMR_FMU_DIR", "TMR_CACHE_DIR")}
     os.environ["TMR_FMU_DIR"] = str(fmu_dir)
-    os.environ["TMR_CACHE_DIR"] = str(fmu_dir.parent / "tmr-cache")  # never the user's
+    # never the user's cache, and one of its own per worker
+    os.environ["TMR_CACHE_DIR"] = str(fmu_dir.parent / f"tmr-cache-{_worker()}")
     yield
     for k, v in saved.items():
         if v is None:
@@ -92,6 +119,9 @@ _EXIT_STATUS = []
 
 def pytest_sessionfinish(session, exitstatus):
     _EXIT_STATUS.append(int(exitstatus))
+    run_dir = getattr(session.config, "_tmr_run_dir", None)
+    if run_dir:  # the controlling process made it: the workers are done with it
+        shutil.rmtree(run_dir, ignore_errors=True)
 
 
 @pytest.hookimpl(trylast=True)

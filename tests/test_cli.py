@@ -81,12 +81,20 @@ def test_run_failure_exits_1_and_keeps_partial_results(tmp_path):
 
 def test_compare_prints_both_readings(tmp_path):
     r = cli("compare", "scenarios/paper.toml", "--swap", "observer=FTESO,LESO",
-            "--stop-time", "0.02", "--out", tmp_path / "cmp", "--quiet")
+            "--stop-time", "0.02", "--out", tmp_path / "cmp")
     assert r.returncode == 0, r.stderr
     for needle in ("znn", "estimation", "int |e_v| dt", "int t|e_w| dt", "FTESO", "LESO",
                    "paper FTESO"):
         assert needle in r.stdout
     assert (tmp_path / "cmp" / "compare_errors.png").is_file()
+    # --quiet: "print nothing but errors", as its help says (issue 31 #8)
+    r = cli("compare", "scenarios/paper.toml", "--swap", "observer=FTESO,LESO",
+            "--stop-time", "0.02", "--out", tmp_path / "cmp", "--force", "--quiet")
+    assert (r.returncode, r.stdout, r.stderr) == (0, "", "")
+    # a second --swap is refused, not silently dropped (issue 31 #7)
+    r = cli("compare", "scenarios/paper.toml", "--swap", "observer=FTESO,LESO", "--swap",
+            "robot=TrackedRobot", "--stop-time", "0.02", "--out", tmp_path / "cmp2")
+    assert r.returncode == 1 and "compare varies one block: give --swap once" in r.stderr
 
 
 def test_info_lists_ports_units_defaults():
@@ -185,7 +193,9 @@ def test_a_negative_number_reaches_the_checks_and_start_time_is_taken(tmp_path):
     r = cli("run", "scenarios/paper.toml", "--stop-time", "0.01", "--step-size", "-1e-4",
             "--out", tmp_path / "neg")
     assert r.returncode == 1
-    assert "experiment.step: error: -0.0001 must be a positive number of seconds" in r.stderr
+    # blamed on the option that gave it (issue 31 #5), not on the scenario file
+    assert ("command line: --step-size -0.0001 (experiment.step): error: -0.0001 must be a "
+            "positive number of seconds") in r.stderr
     r = cli("run", "scenarios/paper.toml", "--start-time", "1.0", "--stop-time", "1.02",
             "--out", tmp_path / "late", "--quiet", "--no-plots")
     assert r.returncode == 0, r.stderr

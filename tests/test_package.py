@@ -172,7 +172,7 @@ def test_compare_through_the_api_gives_the_clis_table(tmp_path):
     assert set(result.indices) == {"FTESO", "LESO"}
     r = subprocess.run([sys.executable, "-m", "tmr_cosim.cli", "compare", "paper", "--swap",
                         "observer=FTESO,LESO", "--stop-time", "0.05", "--no-plots", "--out",
-                        str(tmp_path / "cli"), "--quiet"], capture_output=True, text=True,
+                        str(tmp_path / "cli")], capture_output=True, text=True,
                        cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "cmp" / "indices.txt").read_text() == \

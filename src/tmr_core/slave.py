@@ -51,38 +51,16 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass
 from types import MethodType
 from xml.etree.ElementTree import Element, SubElement
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
+from .accessors import accessor as _accessor, ramp_setter as _ramp_setter
 from .mathfn import StepTooLong, first_non_finite
 from .params import CHECKS, RELATIONS, check_value, relation_problems
-
-#: SI base-unit exponents of every unit the blocks use (FMI 2.0 ``BaseUnit`` attributes).
-UNITS = {
-    "m": {"m": 1},
-    "s": {"s": 1},
-    "rad": {"rad": 1},
-    "kg": {"kg": 1},
-    "m/s": {"m": 1, "s": -1},
-    "rad/s": {"rad": 1, "s": -1},
-    "m/s2": {"m": 1, "s": -2},
-    "rad/s2": {"rad": 1, "s": -2},
-    "m/s3": {"m": 1, "s": -3},
-    "rad/s3": {"rad": 1, "s": -3},
-    "kg.m2": {"kg": 1, "m": 2},
-    "N": {"kg": 1, "m": 1, "s": -2},
-    "N.m": {"kg": 1, "m": 2, "s": -2},
-    "N.m/s": {"kg": 1, "m": 2, "s": -3},
-    "1/s": {"s": -1},
-    "1/m": {"m": -1},
-    "1/m2": {"m": -2},
-}
-
-PARAMETER, INPUT, OUTPUT = "parameter", "input", "output"
+from .variables import INPUT, OUTPUT, PARAMETER, UNITS, Var, inp, out, param  # noqa: F401
 
 #: References that offset a reference-count bug of PythonFMU 0.7.0's stock binary (the fallback
 #: runtime only).  At every fmi2Instantiate its ``findClass`` re-executes the slave script in
@@ -103,103 +81,12 @@ def pin_module_globals(namespace: dict) -> None:
         _MODULE_DICT_PINS.append(namespace)
 
 
-@dataclass(frozen=True)
-class Var:
-    """One FMI variable of a block.
-
-    ``depends``: for an output, the inputs it depends on directly (feedthrough); empty for an
-    output of the state.  ``init_depends``: further parameters and inputs it depends on in
-    Initialization Mode (for ``InitialUnknowns``).  ``check``: for a parameter, a key of
-    :data:`tmr_core.params.CHECKS`.
-    """
-
-    name: str
-    causality: str
-    unit: str = ""
-    description: str = ""
-    start: float = 0.0
-    type: str = "Real"
-    check: str = "finite"
-    depends: tuple = ()
-    init_depends: tuple = ()
-
-    def __post_init__(self):
-        if self.unit and self.unit not in UNITS:
-            raise ValueError(f"variable {self.name}: unit {self.unit!r} is not in UNITS")
-        if self.check not in CHECKS:
-            raise ValueError(f"variable {self.name}: check {self.check!r} is not in CHECKS")
-        if not self.description:
-            raise ValueError(f"variable {self.name} has no description")
-
-
-def param(name, start, unit, description, check="finite", type="Real"):
-    return Var(name, PARAMETER, unit, description, start, type, check)
-
-
-def inp(name, unit, description, start=0.0):
-    return Var(name, INPUT, unit, description, start)
-
-
-def out(name, unit, description, depends=(), init_depends=()):
-    return Var(name, OUTPUT, unit, description, 0.0, depends=tuple(depends),
-               init_depends=tuple(init_depends))
-
-
 _CAUSALITY = {PARAMETER: Fmi2Causality.parameter, INPUT: Fmi2Causality.input,
               OUTPUT: Fmi2Causality.output}
 
 
 def _where(t: float, h: float) -> str:
     return f"in the step from t = {t:.9g} s to t = {t + h:.9g} s (step {h:.3g} s)"
-
-
-def _accessor(names: tuple, what: str):
-    """A function ``get(self) -> [self.a, self.b, ...]`` or ``set(self, values)`` doing
-    ``self.a, self.b, ... = values``, for the attribute names ``names``.
-
-    Compiled from source, as :mod:`dataclasses` does, because it runs at every FMI call:
-    for the robot's seven outputs this getter takes 0.18 us where ``list(attrgetter(...))``
-    takes 0.44 us, and this setter 0.13 us where a ``setattr`` loop over five inputs takes
-    1.0 us.  The names are the block's own variable names (checked to be identifiers).
-    """
-    for name in names:
-        if not name.isidentifier():
-            raise ValueError(f"variable name {name!r} is not an identifier")
-    fields = "".join(f"self.{name}, " for name in names)
-    if what == "get":
-        source = f"def get_(self):\n    return [{fields}]\n"
-    else:
-        source = f"def set_(self, values):\n    {fields or '()'} = values\n"
-    namespace = {}
-    exec(source, namespace)  # noqa: S102 (identifiers only, see above)
-    return namespace[f"{what}_"]
-
-
-def _ramp_setter(names: tuple, vrs: tuple):
-    """``set_(self, orders, values)`` for the inputs ``names`` (value references ``vrs``):
-    stores their first derivatives, or (orders other than 1, a non-finite value, derivatives
-    already set this step) hands the call to ``set_real_input_derivatives``, the general path
-    with its messages.  Compiled like :func:`_accessor`."""
-    for name in names:
-        if not name.isidentifier():
-            raise ValueError(f"variable name {name!r} is not an identifier")
-    n = len(names)
-    vals = ", ".join(f"v{i}" for i in range(n)) + ("," if n == 1 else "")
-    items = ", ".join(f"{name!r}: v{i}" for i, name in enumerate(names))
-    ends = "".join(f"    self.{name} = self.{name} + s[{i}] * h\n"
-                   for i, name in enumerate(names))
-    source = (f"def end_(self, h, s):\n{ends or '    pass'}\n"
-              f"def set_(self, orders, values):\n"
-              f"    if self._slopes or orders.count(1) != {n}:\n"
-              f"        return self.set_real_input_derivatives(VRS, orders, values)\n"
-              f"    {vals} = values\n"
-              f"    if not isfinite({' + '.join(f'v{i}' for i in range(n)) or '0.0'}):\n"
-              f"        return self.set_real_input_derivatives(VRS, orders, values)\n"
-              f"    self._slopes = {{{items}}}\n"
-              f"    self._ramp = (NAMES, values, end_)\n")
-    namespace = {"isfinite": math.isfinite, "NAMES": names, "VRS": vrs}
-    exec(source, namespace)  # noqa: S102 (identifiers only, see above)
-    return namespace["set_"]
 
 
 class BlockSlave(Fmi2Slave):

@@ -280,12 +280,3 @@ class FixedStep(Algorithm):
         if failed is not None:
             self.raise_failure(failed, t, t_next, self.h)
         return t_next
-
-
-def for_scenario(checked) -> Algorithm:
-    """The algorithm a scenario asks for."""
-    if checked.scenario.experiment.step_control:
-        from .step_control import StepControl
-
-        return StepControl(checked)
-    return FixedStep(checked)

@@ -46,6 +46,8 @@ class Result:
     scenario: Scenario
     warnings: list = field(default_factory=list)
     out: Path | None = None
+    #: the blocks built first (missing or stale), with ``build=True``
+    built: list = field(default_factory=list)
 
     @property
     def data(self):
@@ -95,6 +97,8 @@ class Comparison:
     out: Path | None = None
     #: what the checks of the variants say once (a no_feedthrough a variant ignores)
     notes: list = field(default_factory=list)
+    #: the blocks built first (missing or stale)
+    built: list = field(default_factory=list)
 
 
 def scenarios() -> list[str]:
@@ -213,8 +217,7 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
                        output_interval=output_interval, algorithm=algorithm,
                        input_interpolation=input_interpolation, step_tolerance=step_tolerance,
                        step_min=step_min, step_max=step_max)
-    if build:
-        ensure_fmus(sc, fmu_dir)
+    built = ensure_fmus(sc, fmu_dir) if build else []
     names = list(DEFAULT) if metrics is True else list(metrics or [])
     cache = FMUCache()
     try:
@@ -225,7 +228,8 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
     finally:
         cache.cleanup()
     return Result(run, run.metrics, run.integrals, run.meta, checked.scenario,
-                  [str(w) for w in checked.warnings], Path(out) if out is not None else None)
+                  [str(w) for w in checked.warnings], Path(out) if out is not None else None,
+                  built)
 
 
 def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **options) -> Comparison:
@@ -250,7 +254,8 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
     say = print if progress else (lambda *a, **k: None)
     base = _lenient(load_scenario(scenario, no_feedthrough=options.pop("no_feedthrough", None)),
                     block)
-    notes = _check_variants(base, block, variants, set_, options)
+    notes, built = _check_variants(base, block, variants, set_, options)
+    options["build"] = False  # built by the checks
 
     def run_all():
         indices, runs = {}, {}
@@ -267,7 +272,7 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
         if out is not None:
             write_text(Path(out) / "indices.txt", format_indices_table(indices) + "\n")
         return Comparison(block, indices, runs, table, Path(out) if out is not None else None,
-                          notes)
+                          notes, built)
 
     if out is None:
         return run_all()
@@ -295,31 +300,77 @@ def _check_variants(base, block, variants, set_, options):
     from .scenario import ScenarioError
 
     settings = {k: v for k, v in options.items() if k in BY_API}
-    problems, notes = [], []
+    problems, notes, built = [], [], []
     for fmu in variants:
         try:
-            checked = validate(base, swap={block: fmu}, set=set_, fmu_dir=options.get("fmu_dir"),
-                               build=options.get("build", True), **settings)
+            sc = load_scenario(base, swap={block: fmu}, set=set_, **settings)
+            if options.get("build", True):
+                built += [n for n in ensure_fmus(sc, options.get("fmu_dir")) if n not in built]
+            checked = validate(sc, fmu_dir=options.get("fmu_dir"), build=False)
         except ScenarioError as exc:
             problems += [p for p in exc.problems if p not in problems]
             continue
         notes += [n for n in checked.notes if "no_feedthrough" in n and n not in notes]
     if [p for p in problems if not p.warning]:
         raise ScenarioError(problems, f"the comparison of {len(variants)} variants of {block}")
-    return notes
+    return notes, built
 
 
-def run_sweep(sweep, *, out, workers=None, scheduler=None, stop_time=None, keep_runs=False,
-              fmu_dir=None, progress=False, force=False) -> list[dict]:
-    """Run a sweep file (a built-in sweep's name such as ``"observers"``, or a path) on Dask,
-    writing ``out/sweep.csv`` as runs finish (the same call again resumes), and return its
-    rows (one dict per run: the varied values, the metrics, the status)."""
+class SweepResult(list):
+    """The rows of ``sweep.csv``, one dict per run, numbers as numbers (the index an int,
+    metrics and numeric values floats, a metric that has no value ``None``), with the run's
+    ``summary`` (runs, skipped, ran, failed, wall_time_s), ``table`` (the path of sweep.csv)
+    and ``figures`` (sweep.png, where drawn)."""
+
+    def __init__(self, rows, summary=None, table=None, figures=()):
+        super().__init__(rows)
+        self.summary, self.table, self.figures = dict(summary or {}), table, list(figures)
+
+    @property
+    def rows(self) -> list:
+        return list(self)
+
+
+def _typed_cell(key: str, text):
+    if text is None or text == "":
+        return None
+    if key in ("key", "status", "error"):
+        return text
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def load_sweep(sweep, *, stop_time=None, fmu_dir=None, build=True):
+    """The checked sweep file (a built-in sweep's name, or a path), every run's scenario
+    checked against its FMUs (built first, unless ``build=False``); nothing is run."""
     from .build import ensure_built
-    from .sweep import load, read_table
+    from .sweep import load
+
+    if build:
+        ensure_built(locations.block_names(), dest=fmu_dir, quiet=True)
+    return load(sweep, stop=stop_time, fmu_dir=fmu_dir)
+
+
+def run_sweep(sweep, *, out=None, workers=None, scheduler=None, stop_time=None,
+              keep_runs=False, fmu_dir=None, progress=False, force=False,
+              plots=False) -> SweepResult:
+    """Run a sweep file (a built-in sweep's name such as ``"observers"``, or a path) on Dask,
+    writing ``out/sweep.csv`` (default ``out/<sweep name>``) as runs finish (the same call
+    again resumes), and ``sweep.png`` with ``plots=True``; return its rows
+    (:class:`SweepResult`).  Run from a script, the call needs no ``if __name__ ==
+    "__main__":`` guard: the workers do not import the script."""
+    from .sweep import plot_sweep, read_table
     from .sweep import run_sweep as _run
 
-    ensure_built(locations.block_names(), dest=fmu_dir, quiet=True)
-    spec = load(sweep, stop=stop_time, fmu_dir=fmu_dir)
-    _run(spec, Path(out), workers=workers, scheduler=scheduler, keep_runs=keep_runs,
-         quiet=not progress, fmu_dir=fmu_dir, force=force)
-    return read_table(Path(out) / "sweep.csv")
+    spec = load_sweep(sweep, stop_time=stop_time, fmu_dir=fmu_dir)
+    out = Path(out) if out is not None else Path("out") / spec.name
+    summary = _run(spec, out, workers=workers, scheduler=scheduler, keep_runs=keep_runs,
+                   quiet=not progress, fmu_dir=fmu_dir, force=force)
+    rows = read_table(out / "sweep.csv")
+    figures = plot_sweep(spec, rows, out) if plots else []
+    return SweepResult([{k: _typed_cell(k, v) for k, v in r.items()} for r in rows], summary,
+                       out / "sweep.csv", figures)

@@ -117,3 +117,45 @@ def builtin(name: str, kind: str = "scenarios") -> Path | None:
     folder = scenarios_dir() if kind == "scenarios" else sweeps_dir()
     path = folder / f"{name}.toml"
     return path if path.is_file() and "/" not in name else None
+
+
+def builtin_dir(kind: str = "scenarios") -> Path:
+    """The folder of the built-in scenarios (or ``kind="sweeps"``)."""
+    return scenarios_dir() if kind == "scenarios" else sweeps_dir()
+
+
+def builtin_descriptions(kind: str = "scenarios") -> dict:
+    """``{name: description}`` of the built-in scenarios (or sweeps), as their files say."""
+    import tomllib
+
+    out = {}
+    for name in builtin_names(kind):
+        try:
+            data = tomllib.loads((builtin_dir(kind) / f"{name}.toml").read_text())
+            out[name] = str(data.get("description", ""))
+        except (OSError, ValueError):
+            out[name] = ""
+    return out
+
+
+def copy_builtins(dest: Path, force: bool = False) -> int:
+    """Copy the built-in scenarios and sweeps into ``dest/scenarios`` and ``dest/sweeps``;
+    the number of files.  Files that are there are refused (nothing copied) unless
+    ``force``."""
+    import shutil
+
+    from .outdir import OutputError
+
+    pairs = [(builtin_dir(kind) / f"{name}.toml", dest / kind / f"{name}.toml")
+             for kind in ("scenarios", "sweeps") for name in builtin_names(kind)]
+    there = [str(d) for _, d in pairs if d.exists() or d.is_symlink()]
+    if there and not force:
+        raise OutputError(f"{dest}: {len(there)} of the files are there already ("
+                          f"{', '.join(there[:3])}{', ...' if len(there) > 3 else ''}); "
+                          "nothing was copied; --force replaces them")
+    for src, dst in pairs:
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        if dst.is_symlink():
+            dst.unlink()
+        shutil.copyfile(src, dst)
+    return len(pairs)

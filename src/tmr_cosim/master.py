@@ -35,17 +35,26 @@ import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .algorithm import (EXTRAPOLATED, HELD, HELD_NEXT, INTERPOLATED, coupling,  # noqa: F401
-                        describe_order, for_scenario)
+from .algorithm import (EXTRAPOLATED, HELD, HELD_NEXT, INTERPOLATED, Algorithm,  # noqa: F401
+                        FixedStep, coupling, describe_order)
 from .fmu import FMUCache, FMUCallError
 from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, SignalWatch,
                         TimeLimit, TimeLimitWatch)
 from .outdir import DiskFull, OutputError, RunFolder, write_json, write_text
 from .plan import NonFiniteError, Terminated
 from .scenario import Checked
+from .step_control import StepControl
 
 __all__ = ["Execution", "RunError", "Interrupted", "NonFiniteError", "TimeLimit", "RunResult",
            "Progress", "coupling", "describe_order"]
+
+
+def for_scenario(checked) -> Algorithm:
+    """The algorithm a scenario asks for: the step control where it gives a tolerance, else
+    the fixed grid."""
+    if checked.scenario.experiment.step_control:
+        return StepControl(checked)
+    return FixedStep(checked)
 
 
 class RunError(RuntimeError):

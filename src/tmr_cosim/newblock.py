@@ -63,46 +63,12 @@ def _call(fn: str, args: list) -> str:
                      [f"            {args[-1]}),"])
 
 
-def source(name: str, iface, like: str) -> str:
-    """The slave script of block ``name`` with the interface ``iface`` (see the module
-    docstring)."""
-    from tmr_core.params import CHECKS
-    from tmr_core.slave import UNITS
-
-    lines = []
-    params = [iface.variables[n] for n in iface.names("parameter")]
-    inputs = [iface.variables[n] for n in iface.names("input")]
-    outputs = [iface.variables[n] for n in iface.names("output")]
-    foreign = []
-
-    def unit(var):
-        if var.unit and var.unit not in UNITS:
-            foreign.append(f"{var.name} [{var.unit}]")
-            return ""
-        return var.unit or ""
-
-    for v in params:
-        check = iface.checks.get(v.name, "finite")
-        check = check if check in CHECKS else "finite"
-        typ = ', type="Integer"' if v.type == "Integer" else ""
-        start = v.start if isinstance(v.start, (int, float)) and not isinstance(v.start, bool) \
-            else 0.0
-        lines.append(_call("param", [repr(v.name), repr(start), repr(unit(v)),
-                                     _text(v.description or v.name), repr(check) + typ]))
-    for v in inputs:
-        lines.append(_call("inp", [repr(v.name), repr(unit(v)), _text(v.description or v.name)]))
-    for v in outputs:
-        deps = tuple(v.depends) if v.declared else tuple(iface.names("input"))
-        lines.append(_call("out", [repr(v.name), repr(unit(v)), _text(v.description or v.name),
-                                   f"depends={deps!r}"]))
-    sets = "\n".join(f"        self.{v.name} = 0.0" for v in outputs) or "        pass"
-    note = ("\n\nUnits this project's adapter does not know were left out: "
-            + ", ".join(foreign) + ".") if foreign else ""
-    description = f"{name}: a new block with the ports of {iface.model_name} (replace this line)"
-    return f'''"""{name} FMU: {description}.
+#: the slave script new-block writes (str.format: name, description, like, model, note,
+#: lines, sets)
+TEMPLATE = '''"""{name} FMU: {description}.
 
 Made by ``tmr-cosim new-block {name} --like {like}``: the ports, units, parameter defaults and
-checks and the declared output dependencies of {iface.model_name}, on this project's adapter
+checks and the declared output dependencies of {model}, on this project's adapter
 (``tmr_core.slave.BlockSlave``: see docs/own-block.md).  Replace the model below: as written it
 keeps no state and holds every output at 0.  An output listed with ``depends=(...)`` feeds
 through from those inputs within a step; ``depends=()`` means it is computed from the state
@@ -116,7 +82,7 @@ class {name}(Fmi2Slave):
     """{description}."""
 
     VARIABLES = (
-{chr(10).join(lines)}
+{lines}
     )
     #: names of the state components (for messages when one becomes non-finite)
     STATE_NAMES = ()
@@ -136,6 +102,50 @@ class {name}(Fmi2Slave):
         """Every output from the state and the current inputs."""
 {sets}
 '''
+
+
+def source(name: str, iface, like: str) -> str:
+    """The slave script of block ``name`` with the interface ``iface`` (see the module
+    docstring)."""
+    lines, foreign = _variable_lines(iface)
+    outputs = [iface.variables[n] for n in iface.names("output")]
+    sets = "\n".join(f"        self.{v.name} = 0.0" for v in outputs) or "        pass"
+    note = ("\n\nUnits this project's adapter does not know were left out: "
+            + ", ".join(foreign) + ".") if foreign else ""
+    description = f"{name}: a new block with the ports of {iface.model_name} (replace this line)"
+    return TEMPLATE.format(name=name, description=description, like=like,
+                           model=iface.model_name, note=note, lines="\n".join(lines), sets=sets)
+
+
+def _variable_lines(iface):
+    """The ``VARIABLES`` entries (``param``, ``inp``, ``out``) of the interface's ports, and
+    the ports whose units the adapter does not know (left without one)."""
+    from tmr_core.params import CHECKS
+    from tmr_core.slave import UNITS
+
+    lines, foreign = [], []
+
+    def unit(var):
+        if var.unit and var.unit not in UNITS:
+            foreign.append(f"{var.name} [{var.unit}]")
+            return ""
+        return var.unit or ""
+
+    for v in (iface.variables[n] for n in iface.names("parameter")):
+        check = iface.checks.get(v.name, "finite")
+        check = check if check in CHECKS else "finite"
+        typ = ', type="Integer"' if v.type == "Integer" else ""
+        start = v.start if isinstance(v.start, (int, float)) and not isinstance(v.start, bool) \
+            else 0.0
+        lines.append(_call("param", [repr(v.name), repr(start), repr(unit(v)),
+                                     _text(v.description or v.name), repr(check) + typ]))
+    for v in (iface.variables[n] for n in iface.names("input")):
+        lines.append(_call("inp", [repr(v.name), repr(unit(v)), _text(v.description or v.name)]))
+    for v in (iface.variables[n] for n in iface.names("output")):
+        deps = tuple(v.depends) if v.declared else tuple(iface.names("input"))
+        lines.append(_call("out", [repr(v.name), repr(unit(v)), _text(v.description or v.name),
+                                   f"depends={deps!r}"]))
+    return lines, foreign
 
 
 def new_block(name: str, like: str, folder=None, fmu_dir=None) -> Path:

@@ -26,7 +26,7 @@ from .results import read_results
 from .load import read
 from .outdir import RunFolder, write_json, write_text
 from .scenario import check
-from .study import COUPLINGS, LABEL, QUANTITIES, format_study, plot_study, step_study
+from .study import COUPLINGS, LABEL, format_study, plot_study, step_study
 
 PAPER_TABLE5 = {"noise-free": (1.11, 1.689), "noisy": (1.115, 1.693)}
 CONT = dict(method="RK45", rtol=1e-7, atol=1e-9)   # verified in the report
@@ -121,22 +121,8 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
     plot_overlay({k: runs[k] for k in ("FTESO", "LESO", "FESO")}, figs / "observers")
     data["motors"] = _motor_runs(out, stop, couplings[-1], quiet)
 
-    # verify the continuous solver's accuracy on the first second against a tight DOP853
     sc = read(locations.scenarios_dir() / "paper.toml")
-    cfg = LoopConfig.from_scenario(sc)
-    horizon = min(1.0, stop)
-    a, ia = ContinuousLoop(cfg).run(stop=horizon, record_dt=1e-3, indices=True, **CONT)
-    b, ib = ContinuousLoop(cfg).run(stop=horizon, record_dt=1e-3, indices=True,
-                                    method="DOP853", rtol=1e-10, atol=1e-12)
-    data["continuous_check"] = {
-        "horizon": horizon,
-        "max_position_difference": float(np.max(np.hypot(a["robot.x"] - b["robot.x"],
-                                                         a["robot.y"] - b["robot.y"]))),
-        "max_v_difference": float(np.max(np.abs(a["robot.v"] - b["robot.v"]))),
-        "IAE_znn_v": [ia["indices"]["znn_v"]["IAE"], ib["indices"]["znn_v"]["IAE"]],
-        "cost": {CONT["method"]: [ia["wall_time_s"], ia["rhs_evaluations"]],
-                 "DOP853 1e-10": [ib["wall_time_s"], ib["rhs_evaluations"]]},
-    }
+    data["continuous_check"] = _continuous_check(sc, stop)
 
     _say(quiet, f"step-size study over {study_stop:g} s ...")
     steps = [1e-3, 5e-4, 2.5e-4, 1e-4, 5e-5, 2.5e-5]
@@ -150,6 +136,24 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
     write_json(out / "data.json", data)
     write_text(out / "report.md", _report(data, study_text, bound))
     return out / "report.md"
+
+
+def _continuous_check(sc, stop) -> dict:
+    """The continuous solver's accuracy on the first second, against a tight DOP853."""
+    cfg = LoopConfig.from_scenario(sc)
+    horizon = min(1.0, stop)
+    a, ia = ContinuousLoop(cfg).run(stop=horizon, record_dt=1e-3, indices=True, **CONT)
+    b, ib = ContinuousLoop(cfg).run(stop=horizon, record_dt=1e-3, indices=True,
+                                    method="DOP853", rtol=1e-10, atol=1e-12)
+    return {
+        "horizon": horizon,
+        "max_position_difference": float(np.max(np.hypot(a["robot.x"] - b["robot.x"],
+                                                         a["robot.y"] - b["robot.y"]))),
+        "max_v_difference": float(np.max(np.abs(a["robot.v"] - b["robot.v"]))),
+        "IAE_znn_v": [ia["indices"]["znn_v"]["IAE"], ib["indices"]["znn_v"]["IAE"]],
+        "cost": {CONT["method"]: [ia["wall_time_s"], ia["rhs_evaluations"]],
+                 "DOP853 1e-10": [ib["wall_time_s"], ib["rhs_evaluations"]]},
+    }
 
 
 #: the metrics of the track-motor table (docs/actuators.md)
@@ -230,9 +234,58 @@ def _settle_text(run, stop):
     return out
 
 
+#: the report's last section: where the results differ from the paper's, and why
+DIFFERENCES = [
+    "- **The gap between the co-simulation and the continuous loop was the coupling, "
+    "not co-simulation as such.** With held inputs the co-simulated e_v never goes below "
+    "1e-5 at h = 0.1 ms: the observer sees its measurement as a staircase, and the "
+    "fractional powers of its injections (sig^0.6 of the innovation) rectify the "
+    "staircase into a bias, a plateau that shrinks only as about h^0.6. With the "
+    "master's input interpolation the observer sees the measurement move on a straight "
+    "line over each step, the plateau is gone, and the co-simulation comes to the "
+    "continuous loop's numbers (IAE within about 10 %, the errors' medians within a "
+    "factor of a few of the continuous loop's); the coupling is then of second order "
+    "in h (step-size study). The price: extrapolating the torques makes 0.5 ms "
+    "unstable, where held inputs were stable up to 0.5 ms.",
+    "- **e_omega does not settle, even in continuous time**: the kinematic controller's "
+    "ω̇_c uses ẏ_e = −ω̂ x_e + v_d sin θ_e, without the skid term −ξ it cannot know, so "
+    "the ZNN is fed an ω̇_c that is off by k₂ v_d(t) ξ (0.044 rad/s² at the largest "
+    "v_d ≈ 1.1 m/s), and ė = −γΦ(e) + k₂ v_d ξ keeps |e| ≈ k₂ v_d(t) ξ / (γ g₃), which "
+    "follows the path speed: after 10 s between 8.8e-6 and 2.9e-5 rad/s (median 1.86e-5, "
+    "the FTESO co-simulation). e_v has no such term.",
+    "- **With the paper's noise no error can stay below 1e-5**: the design formula is "
+    "ė = −γΦ(e) + n(t) and the noise n_v = 0.5 cos(2πt) + 0.5 does not vanish, so |e| "
+    "oscillates at about |n|/(γ g₃) ≤ 1/1500 ≈ 7e-4. The paper's 1.115 s and 1.693 s "
+    "cannot come from the equations it prints.",
+    "- **IAE is dominated by the first milliseconds**: e_v(0) = v_c(0) - 0 = 0.5 m/s and "
+    "e_omega(0) = 4 rad/s decay with the time constant 1/(γ g₃) = 0.67 ms. The paper's "
+    "figures are therefore mostly the transient's area, which depends on the (unstated) "
+    "kinematic gains k₁, k₂, k₃ through v_c(0), ω_c(0): we use docs/model.md's choice.",
+    "- LESO and FESO are the paper's references [41], [26] implemented as docs/model.md "
+    "chooses (same gains); their indices depend on that choice. Here FESO comes out "
+    "almost equal to FTESO: the FTESO's extra ε sig^β terms act on large innovations, "
+    "and the observers start on the first measurement, so innovations stay small. The "
+    "paper's FESO is far worse, so its FESO must differ from this one.",
+    "- With held inputs LESO has the smaller ZNN error (its linear injections do not "
+    "rectify the held measurement's staircase), while its estimation error is by far "
+    "the largest, as in the paper: ρ̂₃ follows ρ₃ with the slow root of "
+    "s³ + μ₁s² + μ₂s + μ₃/m.",
+    "- The paper ran Simulink's ode45 at rtol 1e-3, loose for errors of 1e-5; our "
+    "continuous reference is far tighter.",
+]
+
+
 def _report(data, study_text, bound) -> str:
+    L = _intro(data) + _table4(data) + _table5(data, bound)
+    if data.get("motors"):
+        L += [""] + _motor_table(data["motors"])
+    L += _continuous_and_study(data, study_text)
+    L += ["## Differences from the paper, and why", ""] + DIFFERENCES + [""]
+    return "\n".join(L)
+
+
+def _intro(data) -> list:
     stop = data["stop"]
-    couplings = data["couplings"]
     L = [f"# The paper's tables, recomputed ({stop:g} s runs)", "",
          "Co-simulation: the FMUs and the master at h = 0.1 ms (Gauss-Seidel), with the "
          "inputs held over each step (`input_interpolation = \"none\"`) and with the master's "
@@ -245,13 +298,21 @@ def _report(data, study_text, bound) -> str:
         L += [f"**These runs stop at {stop:g} s**, the paper's at 120 s: ITAE grows with the "
               "horizon, so compare orders of magnitude and the ranking, not values. "
               "`tmr-cosim paper --stop 120` gives the full runs.", ""]
-    cols = [_cosim_label(c) for c in couplings] + ["continuous", "paper"]
-    L += ["## Table 4: observer indices", "",
-          "Two readings of the paper's e_c: the ZNN error z_c - z_hat (`znn`) and the "
-          "estimation error z - z_hat (`estimation`).", "",
-          "| index | reading | " + " | ".join(f"{o} {c}" for o in ("FTESO", "LESO", "FESO")
-                                              for c in cols) + " |",
-          "|---|---|" + "---|" * (3 * len(cols))]
+    return L
+
+
+def _columns(data) -> list:
+    return [_cosim_label(c) for c in data["couplings"]] + ["continuous", "paper"]
+
+
+def _table4(data) -> list:
+    couplings, cols = data["couplings"], _columns(data)
+    L = ["## Table 4: observer indices", "",
+         "Two readings of the paper's e_c: the ZNN error z_c - z_hat (`znn`) and the "
+         "estimation error z - z_hat (`estimation`).", "",
+         "| index | reading | " + " | ".join(f"{o} {c}" for o in ("FTESO", "LESO", "FESO")
+                                             for c in cols) + " |",
+         "|---|---|" + "---|" * (3 * len(cols))]
     for kind, ch, pkey in KEYS:
         for reading in ("znn", "estimation"):
             cells = []
@@ -263,12 +324,17 @@ def _report(data, study_text, bound) -> str:
                           _fmt(PAPER_TABLE4[o][pkey])]
             sym = "IAE ∫\\|e\\|dt" if kind == "IAE" else "ITAE ∫t\\|e\\|dt"
             L.append(f"| {sym} {ch} | {reading} | " + " | ".join(cells) + " |")
-    L += ["", f"## Table 5: time for the velocity tracking error to reach and stay below "
-          f"{THRESHOLD:g}", "",
-          f"Theoretical bound (eq. 27, computed from γ, g₁, g₂, l₁, l₂): **{bound:.4g} s**. "
-          "The co-simulated times are read at every communication step by the master.", "",
-          "| case | channel | " + " | ".join(cols) + " |",
-          "|---|---|" + "---|" * len(cols)]
+    return L
+
+
+def _table5(data, bound) -> list:
+    couplings, cols, stop = data["couplings"], _columns(data), data["stop"]
+    L = ["", f"## Table 5: time for the velocity tracking error to reach and stay below "
+         f"{THRESHOLD:g}", "",
+         f"Theoretical bound (eq. 27, computed from γ, g₁, g₂, l₁, l₂): **{bound:.4g} s**. "
+         "The co-simulated times are read at every communication step by the master.", "",
+         "| case | channel | " + " | ".join(cols) + " |",
+         "|---|---|" + "---|" * len(cols)]
     for label, key in (("FTESO", "noise-free"), ("FTESO noisy", "noisy")):
         case = data["cases"][label]
         texts = {c: _settle_text(case[c], stop) for c in couplings}
@@ -278,62 +344,28 @@ def _report(data, study_text, bound) -> str:
                     f"never (settles at {case['continuous']['settle_level'][ch]:.2e})")
             L.append(f"| {key} | {ch} | " + " | ".join(texts[c][ch] for c in couplings)
                      + f" | {cont} | {PAPER_TABLE5[key][i]:g} |")
+    return L
+
+
+def _continuous_and_study(data, study_text) -> list:
     cc = data["continuous_check"]
-    if data.get("motors"):
-        L += [""] + _motor_table(data["motors"])
-    L += ["", "## The continuous reference's accuracy", "",
-          f"Over the first {cc['horizon']:g} s, {CONT['method']} at rtol {CONT['rtol']:g} "
-          f"against DOP853 at rtol 1e-10: max position difference "
-          f"{cc['max_position_difference']:.1e} m, max v difference "
-          f"{cc['max_v_difference']:.1e} m/s, IAE of e_v {cc['IAE_znn_v'][0]:.6e} vs "
-          f"{cc['IAE_znn_v'][1]:.6e}. Cost (s, right-hand-side evaluations): "
-          + ", ".join(f"{k}: {v[0]:.1f} s, {v[1]}" for k, v in cc["cost"].items())
-          + ". The fractional powers make the right-hand side non-Lipschitz at zero "
-            "innovation, so every method needs many small steps; RK45 at the stated "
-            "tolerance was the fastest that agreed with the tight run.", "",
-          f"## Step-size study (sampled loop against the continuous loop, {data['study']['stop']:g} s)",
-          "", "```", study_text, "```", "", "![step study](figures/step_study.png)", "",
-          "## Figures", "",
-          "Noise-free (Figures 4-7 of the paper): `figures/noise_free/`; noisy (Figures 8-10): "
-          "`figures/noisy/`; the observers compared (Figure 3): `figures/observers/`.", "",
-          "![trajectory](figures/noise_free/trajectory.png)",
-          "![errors](figures/noise_free/errors.png)",
-          "![observers](figures/observers/compare_errors.png)", "",
-          "## Differences from the paper, and why", "",
-          "- **The gap between the co-simulation and the continuous loop was the coupling, "
-          "not co-simulation as such.** With held inputs the co-simulated e_v never goes below "
-          "1e-5 at h = 0.1 ms: the observer sees its measurement as a staircase, and the "
-          "fractional powers of its injections (sig^0.6 of the innovation) rectify the "
-          "staircase into a bias, a plateau that shrinks only as about h^0.6. With the "
-          "master's input interpolation the observer sees the measurement move on a straight "
-          "line over each step, the plateau is gone, and the co-simulation comes to the "
-          "continuous loop's numbers (IAE within about 10 %, the errors' medians within a "
-          "factor of a few of the continuous loop's); the coupling is then of second order "
-          "in h (step-size study). The price: extrapolating the torques makes 0.5 ms "
-          "unstable, where held inputs were stable up to 0.5 ms.",
-          "- **e_omega does not settle, even in continuous time**: the kinematic controller's "
-          "ω̇_c uses ẏ_e = −ω̂ x_e + v_d sin θ_e, without the skid term −ξ it cannot know, so "
-          "the ZNN is fed an ω̇_c that is off by k₂ v_d(t) ξ (0.044 rad/s² at the largest "
-          "v_d ≈ 1.1 m/s), and ė = −γΦ(e) + k₂ v_d ξ keeps |e| ≈ k₂ v_d(t) ξ / (γ g₃), which "
-          "follows the path speed: after 10 s between 8.8e-6 and 2.9e-5 rad/s (median 1.86e-5, "
-          "the FTESO co-simulation). e_v has no such term.",
-          "- **With the paper's noise no error can stay below 1e-5**: the design formula is "
-          "ė = −γΦ(e) + n(t) and the noise n_v = 0.5 cos(2πt) + 0.5 does not vanish, so |e| "
-          "oscillates at about |n|/(γ g₃) ≤ 1/1500 ≈ 7e-4. The paper's 1.115 s and 1.693 s "
-          "cannot come from the equations it prints.",
-          "- **IAE is dominated by the first milliseconds**: e_v(0) = v_c(0) - 0 = 0.5 m/s and "
-          "e_omega(0) = 4 rad/s decay with the time constant 1/(γ g₃) = 0.67 ms. The paper's "
-          "figures are therefore mostly the transient's area, which depends on the (unstated) "
-          "kinematic gains k₁, k₂, k₃ through v_c(0), ω_c(0): we use docs/model.md's choice.",
-          "- LESO and FESO are the paper's references [41], [26] implemented as docs/model.md "
-          "chooses (same gains); their indices depend on that choice. Here FESO comes out "
-          "almost equal to FTESO: the FTESO's extra ε sig^β terms act on large innovations, "
-          "and the observers start on the first measurement, so innovations stay small. The "
-          "paper's FESO is far worse, so its FESO must differ from this one.",
-          "- With held inputs LESO has the smaller ZNN error (its linear injections do not "
-          "rectify the held measurement's staircase), while its estimation error is by far "
-          "the largest, as in the paper: ρ̂₃ follows ρ₃ with the slow root of "
-          "s³ + μ₁s² + μ₂s + μ₃/m.",
-          "- The paper ran Simulink's ode45 at rtol 1e-3, loose for errors of 1e-5; our "
-          "continuous reference is far tighter.", ""]
-    return "\n".join(L)
+    return [
+        "", "## The continuous reference's accuracy", "",
+        f"Over the first {cc['horizon']:g} s, {CONT['method']} at rtol {CONT['rtol']:g} "
+        f"against DOP853 at rtol 1e-10: max position difference "
+        f"{cc['max_position_difference']:.1e} m, max v difference "
+        f"{cc['max_v_difference']:.1e} m/s, IAE of e_v {cc['IAE_znn_v'][0]:.6e} vs "
+        f"{cc['IAE_znn_v'][1]:.6e}. Cost (s, right-hand-side evaluations): "
+        + ", ".join(f"{k}: {v[0]:.1f} s, {v[1]}" for k, v in cc["cost"].items())
+        + ". The fractional powers make the right-hand side non-Lipschitz at zero "
+          "innovation, so every method needs many small steps; RK45 at the stated "
+          "tolerance was the fastest that agreed with the tight run.", "",
+        f"## Step-size study (sampled loop against the continuous loop, "
+        f"{data['study']['stop']:g} s)",
+        "", "```", study_text, "```", "", "![step study](figures/step_study.png)", "",
+        "## Figures", "",
+        "Noise-free (Figures 4-7 of the paper): `figures/noise_free/`; noisy (Figures 8-10): "
+        "`figures/noisy/`; the observers compared (Figure 3): `figures/observers/`.", "",
+        "![trajectory](figures/noise_free/trajectory.png)",
+        "![errors](figures/noise_free/errors.png)",
+        "![observers](figures/observers/compare_errors.png)", ""]

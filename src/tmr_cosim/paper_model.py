@@ -166,3 +166,15 @@ def position_error_summary(res) -> str | None:
     dist = np.hypot(res["robot.x"] - res["reference.x_d"], res["robot.y"] - res["reference.y_d"])
     return (f"final position error {dist[-1]:.3e} m (max over the last 10 % of the run "
             f"{dist[int(0.9 * len(dist)):].max():.3e} m)")
+
+
+def run_summary(run, res) -> list[str]:
+    """What ``tmr-cosim run`` prints after a run: the file, its rows and steps and their cost,
+    and (for the paper's loop) how far the robot ended from the reference."""
+    rec = run.record
+    steps = rec.get("steps_done", 0)
+    wall = rec.get("wall_time_s", 0.0)
+    lines = [f"wrote {run.results} ({rec.get('rows', 0)} rows, {steps} steps in "
+             f"{wall:.1f} s, {1e6 * wall / max(steps, 1):.0f} us per step)"]
+    extra = position_error_summary(res)
+    return lines + ([extra] if extra else [])

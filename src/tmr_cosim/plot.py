@@ -96,30 +96,39 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
     plt = _plt()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    t = res["time"]
-    files = []
     suffix = f" ({title})" if title else ""
-    zoom = t[-1] > 2 * ZOOM  # a zoom panel only where the run is longer than the zoom
-    early = t <= ZOOM
-
+    files = []
     if _have(res, "robot.x", "robot.y"):
-        fig, ax = plt.subplots(figsize=(6.5, 5.5))
-        if _have(res, "reference.x_d", "reference.y_d"):
-            ax.plot(res["reference.x_d"], res["reference.y_d"], "k--", lw=1,
-                    label="desired (figure eight)")
-        ax.plot(res["robot.x"], res["robot.y"], "C0", lw=1.3, label="robot")
-        ax.plot(res["robot.x"][:1], res["robot.y"][:1], "C0o", ms=5, label="start")
-        ax.set(xlabel="x [m]", ylabel="y [m]", title="Trajectory" + suffix, aspect="equal")
-        ax.legend(loc="best", fontsize=8)  # where it covers the least of the path
-        ax.grid(alpha=0.3)
-        files += _save(fig, out_dir, "trajectory", formats)
+        files += _trajectory(plt, res, out_dir, suffix, formats)
+    for name, heading, panels in _time_figures(res):
+        if all(any(c in res.dtype.names for c, _ in lines) for _, lines in panels):
+            files += _time_figure(plt, res, name, heading + suffix, panels, out_dir, formats)
+    if _have(res, "controller.e_v", "controller.e_omega"):
+        files += _errors(plt, res, out_dir, suffix, formats)
+    return files
 
+
+def _trajectory(plt, res, out_dir, suffix, formats):
+    fig, ax = plt.subplots(figsize=(6.5, 5.5))
+    if _have(res, "reference.x_d", "reference.y_d"):
+        ax.plot(res["reference.x_d"], res["reference.y_d"], "k--", lw=1,
+                label="desired (figure eight)")
+    ax.plot(res["robot.x"], res["robot.y"], "C0", lw=1.3, label="robot")
+    ax.plot(res["robot.x"][:1], res["robot.y"][:1], "C0o", ms=5, label="start")
+    ax.set(xlabel="x [m]", ylabel="y [m]", title="Trajectory" + suffix, aspect="equal")
+    ax.legend(loc="best", fontsize=8)  # where it covers the least of the path
+    ax.grid(alpha=0.3)
+    return _save(fig, out_dir, "trajectory", formats)
+
+
+def _time_figures(res) -> list:
+    """``[(file name, title, [(y label, [(column, line style)])])]`` of the time figures."""
     desired = dict(color="k", ls="--", lw=1.0, label="desired")
     robot = dict(color="C0", ls="-", lw=1.1, label="robot")
     command = dict(color="k", ls="--", lw=1.0, label="command (kinematic controller)")
     true = dict(color="C0", ls="-", lw=1.1, label="true")
     estimate = dict(color="C1", ls=":", lw=1.6, label="estimate (observer)")
-    figures = [  # name, title, [(ylabel, [(column, style)])]
+    figures = [
         ("pose", "Pose", [
             ("x [m]", [("reference.x_d", desired), ("robot.x", robot)]),
             ("y [m]", [("reference.y_d", desired), ("robot.y", robot)]),
@@ -140,49 +149,78 @@ def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) ->
         cmd = dict(color="k", ls="--", lw=0.9, label="commanded (controller)")
         figures[-1] = ("torques", "Track torques", [
             ("τ_l [N·m]", [("controller.tau_l", cmd), ("motors.tau_l", dict(
-                color="C0", lw=1.1, label="applied (motors)"))]),
+                color="C0", lw=1.1, label="applied τ_l (motors)"))]),
             ("τ_r [N·m]", [("controller.tau_r", cmd), ("motors.tau_r", dict(
-                color="C3", lw=1.1, label="applied (motors)"))])])
-    for name, heading, panels in figures:
-        if not all(any(c in res.dtype.names for c, _ in lines) for _, lines in panels):
-            continue
-        fig, axes = _time_panels(plt, len(panels), heading + suffix, zoom)
-        for row, (ylabel, lines) in enumerate(panels):
-            present = [(c, st) for c, st in lines if c in res.dtype.names]
-            ax = axes[row, 0]
-            for col, style in present:
-                ax.plot(t, res[col], **style)
-            lim = _limits(t, [res[c] for c, _ in present], after=ZOOM)
-            if lim and zoom:
-                ax.set_ylim(*lim)  # the first seconds are in the zoom panel
-            log = name == "torques" and len(present) > 1 and not (lim and zoom)
-            if log:  # commanded 1e5 N m, applied 50 N m: both visible
-                ax.set_yscale("symlog", linthresh=10.0)
-            ax.set_ylabel(ylabel + (" (symmetric log)" if log else ""))
-            ax.grid(alpha=0.3)
-            if not log:
-                ax.ticklabel_format(axis="y", useOffset=False)  # no "+1" above the axis
-            if zoom:
-                zax = axes[row, 1]
-                for col, style in present:
-                    zax.plot(t[early], res[col][early], **style)
-                if name == "torques":  # thousands of N m in the first milliseconds
-                    zax.set_yscale("symlog", linthresh=10.0)
-                zax.grid(alpha=0.3)
-                zax.set_title(f"first {ZOOM:g} s" + (" (symmetric log)" if name == "torques"
-                                                     else ""), fontsize=9)
-        handles, labels = axes[0, 0].get_legend_handles_labels()
-        if any(labels):
-            fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8,
-                       bbox_to_anchor=(0.5, -0.01))
-        for ax in axes[-1]:
-            ax.set_xlabel("t [s]")
-        fig.tight_layout(rect=(0, 0.04, 1, 1))
-        files += _save(fig, out_dir, name, formats)
+                color="C3", lw=1.1, label="applied τ_r (motors)"))])])
+    return figures
 
-    if _have(res, "controller.e_v", "controller.e_omega"):
-        files += _errors(plt, res, out_dir, suffix, formats)
-    return files
+
+def _time_figure(plt, res, name, heading, panels, out_dir, formats):
+    """One figure of time panels: the full run (on limits after the first seconds, where a
+    zoom panel shows those) and the zoom."""
+    t = res["time"]
+    zoom = t[-1] > 2 * ZOOM  # a zoom panel only where the run is longer than the zoom
+    fig, axes = _time_panels(plt, len(panels), heading, zoom)
+    for row, (ylabel, lines) in enumerate(panels):
+        present = [(c, st) for c, st in lines if c in res.dtype.names]
+        _full_panel(axes[row, 0], res, name, ylabel, present, zoom)
+        if zoom:
+            _zoom_panel(axes[row, 1], res, name, present)
+    handles, labels = {}, []
+    for ax in axes[:, 0]:  # every row's curves once (the applied τ_r is only in its row)
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            if lab not in handles:
+                handles[lab] = h
+                labels.append(lab)
+    if labels:
+        fig.legend([handles[lab] for lab in labels], labels, loc="lower center",
+                   ncol=len(labels), fontsize=8, bbox_to_anchor=(0.5, -0.01))
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    return _save(fig, out_dir, name, formats)
+
+
+def _full_panel(ax, res, name, ylabel, present, zoom):
+    t = res["time"]
+    for col, style in present:
+        ax.plot(t, res[col], **style)
+    lim = _limits(t, [res[c] for c, _ in present], after=ZOOM)
+    if lim and zoom:
+        ax.set_ylim(*lim)  # the first seconds are in the zoom panel
+        _say_clipped(ax, res, present, lim)
+    log = name == "torques" and len(present) > 1 and not (lim and zoom)
+    if log:  # commanded 1e5 N m, applied 50 N m: both visible
+        ax.set_yscale("symlog", linthresh=10.0)
+    ax.set_ylabel(ylabel + (" (symmetric log)" if log else ""))
+    ax.grid(alpha=0.3)
+    if not log:
+        ax.ticklabel_format(axis="y", useOffset=False)  # no "+1" above the axis
+
+
+def _say_clipped(ax, res, present, lim):
+    """Where the limits cut curves off, say so on the panel: the largest value off the scale
+    and where to see it."""
+    peaks = [(float(np.nanmax(np.abs(res[c]))), c) for c, _ in present if len(res[c])]
+    off = [(v, c) for v, c in peaks if v > max(abs(lim[0]), abs(lim[1]))]
+    if off:
+        v, c = max(off)
+        ax.annotate(f"{c} reaches {v:.3g} in the first {ZOOM:g} s, off this scale (right)",
+                    (0, 1), xycoords="axes fraction", xytext=(4, -10),
+                    textcoords="offset points", fontsize=7,
+                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.85))
+
+
+def _zoom_panel(zax, res, name, present):
+    t = res["time"]
+    early = t <= ZOOM
+    for col, style in present:
+        zax.plot(t[early], res[col][early], **style)
+    if name == "torques":  # thousands of N m in the first milliseconds
+        zax.set_yscale("symlog", linthresh=10.0)
+    zax.grid(alpha=0.3)
+    zax.set_title(f"first {ZOOM:g} s" + (" (symmetric log)" if name == "torques" else ""),
+                  fontsize=9)
 
 
 def _errors(plt, res, out_dir, suffix, formats):
@@ -247,10 +285,13 @@ def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
     plt = _plt()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    files = []
-    labels = list(runs)
+    return _overlay_trajectories(plt, runs, out_dir, formats) + \
+        _overlay_errors(plt, runs, out_dir, formats)
+
+
+def _overlay_trajectories(plt, runs, out_dir, formats):
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
-    first = runs[labels[0]]
+    first = next(iter(runs.values()))
     if _have(first, "reference.x_d"):
         ax.plot(first["reference.x_d"], first["reference.y_d"], color="k", lw=2.5, alpha=0.25,
                 label="desired")
@@ -261,8 +302,11 @@ def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
     ax.set(xlabel="x [m]", ylabel="y [m]", title="Trajectories", aspect="equal")
     ax.legend(loc="best", fontsize=8)  # where it covers the least of the paths
     ax.grid(alpha=0.3)
-    files += _save(fig, out_dir, "compare_trajectory", formats)
+    return _save(fig, out_dir, "compare_trajectory", formats)
 
+
+def _overlay_errors(plt, runs, out_dir, formats):
+    labels = list(runs)
     quantities = [
         ("|e_v| = |v_c − v̂| [m/s]", lambda r: r["controller.e_v"]),
         ("|v − v̂| [m/s]", lambda r: r["robot.v"] - r["observer.v_hat"]),
@@ -287,24 +331,8 @@ def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
     handles, names = axes[0, 0].get_legend_handles_labels()  # one legend, below the panels
-    # differences from the first run, where curves coincide on the log axes
-    base = runs[labels[0]]
     for col, (key, unit) in enumerate((("v", "m/s"), ("omega", "rad/s"))):
-        ax = axes[2, col]
-        for i, (label, res) in enumerate(list(runs.items())[1:], start=1):
-            if len(res) != len(base):
-                continue
-            st = STYLES[i % len(STYLES)]
-            d = (res[f"robot.{key}"] - res[f"observer.{key}_hat"]) - \
-                (base[f"robot.{key}"] - base[f"observer.{key}_hat"])
-            pos = res["time"] > 0
-            ax.semilogy(res["time"][pos], np.abs(d[pos]), lw=0.9, ls=st["ls"],
-                        marker=st["marker"], markevery=_markevery(res["time"]), ms=4,
-                        color=f"C{i}", label=f"{label} − {labels[0]}")
-        sym = "v − v̂" if key == "v" else "ω − ω̂"
-        ax.set_ylabel(f"|difference of {sym}|\nfrom {labels[0]} [{unit}]")
-        ax.grid(alpha=0.3, which="both")
-        ax.set_xlabel("t [s]")
+        _difference_panel(axes[2, col], runs, key, unit)
     axes[0, 0].set_title("linear channel")
     axes[0, 1].set_title("angular channel")
     if len(runs) > 1:
@@ -312,103 +340,28 @@ def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:
         axes[2, 1].set_title(f"each run's difference from {labels[0]}", fontsize=9)
     fig.legend(handles, names, loc="lower center", ncol=len(names), fontsize=9, frameon=False)
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    files += _save(fig, out_dir, "compare_errors", formats)
-    return files
+    return _save(fig, out_dir, "compare_errors", formats)
 
 
-def animate(res: np.ndarray, path, fps: int = 20, duration: float = 10.0,
-            scale: float = 4.0, half_width: float = 0.25) -> Path:
-    """A GIF (or MP4, by ``path``'s suffix) of the robot following the figure eight.
-
-    The robot is drawn as its body between two tracks, oriented by θ, ``scale`` times its size
-    (``half_width`` = the track half-width b, the body 1.6 b long) so that it shows on a 20 m
-    figure; the reference point (x_d, y_d) is the marker it chases.  ``duration`` seconds of
-    animation at ``fps`` frames per second cover the whole run.  GIFs are written with Pillow
-    (which matplotlib already needs), MP4s with ffmpeg where it is installed.
-    """
-    plt = _plt()
-    from matplotlib import animation
-    from matplotlib.patches import Polygon
-
-    import math
-
-    path = Path(path)
-    for name, value in (("--fps", fps), ("--duration", duration), ("--scale", scale)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} {value}: must be a positive number")
-    if fps > 120 or fps * duration > 20_000:
-        raise ValueError(f"--fps {fps} and --duration {duration:g} make "
-                         f"{fps * duration:.0f} frames; at most 120 per second and 20000 in all")
-    suffix = path.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise ValueError(f"{path}: the animation is written as .gif or .mp4")
-    if suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
-        raise ValueError("writing MP4 needs ffmpeg, which is not installed; write a .gif")
-    if not _have(res, "robot.x", "robot.y", "robot.theta"):
-        raise ValueError("the results have no robot.x, robot.y, robot.theta to animate")
-    t = res["time"]
-    n_frames = max(2, min(len(t), int(round(fps * duration))))
-    index = np.unique(np.linspace(0, len(t) - 1, n_frames).round().astype(int))
-    x, y, th = res["robot.x"], res["robot.y"], res["robot.theta"]
-    ref = _have(res, "reference.x_d", "reference.y_d")
-
-    fig, ax = plt.subplots(figsize=(6.5, 6))
-    if ref:
-        ax.plot(res["reference.x_d"], res["reference.y_d"], color="k", lw=2.5, alpha=0.2,
-                label="desired path")
-    trace, = ax.plot([], [], "C0", lw=1.2, label="robot's path")
-    target, = ax.plot([], [], "kx", ms=8, mew=2, label="reference point")
-    b, length, track = half_width * scale, 1.6 * half_width * scale, 0.35 * half_width * scale
-
-    def outline(cx, cy, angle, dy, w):
-        c, s = np.cos(angle), np.sin(angle)
-        corners = [(-length / 2, dy - w), (length / 2, dy - w), (length / 2, dy + w),
-                   (-length / 2, dy + w)]
-        return [(cx + c * u - s * v, cy + s * u + c * v) for u, v in corners]
-
-    body = Polygon(outline(0, 0, 0, 0, b - track), closed=True, fc="C0", alpha=0.6)
-    nose = Polygon([(0, 0)] * 3, closed=True, fc="w")
-    tracks = [Polygon(outline(0, 0, 0, side * (b - track / 2), track / 2), closed=True,
-                      fc="0.2") for side in (-1, 1)]
-    for patch in [body, nose] + tracks:
-        ax.add_patch(patch)
-    pad = 2 * length
-    xs = np.concatenate([x] + ([res["reference.x_d"]] if ref else []))
-    ys = np.concatenate([y] + ([res["reference.y_d"]] if ref else []))
-    ax.set(xlim=(xs.min() - pad, xs.max() + pad), ylim=(ys.min() - pad, ys.max() + pad),
-           xlabel="x [m]", ylabel="y [m]", aspect="equal")
-    ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
-    label = ax.set_title("")
-
-    def draw(i):
-        k = index[i]
-        trace.set_data(x[:k + 1], y[:k + 1])
-        if ref:
-            target.set_data([res["reference.x_d"][k]], [res["reference.y_d"][k]])
-        body.set_xy(outline(x[k], y[k], th[k], 0, b - track))
-        c, s = np.cos(th[k]), np.sin(th[k])
-        tip = (x[k] + c * length / 2, y[k] + s * length / 2)
-        back = [(x[k] + c * length / 4 - s * side * (b - track) * 0.6,
-                 y[k] + s * length / 4 + c * side * (b - track) * 0.6) for side in (-1, 1)]
-        nose.set_xy([tip] + back)
-        for patch, side in zip(tracks, (-1, 1)):
-            patch.set_xy(outline(x[k], y[k], th[k], side * (b - track / 2), track / 2))
-        label.set_text(f"t = {t[k]:6.2f} s   (robot drawn {scale:g}× its size)")
-        return [trace, target, body, nose, label] + tracks
-
-    anim = animation.FuncAnimation(fig, draw, frames=len(index), blit=False)
-    writer = animation.FFMpegWriter(fps=fps) if suffix == ".mp4" else \
-        animation.PillowWriter(fps=fps)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{suffix}")
-    try:  # through a temporary file: a link at that name is replaced, never written through
-        anim.save(str(tmp), writer=writer)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    plt.close(fig)
-    return path
+def _difference_panel(ax, runs, key, unit):
+    """Each run's estimation error minus the first run's, where curves coincide on the log
+    axes."""
+    labels = list(runs)
+    base = runs[labels[0]]
+    for i, (label, res) in enumerate(list(runs.items())[1:], start=1):
+        if len(res) != len(base):
+            continue
+        st = STYLES[i % len(STYLES)]
+        d = (res[f"robot.{key}"] - res[f"observer.{key}_hat"]) - \
+            (base[f"robot.{key}"] - base[f"observer.{key}_hat"])
+        pos = res["time"] > 0
+        ax.semilogy(res["time"][pos], np.abs(d[pos]), lw=0.9, ls=st["ls"],
+                    marker=st["marker"], markevery=_markevery(res["time"]), ms=4,
+                    color=f"C{i}", label=f"{label} − {labels[0]}")
+    sym = "v − v̂" if key == "v" else "ω − ω̂"
+    ax.set_ylabel(f"|difference of {sym}|\nfrom {labels[0]} [{unit}]")
+    ax.grid(alpha=0.3, which="both")
+    ax.set_xlabel("t [s]")
 
 
 def plot_overview(runs: dict, path, title="FTESO, noise-free, h = 0.1 ms") -> Path:

@@ -121,24 +121,13 @@ class SampledLoop:
     def run(self, stop: float | None = None) -> np.ndarray:
         """Simulate; return a structured array with ``time`` and :data:`COLUMNS`."""
         c = self.cfg
-        h, t0 = c.step, c.start
+        h, t0, every = c.step, c.start, c.record_every
         n = round(((stop if stop is not None else c.stop) - t0) / h)
-        every = c.record_every
-        rp, op, fp = c.robot, c.observer, c.figure
-        n_robot = substeps(h, c.robot_max_step)
-        n_obs = substeps(h, c.observer_max_step)
-        scale, kind = c.disturbance_scale, c.noise_kind
+        rp, op, fp, scale, kind = c.robot, c.observer, c.figure, c.disturbance_scale, c.noise_kind
+        n_robot, n_obs = substeps(h, c.robot_max_step), substeps(h, c.observer_max_step)
 
-        # ---- initialization, as the master does it
-        ref = figure_eight(t0, fp)
-        theta_d = ref[2]
-        d = disturbance(t0, scale)
-        nz = noise(t0, kind)
-        robot = c.robot_init
-        obs = initial_state(robot[0], robot[1], robot[2])
-        io, kin, ctl = c.control(robot[0], robot[1], robot[2], obs, ref, theta_d, nz)
+        ref, theta_d, d, robot, obs, io, kin, ctl = self._initial(t0)
         tau = ctl[:2]
-
         rows = []
 
         def record(t):
@@ -186,8 +175,24 @@ class SampledLoop:
                 raise FloatingPointError(f"sampled loop diverged at t = {t1:.9g} s")
             if (k + 1) % every == 0 or k + 1 == n:
                 record(t1)
-        out = np.empty(len(rows), dtype=[("time", "f8")] + [(col, "f8") for col in COLUMNS])
-        data = np.array(rows)
-        for i, name in enumerate(out.dtype.names):
-            out[name] = data[:, i]
-        return out
+        return _table(rows)
+
+    def _initial(self, t0):
+        """The loop at the start time, as the master's initialization leaves it: ``(ref,
+        theta_d, disturbance, robot, observer, iotas, kinematic, controller)``."""
+        c = self.cfg
+        ref = figure_eight(t0, c.figure)
+        d = disturbance(t0, c.disturbance_scale)
+        nz = noise(t0, c.noise_kind)
+        robot = c.robot_init
+        obs = initial_state(robot[0], robot[1], robot[2])
+        io, kin, ctl = c.control(robot[0], robot[1], robot[2], obs, ref, ref[2], nz)
+        return ref, ref[2], d, robot, obs, io, kin, ctl
+
+
+def _table(rows) -> np.ndarray:
+    out = np.empty(len(rows), dtype=[("time", "f8")] + [(col, "f8") for col in COLUMNS])
+    data = np.array(rows)
+    for i, name in enumerate(out.dtype.names):
+        out[name] = data[:, i]
+    return out

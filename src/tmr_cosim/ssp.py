@@ -56,6 +56,38 @@ def _ssc_type(var) -> str:
     return {"float": "Real", "int": "Integer", "bool": "Boolean", "str": "String"}[kind]
 
 
+def _component(elements, b, iface, source):
+    """A block as an ``ssd:Component``: its connectors, parameter bindings and declaration."""
+    comp = ET.SubElement(elements, _q("ssd", "Component"), name=b.name,
+                         type="application/x-fmu-sharedlibrary", source=source)
+    conns = ET.SubElement(comp, _q("ssd", "Connectors"))
+    for causality in ("parameter", "input", "output"):
+        for port in iface.names(causality):
+            var = iface.variables[port]
+            c = ET.SubElement(conns, _q("ssd", "Connector"), name=port, kind=causality)
+            t = ET.SubElement(c, _q("ssc", _ssc_type(var)))
+            if var.unit and _ssc_type(var) == "Real":
+                t.set("unit", var.unit)
+    if b.parameters:
+        binding = ET.SubElement(ET.SubElement(comp, _q("ssd", "ParameterBindings")),
+                                _q("ssd", "ParameterBinding"))
+        values = ET.SubElement(binding, _q("ssd", "ParameterValues"))
+        pset = ET.SubElement(values, _q("ssv", "ParameterSet"), version="1.0",
+                             name=f"{b.name}_parameters")
+        params = ET.SubElement(pset, _q("ssv", "Parameters"))
+        for pname, value in b.parameters.items():
+            p = ET.SubElement(params, _q("ssv", "Parameter"), name=pname)
+            kind = _ssc_type(iface.variables[pname])
+            text = {"Integer": lambda: str(int(value)),
+                    "Boolean": lambda: str(bool(value)).lower(),
+                    "String": lambda: str(value)}.get(kind, lambda: _num(value))()
+            ET.SubElement(p, _q("ssv", kind), value=text)
+    if b.no_feedthrough:  # the scenario's declaration for an FMU that declares none
+        ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")),
+                            _q("ssc", "Annotation"), type="org.tmr-cosim")
+        ET.SubElement(ann, _q("tmr", "Block"), noFeedthrough=" ".join(b.no_feedthrough))
+
+
 def build_ssd(checked) -> ET.Element:
     """The ``SystemStructure.ssd`` tree of a checked scenario (FMUs as ``resources/<file>``)."""
     sc = checked.scenario
@@ -67,40 +99,7 @@ def build_ssd(checked) -> ET.Element:
         system.set("description", sc.description)
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     for b in sc.blocks:
-        iface = checked.interfaces[b.name]
-        comp = ET.SubElement(elements, _q("ssd", "Component"), name=b.name,
-                             type="application/x-fmu-sharedlibrary",
-                             source=sources[b.name])
-        conns = ET.SubElement(comp, _q("ssd", "Connectors"))
-        for causality in ("parameter", "input", "output"):
-            for port in iface.names(causality):
-                var = iface.variables[port]
-                c = ET.SubElement(conns, _q("ssd", "Connector"), name=port, kind=causality)
-                t = ET.SubElement(c, _q("ssc", _ssc_type(var)))
-                if var.unit and _ssc_type(var) == "Real":
-                    t.set("unit", var.unit)
-        if b.parameters:
-            bindings = ET.SubElement(comp, _q("ssd", "ParameterBindings"))
-            binding = ET.SubElement(bindings, _q("ssd", "ParameterBinding"))
-            values = ET.SubElement(binding, _q("ssd", "ParameterValues"))
-            pset = ET.SubElement(values, _q("ssv", "ParameterSet"), version="1.0",
-                                 name=f"{b.name}_parameters")
-            params = ET.SubElement(pset, _q("ssv", "Parameters"))
-            for pname, value in b.parameters.items():
-                p = ET.SubElement(params, _q("ssv", "Parameter"), name=pname)
-                kind = _ssc_type(iface.variables[pname])
-                if kind == "Integer":
-                    ET.SubElement(p, _q("ssv", "Integer"), value=str(int(value)))
-                elif kind == "Boolean":
-                    ET.SubElement(p, _q("ssv", "Boolean"), value=str(bool(value)).lower())
-                elif kind == "String":
-                    ET.SubElement(p, _q("ssv", "String"), value=str(value))
-                else:
-                    ET.SubElement(p, _q("ssv", "Real"), value=_num(value))
-        if b.no_feedthrough:  # the scenario's declaration for an FMU that declares none
-            ann = ET.SubElement(ET.SubElement(comp, _q("ssd", "Annotations")),
-                                _q("ssc", "Annotation"), type="org.tmr-cosim")
-            ET.SubElement(ann, _q("tmr", "Block"), noFeedthrough=" ".join(b.no_feedthrough))
+        _component(elements, b, checked.interfaces[b.name], sources[b.name])
     # the schema wants at least one Connection in a Connections element (OMSimulator too)
     connections = ET.SubElement(system, _q("ssd", "Connections")) if sc.connections else None
     for c in sc.connections:
@@ -233,122 +232,137 @@ def read_ssp(path) -> Scenario:
     so nothing is left behind per run and a package read twice costs one copy.  Every problem
     is a :class:`ScenarioError` naming the package and the element.
     """
-    import hashlib
-
-    from .outdir import OutputError, cached_blob, write_bytes
-
     path = Path(path)
-    file = str(path)
-
-    def problem(message, where="package"):
-        return ScenarioError([Problem(file, where, message)])
-
+    reader = _SspReader(str(path))
     try:
         zf = zipfile.ZipFile(path)
     except FileNotFoundError:
-        raise problem("no such file", "file") from None
+        raise reader.problem("no such file", "file") from None
     except (OSError, zipfile.BadZipFile) as exc:
-        raise problem(f"not an SSP package (a zip file): {exc}", "file") from None
+        raise reader.problem(f"not an SSP package (a zip file): {exc}", "file") from None
     with zf:
+        root, system = reader.open(zf)
+        blocks = [b for i, comp in enumerate(system.findall("ssd:Elements/ssd:Component", NS))
+                  if (b := reader.component(zf, i, comp)) is not None]
+    connections = reader.connections(system)
+    exp = reader.experiment(root.find("ssd:DefaultExperiment", NS))
+    name = root.get("name") or path.stem
+    bad_name = name_problem(name)
+    if bad_name:
+        reader.problems.append(Problem(reader.file, "SystemStructureDescription name", bad_name))
+    if reader.problems:
+        raise ScenarioError(reader.problems)
+    return Scenario(name, reader.file, tuple(blocks), tuple(connections), exp, None,
+                    system.get("description", ""))
+
+
+class _SspReader:
+    """One package's reading: the problems found, its entries, the FMU cache."""
+
+    def __init__(self, file: str):
+        self.file = file
+        self.problems: list = []
+        self.cache = _fmu_cache()
+
+    def problem(self, message, where="package"):
+        return ScenarioError([Problem(self.file, where, message)])
+
+    def open(self, zf):
+        """``(root, system)`` of the package's SystemStructure.ssd, within the limits."""
         infos = zf.infolist()
         if len(infos) > MAX_ENTRIES:
-            raise problem(f"{len(infos)} entries, more than the {MAX_ENTRIES} allowed")
+            raise self.problem(f"{len(infos)} entries, more than the {MAX_ENTRIES} allowed")
         if sum(i.file_size for i in infos) > MAX_TOTAL_BYTES:
-            raise problem(f"unpacks to more than {MAX_TOTAL_BYTES} bytes")
-        entries = {i.filename: i for i in infos}
-        if "SystemStructure.ssd" not in entries:
-            raise problem("no SystemStructure.ssd inside")
+            raise self.problem(f"unpacks to more than {MAX_TOTAL_BYTES} bytes")
+        self.entries = {i.filename: i for i in infos}
+        if "SystemStructure.ssd" not in self.entries:
+            raise self.problem("no SystemStructure.ssd inside")
+        ssd = "SystemStructure.ssd"
         try:
-            xml = _read_limited(zf, entries["SystemStructure.ssd"], MAX_SSD_BYTES,
-                                "SystemStructure.ssd", problem)
+            xml = _read_limited(zf, self.entries[ssd], MAX_SSD_BYTES, ssd, self.problem)
         except (zipfile.BadZipFile, OSError, EOFError) as exc:
-            raise problem(f"SystemStructure.ssd cannot be read: {exc}") from None
+            raise self.problem(f"SystemStructure.ssd cannot be read: {exc}") from None
         if b"<!DOCTYPE" in xml or b"<!ENTITY" in xml:
-            raise problem("document type declarations and entities are not allowed in an "
-                          "SSD", "SystemStructure.ssd")
+            raise self.problem("document type declarations and entities are not allowed in "
+                               "an SSD", ssd)
         try:
             root = ET.fromstring(xml)
         except ET.ParseError as exc:
-            raise problem(f"not well-formed XML: {exc}", "SystemStructure.ssd") from None
+            raise self.problem(f"not well-formed XML: {exc}", ssd) from None
         if root.tag != _q("ssd", "SystemStructureDescription"):
-            raise problem(f"the root element is {root.tag}, not ssd:SystemStructureDescription",
-                          "SystemStructure.ssd")
+            raise self.problem(f"the root element is {root.tag}, not "
+                               "ssd:SystemStructureDescription", ssd)
         system = root.find("ssd:System", NS)
         if system is None:
-            raise problem("no <ssd:System> element", "SystemStructure.ssd")
-        blocks, problems = [], []
-        cache = _fmu_cache()
-        for i, comp in enumerate(system.findall("ssd:Elements/ssd:Component", NS)):
-            name = comp.get("name")
-            where = f"Component {name!r}" if name else f"Component #{i + 1}"
-            if not name or not name.isidentifier():
-                problems.append(Problem(file, where, "a component needs a name that is an "
-                                        f"identifier (got {name!r})"))
+            raise self.problem("no <ssd:System> element", ssd)
+        return root, system
+
+    def component(self, zf, i, comp) -> Block | None:
+        """One component as a block, its FMU in the cache; None (the problem kept)."""
+        from .outdir import OutputError, cached_blob
+
+        name = comp.get("name")
+        where = f"Component {name!r}" if name else f"Component #{i + 1}"
+        source = comp.get("source")
+        entry = _inside(source or "")
+        if not name or not name.isidentifier():
+            return self._note(where, "a component needs a name that is an identifier (got "
+                                     f"{name!r})")
+        if entry is None:
+            return self._note(where, f"source {source!r} is not a relative path inside the "
+                                     "package")
+        if entry not in self.entries:
+            return self._note(where, f"source {source!r} is not in the package")
+        params = self.parameters(comp, where)
+        try:
+            data = _read_limited(zf, self.entries[entry], MAX_FMU_BYTES, "the FMU",
+                                 self.problem)
+        except (zipfile.BadZipFile, OSError, EOFError) as exc:
+            return self._note(where, f"{entry} cannot be read: {exc}")
+        try:
+            target = cached_blob(self.cache, data)  # checked against its hash, or rewritten
+        except (OSError, OutputError) as exc:
+            raise self.problem(f"cannot store {entry} in the FMU cache {self.cache}: "
+                               f"{getattr(exc, 'strerror', None) or exc}") from None
+        ours = comp.find("ssd:Annotations/ssc:Annotation/tmr:Block", NS)
+        nof = tuple((ours.get("noFeedthrough") or "").split()) if ours is not None else ()
+        return Block(name, str(target), params, nof)
+
+    def _note(self, where, message):
+        self.problems.append(Problem(self.file, where, message))
+        return None
+
+    def parameters(self, comp, where) -> dict:
+        params = {}
+        for p in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
+                              "ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
+            pname = p.get("name")
+            pwhere = f"{where} parameter {pname!r}"
+            if not pname or len(p) == 0:
+                self._note(pwhere, "a parameter needs a name and a value element")
                 continue
-            source = comp.get("source")
-            entry = _inside(source or "")
-            if entry is None:
-                problems.append(Problem(file, where, f"source {source!r} is not a relative "
-                                        "path inside the package"))
-                continue
-            if entry not in entries:
-                problems.append(Problem(file, where, f"source {source!r} is not in the "
-                                        "package"))
-                continue
-            params = {}
-            for p in comp.findall("ssd:ParameterBindings/ssd:ParameterBinding/"
-                                  "ssd:ParameterValues/ssv:ParameterSet/ssv:Parameters/"
-                                  "ssv:Parameter", NS):
-                pname = p.get("name")
-                pwhere = f"{where} parameter {pname!r}"
-                if not pname or len(p) == 0:
-                    problems.append(Problem(file, pwhere, "a parameter needs a name and a "
-                                            "value element"))
-                    continue
-                value = p[0]
-                kind = value.tag.split("}")[-1]
-                text = value.get("value")
-                try:
-                    if kind == "Integer":
-                        params[pname] = int(text)
-                    elif kind == "Boolean":
-                        if text not in ("true", "false"):
-                            raise ValueError(text)
-                        params[pname] = text == "true"
-                    elif kind == "Real":
-                        params[pname] = float(text)
-                    elif kind == "String" and text is not None:
-                        params[pname] = text
-                    else:
-                        raise ValueError(f"type {kind}")
-                except (TypeError, ValueError):
-                    problems.append(Problem(file, pwhere, f"{kind} value {text!r} cannot be "
-                                            "read"))
+            kind, text = p[0].tag.split("}")[-1], p[0].get("value")
             try:
-                data = _read_limited(zf, entries[entry], MAX_FMU_BYTES, "the FMU", problem)
-            except (zipfile.BadZipFile, OSError, EOFError) as exc:
-                problems.append(Problem(file, where, f"{entry} cannot be read: {exc}"))
+                params[pname] = _parameter_value(kind, text)
+            except (TypeError, ValueError):
+                self._note(pwhere, f"{kind} value {text!r} cannot be read")
+        return params
+
+    def connections(self, system) -> list:
+        connections = []
+        for i, c in enumerate(system.findall("ssd:Connections/ssd:Connection", NS)):
+            ends = [c.get(k) for k in ("startElement", "startConnector", "endElement",
+                                       "endConnector")]
+            if not all(ends):
+                self._note(f"Connection #{i + 1}", "a connection needs startElement, "
+                           "startConnector, endElement and endConnector")
                 continue
-            try:
-                target = cached_blob(cache, data)  # checked against its hash, or rewritten
-            except (OSError, OutputError) as exc:
-                raise problem(f"cannot store {entry} in the FMU cache {cache}: "
-                              f"{getattr(exc, 'strerror', None) or exc}") from None
-            ours = comp.find("ssd:Annotations/ssc:Annotation/tmr:Block", NS)
-            nof = tuple((ours.get("noFeedthrough") or "").split()) if ours is not None else ()
-            blocks.append(Block(name, str(target), params, nof))
-    connections = []
-    for i, c in enumerate(system.findall("ssd:Connections/ssd:Connection", NS)):
-        ends = [c.get(k) for k in ("startElement", "startConnector", "endElement",
-                                   "endConnector")]
-        if not all(ends):
-            problems.append(Problem(file, f"Connection #{i + 1}", "a connection needs "
-                                    "startElement, startConnector, endElement and endConnector"))
-            continue
-        connections.append(Connection(*ends))
-    exp = Experiment()
-    de = root.find("ssd:DefaultExperiment", NS)
-    if de is not None:
+            connections.append(Connection(*ends))
+        return connections
+
+    def experiment(self, de) -> Experiment:
+        if de is None:
+            return Experiment()
         kw = {}
         try:
             for key, attribute in _IN_DEFAULT_EXPERIMENT.items():
@@ -367,16 +381,24 @@ def read_ssp(path) -> Scenario:
             elif osp is not None and osp.get("baseStepSize") is not None:
                 kw["step"] = float(osp.get("baseStepSize"))
         except (TypeError, ValueError) as exc:
-            problems.append(Problem(file, "DefaultExperiment", f"cannot be read: {exc}"))
+            self._note("DefaultExperiment", f"cannot be read: {exc}")
         try:
-            exp = Experiment.from_values(kw, file, "DefaultExperiment")
+            return Experiment.from_values(kw, self.file, "DefaultExperiment")
         except ScenarioError as exc:
-            problems.extend(exc.problems)
-    name = root.get("name") or path.stem
-    bad_name = name_problem(name)
-    if bad_name:
-        problems.append(Problem(file, "SystemStructureDescription name", bad_name))
-    if problems:
-        raise ScenarioError(problems)
-    return Scenario(name, file, tuple(blocks), tuple(connections), exp, None,
-                    system.get("description", ""))
+            self.problems.extend(exc.problems)
+            return Experiment()
+
+
+def _parameter_value(kind: str, text):
+    """An ``ssv:`` parameter's value; ``ValueError`` where it cannot be read."""
+    if kind == "Integer":
+        return int(text)
+    if kind == "Boolean":
+        if text not in ("true", "false"):
+            raise ValueError(text)
+        return text == "true"
+    if kind == "Real":
+        return float(text)
+    if kind == "String" and text is not None:
+        return text
+    raise ValueError(f"type {kind}")

@@ -151,3 +151,16 @@ def plot_study(rows, path):
     fig.suptitle("Sampled (co-simulated) loop against the continuous loop")
     path = Path(path)
     return _save(fig, path.parent, path.stem, (path.suffix.lstrip(".") or "png",))[0]
+
+
+def run_study(scenario, steps, stop, couplings, out, force=False):
+    """The study into the folder ``out`` (claimed like every output folder): study.txt and
+    step_study.png; ``(the text, the figure's path)``."""
+    from .outdir import RunFolder, write_text
+
+    with RunFolder(out, force=force, markers=("study.txt", "step_study.png")):
+        rows, info = step_study(scenario, steps, stop=stop, couplings=couplings)
+        text = format_study(rows, info)
+        write_text(out / "study.txt", text + "\n")
+        figure = plot_study(rows, out / "step_study.png")
+    return text, figure

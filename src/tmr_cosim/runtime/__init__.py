@@ -188,6 +188,15 @@ def building_libpython() -> str:
     return ""
 
 
+def host_settings() -> dict:
+    """What a host *may* set for these FMUs: ``TMR_FMI2_PYTHON``, this interpreter's shared
+    libpython, to make FMUs run on this Python in a process that has none (without it they take
+    the Python they were built with, else one they find).  Empty where this Python has no
+    shared libpython.  Nothing is needed: the FMUs find a Python themselves."""
+    lib = building_libpython()
+    return {"TMR_FMI2_PYTHON": lib} if lib else {}
+
+
 def python_record() -> bytes:
     """``tmr_fmi2_python.txt``: the libpython the shim tries first in a process without one."""
     return (f"# the Python this FMU was built with (tmr-fmi2 {VERSION}); the FMU runs on "

@@ -402,67 +402,77 @@ class _Checker:
 
 # ------------------------------------------------------------ experiment
 def _experiment(exp, err, origins):
-    """The settings' relations: stop after start, whole multiples, the step bound."""
+    """The settings' relations: stop after start, whole multiples, the step bound.  A problem
+    is blamed on the option or sweep key that gave the setting (the first of ``keys`` that has
+    an origin), else on the scenario file."""
+    def blame(where, message, *keys):
+        origin = next((origins[("experiment", k)] for k in keys if ("experiment", k) in origins),
+                      None)
+        err(where, message, origin=origin)
+
     step_ok = math.isfinite(exp.step) and exp.step > 0
     if not step_ok:
-        err("experiment.step", f"{exp.step!r} must be a positive number of seconds")
+        blame("experiment.step", f"{exp.step!r} must be a positive number of seconds", "step")
     span_ok = math.isfinite(exp.stop) and math.isfinite(exp.start) and exp.stop > exp.start
     if not span_ok:
-        err("experiment.stop", f"stop = {exp.stop!r} must be after start = {exp.start!r}")
+        blame("experiment.stop", f"stop = {exp.stop!r} must be after start = {exp.start!r}",
+              "stop", "start")
     n = (exp.stop - exp.start) / exp.step if step_ok and span_ok else None
     limit = max_steps()
     if n is not None and not (math.isfinite(n) and n <= limit):
-        err("experiment.step", f"{exp.step!r} s from {exp.start!r} to {exp.stop!r} s is "
-            f"{n:.3g} steps, more than the {limit:.0e} a run may take (set TMR_MAX_STEPS to "
-            "allow more)", origin=origins.get(("experiment", "step")))
+        blame("experiment.step", f"{exp.step!r} s from {exp.start!r} to {exp.stop!r} s is "
+              f"{n:.3g} steps, more than the {limit:.0e} a run may take (set TMR_MAX_STEPS to "
+              "allow more)", "step", "stop", "start")
         n = None
-    _output_interval(exp, err, step_ok)
+    _output_interval(exp, blame, step_ok)
     # within a millionth of one step (not of the whole span: 100.00009 s is not 10^6 steps
     # of 0.1 ms), so that the run ends at its stop time
     if n is not None and abs(n - round(n)) > 1e-6 and not exp.step_control:
-        err("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
-            f"number of steps of {exp.step!r} s")
-    _step_control_settings(exp, err, step_ok)
+        blame("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
+              f"number of steps of {exp.step!r} s", "stop", "step", "start")
+    _step_control_settings(exp, blame, step_ok)
 
 
-def _output_interval(exp, err, step_ok):
+def _output_interval(exp, blame, step_ok):
+    where, keys = "experiment.output_interval", ("output_interval", "step")
     if exp.output_interval == 0:  # every step
         return
     if not (math.isfinite(exp.output_interval) and exp.output_interval > 0):
-        err("experiment.output_interval", f"{exp.output_interval!r} must be positive (or 0: "
-            "every step)")
+        blame(where, f"{exp.output_interval!r} must be positive (or 0: every step)", *keys)
     elif not step_ok:
         return
     elif exp.output_interval >= exp.step:
         ratio = exp.output_interval / exp.step
         if not math.isfinite(ratio) or ratio > MAX_STEPS:
-            err("experiment.output_interval", f"{exp.output_interval!r} s is more than "
-                f"{MAX_STEPS:.0e} steps of {exp.step!r} s")
+            blame(where, f"{exp.output_interval!r} s is more than {MAX_STEPS:.0e} steps of "
+                  f"{exp.step!r} s", *keys)
         elif abs(ratio - round(ratio)) > 1e-6 * ratio:
-            err("experiment.output_interval", f"{exp.output_interval!r} s is not a whole "
-                f"multiple of the step {exp.step!r} s")
+            blame(where, f"{exp.output_interval!r} s is not a whole multiple of the step "
+                  f"{exp.step!r} s", *keys)
     else:
-        err("experiment.output_interval", f"{exp.output_interval!r} s is shorter than the "
-            f"step {exp.step!r} s")
+        blame(where, f"{exp.output_interval!r} s is shorter than the step {exp.step!r} s",
+              *keys)
 
 
-def _step_control_settings(exp, err, step_ok):
+def _step_control_settings(exp, blame, step_ok):
     for key in ("step_tolerance", "step_min", "step_max"):
         if getattr(exp, key) < 0:
-            err(f"experiment.{key}", f"{getattr(exp, key)!r} must not be negative")
+            blame(f"experiment.{key}", f"{getattr(exp, key)!r} must not be negative", key)
     if not (exp.step_control and step_ok):
         return
     lo, hi = exp.step_bounds
     if not 0 < lo <= exp.step <= hi:
-        err("experiment.step", f"the step control needs step_min <= step <= step_max "
-            f"(here {lo!r} <= {exp.step!r} <= {hi!r})")
+        blame("experiment.step", f"the step control needs step_min <= step <= step_max "
+              f"(here {lo!r} <= {exp.step!r} <= {hi!r})", "step", "step_min", "step_max")
     if exp.algorithm != "gauss-seidel":
-        err("experiment.algorithm", "the step control steps Gauss-Seidel; it needs "
-            "algorithm = \"gauss-seidel\"")
+        blame("experiment.algorithm", "the step control steps Gauss-Seidel; it needs "
+              "algorithm = \"gauss-seidel\" (on the command line: --algorithm gauss-seidel)",
+              "algorithm", "step_tolerance")
     if exp.input_interpolation != "none":
-        err("experiment.input_interpolation", "the step control holds the inputs over a "
-            "step (a line through t_k-1 needs equal steps); it needs "
-            "input_interpolation = \"none\"")
+        blame("experiment.input_interpolation", "the step control holds the inputs over a "
+              "step (a line through t_k-1 needs equal steps); it needs input_interpolation = "
+              "\"none\" (on the command line: --input-interpolation none)",
+              "input_interpolation", "step_tolerance")
 
 
 def _short(value) -> str:

@@ -221,17 +221,6 @@ class Scenario:
         return "\n".join(lines) + "\n"
 
 
-def _toml(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    text = str(value).replace("\\", "\\\\").replace('"', '\\"')
-    return f'"{text}"'
-
-
 def looks_like_path(fmu: str) -> bool:
     """A block's ``fmu`` that names a file (has a folder part or ends in .fmu), not a block."""
     return "/" in fmu or fmu.lower().endswith((".fmu", ".csv")) or fmu.startswith("~")

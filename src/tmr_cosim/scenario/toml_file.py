@@ -54,44 +54,16 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
         problems.append(Problem(file, where, message))
 
     data = load_toml(text, file)
-
     for key in data:
         if key not in _TOP_KEYS:
             err(key, f"unknown key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})")
-
-    exp_data = data.get("experiment", {})
-    experiment = Experiment()
-    if not isinstance(exp_data, dict):
-        err("experiment", "must be a table")
-    else:
-        exp_data = _step_control_table(exp_data, err)
-        try:
-            experiment = Experiment.from_values(exp_data, file)
-        except ScenarioError as exc:
-            problems.extend(exc.problems)
-
-    blocks = []
+    experiment, given = _experiment(data.get("experiment", {}), file, err, problems)
     blocks_data = data.get("blocks", {})
     if not isinstance(blocks_data, dict) or not blocks_data:
         err("blocks", "no blocks: add [blocks.NAME] tables with an fmu = ... key")
         blocks_data = {}
-    for name, spec in blocks_data.items():
-        block = _block(name, spec, err)
-        if block is not None:
-            blocks.append(block)
-
-    connections = []
-    conn_data = data.get("connections", [])
-    if not isinstance(conn_data, list):
-        err("connections", "must be a list of \"a.port -> b.port\" strings")
-        conn_data = []
-    for i, item in enumerate(conn_data):
-        m = _CONNECTION.match(item) if isinstance(item, str) else None
-        if not m:
-            err(f"connections[{i}]", f"{item!r} is not of the form \"a.port -> b.port\"")
-            continue
-        connections.append(Connection(*m.groups()))
-
+    blocks = [b for name, spec in blocks_data.items() if (b := _block(name, spec, err))]
+    connections = _connections(data.get("connections", []), err)
     record = None
     if "record" in data:
         rec = data["record"]
@@ -99,16 +71,41 @@ def parse(text: str, file: str = "<scenario>") -> Scenario:
             err("record", "must be a table with variables = [\"block.port\", ...]")
         else:
             record = tuple(rec.get("variables", []))
-
     name = data.get("name", Path(file).stem)
     problem = name_problem(name)
     if problem:
         err("name", problem)
     if problems:
         raise ScenarioError(problems)
-    given = frozenset(exp_data) if isinstance(exp_data, dict) else frozenset()
     return Scenario(str(name), file, tuple(blocks), tuple(connections), experiment, record,
                     str(data.get("description", "")), given=given)
+
+
+def _experiment(exp_data, file, err, problems):
+    """``(Experiment, the keys the file gives)``."""
+    if not isinstance(exp_data, dict):
+        err("experiment", "must be a table")
+        return Experiment(), frozenset()
+    exp_data = _step_control_table(exp_data, err)
+    try:
+        return Experiment.from_values(exp_data, file), frozenset(exp_data)
+    except ScenarioError as exc:
+        problems.extend(exc.problems)
+        return Experiment(), frozenset(exp_data)
+
+
+def _connections(conn_data, err) -> list:
+    if not isinstance(conn_data, list):
+        err("connections", "must be a list of \"a.port -> b.port\" strings")
+        return []
+    connections = []
+    for i, item in enumerate(conn_data):
+        m = _CONNECTION.match(item) if isinstance(item, str) else None
+        if not m:
+            err(f"connections[{i}]", f"{item!r} is not of the form \"a.port -> b.port\"")
+            continue
+        connections.append(Connection(*m.groups()))
+    return connections
 
 
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]{0,99}$")
