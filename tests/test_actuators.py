@@ -28,6 +28,7 @@ def _run(m, u, h, n, p):
     return np.array(out)
 
 
+@pytest.mark.slow
 def test_a_step_through_the_lag_is_the_exponential():
     p = MotorParams(INF, INF, 0.01, INF)
     h, n = 1e-3, 100
@@ -104,6 +105,7 @@ def test_the_fmu_follows_the_law_and_reports_saturation(fmu_cache, fmu_dir):
                                                          1.0, 0.0]
 
 
+@pytest.mark.slow
 def test_unlimited_motors_are_the_paper_loop_bit_for_bit():
     paper = api.simulate("paper", stop_time=0.3, output_interval=1e-4).data
     for scenario in ("paper_motors", "paper_motors_commanded"):

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -14,6 +16,7 @@ def cli(*args, cwd=None):
                           capture_output=True, text=True, cwd=cwd or ROOT, timeout=600)
 
 
+@pytest.mark.slow
 def test_help_on_every_command():
     for cmd in ("build", "validate", "run", "compare", "info", "plot"):
         r = cli(cmd, "--help")
@@ -47,6 +50,7 @@ def test_bad_scenario_is_one_clear_message_and_exit_1(tmp_path):
     assert "Traceback" in r.stderr
 
 
+@pytest.mark.slow
 def test_run_writes_results_resolved_scenario_and_plots(tmp_path):
     out = tmp_path / "run"
     r = cli("run", "scenarios/paper.toml", "--stop-time", "0.05", "--set", "robot.x0=0.5",
@@ -79,6 +83,7 @@ def test_run_failure_exits_1_and_keeps_partial_results(tmp_path):
     assert len((out / "results.csv").read_text().splitlines()) >= 2
 
 
+@pytest.mark.slow
 def test_compare_prints_both_readings(tmp_path):
     r = cli("compare", "scenarios/paper.toml", "--swap", "observer=FTESO,LESO",
             "--stop-time", "0.02", "--out", tmp_path / "cmp")
@@ -107,6 +112,7 @@ def test_info_lists_ports_units_defaults():
     assert r.returncode == 1 and "not a block" in r.stderr
 
 
+@pytest.mark.slow
 def test_build_named_block_into_a_folder(tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--dest", tmp_path, "Noise"],
                        capture_output=True, text=True)
@@ -116,6 +122,7 @@ def test_build_named_block_into_a_folder(tmp_path):
     assert r.returncode == 1 and "unknown block(s) Nope" in r.stderr
 
 
+@pytest.mark.slow
 def test_paper_report_on_a_short_horizon(tmp_path):
     out = tmp_path / "report"
     r = cli("paper", "--stop", "0.05", "--study-stop", "0.02", "--out", out, "--quiet")
@@ -175,6 +182,7 @@ def test_run_json_says_where_the_run_came_from(tmp_path):
     assert observer["runtime"].startswith(("tmr-fmi2", "pythonfmu-stock"))
 
 
+@pytest.mark.slow
 def test_animate_writes_a_gif_of_the_requested_length(tmp_path):
     from PIL import Image
 
@@ -189,6 +197,7 @@ def test_animate_writes_a_gif_of_the_requested_length(tmp_path):
     assert r.returncode == 1 and "written as .gif or .mp4" in r.stderr
 
 
+@pytest.mark.slow
 def test_a_negative_number_reaches_the_checks_and_start_time_is_taken(tmp_path):
     r = cli("run", "scenarios/paper.toml", "--stop-time", "0.01", "--step-size", "-1e-4",
             "--out", tmp_path / "neg")

@@ -21,6 +21,7 @@ def continuous():
     return res
 
 
+@pytest.mark.slow
 def test_continuous_reference_is_converged_in_its_tolerance(continuous):
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=0.3)
     tighter, _ = ContinuousLoop(LoopConfig.from_scenario(sc)).run(
@@ -51,6 +52,7 @@ def test_cosimulation_with_held_inputs_converges_to_the_continuous_loop(fmu_dir,
         assert d[1] < 0.8 * d[0] and d[2] < 0.8 * d[1], (q, d)
 
 
+@pytest.mark.slow
 def test_cosimulation_with_interpolated_inputs_converges_at_second_order(fmu_dir, fmu_cache,
                                                                          tmp_path, continuous):
     """With input interpolation the coupling is second order: halving the step divides the
@@ -64,6 +66,7 @@ def test_cosimulation_with_interpolated_inputs_converges_at_second_order(fmu_dir
         assert d[1] < ratio * d[0] and d[2] < ratio * d[1], (q, d)
 
 
+@pytest.mark.slow
 def test_quadrature_indices_equal_the_trapezoid_on_a_fine_grid():
     from tmr_cosim.results import integrals
 

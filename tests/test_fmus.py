@@ -59,6 +59,7 @@ def test_model_description_units_descriptions_experiment(fmu_cache, fmu_dir, blo
     assert len(md.initialUnknowns) == len(md.outputs)
 
 
+@pytest.mark.slow
 def test_rebuild_is_reproducible(fmu_dir, tmp_path):
     import subprocess
     import sys
@@ -164,6 +165,7 @@ def _observer_loop(robot, obs, h, n, torques, dist, sample_at=()):
     return samples
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["FTESO", "LESO", "FESO"])
 def test_observer_velocity_estimates_converge_on_a_moving_robot(fmu_cache, fmu_dir, kind):
     robot = Driver(fmu_cache, fmu_dir, "TrackedRobot", f"robot_v_{kind}")
@@ -178,6 +180,7 @@ def test_observer_velocity_estimates_converge_on_a_moving_robot(fmu_cache, fmu_d
     assert ev < 0.05 * 0.4 and ew < 0.05 * 0.2, errs[n]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["FTESO", "LESO", "FESO"])
 def test_observer_disturbance_estimates_on_a_robot_held_at_rest(fmu_cache, fmu_dir, kind):
     """Torques balance a constant disturbance (rho3 = 3 N, rho4 = 1 N m), the robot stays put.

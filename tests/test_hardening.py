@@ -33,6 +33,7 @@ def _one_line_error(r):
 
 
 # ------------------------------------------------------------------ output folders
+@pytest.mark.slow
 def test_an_earlier_run_is_never_overwritten_without_force(tmp_path):
     out = tmp_path / "run"
     assert cli("run", PAPER, "--stop-time", "0.02", "--out", out, "--quiet").returncode == 0
@@ -122,6 +123,7 @@ def _start_and_signal(out, sig):
 
 @pytest.mark.parametrize("sig,code,status", [(signal.SIGINT, 130, "interrupted"),
                                              (signal.SIGTERM, 143, "terminated")])
+@pytest.mark.slow
 def test_a_signal_ends_the_run_between_steps_and_run_json_says_so(tmp_path, sig, code, status):
     out = tmp_path / status
     rc, err = _start_and_signal(out, sig)
@@ -137,6 +139,7 @@ def test_a_signal_ends_the_run_between_steps_and_run_json_says_so(tmp_path, sig,
     assert f"results up to the interruption ({meta['rows']} rows)" in err
 
 
+@pytest.mark.slow
 def test_after_sigkill_run_json_says_running_and_the_folder_can_be_taken_over(tmp_path):
     out = tmp_path / "killed"
     rc, _ = _start_and_signal(out, signal.SIGKILL)
@@ -271,6 +274,7 @@ def test_a_zip_bomb_is_refused_before_it_is_unpacked(tmp_path, monkeypatch):
     assert set(Path(tempfile.gettempdir()).iterdir()) == before  # nothing extracted
 
 
+@pytest.mark.slow
 def test_running_an_ssp_leaves_nothing_in_the_temp_folder(tmp_path):
     pkg = tmp_path / "paper.ssp"
     assert cli("export-ssp", PAPER, pkg).returncode == 0
@@ -297,6 +301,7 @@ def test_an_ssd_name_must_be_a_folder_name(tmp_path):
     (('fmu = "TrackedRobot"\n', 'fmu = "TrackedRobot"\nparameters = { x0 = 1' + "0" * 400
       + " }\n"), "robot.x0: error: parameter value 1000"),
 ])
+@pytest.mark.slow
 def test_fuzzed_inputs_are_one_line_errors(tmp_path, edit, needle):
     text = PAPER.read_text()
     assert edit[0] in text, edit[0]
@@ -309,6 +314,7 @@ def test_fuzzed_inputs_are_one_line_errors(tmp_path, edit, needle):
         assert needle in r.stderr, r.stderr
 
 
+@pytest.mark.slow
 def test_a_parameter_out_of_range_is_caught_before_anything_starts(tmp_path):
     r = cli("validate", PAPER, "--set", "robot.m=-1")
     _one_line_error(r)
@@ -332,6 +338,7 @@ def test_a_bad_set_or_swap_is_blamed_on_the_command_line():
     assert "command line: --swap observer=NoSuch.fmu (observer): error: unknown FMU" in r.stderr
 
 
+@pytest.mark.slow
 def test_info_on_a_file_that_is_not_an_fmu_and_plot_on_a_foreign_csv(tmp_path):
     f = tmp_path / "x.fmu"
     f.write_text("hello")

@@ -27,6 +27,7 @@ def _one_line_error(r, needle=None):
 
 
 # ------------------------------------------------------------------ 1. links in --out
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["results.csv", "trajectory.png", "run.json"])
 def test_a_link_in_the_output_folder_is_never_written_through(tmp_path, name):
     elsewhere = tmp_path / "elsewhere"
@@ -60,6 +61,7 @@ def test_a_runs_link_in_a_sweep_folder_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------------ 2. sweep.csv kept
+@pytest.mark.slow
 def test_a_different_sweep_never_replaces_an_earlier_sweep_csv(tmp_path):
     out = tmp_path / "out"
 
@@ -113,6 +115,7 @@ def test_a_cache_folder_others_may_write_is_refused(tmp_path):
 
 
 # ------------------------------------------------------------------ 4. what a run may cost
+@pytest.mark.slow
 def test_a_run_that_could_not_be_stopped_is_refused_before_it_starts(tmp_path):
     r = cli("validate", PAPER, "--set", "robot.max_step=1e-300")
     _one_line_error(r, "command line: --set robot.max_step=1e-300 (robot.max_step): error: "
@@ -126,6 +129,7 @@ def test_a_run_that_could_not_be_stopped_is_refused_before_it_starts(tmp_path):
     assert "a run may take" not in r.stderr
 
 
+@pytest.mark.slow
 def test_a_sweep_run_over_its_run_timeout_is_stopped_and_recorded(tmp_path):
     import csv
 
@@ -150,6 +154,7 @@ def test_a_stop_time_off_the_step_grid_is_refused_whatever_the_run_length():
 
 
 # ------------------------------------------------------------------ 7. command-line values
+@pytest.mark.slow
 @pytest.mark.parametrize("n", ["0", "-1"])
 def test_a_number_of_workers_below_one_is_one_line(tmp_path, n):
     r = cli("sweep", ROOT / "sweeps" / "observers.toml", "--workers", n, "--out",
@@ -159,6 +164,7 @@ def test_a_number_of_workers_below_one_is_one_line(tmp_path, n):
 
 
 # ------------------------------------------------------------------ 5. damaged FMUs, deaths
+@pytest.mark.slow
 def test_a_damaged_fmu_is_refused_by_validate_info_and_run(tmp_path, fmu_dir):
     import zipfile
 
@@ -253,6 +259,7 @@ def read_model(path):
     (b"[experiment]\nstop = " + b"9" * 5000, "an integer of more digits than can be read"),
     (b"name = 'caf\xe9'", "not UTF-8 text (byte 11 is 0xe9)"),
 ])
+@pytest.mark.slow
 def test_odd_scenario_files_are_one_line_errors(tmp_path, content, needle):
     f = tmp_path / "s.toml"
     f.write_bytes(content)
@@ -292,6 +299,7 @@ def test_a_dangling_link_as_out_and_a_flood_of_problems_are_one_clear_error(tmp_
 @pytest.mark.slow
 @pytest.mark.parametrize("sig,code,word", [("SIGINT", 130, "interrupted"),
                                            ("SIGTERM", 143, "terminated")])
+@pytest.mark.slow
 def test_a_signal_stops_a_sweep_in_one_line_and_the_same_command_resumes(tmp_path, sig, code,
                                                                          word):
     import signal

@@ -87,6 +87,7 @@ def _initialized(inst):
     return inst
 
 
+@pytest.mark.slow
 def test_every_fmu_runs_1000_steps_in_an_empty_environment(hosts, unzipped, fmu_dir):
     """And gives the same bits as this Python process stepping it through ctypes."""
     import fmi2host as H
@@ -142,6 +143,7 @@ def _libpython(exe):
     return subprocess.run([exe, "-c", code], capture_output=True, text=True).stdout.strip()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("minor", [10, 12, 13])
 def test_a_c_host_runs_on_any_python_it_is_pointed_at(hosts, unzipped, minor):
     exe = PYTHONS.get(minor)
@@ -223,6 +225,7 @@ def test_fmpy_on_another_python_runs_every_fmu_to_the_same_bits(minor, fmu_dir, 
 
 
 # ------------------------------------------------------------------ one process, many FMUs
+@pytest.mark.slow
 def test_every_fmu_after_every_other_in_one_fmpy_process(fmu_dir):
     """81 ordered pairs through fmpy's simulate_fmu (which deletes each extraction): each FMU
     runs its own code, whatever ran before it."""
@@ -244,6 +247,7 @@ print("ok", len(names) ** 2)
     assert r.stdout.strip() == "ok 81"
 
 
+@pytest.mark.slow
 def test_an_fmu_rebuilt_from_changed_sources_runs_its_own_code(tmp_path):
     """FigureEight built twice, the second time with another formula for x_d, in one process
     after the first: each gives its own x_d."""
@@ -276,6 +280,7 @@ def test_an_fmu_rebuilt_from_changed_sources_runs_its_own_code(tmp_path):
 
 
 # ------------------------------------------------------------------ the numbered faults
+@pytest.mark.slow
 def test_1_fmus_starting_python_from_threads_at_once(hosts, unzipped):
     """Two different FMUs instantiated at the same moment from two threads, 6 runs; then all
     nine at once from nine threads."""
@@ -339,6 +344,7 @@ def _assert_no_sanitizer_report(r):
         r.stderr[-3000:]
 
 
+@pytest.mark.slow
 def test_3_a_freed_or_foreign_fmu_state_is_refused_under_asan(asan):
     exe, fmus, env = asan
     r = host(exe, "states", fmus["TrackedRobot"], "TrackedRobot", fmus["FTESO"], "FTESO",
@@ -368,6 +374,7 @@ def test_the_whole_paper_loop_of_threads_runs_clean_under_asan(asan):
     assert r.stdout.strip() == "ok 2 of 2"
 
 
+@pytest.mark.slow
 def test_5_a_log_status_that_fits_no_c_long_leaves_no_exception_behind(probe_fmu):
     import fmi2host as H
 
@@ -387,6 +394,7 @@ def test_6_thread_states_are_freed_with_their_threads(hosts, unzipped):
     assert (after - before) / 1980 < 1.0, (before, after)  # kB per thread
 
 
+@pytest.mark.slow
 def test_6_unloading_and_reloading_the_library_keeps_nothing(hosts, unzipped):
     r = host(hosts, "reload", unzipped["TrackedRobot"], "TrackedRobot", 1000)
     assert r.returncode == 0, r.stderr
@@ -394,6 +402,7 @@ def test_6_unloading_and_reloading_the_library_keeps_nothing(hosts, unzipped):
     assert (after - before) / 900 < 2.0, (before, after)  # kB per unload and reload
 
 
+@pytest.mark.slow
 def test_6_a_python_host_extracting_again_and_again_stays_flat(fmu_dir):
     """A sweep worker's pattern: 400 runs, each with a fresh extraction of the FMU, freed and
     deleted: Python's memory grows by less than 1 kB per run (the median of the growth over
@@ -475,6 +484,7 @@ def test_8_the_logger_is_never_called_with_the_gil_held(hosts, unzipped):
     assert "parameter m = -1.0 is outside its allowed range" in r.stderr
 
 
+@pytest.mark.slow
 def test_omsimulators_error_path_terminates_and_frees_cleanly(hosts, unzipped):
     """A refused parameter at fmi2ExitInitializationMode, the others terminated while still in
     Initialization Mode, everything freed: 10 of 10 runs without a crash."""

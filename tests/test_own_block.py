@@ -101,6 +101,7 @@ def test_an_fmu_without_declared_dependencies_is_one_clear_error_under_gauss_sei
     assert r.returncode == 0, r.stderr  # the suggestion works when pasted
 
 
+@pytest.mark.slow
 def test_the_plain_pythonfmu_observer_runs_under_jacobi_and_with_the_declaration(
         my_observer, tmp_path):
     r = cli("run", "paper", "--stop-time", "0.05", "--swap", f"observer={my_observer}",
@@ -119,6 +120,7 @@ def test_the_plain_pythonfmu_observer_runs_under_jacobi_and_with_the_declaration
     assert np.all(np.abs(res["observer.v_hat"][2:] - v_path[2:]) < 0.05)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["run", "compare", "validate"])
 def test_the_no_feedthrough_examples_of_the_help_texts_work(my_observer, command):
     import re
@@ -139,6 +141,7 @@ def test_the_no_feedthrough_examples_of_the_help_texts_work(my_observer, command
         assert r.returncode == 0, (example, r.stderr)
 
 
+@pytest.mark.slow
 def test_the_scenario_declaration_is_checked_and_survives_the_ssp(my_observer, tmp_path):
     bad = cli("validate", "paper", "--swap", f"observer={my_observer}", "--no-feedthrough",
               "observer=v_hatt")
@@ -160,6 +163,7 @@ def test_the_scenario_declaration_is_checked_and_survives_the_ssp(my_observer, t
     assert r.returncode == 0, r.stderr
 
 
+@pytest.mark.slow
 def test_a_c_observer_swaps_in_under_gauss_seidel_and_agrees_with_the_python_one(
         c_observer, my_observer, tmp_path):
     r = cli("validate", "paper", "--swap", f"observer={c_observer}")
@@ -196,6 +200,7 @@ def test_ports_that_do_not_match_are_one_message_naming_what_the_scenario_expect
 
 
 # ------------------------------------------------------------------ new-block
+@pytest.mark.slow
 def test_new_block_writes_a_block_that_builds_and_runs_and_refuses_to_overwrite(tmp_path):
     import os
 
@@ -238,6 +243,7 @@ def _hosmo(fmu_dir, **params):
     return H, inst
 
 
+@pytest.mark.slow
 def test_hosmo_is_exact_in_finite_time_for_a_measurement_of_bounded_third_derivative(
         fmu_dir):
     """theta(t) = 0.3 t + 0.2 t^2 with no torque: the angular channel's unknown part is
@@ -296,6 +302,7 @@ def _bash_blocks(text: str) -> list[str]:
     return lines
 
 
+@pytest.mark.slow
 def test_every_command_of_the_own_block_tutorial_runs_as_written(tmp_path):
     """docs/own-block.md's commands in order, in an empty folder outside the checkout (the
     FMUs into a temporary folder), stop times cut to 0.05 s; the plain-PythonFMU file is the

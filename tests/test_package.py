@@ -56,6 +56,7 @@ def _in(venv, *args, cwd, cache):
                           capture_output=True, text=True, env=env, timeout=900)
 
 
+@pytest.mark.slow
 def test_the_wheel_carries_the_block_sources_scenarios_and_sweeps(installed):
     _, wheel = installed
     names = zipfile.ZipFile(wheel).namelist()
@@ -66,6 +67,7 @@ def test_the_wheel_carries_the_block_sources_scenarios_and_sweeps(installed):
         assert needed in names, needed
 
 
+@pytest.mark.slow
 def test_an_installed_package_runs_the_paper_from_an_empty_folder(installed, tmp_path):
     venv, _ = installed
     cwd, cache = tmp_path / "work", tmp_path / "cache"
@@ -92,6 +94,7 @@ def test_an_installed_package_runs_the_paper_from_an_empty_folder(installed, tmp
     assert str(venv) in r.stdout  # the installed package, not the checkout
 
 
+@pytest.mark.slow
 def test_an_installed_package_builds_into_a_folder_lists_and_copies(installed, tmp_path):
     venv, _ = installed
     cwd, cache = tmp_path / "work", tmp_path / "cache"
@@ -164,6 +167,7 @@ def test_api_errors_are_the_typed_ones_with_the_checks_messages():
         tmr_cosim.load_scenario("paper", stoptime=1)
 
 
+@pytest.mark.slow
 def test_compare_through_the_api_gives_the_clis_table(tmp_path):
     import tmr_cosim
 
@@ -237,6 +241,7 @@ def test_the_experiment_settings_are_declared_once():
 
 
 # ------------------------------------------------------------------ the notebook
+@pytest.mark.slow
 def test_the_example_notebook_runs(tmp_path):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")

@@ -71,6 +71,7 @@ def test_the_readmes_everyday_commands_work_as_written(workdir):
     assert (workdir / "out" / "paper_report" / "report.md").is_file()
 
 
+@pytest.mark.slow
 def test_the_standalone_fmu_commands_work_as_written(workdir):
     from tmr_cosim.build import ensure_built
 

@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
     ("paper_leso", {}),
     ("paper_feso", {"step": 2e-4, "set_": ["observer.max_step=5e-5"]}),
 ])
+@pytest.mark.slow
 def test_cosimulation_equals_sampled_reference(fmu_dir, fmu_cache, tmp_path, name, overrides):
     sc = read(ROOT / "scenarios" / f"{name}.toml").with_overrides(
         stop=0.4, output_interval=overrides.get("step", 1e-4) * 10, **overrides)

@@ -59,6 +59,7 @@ def test_every_cosimulation_function_is_exported(robot):
         assert fn() == want
 
 
+@pytest.mark.slow
 def test_the_runtime_compiles_without_warnings_and_reproducibly(tmp_path):
     """Compiled twice in child processes (capturing what the compiler printed)."""
     code = ("import sys; from tmr_cosim import runtime; "
@@ -384,6 +385,7 @@ def test_capabilities_are_declared_as_the_blocks_have_them(fmu_dir):
 
 
 # ------------------------------------------------------------------ lifetimes
+@pytest.mark.slow
 def test_no_python_memory_is_kept_per_call_or_per_instance(robot, probe):
     """tracemalloc sees every Python allocation, the runtime's own included: 20 000 more
     set/step/get cycles and 200 more instances must not grow what is held."""
@@ -423,6 +425,7 @@ def test_no_python_memory_is_kept_per_call_or_per_instance(robot, probe):
     assert probes == []
 
 
+@pytest.mark.slow
 def test_stress_refused_instances_then_a_normal_run(fmu_dir):
     """PythonFMU's stock binary: a segmentation fault at exit in every run of this (issue 10)."""
     outputs = _stress("refused", fmu_dir, 30, runs=4)
@@ -434,11 +437,13 @@ def test_stress_an_exception_in_every_slave_method(probe_fmu):
     assert outputs == [f"ok every-method {len(PROBE_METHODS)}"] * 3
 
 
+@pytest.mark.slow
 def test_stress_instantiate_and_free_with_unloading(fmu_dir):
     outputs = _stress("cycles", fmu_dir, 10, runs=2)
     assert outputs == ["ok cycles 90"] * 2
 
 
+@pytest.mark.slow
 def test_stress_many_instances_of_every_fmu(fmu_dir):
     outputs = _stress("instances", fmu_dir, 12, runs=2)
     assert outputs == ["ok instances 108"] * 2

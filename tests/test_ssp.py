@@ -44,6 +44,7 @@ def test_ssd_is_valid_against_the_ssp_1_0_schema(paper_ssp):
     assert comp.find(".//ssv:Parameter[@name='theta0']/ssv:Real", NS).get("value") == "0.2"
 
 
+@pytest.mark.slow
 def test_export_then_import_reproduces_the_run_exactly(paper_ssp, fmu_dir, fmu_cache, tmp_path):
     sc, ssp = paper_ssp
     again = read(ssp)
@@ -80,6 +81,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_libcosim_runs_the_exported_scenario_like_our_jacobi_master(fmu_dir, fmu_cache,
                                                                      tmp_path):
     import json

@@ -70,6 +70,7 @@ def test_the_kernel_checks_the_plan_it_is_given(fmu_dir, fmu_cache):
         ex._free()
 
 
+@pytest.mark.slow
 def test_step_control_follows_fine_fixed_steps(fmu_dir):
     """Against fixed steps of 10 us (held inputs): the error shrinks with the tolerance, and
     every accepted step is recorded, the last at the stop time."""

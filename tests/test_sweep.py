@@ -46,6 +46,7 @@ def _rows(path):
         return sorted(csv.DictReader(f), key=lambda r: int(r["index"]))
 
 
+@pytest.mark.slow
 def test_a_sweep_on_two_workers_gives_the_metrics_of_single_runs(tmp_path):
     sweep = _sweep_file(tmp_path)
     out = tmp_path / "out"
@@ -74,6 +75,7 @@ def test_a_sweep_on_two_workers_gives_the_metrics_of_single_runs(tmp_path):
             (single / "results.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_resume_skips_the_runs_already_done(tmp_path):
     sweep = _sweep_file(tmp_path)
     out = tmp_path / "out"
@@ -90,6 +92,7 @@ def test_resume_skips_the_runs_already_done(tmp_path):
         [{k: v for k, v in x.items() if k != "wall_time_s"} for x in complete]
 
 
+@pytest.mark.slow
 def test_a_diverging_run_is_recorded_and_the_others_complete(tmp_path):
     extra = '"experiment.step" = [1e-4, 1e-3]'
     sweep = _sweep_file(tmp_path, extra=extra)
@@ -108,6 +111,7 @@ def test_a_diverging_run_is_recorded_and_the_others_complete(tmp_path):
     assert "4 failed" in r.stdout
 
 
+@pytest.mark.slow
 def test_a_real_scheduler_and_worker_run_a_sweep(tmp_path):
     info = tmp_path / "scheduler.json"
     env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
@@ -209,6 +213,7 @@ def test_a_run_with_a_bad_value_is_blamed_on_the_sweep_file(tmp_path):
     assert "parameter m = -1.0 is outside its allowed range: > 0" in str(info.value)
 
 
+@pytest.mark.slow
 def test_an_fmu_that_crashes_its_worker_fails_its_run_only(tmp_path, probe_fmu):
     """A probe that kills its process (SIGSEGV) in one run: Dask restarts the worker, gives up
     on that task, and the sweep records it and finishes the other run."""

@@ -77,6 +77,18 @@ def _log_limits(t, series):
     return max(float(np.percentile(values, 0.5)) / 3, 1e-14), float(values.max()) * 3
 
 
+def _log_axis(ax, lim):
+    """A log y axis on ``lim``; past six decades without minor ticks (nine a decade, each laid
+    out and drawn, cost more than the rest of the figure and read as a grey band)."""
+    if not lim:
+        return
+    ax.set_ylim(*lim)
+    if lim[1] > 1e6 * lim[0]:
+        from matplotlib.ticker import NullLocator
+
+        ax.yaxis.set_minor_locator(NullLocator())
+
+
 def _markevery(t):
     return max(1, len(t) // 12)
 
@@ -244,9 +256,7 @@ def _errors(plt, res, out_dir, suffix, formats):
         present = [(lab, e, st) for lab, e, st in curves if e is not None]
         for label, e, style in present:
             ax.semilogy(t[pos], np.abs(e[pos]), lw=0.9, label=label, **style)
-        lim = _log_limits(t, [e for _, e, _ in present])
-        if lim:
-            ax.set_ylim(*lim)
+        _log_axis(ax, _log_limits(t, [e for _, e, _ in present]))
         ax.axhline(THRESHOLD, color="k", lw=0.8, ls=":",
                    label=f"the paper's threshold {THRESHOLD_TEXT} (Table 5)")
         ax.set_ylabel(ylabel)
@@ -325,9 +335,7 @@ def _overlay_errors(plt, runs, out_dir, formats):
             series.append(e)
             ax.semilogy(t[pos], e[pos], lw=0.9, ls=st["ls"], marker=st["marker"],
                         markevery=_markevery(t), ms=4, label=label, color=f"C{i}")
-        lim = _log_limits(runs[labels[0]]["time"], series)
-        if lim:
-            ax.set_ylim(*lim)
+        _log_axis(ax, _log_limits(runs[labels[0]]["time"], series))
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
     handles, names = axes[0, 0].get_legend_handles_labels()  # one legend, below the panels
