@@ -10,8 +10,8 @@ are held over the step, or follow the derivatives a master sets with
 """
 
 
-from tmr_core.mathfn import ramped, rk4, substeps
-from tmr_core.plant import STATE_NAMES, RobotParams, lumped_disturbances, robot_rhs
+from tmr_core.mathfn import substeps
+from tmr_core.plant import STATE_NAMES, RobotParams, lumped_disturbances, robot_step
 from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
 
 _INIT = ("x0", "y0", "theta0", "v0", "omega0")
@@ -61,12 +61,12 @@ class TrackedRobot(Fmi2Slave):
         self._substeps = (None, 0)  # (h, RK4 sub-steps of h), for advance
 
     def advance(self, t, h):
-        p = self.params
         u = (self.tau_l, self.tau_r, self.d_x, self.d_y, self.d_theta)
-        f = ramped(robot_rhs, u, self.slopes(_INPUTS), t, p)  # held, or on their ramps
         if h != self._substeps[0]:  # the sub-steps of this h (a master keeps h)
             self._substeps = (h, substeps(h, self.max_step))
-        self.state = rk4(f, t, self.state, h, self._substeps[1])
+        # the inputs held, or on their ramps (input interpolation)
+        self.state = robot_step(self.state, u, self.slopes(_INPUTS), t, h, self._substeps[1],
+                                self.params)
 
     def compute_outputs(self):
         self.x, self.y, self.theta, self.v, self.omega = self.state

@@ -29,34 +29,54 @@ torques (eq. 25, **fix** of the printed sign of gamma phi)::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 from .mathfn import sig
 
+try:
+    import cython
+except ImportError:  # no Cython here: its annotations and decorators do nothing
+    from ._cython import cython
 
-@dataclass(frozen=True)
+#: the kinematic controller's outputs, and the FXZNN's
+Kinematic = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                                 cython.double, cython.double, cython.double])
+Torques = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                               cython.double, cython.double])
+
+
+@cython.dataclasses.dataclass(frozen=True)
+@cython.cclass
 class KinematicParams:
-    k1: float = 2.0   # 1/s
-    k2: float = 4.0   # 1/m^2
-    k3: float = 4.0   # 1/m
+    k1: cython.double = 2.0   # 1/s
+    k2: cython.double = 4.0   # 1/m^2
+    k3: cython.double = 4.0   # 1/m
 
 
-@dataclass(frozen=True)
+@cython.dataclasses.dataclass(frozen=True)
+@cython.cclass
 class FXZNNParams:
-    m: float = 150.0
-    I: float = 35.0
-    b: float = 0.25
-    r: float = 0.1
-    gamma: float = 150.0
-    g1: float = 1.0
-    g2: float = 0.1
-    g3: float = 10.0
-    l1: float = 1.5
-    l2: float = 2.0
+    m: cython.double = 150.0
+    I: cython.double = 35.0
+    b: cython.double = 0.25
+    r: cython.double = 0.1
+    gamma: cython.double = 150.0
+    g1: cython.double = 1.0
+    g2: cython.double = 0.1
+    g3: cython.double = 10.0
+    l1: cython.double = 1.5
+    l2: cython.double = 2.0
 
 
-def kinematic_control(x, y, theta, x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d,
-                      v_hat, omega_hat, p: KinematicParams = KinematicParams()):
+_KINEMATIC = KinematicParams()
+_FXZNN = FXZNNParams()
+
+
+@cython.ccall
+def kinematic_control(x: cython.double, y: cython.double, theta: cython.double,
+                      x_d: cython.double, y_d: cython.double, theta_d: cython.double,
+                      v_d: cython.double, omega_d: cython.double, dv_d: cython.double,
+                      domega_d: cython.double, v_hat: cython.double, omega_hat: cython.double,
+                      p: KinematicParams = _KINEMATIC) -> Kinematic:
     """``(v_c, omega_c, dv_c, domega_c, x_e, y_e, theta_e)``, docs/model.md "KinematicController"."""
     c, s = math.cos(theta), math.sin(theta)
     dx, dy = x_d - x, y_d - y
@@ -75,20 +95,25 @@ def kinematic_control(x, y, theta, x_d, y_d, theta_d, v_d, omega_d, dv_d, domega
     return v_c, omega_c, dv_c, domega_c, x_e, y_e, theta_e
 
 
-def phi(e: float, p: FXZNNParams = FXZNNParams()) -> float:
+@cython.ccall
+def phi(e: cython.double, p: FXZNNParams = _FXZNN) -> cython.double:
     """The FXZNN activation ``phi(e)`` (odd, strictly increasing for admissible exponents)."""
     inner = p.g1 * sig(e, p.l1) + p.g2 * sig(e, 1.0 - 1.0 / p.l1)
     return sig(inner, p.l2) + p.g3 * e
 
 
-def fixed_time_bound(p: FXZNNParams = FXZNNParams()) -> float:
+def fixed_time_bound(p: FXZNNParams = _FXZNN) -> float:
     """Upper bound on the ZNN error's settling time (eq. 27/38), s; 2.003 s for the paper's values."""
     return (1.0 / (p.gamma * p.g1 ** p.l2 * (p.l1 * p.l2 - 1.0))
             + 1.0 / (p.gamma * p.g2 ** p.l2 * (1.0 - p.l2 * (1.0 - 1.0 / p.l1))))
 
 
-def fxznn_control(v_c, omega_c, dv_c, domega_c, v_hat, omega_hat, rho3_hat, rho4_hat,
-                  iota_v, iota_omega, n_v, n_omega, p: FXZNNParams = FXZNNParams()):
+@cython.ccall
+def fxznn_control(v_c: cython.double, omega_c: cython.double, dv_c: cython.double,
+                  domega_c: cython.double, v_hat: cython.double, omega_hat: cython.double,
+                  rho3_hat: cython.double, rho4_hat: cython.double, iota_v: cython.double,
+                  iota_omega: cython.double, n_v: cython.double, n_omega: cython.double,
+                  p: FXZNNParams = _FXZNN) -> Torques:
     """``(tau_l, tau_r, tau_v, tau_omega, e_v, e_omega)``, docs/model.md "FXZNN controller"."""
     e_v = v_c - v_hat
     e_w = omega_c - omega_hat

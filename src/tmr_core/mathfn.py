@@ -1,13 +1,33 @@
-"""Small numerical helpers shared by every block: ``sig`` and fixed-step RK4."""
+"""Small numerical helpers shared by every block: ``sig`` and fixed-step RK4.
+
+The generic :func:`rk4` integrates any state (a tuple) with any right-hand side; the robot and
+the observers step with RK4 written out for their five and six states
+(:func:`tmr_core.plant.robot_step`, :func:`tmr_core.observers.observer_step`), over the
+fixed-size records here (``State5``, ``State6``: tuples in Python, C structs of doubles when
+the core is compiled), and give the same bits as :func:`rk4` (tested).
+"""
 from __future__ import annotations
 
 import math
 from typing import Callable, Sequence, Tuple
 
+try:
+    import cython
+except ImportError:  # no Cython here: its annotations and decorators do nothing
+    from ._cython import cython
+
 State = Tuple[float, ...]
+#: fixed-size records of doubles (the robot's five states and inputs, the observer's six states)
+State5 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                              cython.double])
+State6 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                              cython.double, cython.double])
+State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
+State2 = cython.typedef(tuple[cython.double, cython.double])
 
 
-def sig(x: float, a: float) -> float:
+@cython.ccall
+def sig(x: cython.double, a: cython.double) -> cython.double:
     """Signed power ``sig^a(x) = sign(x) |x|^a`` (0 at x = 0 for every a > 0)."""
     if x > 0.0:
         return x ** a

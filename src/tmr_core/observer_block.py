@@ -6,8 +6,8 @@ depend directly on ``x, y, theta``), then ``psi_hat, theta_hat``.
 """
 from __future__ import annotations
 
-from .mathfn import ramped, rk4, substeps
-from .observers import STATE_NAMES, ObserverParams, initial_state, iotas, observer_rhs
+from .mathfn import substeps
+from .observers import STATE_NAMES, ObserverParams, initial_state, iotas, observer_step
 from .slave import BlockSlave, inp, out, param
 
 _MEAS = ("x", "y", "theta")
@@ -79,13 +79,12 @@ class ObserverSlave(BlockSlave):
         self._substeps = (None, 0)  # (h, RK4 sub-steps of h), for advance
 
     def advance(self, t, h):
-        p = self.params
         u = (self.x, self.y, self.theta, self.tau_l, self.tau_r)
-        # the measurement and the torques held, or on their ramps (input interpolation)
-        f = ramped(observer_rhs, u, self.slopes(_INPUTS), t, p)
         if h != self._substeps[0]:  # the sub-steps of this h (a master keeps h)
             self._substeps = (h, substeps(h, self.max_step))
-        self.state = rk4(f, t, self.state, h, self._substeps[1])
+        # the measurement and the torques held, or on their ramps (input interpolation)
+        self.state = observer_step(self.state, u, self.slopes(_INPUTS), t, h,
+                                   self._substeps[1], self.params)
 
     def compute_outputs(self):
         th_h, w_h, r4_h, psi_h, v_h, r3_h = self.state

@@ -28,43 +28,49 @@ Injections (what tells the observers apart):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-from .mathfn import sig
+from .mathfn import State2, State3, State5, State6, sig
+
+try:
+    import cython
+except ImportError:  # no Cython here: its annotations and decorators do nothing
+    from ._cython import cython
 
 STATE_NAMES = ("theta_hat", "omega_hat", "rho4_hat", "psi_hat", "v_hat", "rho3_hat")
 KINDS = ("FTESO", "LESO", "FESO")
 
 
-@dataclass(frozen=True)
+@cython.dataclasses.dataclass(frozen=True)
+@cython.cclass
 class ObserverParams:
     """Model knowledge and gains of one observer; ``kind`` is FTESO, LESO or FESO."""
 
     kind: str = "FTESO"
-    m: float = 150.0
-    I: float = 35.0
-    b: float = 0.25
-    r: float = 0.1
-    mu1: float = 90.0
-    mu2: float = 270.0
-    mu3: float = 2700.0
-    eps1: float = 90.0
-    eps2: float = 270.0
-    eps3: float = 2700.0
-    alpha1: float = 0.8
-    alpha2: float = 0.6
-    alpha3: float = 0.4
-    beta1: float = 1.2
-    beta2: float = 1.4
-    beta3: float = 1.6
-    Y: float = 0.1
+    m: cython.double = 150.0
+    I: cython.double = 35.0
+    b: cython.double = 0.25
+    r: cython.double = 0.1
+    mu1: cython.double = 90.0
+    mu2: cython.double = 270.0
+    mu3: cython.double = 2700.0
+    eps1: cython.double = 90.0
+    eps2: cython.double = 270.0
+    eps3: cython.double = 2700.0
+    alpha1: cython.double = 0.8
+    alpha2: cython.double = 0.6
+    alpha3: cython.double = 0.4
+    beta1: cython.double = 1.2
+    beta2: cython.double = 1.4
+    beta3: cython.double = 1.6
+    Y: cython.double = 0.1
 
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"observer kind {self.kind!r} is not one of {', '.join(KINDS)}")
 
 
-def injections(e: float, p: ObserverParams) -> tuple[float, float, float]:
+@cython.ccall
+def injections(e: cython.double, p: ObserverParams) -> State3:
     """``(A1(e), A2(e), A3(e))`` of the observer kind ``p.kind``."""
     if p.kind == "FTESO":
         return (p.mu1 * sig(e, p.alpha1) + p.eps1 * sig(e, p.beta1),
@@ -75,12 +81,18 @@ def injections(e: float, p: ObserverParams) -> tuple[float, float, float]:
     return p.mu1 * sig(e, p.alpha1), p.mu2 * sig(e, p.alpha2), p.mu3 * sig(e, p.alpha3)
 
 
-def velocity_injection(e: float, p: ObserverParams) -> float:
+@cython.ccall
+def velocity_injection(e: cython.double, p: ObserverParams) -> cython.double:
     """``A2(e)`` alone: the velocity injection ``iota`` that the FXZNN law cancels (eq. 24-25)."""
-    return injections(e, p)[1]
+    if p.kind == "FTESO":
+        return p.mu2 * sig(e, p.alpha2) + p.eps2 * sig(e, p.beta2)
+    if p.kind == "LESO":
+        return p.mu2 * e
+    return p.mu2 * sig(e, p.alpha2)
 
 
-def psi_of(x: float, y: float, theta: float) -> float:
+@cython.ccall
+def psi_of(x: cython.double, y: cython.double, theta: cython.double) -> cython.double:
     """Auxiliary output ``psi = x cos(theta) + y sin(theta)``, m."""
     return x * math.cos(theta) + y * math.sin(theta)
 
@@ -90,25 +102,90 @@ def initial_state(x: float, y: float, theta: float) -> tuple[float, ...]:
     return (theta, 0.0, 0.0, psi_of(x, y, theta), 0.0, 0.0)
 
 
-def observer_rhs(state, x: float, y: float, theta: float, tau_l: float, tau_r: float,
-                 p: ObserverParams) -> tuple[float, ...]:
+@cython.ccall
+def observer_rhs(state: State6, x: cython.double, y: cython.double, theta: cython.double,
+                 tau_l: cython.double, tau_r: cython.double, p: ObserverParams) -> State6:
     """Time derivative of the observer state for a held measurement and held torques."""
-    th_h, w_h, r4_h, psi_h, v_h, r3_h = state
+    th_h: cython.double = state[0]
+    w_h: cython.double = state[1]
+    r4_h: cython.double = state[2]
+    psi_h: cython.double = state[3]
+    v_h: cython.double = state[4]
+    r3_h: cython.double = state[5]
     c = math.cos(theta)
     s = math.sin(theta)
-    a1, a2, a3 = injections(theta - th_h, p)
-    b1, b2, b3 = injections(x * c + y * s - psi_h, p)
+    a = injections(theta - th_h, p)
+    b = injections(x * c + y * s - psi_h, p)
     tau_v = tau_l + tau_r
     tau_w = tau_l - tau_r
-    return (w_h + a1,
-            p.b / (p.I * p.r) * tau_w + r4_h / p.I + a2,
-            a3,
-            v_h + w_h * (-x * s + y * c) + b1,
-            tau_v / (p.m * p.r) + r3_h / p.m + b2,
-            b3)
+    return (w_h + a[0],
+            p.b / (p.I * p.r) * tau_w + r4_h / p.I + a[1],
+            a[2],
+            v_h + w_h * (-x * s + y * c) + b[0],
+            tau_v / (p.m * p.r) + r3_h / p.m + b[1],
+            b[2])
 
 
-def iotas(state, x: float, y: float, theta: float, p: ObserverParams) -> tuple[float, float]:
+@cython.cfunc
+def _rhs_at(ti: cython.double, s: State6, u: State5, du: State5, ramped: cython.bint,
+            t: cython.double, p: ObserverParams) -> State6:
+    """:func:`observer_rhs` with the measurement and the torques ``u = (x, y, theta, tau_l,
+    tau_r)`` held, or on their ramps ``u + du (ti - t)``."""
+    if not ramped:
+        return observer_rhs(s, u[0], u[1], u[2], u[3], u[4], p)
+    dt = ti - t
+    return observer_rhs(s, u[0] + du[0] * dt, u[1] + du[1] * dt, u[2] + du[2] * dt,
+                        u[3] + du[3] * dt, u[4] + du[4] * dt, p)
+
+
+_HELD: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@cython.cfunc
+@cython.inline
+def _axpy(x: State6, c: cython.double, k: State6) -> State6:
+    """``x + c k``, component by component (RK4's stages)."""
+    return (x[0] + c * k[0], x[1] + c * k[1], x[2] + c * k[2], x[3] + c * k[3],
+            x[4] + c * k[4], x[5] + c * k[5])
+
+
+@cython.cfunc
+@cython.inline
+def _rk4_sum(x: State6, w: cython.double, k1: State6, k2: State6, k3: State6,
+             k4: State6) -> State6:
+    """``x + w (k1 + 2 k2 + 2 k3 + k4)``, component by component (RK4's update)."""
+    return (x[0] + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            x[1] + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            x[2] + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            x[3] + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            x[4] + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            x[5] + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
+
+
+@cython.ccall
+def observer_step(x: State6, u: State5, du, t: cython.double, h: cython.double,
+                  n: cython.int, p: ObserverParams) -> State6:
+    """The state after ``h`` from ``t``: ``n`` classical RK4 sub-steps (:func:`mathfn.rk4`,
+    written out for the six states) with the measurement and the torques ``u = (x, y, theta,
+    tau_l, tau_r)`` held (``du`` None) or on their ramps ``u + du (t' - t)``."""
+    ramped: cython.bint = du is not None
+    slopes: State5 = du if ramped else _HELD
+    dt = h / n
+    c = 0.5 * dt
+    i: cython.int
+    for i in range(n):
+        ti = t + i * dt
+        k1 = _rhs_at(ti, x, u, slopes, ramped, t, p)
+        k2 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k1), u, slopes, ramped, t, p)
+        k3 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k2), u, slopes, ramped, t, p)
+        k4 = _rhs_at(ti + dt, _axpy(x, dt, k3), u, slopes, ramped, t, p)
+        x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
+    return x
+
+
+@cython.ccall
+def iotas(state: State6, x: cython.double, y: cython.double, theta: cython.double,
+          p: ObserverParams) -> State2:
     """``(iota_v, iota_omega) = (A2(psi - psi_hat), A2(theta - theta_hat))`` for this measurement."""
     return (velocity_injection(psi_of(x, y, theta) - state[3], p),
             velocity_injection(theta - state[0], p))

@@ -13,33 +13,45 @@ Dynamics: ``m v' = tau_v / r + rho3``, ``I omega' = (b / r) tau_omega + rho4`` w
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+from .mathfn import State5
+
+try:
+    import cython
+except ImportError:  # no Cython here: its annotations and decorators do nothing
+    from ._cython import cython
 
 STATE_NAMES = ("x", "y", "theta", "v", "omega")
 
 
-@dataclass(frozen=True)
+@cython.dataclasses.dataclass(frozen=True)
+@cython.cclass
 class RobotParams:
     """Physical parameters (Table 3 of the paper)."""
 
-    m: float = 150.0   # kg, mass
-    I: float = 35.0    # kg m^2, yaw inertia
-    b: float = 0.25    # m, half the distance between the tracks
-    r: float = 0.1     # m, sprocket radius
-    xi: float = 0.01   # m/s, lateral skid velocity
+    m: cython.double = 150.0   # kg, mass
+    I: cython.double = 35.0    # kg m^2, yaw inertia
+    b: cython.double = 0.25    # m, half the distance between the tracks
+    r: cython.double = 0.1     # m, sprocket radius
+    xi: cython.double = 0.01   # m/s, lateral skid velocity
 
 
-def lumped_disturbances(theta: float, omega: float, d_x: float, d_y: float, d_theta: float,
-                        p: RobotParams) -> tuple[float, float]:
+@cython.ccall
+def lumped_disturbances(theta: cython.double, omega: cython.double, d_x: cython.double,
+                        d_y: cython.double, d_theta: cython.double,
+                        p: RobotParams) -> tuple[cython.double, cython.double]:
     """``(rho3, rho4)``: the generalized disturbance seen by the velocity dynamics, N and N m."""
     rho3 = d_x * math.cos(theta) + d_y * math.sin(theta) + p.m * p.xi * omega
     return rho3, d_theta
 
 
-def robot_rhs(state, tau_l: float, tau_r: float, d_x: float, d_y: float, d_theta: float,
-              p: RobotParams) -> tuple[float, float, float, float, float]:
+@cython.ccall
+def robot_rhs(state: State5, tau_l: cython.double, tau_r: cython.double, d_x: cython.double,
+              d_y: cython.double, d_theta: cython.double, p: RobotParams) -> State5:
     """Time derivative of ``(x, y, theta, v, omega)`` for held torques and disturbance."""
-    _, _, theta, v, omega = state
+    theta: cython.double = state[2]
+    v: cython.double = state[3]
+    omega: cython.double = state[4]
     c = math.cos(theta)
     s = math.sin(theta)
     rho3 = d_x * c + d_y * s + p.m * p.xi * omega
@@ -50,3 +62,58 @@ def robot_rhs(state, tau_l: float, tau_r: float, d_x: float, d_y: float, d_theta
             omega,
             (tau_v / p.r + rho3) / p.m,
             (p.b / p.r * tau_w + d_theta) / p.I)
+
+
+@cython.cfunc
+def _rhs_at(ti: cython.double, x: State5, u: State5, du: State5, ramped: cython.bint,
+            t: cython.double, p: RobotParams) -> State5:
+    """:func:`robot_rhs` with the inputs held at ``u``, or on their ramps ``u + du (ti - t)``."""
+    if not ramped:
+        return robot_rhs(x, u[0], u[1], u[2], u[3], u[4], p)
+    dt = ti - t
+    return robot_rhs(x, u[0] + du[0] * dt, u[1] + du[1] * dt, u[2] + du[2] * dt,
+                     u[3] + du[3] * dt, u[4] + du[4] * dt, p)
+
+
+_HELD: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@cython.cfunc
+@cython.inline
+def _axpy(x: State5, c: cython.double, k: State5) -> State5:
+    """``x + c k``, component by component (RK4's stages)."""
+    return (x[0] + c * k[0], x[1] + c * k[1], x[2] + c * k[2], x[3] + c * k[3],
+            x[4] + c * k[4])
+
+
+@cython.cfunc
+@cython.inline
+def _rk4_sum(x: State5, w: cython.double, k1: State5, k2: State5, k3: State5,
+             k4: State5) -> State5:
+    """``x + w (k1 + 2 k2 + 2 k3 + k4)``, component by component (RK4's update)."""
+    return (x[0] + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            x[1] + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            x[2] + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            x[3] + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            x[4] + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]))
+
+
+@cython.ccall
+def robot_step(x: State5, u: State5, du, t: cython.double, h: cython.double,
+               n: cython.int, p: RobotParams) -> State5:
+    """The state after ``h`` from ``t``: ``n`` classical RK4 sub-steps (:func:`mathfn.rk4`,
+    written out for the five states) with the inputs ``u = (tau_l, tau_r, d_x, d_y,
+    d_theta)`` held (``du`` None) or on their ramps ``u + du (t' - t)``."""
+    ramped: cython.bint = du is not None
+    slopes: State5 = du if ramped else _HELD
+    dt = h / n
+    c = 0.5 * dt
+    i: cython.int
+    for i in range(n):
+        ti = t + i * dt
+        k1 = _rhs_at(ti, x, u, slopes, ramped, t, p)
+        k2 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k1), u, slopes, ramped, t, p)
+        k3 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k2), u, slopes, ramped, t, p)
+        k4 = _rhs_at(ti + dt, _axpy(x, dt, k3), u, slopes, ramped, t, p)
+        x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
+    return x

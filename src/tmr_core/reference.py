@@ -17,21 +17,35 @@ with ``V, W, V', W'`` the figure eight's own speed, turn rate and their derivati
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+from .mathfn import State3
+
+try:
+    import cython
+except ImportError:  # no Cython here: its annotations and decorators do nothing
+    from ._cython import cython
 
 TWO_PI = 2.0 * math.pi
+#: ``(x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d)``
+Reference = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                                 cython.double, cython.double, cython.double])
 
 
-@dataclass(frozen=True)
+@cython.dataclasses.dataclass(frozen=True)
+@cython.cclass
 class FigureEightParams:
-    A_x: float = 10.0  # m
-    A_y: float = 10.0  # m
-    T_x: float = 20.0  # s
-    T_y: float = 10.0  # s
-    t_ramp: float = 0.0  # s, the smooth start's duration (0: none, the paper's reference)
+    A_x: cython.double = 10.0  # m
+    A_y: cython.double = 10.0  # m
+    T_x: cython.double = 20.0  # s
+    T_y: cython.double = 10.0  # s
+    t_ramp: cython.double = 0.0  # s, the smooth start's duration (0: none, the paper's)
 
 
-def smooth_clock(t: float, t_ramp: float) -> tuple[float, float, float]:
+_PAPER = FigureEightParams()
+
+
+@cython.ccall
+def smooth_clock(t: cython.double, t_ramp: cython.double) -> State3:
     """``(s, s', s'')`` of the smooth start's clock (``(t, 1, 0)`` once ``t >= t_ramp``)."""
     if t >= t_ramp:
         return t - 0.5 * t_ramp, 1.0, 0.0
@@ -39,20 +53,24 @@ def smooth_clock(t: float, t_ramp: float) -> tuple[float, float, float]:
     return t_ramp * (u ** 3 - 0.5 * u ** 4), u * u * (3.0 - 2.0 * u), 6.0 * u * (1.0 - u) / t_ramp
 
 
-def figure_eight(t: float, p: FigureEightParams = FigureEightParams()):
+@cython.ccall
+def figure_eight(t: cython.double, p: FigureEightParams = _PAPER) -> Reference:
     """``(x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d)`` at time ``t``.
 
     ``theta_d`` is ``atan2(y_d', x_d')`` in (-pi, pi]; use :func:`unwrap_near` for a continuous one.
     With ``p.t_ramp > 0``, the smooth start (module docstring).
     """
     if p.t_ramp > 0.0:
-        s, ds, dds = smooth_clock(t, p.t_ramp)
-        x, y, theta, v, w, dv, dw = _figure_eight(s, p)
-        return x, y, theta, ds * v, ds * w, dds * v + ds * ds * dv, dds * w + ds * ds * dw
+        clock = smooth_clock(t, p.t_ramp)
+        ds, dds = clock[1], clock[2]
+        f = _figure_eight(clock[0], p)
+        return (f[0], f[1], f[2], ds * f[3], ds * f[4], dds * f[3] + ds * ds * f[5],
+                dds * f[4] + ds * ds * f[6])
     return _figure_eight(t, p)
 
 
-def _figure_eight(t: float, p: FigureEightParams):
+@cython.cfunc
+def _figure_eight(t: cython.double, p: FigureEightParams) -> Reference:
     sx, cx = math.sin(t / p.T_x), math.cos(t / p.T_x)
     sy, cy = math.sin(t / p.T_y), math.cos(t / p.T_y)
     x1, y1 = p.A_x / p.T_x * cx, p.A_y / p.T_y * cy              # first derivatives
@@ -69,6 +87,7 @@ def _figure_eight(t: float, p: FigureEightParams):
     return (p.A_x * sx, p.A_y * sy, math.atan2(y1, x1), v_d, omega_d, dv_d, domega_d)
 
 
-def unwrap_near(angle: float, previous: float) -> float:
+@cython.ccall
+def unwrap_near(angle: cython.double, previous: cython.double) -> cython.double:
     """``angle + 2 pi k`` closest to ``previous`` (a continuous heading from a wrapped one)."""
     return angle + TWO_PI * round((previous - angle) / TWO_PI)

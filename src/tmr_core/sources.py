@@ -3,18 +3,27 @@ from __future__ import annotations
 
 import math
 
+from .mathfn import State2, State3
+
+try:
+    import cython
+except ImportError:  # no Cython here: its annotations and decorators do nothing
+    from ._cython import cython
+
 #: Noise kinds of the Noise block's integer parameter ``kind``.
 NOISE_KINDS = ("none", "paper", "constant", "periodic", "vanishing")
 
 
-def disturbance(t: float, scale: float = 1.0) -> tuple[float, float, float]:
+@cython.ccall
+def disturbance(t: cython.double, scale: cython.double = 1.0) -> State3:
     """``(d_x, d_y, d_theta) = scale [2 + cos(t/10) + cos(t/3), 1 + 2 sin(t/5) + cos(t), 1]``."""
     return (scale * (2.0 + math.cos(t / 10.0) + math.cos(t / 3.0)),
             scale * (1.0 + 2.0 * math.sin(t / 5.0) + math.cos(t)),
             scale * 1.0)
 
 
-def noise(t: float, kind: int = 1) -> tuple[float, float]:
+@cython.ccall
+def noise(t: cython.double, kind: cython.int = 1) -> State2:
     """``(n_v, n_omega)`` of kind ``NOISE_KINDS[kind]``.
 
     - 0 none: 0

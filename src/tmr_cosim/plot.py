@@ -39,7 +39,6 @@ def _have(res, *cols):
 def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
     """Each format into ``out_dir/name.fmt`` through a temporary file and a rename, so that a
     file (or a symbolic link planted) at that name is replaced, never written through."""
-    import os
 
     paths = []
     for fmt in formats:

@@ -22,9 +22,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from tmr_core.controllers import FXZNNParams, KinematicParams, fxznn_control, kinematic_control
-from tmr_core.mathfn import ramp, ramped, rk4, substeps
-from tmr_core.observers import ObserverParams, initial_state, iotas, observer_rhs
-from tmr_core.plant import RobotParams, lumped_disturbances, robot_rhs
+from tmr_core.mathfn import ramp, substeps
+from tmr_core.observers import ObserverParams, initial_state, iotas, observer_step
+from tmr_core.plant import RobotParams, lumped_disturbances, robot_step
 from tmr_core.reference import FigureEightParams, figure_eight, unwrap_near
 from tmr_core.sources import disturbance, noise
 
@@ -153,21 +153,19 @@ class SampledLoop:
                 dtau = ((tau[0] - tau_prev[0]) / h, (tau[1] - tau_prev[1]) / h) if k else \
                     (0.0, 0.0)
                 dd = tuple((b - a) / h for a, b in zip(d, d_next))
-                robot = rk4(ramped(robot_rhs, (tau[0], tau[1], *d), (*dtau, *dd), t, rp), t,
-                            robot, h, n_robot)
+                robot = robot_step(robot, (tau[0], tau[1], *d), (*dtau, *dd), t, h, n_robot,
+                                   rp)
                 d = ramp(d, dd, h)  # what the robot holds after the step
                 x, y, th = robot[0], robot[1], robot[2]
                 dq = tuple((b - a) / h for a, b in zip(q, (x, y, th)))
-                obs = rk4(ramped(observer_rhs, (*q, tau[0], tau[1]), (*dq, *dtau), t, op), t,
-                          obs, h, n_obs)
+                obs = observer_step(obs, (*q, tau[0], tau[1]), (*dq, *dtau), t, h, n_obs, op)
                 seen = ramp(q, dq, h)
             else:
                 d = d_next
                 u = (tau[0], tau[1], d[0], d[1], d[2])
-                robot = rk4(lambda _t, s: robot_rhs(s, *u, rp), t, robot, h, n_robot)
+                robot = robot_step(robot, u, None, t, h, n_robot, rp)
                 x, y, th = robot[0], robot[1], robot[2]
-                obs = rk4(lambda _t, s: observer_rhs(s, x, y, th, tau[0], tau[1], op), t, obs,
-                          h, n_obs)
+                obs = observer_step(obs, (x, y, th, tau[0], tau[1]), None, t, h, n_obs, op)
                 seen = None
             io, kin, ctl = c.control(x, y, th, obs, ref, theta_d, nz, seen)
             tau_prev, tau = tau, ctl[:2]
