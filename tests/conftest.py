@@ -14,17 +14,31 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def pytest_configure(config):
-    """One temporary folder for the whole test run, made by the controlling process (with
-    pytest-xdist, before the workers start: they inherit it): the block FMUs are built there
-    once, by the first worker that needs them (:func:`fmu_dir`)."""
-    if not hasattr(config, "workerinput") and "TMR_TEST_RUN_DIR" not in os.environ:
-        os.environ["TMR_TEST_RUN_DIR"] = tempfile.mkdtemp(prefix="tmr-tests-")
-        config._tmr_run_dir = os.environ["TMR_TEST_RUN_DIR"]
+# the compiled math core for the Python running the tests only (tmr_cosim.core_build): a
+# build for every CPython on the machine takes a minute; tests/test_core_compiled.py compiles
+# for another one where it checks that
+os.environ.setdefault("TMR_CORE_PYTHONS", "this")
 
 
 def _worker() -> str:
     return os.environ.get("PYTEST_XDIST_WORKER", "main")
+
+
+# One temporary folder for the whole test run, made by the controlling process when it loads
+# this file (with pytest-xdist, before the workers start: they inherit it): the block FMUs are
+# built there once, by the first worker that needs them (:func:`fmu_dir`); every process's
+# cache is a folder of it, from the start (the package looks for its compiled core there when
+# it is imported), never the user's.
+_OWN_RUN_DIR = "TMR_TEST_RUN_DIR" not in os.environ
+if _OWN_RUN_DIR:
+    os.environ["TMR_TEST_RUN_DIR"] = tempfile.mkdtemp(prefix="tmr-tests-")
+_RUN_DIR = Path(os.environ["TMR_TEST_RUN_DIR"])
+os.environ["TMR_CACHE_DIR"] = str(_RUN_DIR / f"tmr-cache-{_worker()}")
+
+
+def pytest_configure(config):
+    if _OWN_RUN_DIR and not hasattr(config, "workerinput"):
+        config._tmr_run_dir = str(_RUN_DIR)
 
 
 @pytest.fixture(scope="session")
@@ -52,10 +66,14 @@ def _fmus_outside_the_checkout(fmu_dir):
     """Every command the tests start (the CLI in subprocesses too) builds and finds the FMUs
     in the run's temporary folder, never in the checkout's fmus/; caches likewise go to a
     temporary TMR_CACHE_DIR of this worker's own."""
-    saved = {k: os.environ.get(k) for k in ("TMR_FMU_DIR", "TMR_CACHE_DIR")}
+    saved = {k: os.environ.get(k) for k in ("TMR_FMU_DIR",)}
     os.environ["TMR_FMU_DIR"] = str(fmu_dir)
-    # never the user's cache, and one of its own per worker
-    os.environ["TMR_CACHE_DIR"] = str(fmu_dir.parent / f"tmr-cache-{_worker()}")
+    # a cache of this worker's own; the compiled core the build made is shared (each of its
+    # files is checked against its hash before it is used)
+    cache = Path(os.environ["TMR_CACHE_DIR"])
+    cache.mkdir(exist_ok=True)
+    if (fmu_dir.parent / "build-cache" / "core").is_dir() and not (cache / "core").exists():
+        (cache / "core").symlink_to(fmu_dir.parent / "build-cache" / "core")
     yield
     for k, v in saved.items():
         if v is None:

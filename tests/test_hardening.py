@@ -2,7 +2,6 @@
 output folders, locks, run.json under signals, a full disk, SSP packages that try to escape
 or explode, inputs that used to end in tracebacks, and a property-based test of the parser."""
 import json
-import os
 import signal
 import subprocess
 import sys

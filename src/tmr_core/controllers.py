@@ -28,14 +28,20 @@ torques (eq. 25, **fix** of the printed sign of gamma phi)::
 """
 from __future__ import annotations
 
-import math
-
-from .mathfn import sig
-
 try:
     import cython
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
+
+if cython.compiled:  # the C library's functions, which Python's math calls too
+    from cython.cimports.libc.math import cos, sin
+else:
+    from math import cos, sin
+
+if cython.compiled:  # sig as a C function (mathfn.pxd)
+    from cython.cimports.tmr_core.mathfn import sig
+else:
+    from .mathfn import sig
 
 #: the kinematic controller's outputs, and the FXZNN's
 Kinematic = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
@@ -78,12 +84,12 @@ def kinematic_control(x: cython.double, y: cython.double, theta: cython.double,
                       domega_d: cython.double, v_hat: cython.double, omega_hat: cython.double,
                       p: KinematicParams = _KINEMATIC) -> Kinematic:
     """``(v_c, omega_c, dv_c, domega_c, x_e, y_e, theta_e)``, docs/model.md "KinematicController"."""
-    c, s = math.cos(theta), math.sin(theta)
+    c, s = cos(theta), sin(theta)
     dx, dy = x_d - x, y_d - y
     x_e = c * dx + s * dy
     y_e = -s * dx + c * dy
     theta_e = theta_d - theta
-    ce, se = math.cos(theta_e), math.sin(theta_e)
+    ce, se = cos(theta_e), sin(theta_e)
     v_c = v_d * ce + p.k1 * x_e
     omega_c = omega_d + p.k2 * v_d * y_e + p.k3 * v_d * se
     dx_e = omega_hat * y_e - v_hat + v_d * ce

@@ -2,9 +2,10 @@
 
 The generic :func:`rk4` integrates any state (a tuple) with any right-hand side; the robot and
 the observers step with RK4 written out for their five and six states
-(:func:`tmr_core.plant.robot_step`, :func:`tmr_core.observers.observer_step`), over the
-fixed-size records here (``State5``, ``State6``: tuples in Python, C structs of doubles when
-the core is compiled), and give the same bits as :func:`rk4` (tested).
+(:func:`tmr_core.plant.robot_step`, :func:`tmr_core.observers.observer_step`), over
+fixed-size records (``State5``, ``State6``: tuples in Python, C structs of doubles when the
+core is compiled), and give the same bits as :func:`rk4` (tested).  ``mathfn.pxd`` tells Cython
+that the compiled modules call :func:`sig` as a C function.
 """
 from __future__ import annotations
 
@@ -17,16 +18,10 @@ except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
 
 State = Tuple[float, ...]
-#: fixed-size records of doubles (the robot's five states and inputs, the observer's six states)
-State5 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                              cython.double])
-State6 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                              cython.double, cython.double])
-State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
-State2 = cython.typedef(tuple[cython.double, cython.double])
 
 
 @cython.ccall
+@cython.exceptval(check=False)  # cannot raise (noexcept in mathfn.pxd)
 def sig(x: cython.double, a: cython.double) -> cython.double:
     """Signed power ``sig^a(x) = sign(x) |x|^a`` (0 at x = 0 for every a > 0)."""
     if x > 0.0:

@@ -27,14 +27,28 @@ Injections (what tells the observers apart):
 """
 from __future__ import annotations
 
-import math
-
-from .mathfn import State2, State3, State5, State6, sig
-
 try:
     import cython
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
+
+if cython.compiled:  # the C library's functions, which Python's math calls too
+    from cython.cimports.libc.math import cos, sin, tanh
+else:
+    from math import cos, sin, tanh
+
+if cython.compiled:  # sig as a C function (mathfn.pxd)
+    from cython.cimports.tmr_core.mathfn import sig
+else:
+    from .mathfn import sig
+
+#: fixed-size records: tuples in Python, C structs of doubles compiled
+State2 = cython.typedef(tuple[cython.double, cython.double])
+State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
+State5 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                              cython.double])
+State6 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                              cython.double, cython.double])
 
 STATE_NAMES = ("theta_hat", "omega_hat", "rho4_hat", "psi_hat", "v_hat", "rho3_hat")
 KINDS = ("FTESO", "LESO", "FESO")
@@ -75,7 +89,7 @@ def injections(e: cython.double, p: ObserverParams) -> State3:
     if p.kind == "FTESO":
         return (p.mu1 * sig(e, p.alpha1) + p.eps1 * sig(e, p.beta1),
                 p.mu2 * sig(e, p.alpha2) + p.eps2 * sig(e, p.beta2),
-                p.mu3 * sig(e, p.alpha3) + p.eps3 * sig(e, p.beta3) + p.Y * math.tanh(e))
+                p.mu3 * sig(e, p.alpha3) + p.eps3 * sig(e, p.beta3) + p.Y * tanh(e))
     if p.kind == "LESO":
         return p.mu1 * e, p.mu2 * e, p.mu3 * e
     return p.mu1 * sig(e, p.alpha1), p.mu2 * sig(e, p.alpha2), p.mu3 * sig(e, p.alpha3)
@@ -94,7 +108,7 @@ def velocity_injection(e: cython.double, p: ObserverParams) -> cython.double:
 @cython.ccall
 def psi_of(x: cython.double, y: cython.double, theta: cython.double) -> cython.double:
     """Auxiliary output ``psi = x cos(theta) + y sin(theta)``, m."""
-    return x * math.cos(theta) + y * math.sin(theta)
+    return x * cos(theta) + y * sin(theta)
 
 
 def initial_state(x: float, y: float, theta: float) -> tuple[float, ...]:
@@ -112,8 +126,8 @@ def observer_rhs(state: State6, x: cython.double, y: cython.double, theta: cytho
     psi_h: cython.double = state[3]
     v_h: cython.double = state[4]
     r3_h: cython.double = state[5]
-    c = math.cos(theta)
-    s = math.sin(theta)
+    c = cos(theta)
+    s = sin(theta)
     a = injections(theta - th_h, p)
     b = injections(x * c + y * s - psi_h, p)
     tau_v = tau_l + tau_r

@@ -12,15 +12,19 @@ Dynamics: ``m v' = tau_v / r + rho3``, ``I omega' = (b / r) tau_omega + rho4`` w
 """
 from __future__ import annotations
 
-import math
-
-from .mathfn import State5
-
 try:
     import cython
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
 
+if cython.compiled:  # the C library's functions, which Python's math calls too
+    from cython.cimports.libc.math import cos, sin
+else:
+    from math import cos, sin
+
+#: the five states (and the five inputs): a tuple in Python, a C struct of doubles compiled
+State5 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                              cython.double])
 STATE_NAMES = ("x", "y", "theta", "v", "omega")
 
 
@@ -41,7 +45,7 @@ def lumped_disturbances(theta: cython.double, omega: cython.double, d_x: cython.
                         d_y: cython.double, d_theta: cython.double,
                         p: RobotParams) -> tuple[cython.double, cython.double]:
     """``(rho3, rho4)``: the generalized disturbance seen by the velocity dynamics, N and N m."""
-    rho3 = d_x * math.cos(theta) + d_y * math.sin(theta) + p.m * p.xi * omega
+    rho3 = d_x * cos(theta) + d_y * sin(theta) + p.m * p.xi * omega
     return rho3, d_theta
 
 
@@ -52,8 +56,8 @@ def robot_rhs(state: State5, tau_l: cython.double, tau_r: cython.double, d_x: cy
     theta: cython.double = state[2]
     v: cython.double = state[3]
     omega: cython.double = state[4]
-    c = math.cos(theta)
-    s = math.sin(theta)
+    c = cos(theta)
+    s = sin(theta)
     rho3 = d_x * c + d_y * s + p.m * p.xi * omega
     tau_v = tau_l + tau_r
     tau_w = tau_l - tau_r

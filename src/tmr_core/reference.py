@@ -18,12 +18,17 @@ from __future__ import annotations
 
 import math
 
-from .mathfn import State3
-
 try:
     import cython
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
+
+if cython.compiled:  # the C library's functions, which Python's math calls too
+    from cython.cimports.libc.math import atan2, cos, sin, sqrt
+else:
+    from math import atan2, cos, sin, sqrt
+
+State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
 
 TWO_PI = 2.0 * math.pi
 #: ``(x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d)``
@@ -71,20 +76,20 @@ def figure_eight(t: cython.double, p: FigureEightParams = _PAPER) -> Reference:
 
 @cython.cfunc
 def _figure_eight(t: cython.double, p: FigureEightParams) -> Reference:
-    sx, cx = math.sin(t / p.T_x), math.cos(t / p.T_x)
-    sy, cy = math.sin(t / p.T_y), math.cos(t / p.T_y)
+    sx, cx = sin(t / p.T_x), cos(t / p.T_x)
+    sy, cy = sin(t / p.T_y), cos(t / p.T_y)
     x1, y1 = p.A_x / p.T_x * cx, p.A_y / p.T_y * cy              # first derivatives
     x2, y2 = -p.A_x / p.T_x ** 2 * sx, -p.A_y / p.T_y ** 2 * sy  # second
     x3, y3 = -p.A_x / p.T_x ** 3 * cx, -p.A_y / p.T_y ** 3 * cy  # third
     speed2 = x1 * x1 + y1 * y1
-    v_d = math.sqrt(speed2)
+    v_d = sqrt(speed2)
     num = y2 * x1 - x2 * y1
     omega_d = num / speed2
     dspeed2 = 2.0 * (x1 * x2 + y1 * y2)
     dv_d = 0.5 * dspeed2 / v_d
     dnum = y3 * x1 - x3 * y1
     domega_d = (dnum * speed2 - num * dspeed2) / (speed2 * speed2)
-    return (p.A_x * sx, p.A_y * sy, math.atan2(y1, x1), v_d, omega_d, dv_d, domega_d)
+    return (p.A_x * sx, p.A_y * sy, atan2(y1, x1), v_d, omega_d, dv_d, domega_d)
 
 
 @cython.ccall

@@ -129,6 +129,10 @@ class BlockSlave(Fmi2Slave):
         self._getters = {}
         self._setters = {}
         self._last_get = self._last_set = (None, None)
+        from . import core
+
+        # which math core runs, said once per instance (the master's run.json repeats it)
+        self.log(f"math core: {core()}", Fmi2Status.ok, category="logStatusOK")
         for var in self.VARIABLES:
             setattr(self, var.name, int(var.start) if var.type == "Integer" else float(var.start))
             cls = Integer if var.type == "Integer" else Real

@@ -3,12 +3,18 @@ from __future__ import annotations
 
 import math
 
-from .mathfn import State2, State3
-
 try:
     import cython
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
+
+if cython.compiled:  # the C library's functions, which Python's math calls too
+    from cython.cimports.libc.math import cos, exp, sin
+else:
+    from math import cos, exp, sin
+
+State2 = cython.typedef(tuple[cython.double, cython.double])
+State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
 
 #: Noise kinds of the Noise block's integer parameter ``kind``.
 NOISE_KINDS = ("none", "paper", "constant", "periodic", "vanishing")
@@ -17,8 +23,8 @@ NOISE_KINDS = ("none", "paper", "constant", "periodic", "vanishing")
 @cython.ccall
 def disturbance(t: cython.double, scale: cython.double = 1.0) -> State3:
     """``(d_x, d_y, d_theta) = scale [2 + cos(t/10) + cos(t/3), 1 + 2 sin(t/5) + cos(t), 1]``."""
-    return (scale * (2.0 + math.cos(t / 10.0) + math.cos(t / 3.0)),
-            scale * (1.0 + 2.0 * math.sin(t / 5.0) + math.cos(t)),
+    return (scale * (2.0 + cos(t / 10.0) + cos(t / 3.0)),
+            scale * (1.0 + 2.0 * sin(t / 5.0) + cos(t)),
             scale * 1.0)
 
 
@@ -35,13 +41,13 @@ def noise(t: cython.double, kind: cython.int = 1) -> State2:
     if kind == 0:
         return 0.0, 0.0
     if kind == 1:
-        return 0.5 * math.cos(2.0 * math.pi * t) + 0.5, 0.5 * math.exp(-t) + 0.5
+        return 0.5 * cos(2.0 * math.pi * t) + 0.5, 0.5 * exp(-t) + 0.5
     if kind == 2:
         return 0.5, 0.5
     if kind == 3:
-        n = 0.5 * math.cos(math.pi * t)
+        n = 0.5 * cos(math.pi * t)
         return n, n
     if kind == 4:
-        n = 0.5 * math.exp(-t)
+        n = 0.5 * exp(-t)
         return n, n
     raise ValueError(f"noise kind {kind} is not one of 0..{len(NOISE_KINDS) - 1} ({', '.join(NOISE_KINDS)})")

@@ -23,6 +23,32 @@ if not (_Path(__file__).parent / "blocks").exists() and \
         (_checkout / "blocks" / "__init__.py").is_file():
     __path__.append(str(_checkout))  # noqa: F821 (a package's own __path__)
 
+
+
+def _compiled_core() -> None:
+    """The master's own math core (its reference models, the study, the sweeps' workers)
+    compiled, where the per-user cache has a verified compiled core of the current sources for
+    this Python (tmr_cosim.core_build; a build makes it); else, or with ``TMR_PURE_PYTHON=1``,
+    the Python source."""
+    import os
+    import sys
+
+    if os.environ.get("TMR_PURE_PYTHON") == "1" or "tmr_core.mathfn" in sys.modules:
+        return
+    try:
+        from .core_build import for_this_python
+
+        folder = for_this_python()
+    except Exception:  # no Cython, no cache: the source
+        return
+    if folder is not None:
+        import tmr_core
+
+        tmr_core.__path__.insert(0, str(folder))
+
+
+_compiled_core()
+
 _API = ("simulate", "compare", "run_sweep", "load_scenario", "validate", "build_fmus", "scenarios",
         "Result", "Comparison")
 #: the exceptions the API raises, by the module that defines them (all one-line messages)

@@ -13,6 +13,11 @@ with the ``tmr_core`` package in its resources and writes the model description 
   PythonFMU's stock binaries, and the model description drops the capabilities only tmr-fmi2
   has (``canInterpolateInputs``, ``canGetAndSetFMUstate``).  ``--runtime`` (or the environment
   variable ``TMR_FMI_RUNTIME``) chooses: ``auto`` (default), ``tmr``, ``stock``.
+- ``resources/tmr_core/`` holds the math core twice: its Python source (what runs on any
+  CPython, and with ``TMR_PURE_PYTHON=1``) and, where Cython and a C compiler are here, the
+  same modules compiled for every CPython 3.10 or later found on this machine
+  (:mod:`tmr_cosim.core_build`; ``plant.cpython-311-x86_64-linux-gnu.so`` beside
+  ``plant.py``), compiled once per change of the core, not per block.
 - ``resources/tmr_runtime.txt`` names the runtime inside; ``resources/tmr_source_hash.txt`` is a
   hash of the sources and the runtime, which :func:`stale` compares with the current ones.
 - The model description loses PythonFMU's time stamp and gets a GUID derived from its content;
@@ -75,7 +80,39 @@ def source_hash(script: Path, plan: rt.Plan) -> str:
         h.update(f.read_bytes())
     h.update(pythonfmu.__version__.encode())
     h.update(plan.tag.encode())
+    h.update(core_identity().encode())
     return h.hexdigest()
+
+
+def core_identity() -> str:
+    """What a build puts of the compiled core into the FMUs, for :func:`source_hash`:
+    Cython's version, the compiler and the core's sources (``pure`` where Cython or a
+    compiler is missing).  ``TMR_PURE_PYTHON=1`` chooses at run time, not here: the FMUs
+    carry both."""
+    from . import core_build
+
+    try:
+        return "compiled " + core_build.core_hash()
+    except (ImportError, core_build.CoreUnavailable):
+        return "pure"
+
+
+def prepare_core(quiet: bool = False) -> dict:
+    """``{FMU entry: bytes}`` of the compiled core for every CPython found (compiled first
+    where the cache has none: it says so, and how long it took, on stderr, unless ``quiet``);
+    ``{}`` where it cannot be compiled, said in one line (once: a missing compiler has been
+    said by :func:`prepare_runtime`): the FMUs then carry the pure-Python core only."""
+    from . import core_build
+
+    try:
+        sets = core_build.compiled_core(
+            log=None if quiet else lambda text: print(text, file=sys.stderr))
+    except core_build.CoreUnavailable as exc:
+        if str(exc) != _no_compiler():
+            print(f"note: the FMUs carry the pure-Python math core: {exc}", file=sys.stderr)
+        return {}
+    return {f"resources/tmr_core/{f.name}": f.read_bytes()
+            for files in sets.values() for f in files}
 
 
 def stale(name: str, dest: Path | None = None, plan: rt.Plan | None = None) -> bool:
@@ -167,12 +204,17 @@ def finish_model_description(xml: bytes, plan: rt.Plan) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-def _finish(fmu: Path, digest: str, plan: rt.Plan, library: dict | None) -> None:
+def _finish(fmu: Path, digest: str, plan: rt.Plan, library: dict | None,
+            core: dict | None = None) -> None:
     """Rewrite ``fmu`` as described in the module docstring.  ``library``: the runtime's
-    ``{"shim": bytes, "core": bytes}``, or None to keep PythonFMU's binaries."""
+    ``{"shim": bytes, "core": bytes}``, or None to keep PythonFMU's binaries; ``core``: the
+    compiled math core's entries (:func:`prepare_core`)."""
     with zipfile.ZipFile(fmu) as zf:
         entries = {i.filename: zf.read(i) for i in zf.infolist()
-                   if "__pycache__" not in i.filename and not i.filename.endswith("/")}
+                   if "__pycache__" not in i.filename and not i.filename.endswith("/")
+                   and not i.filename.endswith((".so", ".pxd")) or
+                   i.filename.startswith("binaries/")}
+    entries.update(core or {})
     if library is not None:
         for name in [n for n in entries if n.startswith("binaries/")]:
             if name.startswith("binaries/linux64/") and name.endswith(".so"):
@@ -198,7 +240,7 @@ def _finish(fmu: Path, digest: str, plan: rt.Plan, library: dict | None) -> None
 
 
 def build_script(script: Path, dest: Path, plan: rt.Plan, library: dict | None,
-                 name: str | None = None, **options) -> Path:
+                 name: str | None = None, core: dict | None = None, **options) -> Path:
     """Build one slave script into ``dest`` with the runtime of ``plan``; return the FMU.
 
     ``options``: PythonFMU's model options (``canInterpolateInputs=True``, ...), for slaves that
@@ -216,7 +258,7 @@ def build_script(script: Path, dest: Path, plan: rt.Plan, library: dict | None,
         if name and fmu.name != f"{name}.fmu":
             raise BuildError(f"{script}: the slave class must be named {name}, "
                              f"PythonFMU built {fmu.name}")
-        _finish(fmu, source_hash(script, plan), plan, library)
+        _finish(fmu, source_hash(script, plan), plan, library, core)
         target = Path(dest) / fmu.name
         target.write_bytes(fmu.read_bytes())
     return target
@@ -239,9 +281,20 @@ def prepare_runtime(choice: str | None = None):
                     raise
                 plan = rt.Plan("stock", rt.plan("stock").tag, str(exc))
     if plan.kind == "stock" and choice == "auto":
-        print(f"note: the FMUs carry PythonFMU's stock binary, not tmr-fmi2: {plan.reason}",
-              file=sys.stderr)
+        same = "; the math core stays pure Python, for the same reason" \
+            if plan.reason == _no_compiler() else ""
+        print(f"note: the FMUs carry PythonFMU's stock binary, not tmr-fmi2: {plan.reason}"
+              f"{same}", file=sys.stderr)
     return plan, library
+
+
+def _no_compiler() -> str:
+    """The compiler finder's complaint, or "" where there is a compiler."""
+    try:
+        rt.compiler()
+    except rt.RuntimeUnavailable as exc:
+        return str(exc)
+    return ""
 
 
 def build(names=None, dest: Path | None = None, quiet: bool = False,
@@ -264,9 +317,10 @@ def build(names=None, dest: Path | None = None, quiet: bool = False,
         raise BuildError(str(exc)) from None
     dest = Path(dest or locations.fmu_dir())
     dest.mkdir(parents=True, exist_ok=True)
+    core = prepare_core(quiet)
     built = []
     for name in names:
-        target = build_script(sources[name], dest, plan, library, name)
+        target = build_script(sources[name], dest, plan, library, name, core)
         built.append(target)
         if not quiet:
             print(f"built {target} ({target.stat().st_size // 1024} KiB, "

@@ -35,7 +35,13 @@ def blocks_dir() -> Path:
 
 
 def core_dir() -> Path:
-    """The folder of the ``tmr_core`` package that every FMU carries."""
+    """The folder of the ``tmr_core`` package that every FMU carries: its sources (the folder
+    of its ``__init__.py``, whatever compiled modules its import path finds first)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec("tmr_core")
+    if spec is not None and spec.origin:
+        return Path(spec.origin).parent
     return _package_dir("tmr_core")
 
 

@@ -444,6 +444,10 @@ class Execution:
                     order=list(self.checked.order), steps_done=steps, rows=rows,
                     wall_time_s=round(wall, 3), stepper=self.algorithm.stepper,
                     **self.algorithm.summary())
+        cores = {n: i.core for n, i in self.instances.items() if getattr(i, "core", None)}
+        if cores:  # which math core the blocks ran: one value where they agree
+            meta["core"] = next(iter(cores.values())) if len(set(cores.values())) == 1 \
+                else cores
         if self.integral_spec or self.peak_spec:
             meta["integrals"] = self.metrics.values()
             meta["threshold"] = self.threshold

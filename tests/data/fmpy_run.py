@@ -11,7 +11,6 @@ inputs, ``STEPS`` steps of 0.1 ms (every output at the end, as ``float.hex``).
 import json
 import shutil
 import sys
-import tempfile
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave

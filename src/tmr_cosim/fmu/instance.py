@@ -89,6 +89,8 @@ class FMUInstance:
         self.interface = interface
         self.log: list[str] = []
         self.time: float | None = None
+        #: which math core the FMU runs, where it says (this project's blocks do), else None
+        self.core = None
         self._echo = echo_log
         self.slave = self._slave(unzip_dir)
         if interface.runtime.startswith("pythonfmu-stock") or \
@@ -123,6 +125,9 @@ class FMUInstance:
         self._logged(status, text)
 
     def _logged(self, status, text):
+        if status == 0 and text.startswith("math core: "):  # a block of this project says
+            self.core = text[len("math core: "):]           # which core runs: run.json's
+            return
         label = STATUS[status] if 0 <= status < 6 else str(status)
         self.log.append(f"[{label}] {text}")
         del self.log[:-50]  # keep the latest messages only

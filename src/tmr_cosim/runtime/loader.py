@@ -42,6 +42,7 @@ import importlib.util
 import inspect
 import os
 import sys
+import threading
 import traceback
 import types
 import xml.etree.ElementTree as ET
@@ -194,8 +195,66 @@ class _Loader(importlib.machinery.SourceFileLoader):
         super().exec_module(module)
 
 
+#: SHA-256 of an extension module's file -> the module made from it: the compiled math core
+#: of every extraction with the same bytes is one module (an extension module cannot be
+#: unloaded; loading each extraction's copy would grow the process with every extraction)
+_extensions = {}
+#: held while a compiled core module starts with the ``tmr_core.*`` names pointing at its
+#: extraction: FMUs instantiated from several threads at once start their cores one by one
+_starting = threading.RLock()
+
+
+class _ExtensionLoader(importlib.machinery.ExtensionFileLoader):
+    """The compiled core of an extraction (``tmr_core/plant.cpython-311-...so``; the core's
+    modules are stateless and import only each other, so extractions with the same bytes share
+    one).  Cython's modules name each other by their compiled names (``tmr_core.mathfn``) when
+    they start, and register themselves under those names: while one starts, those names in
+    ``sys.modules`` are this extraction's core, and afterwards they are what they were."""
+
+    def __init__(self, fullname, path, package):
+        super().__init__(fullname, path)
+        self.package = package  # the extraction's name of tmr_core
+        with open(path, "rb") as f:
+            self.digest = hashlib.sha256(f.read()).hexdigest()
+
+    def create_module(self, spec):
+        shared = _extensions.get(self.digest)
+        return shared if shared is not None else super().create_module(spec)
+
+    def exec_module(self, module):
+        with _starting:
+            self._exec(module)
+
+    def _exec(self, module):
+        if _extensions.get(self.digest) is module:
+            return
+        leaf = self.name.rpartition(".")[2]
+        if leaf != "mathfn":  # the one module the others call at C level (mathfn.pxd)
+            importlib.import_module(self.package + ".mathfn")
+        saved = {n: sys.modules[n] for n in list(sys.modules)
+                 if n == "tmr_core" or n.startswith("tmr_core.")}
+        prefix = self.package + "."
+        sys.modules["tmr_core"] = sys.modules[self.package]
+        for name in [n for n in sys.modules if n.startswith(prefix)]:
+            sys.modules["tmr_core." + name[len(prefix):]] = sys.modules[name]
+        try:
+            super().exec_module(module)
+        finally:
+            for name in [n for n in sys.modules if n == "tmr_core" or n.startswith("tmr_core.")]:
+                if name not in saved:
+                    del sys.modules[name]
+            sys.modules.update(saved)
+        _extensions[self.digest] = module
+
+
+def _pure_python() -> bool:
+    return os.environ.get("TMR_PURE_PYTHON", "") == "1"
+
+
 class _Finder:
-    """Finds ``_tmr_fmu_<key>.<name>`` in the resources folder of that extraction."""
+    """Finds ``_tmr_fmu_<key>.<name>`` in the resources folder of that extraction: a package,
+    an extension module built for this Python (the compiled core; not with
+    ``TMR_PURE_PYTHON=1``), or a Python source."""
 
     @staticmethod
     def find_spec(fullname, path=None, target=None):
@@ -206,6 +265,13 @@ class _Finder:
         resources, _, namespace, label = found
         parts = rest.split(".")
         base = os.path.join(resources, *parts)
+        if len(parts) > 1 and not _pure_python():
+            for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+                if os.path.isfile(base + suffix):
+                    package = fullname.rpartition(".")[0]
+                    return importlib.util.spec_from_file_location(
+                        fullname, base + suffix,
+                        loader=_ExtensionLoader(fullname, base + suffix, package))
         for path, package in ((os.path.join(base, "__init__.py"), True), (base + ".py", False)):
             if os.path.isfile(path):
                 folders = parts if package else parts[:-1]
