@@ -5,7 +5,9 @@ Wall times on a shared machine vary by 10 % and more between runs; the number of
 step executes does not.  This runs ``scenarios/paper.toml`` under ``valgrind --tool=callgrind``
 twice, over ``--short`` and ``--long`` simulated seconds, for the co-simulation (the master and
 the FMUs in ``--fmu-dir``, recording to a temporary folder, as ``bench_master.py``'s ``cosim``)
-and for the plain-Python reference (``reference``), and divides the difference by the steps in
+and for the plain-Python reference (``reference``), each on the compiled math core (where the
+build made one) and on the pure-Python core (``*_pure``: ``TMR_PURE_PYTHON=1``, the FMUs' core
+too), and divides the difference by the steps in
 between: what start-up and loading cost cancels out.  Printed: instructions per step of each,
 their ratio, and the C functions whose count per step differs most between the two (the
 interpreter's own loop, ``_PyEval_EvalFrameDefault``, is where the blocks' and the master's
@@ -54,11 +56,15 @@ else:
 
 def count(root: Path, what: str, stop: float, fmu_dir: Path, tmp: Path,
           algorithm: str) -> tuple[int, dict]:
-    """Instructions of one child under callgrind, and per C function (self cost)."""
+    """Instructions of one child under callgrind, and per C function (self cost);
+    ``what``: cosim or reference, ``_pure`` appended for the pure-Python core."""
     out = tmp / f"{what}_{stop:g}.out"
     script = tmp / "child.py"
     script.write_text(CHILD)
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")  # no spinning pool
+    env.pop("TMR_PURE_PYTHON", None)
+    if what.endswith("_pure"):
+        what, env["TMR_PURE_PYTHON"] = what[:-len("_pure")], "1"
     subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
                     sys.executable, str(script), str(root), what, str(stop), str(fmu_dir),
                     algorithm],
@@ -101,7 +107,7 @@ def main():
     steps = round((args.long - args.short) / 1e-4)
     per_step, funcs = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        for what in ("cosim", "reference"):
+        for what in ("cosim", "reference", "cosim_pure", "reference_pure"):
             short, by_short = count(args.root, what, args.short, fmu_dir, Path(tmp),
                                     args.algorithm)
             long, by_long = count(args.root, what, args.long, fmu_dir, Path(tmp), args.algorithm)
@@ -111,9 +117,13 @@ def main():
     print(f"# instructions per step (callgrind), paper.toml, {args.algorithm}, {args.root}, "
           f"{time.strftime('%Y-%m-%d')}: runs of {args.short:g} s and {args.long:g} s, "
           f"the difference over {steps} steps")
-    print(f"cosim      {per_step['cosim']:>10.0f}")
-    print(f"reference  {per_step['reference']:>10.0f}")
-    print(f"cosim / reference = {per_step['cosim'] / per_step['reference']:.3f}")
+    for what, n in per_step.items():
+        print(f"{what:<15}{n:>10.0f}")
+    for a, b, note in (("cosim", "reference_pure", "target <= 0.25"),
+                       ("cosim_pure", "reference_pure", "both pure"),
+                       ("cosim", "reference", "both compiled"),
+                       ("reference", "reference_pure", "what compiling the core saves")):
+        print(f"{a} / {b} = {per_step[a] / per_step[b]:.3f} ({note})")
     c, r = funcs["cosim"], funcs["reference"]
     keys = sorted(set(c) | set(r), key=lambda k: -abs(c.get(k, 0) - r.get(k, 0)))
     print(f"# the C functions whose count per step differs most{'':>8}"

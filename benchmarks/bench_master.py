@@ -1,10 +1,15 @@
 #!/usr/bin/env python3
 """Benchmark: the co-simulation master against the plain-Python loop and fmpy's simple API.
 
-Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), in one process:
+Contenders, all on ``scenarios/paper.toml`` (noise-free, h = 0.1 ms), on the compiled math
+core where the build made one (docs/speed.md), in one process unless said:
 
-``reference``  the sampled reference model (:mod:`tmr_cosim.reference_model`): same equations,
-               same RK4 sub-steps, same semantics, no FMI.  The baseline.
+``reference_pure``  the sampled reference model (:mod:`tmr_cosim.reference_model`): same
+               equations, same RK4 sub-steps, same semantics, no FMI, on the pure-Python core
+               (a child process with ``TMR_PURE_PYTHON=1``).  The baseline.
+``cosim_pure`` the co-simulation below with the FMUs' pure-Python core (a child process, the
+               same variable).
+``reference``  the reference model on the compiled core (a child process).
 ``cosim``      the FMUs (with the project's runtime, tmr-fmi2) driven by our master (one set and
                one get per block per step), recording at the scenario's output interval, with
                the scenario's input interpolation (linear).
@@ -242,10 +247,14 @@ def kernel_call_price(sc, cache, fmu_dir=None, calls=50000) -> float:
     return statistics.median(prices)
 
 
-def stock_child(what: str, fmu_dir: Path, stop: float) -> dict:
-    """Runs this script as a child on the stock FMUs; returns what it printed (JSON)."""
+def stock_child(what: str, fmu_dir: Path, stop: float, pure: bool = False) -> dict:
+    """Runs this script as a child on the FMUs of ``fmu_dir`` (the stock ones, or with the
+    pure-Python core: ``TMR_PURE_PYTHON=1``); returns what it printed (JSON)."""
+    import os
+
+    env = dict(os.environ, TMR_PURE_PYTHON="1") if pure else None
     r = subprocess.run([sys.executable, __file__, "--child", what, "--fmu-dir", str(fmu_dir),
-                        "--stop", str(stop)], capture_output=True, text=True, cwd=ROOT)
+                        "--stop", str(stop)], capture_output=True, text=True, cwd=ROOT, env=env)
     if r.returncode != 0 and not r.stdout.strip():
         raise RuntimeError(f"stock child {what} failed: {r.stderr[-2000:]}")
     return json.loads(r.stdout.strip().splitlines()[-1])
@@ -261,6 +270,12 @@ def child_main(what: str, fmu_dir: Path, stop: float) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         if what == "cosim":
             out = {"loop": run_cosim(sc, cache, Path(tmp) / "run", fmu_dir)}
+        elif what.startswith("reference"):
+            import tmr_core
+
+            held = sc.with_overrides(input_interpolation="none")
+            out = {"loop": run_reference(held if what == "reference_held" else sc),
+                   "core": tmr_core.core()}
         else:
             out = {"price": fmi_call_price(sc, cache, fmu_dir),
                    "cffi": cffi_call_price(cache, fmu_dir),
@@ -293,7 +308,8 @@ def main():
     ap.add_argument("--skip-memory", action="store_true")
     ap.add_argument("--no-stock", action="store_true",
                     help="leave out the contenders with PythonFMU's stock binary")
-    ap.add_argument("--child", choices=["cosim", "price"], help=argparse.SUPPRESS)
+    ap.add_argument("--child", choices=["cosim", "price", "reference", "reference_held"],
+                    help=argparse.SUPPRESS)
     ap.add_argument("--fmu-dir", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -303,7 +319,8 @@ def main():
     sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=args.stop)
     steps = sc.experiment.n_steps
     cache = FMUCache()
-    names = ["reference", "cosim", "reference_held", "held", "simple"]
+    names = ["reference_pure", "cosim_pure", "reference", "cosim", "reference_held", "held",
+             "simple"]
     with_stock = not args.no_stock
     if with_stock:
         names.insert(2, "stock")
@@ -313,9 +330,15 @@ def main():
         if with_stock:
             ensure_built(dest=stock_dir, quiet=True, runtime="stock")
         for i in range(args.repeats):  # interleaved, so that drifts in machine load hit all
-            times["reference"].append(run_reference(sc))
+            times["reference_pure"].append(
+                stock_child("reference", _fmu_dir(), args.stop, pure=True)["loop"])
+            times["cosim_pure"].append(
+                stock_child("cosim", _fmu_dir(), args.stop, pure=True)["loop"])
+            child = stock_child("reference", _fmu_dir(), args.stop)
+            times["reference"].append(child["loop"])
+            core = child["core"]
             times["reference_held"].append(
-                run_reference(sc.with_overrides(input_interpolation="none")))
+                stock_child("reference_held", _fmu_dir(), args.stop)["loop"])
             times["cosim"].append(run_cosim(sc, cache, Path(tmp) / f"run{i}"))
             times["held"].append(run_cosim(sc.with_overrides(input_interpolation="none"), cache,
                                            Path(tmp) / f"held{i}"))
@@ -336,6 +359,8 @@ def main():
 
     print(f"# tmr-cosim master benchmark, {time.strftime('%Y-%m-%d')}, "
           f"{platform.processor() or platform.machine()}, Python {platform.python_version()}")
+    print(f"# the math core: {core} (the references run in child processes; *_pure: with "
+          "TMR_PURE_PYTHON=1, the FMUs' core too)")
     print(f"# paper.toml, h = {sc.experiment.step:g} s, {args.stop:g} s simulated = {steps} "
           f"steps, {args.repeats} runs each, medians of the stepping loop")
     print(f"{'contender':<15}{'median [s]':>12}{'us/step':>10}{'min..max [s]':>20}")
@@ -348,7 +373,11 @@ def main():
         print(f"{label:<22}= {med[a] / med[b]:.2f} (per-run ratios median {per_run:.2f}; "
               f"{target})")
 
-    ratio("cosim", "reference", "cosim / reference", "interpolated inputs; target <= 1.7")
+    ratio("cosim", "reference_pure", "cosim / ref. (pure)", "the compiled FMUs against the "
+          "plain-Python loop on the pure core; target <= 0.25")
+    ratio("cosim_pure", "reference_pure", "cosim / ref., pure", "both on the pure core")
+    ratio("cosim", "reference", "cosim / reference", f"both on the {core} core")
+    ratio("reference", "reference_pure", "reference comp./pure", "the core compiled, no FMI")
     ratio("held", "reference_held", "held / reference", "held inputs")
     ratio("cosim", "held", "cosim / held", "input interpolation's cost; target <= 1.10")
     ratio("reference", "reference_held", "reference lin./held", "the same cost in plain Python")
@@ -356,8 +385,10 @@ def main():
         ratio("stock", "reference_held", "stock / reference", "PythonFMU's binary, held inputs")
         ratio("stock", "held", "stock / held", "what tmr-fmi2 gains, both held")
     ratio("simple", "cosim", "simple / cosim", "target >= 3")
-    print(f"projected 120 s run at this step: cosim {1.2e6 * med['cosim'] / steps:.0f} s, "
-          f"reference {1.2e6 * med['reference'] / steps:.0f} s")
+    print(f"projected 120 s run at this step: cosim {1.2e6 * med['cosim'] / steps:.0f} s "
+          f"(pure core {1.2e6 * med['cosim_pure'] / steps:.0f} s), reference "
+          f"{1.2e6 * med['reference'] / steps:.0f} s (pure core "
+          f"{1.2e6 * med['reference_pure'] / steps:.0f} s)")
 
     print("# one fmi2GetReal of one output (median over the blocks, us): made by the C kernel "
           "(runtime + slave) and through cffi (cffi + runtime + slave)")

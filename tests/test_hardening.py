@@ -26,9 +26,12 @@ def cli(*args, cwd=None, **kw):
 
 
 def _one_line_error(r):
+    """Exit status 1, no traceback, and the error first (after the progress lines a slow run
+    prints)."""
     assert r.returncode == 1, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
-    assert r.stderr.startswith("error: "), r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if not ln.startswith("progress: ")]
+    assert lines and lines[0].startswith("error: "), r.stderr
 
 
 # ------------------------------------------------------------------ output folders

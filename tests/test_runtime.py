@@ -211,7 +211,7 @@ def test_a_logged_percent_sign_reaches_a_c_host_as_one(robot):
     uri = (robot.dir / "resources").as_uri().encode()
     assert not robot.dll.fmi2Instantiate(b"robot", 1, b"{50% of 100%d}", uri,
                                          H.C.byref(callbacks), 0, 1)
-    assert any("the GUID {50% of 100%d} given to fmi2Instantiate" in t for t in formatted), \
+    assert any("the GUID {50% of 100%d} given at instantiation" in t for t in formatted), \
         formatted
 
 

@@ -129,10 +129,7 @@ class BlockSlave(Fmi2Slave):
         self._getters = {}
         self._setters = {}
         self._last_get = self._last_set = (None, None)
-        from . import core
-
-        # which math core runs, said once per instance (the master's run.json repeats it)
-        self.log(f"math core: {core()}", Fmi2Status.ok, category="logStatusOK")
+        self._core_said = False
         for var in self.VARIABLES:
             setattr(self, var.name, int(var.start) if var.type == "Integer" else float(var.start))
             cls = Integer if var.type == "Integer" else Real
@@ -204,7 +201,11 @@ class BlockSlave(Fmi2Slave):
         return MethodType(self._accessor_for(vrs, "set"), self)
 
     def _names(self, vrs, table, what):
-        """Variable names of ``vrs`` (cached by the callers per tuple of value references)."""
+        """Variable names of ``vrs`` (cached by the callers per tuple of value references).
+        The value reference after the last variable is the time (read only): the FMI 3.0
+        FMU's independent variable (tmr_cosim.fmi3_export)."""
+        if what == "get" and len(self.vars) in vrs:
+            table = dict(table, **{len(self.vars): "time"})
         bad = [vr for vr in vrs if vr not in table]
         if bad:
             kind = "Real variables" if what == "get" else "settable Real variables"
@@ -288,6 +289,11 @@ class BlockSlave(Fmi2Slave):
     def enter_initialization_mode(self, *args, **kwargs):
         self._init_mode = True
         self._dirty = True
+        if not self._core_said:  # which math core runs, once per instance (run.json repeats
+            from . import core   # it); not in the constructor: PythonFMU's stock binary
+            #                      crashes in fmi2FreeInstance after a log made there
+            self.log(f"math core: {core()}", Fmi2Status.ok, category="logStatusOK")
+            self._core_said = True
 
     def _refresh_initial_outputs(self):
         # Parameters may still be wrong here (they are checked at exit); outputs computed
@@ -345,6 +351,7 @@ class BlockSlave(Fmi2Slave):
             if slopes:
                 self._slopes = {}
                 self._ramp = None
+        self.time = current_time + step_size
         state = self.state
         if state and not math.isfinite(sum(state)):  # one test in the common case
             bad = first_non_finite(self.STATE_NAMES, state)

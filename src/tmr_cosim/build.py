@@ -51,6 +51,10 @@ HASH_ENTRY = "resources/tmr_source_hash.txt"
 CHECKSUM_ENTRY = "resources/tmr_checksums.txt"
 RUNTIME_ENTRY = "resources/tmr_runtime.txt"
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+#: the FMI 3.0 FMUs' folder, inside the FMU folder
+FMI3_DIR = "fmi3"
+#: --fmi-version: which FMUs a build writes
+FMI_VERSIONS = {"2": ("2",), "3": ("3",), "both": ("2", "3")}
 
 
 class BuildError(RuntimeError):
@@ -115,9 +119,12 @@ def prepare_core(quiet: bool = False) -> dict:
             for files in sets.values() for f in files}
 
 
-def stale(name: str, dest: Path | None = None, plan: rt.Plan | None = None) -> bool:
-    """True if ``dest/<name>.fmu`` is missing or was built from other sources or runtime."""
-    fmu = Path(dest or locations.fmu_dir()) / f"{name}.fmu"
+def stale(name: str, dest: Path | None = None, plan: rt.Plan | None = None,
+          version: str = "2") -> bool:
+    """True if ``dest/<name>.fmu`` (FMI 3.0: ``dest/fmi3/<name>.fmu``) is missing or was built
+    from other sources or runtime."""
+    fmu = Path(dest or locations.fmu_dir()) / (FMI3_DIR if version == "3" else "") / \
+        f"{name}.fmu"
     if not fmu.is_file():
         return True
     try:
@@ -205,10 +212,11 @@ def finish_model_description(xml: bytes, plan: rt.Plan) -> bytes:
 
 
 def _finish(fmu: Path, digest: str, plan: rt.Plan, library: dict | None,
-            core: dict | None = None) -> None:
-    """Rewrite ``fmu`` as described in the module docstring.  ``library``: the runtime's
-    ``{"shim": bytes, "core": bytes}``, or None to keep PythonFMU's binaries; ``core``: the
-    compiled math core's entries (:func:`prepare_core`)."""
+            core: dict | None = None) -> dict:
+    """The entries of ``fmu`` as described in the module docstring (``{name: bytes}``, the
+    checksums not yet in).  ``library``: the runtime's ``{"shim": bytes, "core": bytes, ...}``,
+    or None to keep PythonFMU's binaries; ``core``: the compiled math core's entries
+    (:func:`prepare_core`)."""
     with zipfile.ZipFile(fmu) as zf:
         entries = {i.filename: zf.read(i) for i in zf.infolist()
                    if "__pycache__" not in i.filename and not i.filename.endswith("/")
@@ -227,6 +235,14 @@ def _finish(fmu: Path, digest: str, plan: rt.Plan, library: dict | None,
                                                                plan)
     entries[HASH_ENTRY] = (digest + "\n").encode()
     entries[RUNTIME_ENTRY] = ((rt.NAME if plan.kind == "tmr" else plan.tag) + "\n").encode()
+    return entries
+
+
+def _write(fmu: Path, entries: dict) -> Path:
+    """``fmu`` written from ``entries`` with their checksums, sorted, with a fixed time stamp,
+    through a temporary file beside it."""
+    entries = dict(entries)
+    entries.pop(CHECKSUM_ENTRY, None)
     entries[CHECKSUM_ENTRY] = "".join(
         f"{hashlib.sha256(entries[n]).hexdigest()}  {n}\n" for n in sorted(entries)).encode()
     tmp = fmu.with_suffix(".tmp")
@@ -237,11 +253,15 @@ def _finish(fmu: Path, digest: str, plan: rt.Plan, library: dict | None,
             info.external_attr = 0o644 << 16
             zf.writestr(info, entries[name])
     tmp.replace(fmu)
+    return fmu
 
 
 def build_script(script: Path, dest: Path, plan: rt.Plan, library: dict | None,
-                 name: str | None = None, core: dict | None = None, **options) -> Path:
-    """Build one slave script into ``dest`` with the runtime of ``plan``; return the FMU.
+                 name: str | None = None, core: dict | None = None,
+                 versions: tuple = ("2",), **options) -> list:
+    """Build one slave script into ``dest`` with the runtime of ``plan``; return the FMUs:
+    the FMI 2.0 one in ``dest`` and (``"3"`` in ``versions``) the FMI 3.0 one in
+    ``dest/fmi3`` (:mod:`tmr_cosim.fmi3_export`).
 
     ``options``: PythonFMU's model options (``canInterpolateInputs=True``, ...), for slaves that
     do not write their own ``CoSimulation`` attributes as the blocks do.
@@ -258,10 +278,20 @@ def build_script(script: Path, dest: Path, plan: rt.Plan, library: dict | None,
         if name and fmu.name != f"{name}.fmu":
             raise BuildError(f"{script}: the slave class must be named {name}, "
                              f"PythonFMU built {fmu.name}")
-        _finish(fmu, source_hash(script, plan), plan, library, core)
-        target = Path(dest) / fmu.name
-        target.write_bytes(fmu.read_bytes())
-    return target
+        entries = _finish(fmu, source_hash(script, plan), plan, library, core)
+    targets = []
+    if "2" in versions:
+        targets.append(_write(Path(dest) / fmu.name, entries))
+    if "3" in versions:
+        from . import fmi3_export
+
+        if library is None:
+            raise BuildError(f"{script.stem}: an FMI 3.0 FMU needs tmr-fmi3, which is built "
+                             "with the project's runtime (a C compiler; not --runtime stock)")
+        (Path(dest) / FMI3_DIR).mkdir(exist_ok=True)
+        targets.append(_write(Path(dest) / FMI3_DIR / fmu.name, fmi3_export.entries(
+            entries, library["shim3"], rt.NAME, rt.NAME3)))
+    return targets
 
 
 def prepare_runtime(choice: str | None = None):
@@ -298,7 +328,7 @@ def _no_compiler() -> str:
 
 
 def build(names=None, dest: Path | None = None, quiet: bool = False,
-          runtime: str | None = None) -> list[Path]:
+          runtime: str | None = None, fmi_version: str = "2") -> list[Path]:
     """Build the named blocks (default: all) into ``dest`` (default:
     :func:`tmr_cosim.locations.fmu_dir`); return the FMU paths.
 
@@ -317,20 +347,25 @@ def build(names=None, dest: Path | None = None, quiet: bool = False,
         raise BuildError(str(exc)) from None
     dest = Path(dest or locations.fmu_dir())
     dest.mkdir(parents=True, exist_ok=True)
+    if fmi_version not in FMI_VERSIONS:
+        raise BuildError(f"fmi_version {fmi_version!r} is not one of "
+                         + ", ".join(FMI_VERSIONS))
     core = prepare_core(quiet)
     built = []
     for name in names:
-        target = build_script(sources[name], dest, plan, library, name, core)
-        built.append(target)
-        if not quiet:
-            print(f"built {target} ({target.stat().st_size // 1024} KiB, "
-                  f"{runtime_of(target)})")
+        for target in build_script(sources[name], dest, plan, library, name, core,
+                                   FMI_VERSIONS[fmi_version]):
+            built.append(target)
+            if not quiet:
+                print(f"built {target} ({target.stat().st_size // 1024} KiB, "
+                      f"{runtime_of(target)})")
     return built
 
 
 def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
-                 runtime: str | None = None) -> list[str]:
-    """Build, in a child process, the named FMUs that are missing or stale; return their names."""
+                 runtime: str | None = None, fmi_version: str = "2") -> list[str]:
+    """Build, in a child process, the named FMUs (of ``fmi_version``: 2, 3 or both) that are
+    missing or stale; return their names."""
     _check_layout()
     dest = Path(dest or locations.fmu_dir())
     try:
@@ -338,10 +373,12 @@ def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
     except (rt.RuntimeUnavailable, ValueError) as exc:
         raise BuildError(str(exc)) from None
     known = locations.block_names()
-    todo = [n for n in (names or known) if n in known and stale(n, dest, plan)]
+    versions = FMI_VERSIONS.get(fmi_version, ("2",))
+    todo = [n for n in (names or known)
+            if n in known and any(stale(n, dest, plan, v) for v in versions)]
     if todo:
         cmd = [sys.executable, "-m", "tmr_cosim.build", "--dest", str(dest),
-               "--runtime", runtime_choice(runtime)]
+               "--runtime", runtime_choice(runtime), "--fmi-version", fmi_version]
         if quiet:
             cmd.append("--quiet")
         result = subprocess.run(cmd + todo, capture_output=quiet, text=True)
@@ -354,7 +391,8 @@ def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="build_fmus.py",
-        description="Build the block FMUs (FMI 2.0 Co-Simulation, PythonFMU) from blocks/.")
+        description="Build the block FMUs (FMI 2.0 and 3.0 Co-Simulation, PythonFMU) from "
+                    "blocks/.")
     parser.add_argument("names", nargs="*", metavar="BLOCK",
                         help="blocks to build (default: all, the paper's and yours): "
                              + ", ".join(BLOCKS))
@@ -365,10 +403,13 @@ def main(argv=None) -> int:
                         help="the FMI runtime inside the FMUs: tmr (the project's tmr-fmi2), "
                              "stock (PythonFMU's binary) or auto (tmr where a C compiler is "
                              "found; default, or $TMR_FMI_RUNTIME)")
+    parser.add_argument("--fmi-version", choices=list(FMI_VERSIONS), default="2",
+                        help="FMI 2.0 FMUs (2, the default), FMI 3.0 FMUs (3, into the fmi3/ "
+                             "folder of the output folder) or both")
     args = parser.parse_args(argv)
     try:
         build(args.names, Path(args.dest) if args.dest else None, quiet=args.quiet,
-              runtime=args.runtime)
+              runtime=args.runtime, fmi_version=args.fmi_version)
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

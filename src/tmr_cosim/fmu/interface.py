@@ -212,6 +212,8 @@ def _declared_checks(path: Path):
     except (KeyError, OSError, zipfile.BadZipFile, ET.ParseError):
         return {}, ()
     node = root.find("VendorAnnotations/Tool[@name='tmr-cosim']/Checks")
+    if node is None:  # FMI 3.0
+        node = root.find("Annotations/Annotation[@type='tmr-cosim']/Checks")
     if node is None:
         return {}, ()
     checks = {p.get("name"): p.get("check") for p in node.findall("Parameter")

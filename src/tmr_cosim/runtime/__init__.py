@@ -36,11 +36,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SOURCES = ("tmr_fmi2_shim.c", "tmr_fmi2_core.c", "tmr_core_api.h", "tmr_text.h", "fmi2_abi.h",
-           "loader.py")
+SOURCES = ("tmr_fmi2_shim.c", "tmr_fmi2_core.c", "tmr_fmi3_shim.c", "tmr_fmi3_core.c",
+           "tmr_core_api.h", "tmr_text.h", "fmi2_abi.h", "fmi3_abi.h", "loader.py")
 #: bumped whenever the runtime's behaviour changes
-VERSION = "2.0"
+VERSION = "2.1"
 NAME = f"tmr-fmi2 {VERSION}"
+#: the FMI 3.0 FMUs' runtime: the same core, tmr_fmi3_shim.c as the library the host loads
+NAME3 = f"tmr-fmi3 {VERSION}"
 #: the oldest CPython the core's stable ABI serves, and the newest the FMUs are tested with
 PYTHON_MIN, PYTHON_TESTED = (3, 10), (3, 13)
 #: what the FMUs say about the Pythons they run on
@@ -217,7 +219,8 @@ def write_loader_header(folder: Path) -> Path:
 
 
 def compile_runtime(folder: Path) -> dict:
-    """Compile the shim and the core into ``folder``; return ``{"shim": path, "core": path}``.
+    """Compile the shims and the core into ``folder``; return ``{"shim": path, "core": path,
+    "shim3": path}`` (``shim3``: the FMI 3.0 FMUs' shim).
 
     Raises :class:`RuntimeUnavailable` with the compiler's first error line if it fails.  The
     same sources, Python headers, compiler and flags give the same bytes (no debug information,
@@ -235,9 +238,13 @@ def compile_runtime(folder: Path) -> dict:
         core = _compile(tmp, "tmr_fmi2_core.c", CORE_FILE, "the runtime's core", "tmr-fmi2",
                         ["-I.", f'-DTMR_RUNTIME_VERSION="{VERSION}"'],
                         ["-ldl", "-lpthread", "-lm"])
-        out = {"shim": folder / "tmr_fmi2_shim.so", "core": folder / CORE_FILE}
+        shim3 = _compile(tmp, "tmr_fmi3_shim.c", "tmr_fmi3_shim.so", "the FMI 3.0 shim",
+                         "tmr-fmi3", ["-I."], ["-ldl", "-lpthread"], python=False)
+        out = {"shim": folder / "tmr_fmi2_shim.so", "core": folder / CORE_FILE,
+               "shim3": folder / "tmr_fmi3_shim.so"}
         shutil.copyfile(shim, out["shim"])
         shutil.copyfile(core, out["core"])
+        shutil.copyfile(shim3, out["shim3"])
     return out
 
 

@@ -60,8 +60,8 @@ _classes = {}
 def resources_path(location):
     """The local folder of an ``fmuResourceLocation`` (a ``file:`` URI, or a plain path)."""
     if not location:
-        raise ValueError("fmi2Instantiate was given no fmuResourceLocation; the slave's Python "
-                         "code lives in the FMU's resources folder")
+        raise ValueError("the instantiation was given no resource location; the slave's "
+                         "Python code lives in the FMU's resources folder")
     if location.startswith("file:"):
         parsed = urlparse(location)
         if parsed.netloc not in ("", "localhost"):
@@ -87,30 +87,49 @@ def _model_description(resources):
         root = ET.parse(path).getroot()
     except (OSError, ET.ParseError):
         return facts
-    facts["guid"] = root.get("guid")
+    fmi3 = root.get("fmiVersion", "").startswith("3")
+    facts["guid"] = root.get("instantiationToken" if fmi3 else "guid")
     cs = root.find("CoSimulation")
     if cs is not None:
         facts["modelIdentifier"] = cs.get("modelIdentifier")
-        for flag in ("canGetAndSetFMUstate", "canInterpolateInputs"):
-            facts[flag] = cs.get(flag, "false") == "true"
+        state = "canGetAndSetFMUState" if fmi3 else "canGetAndSetFMUstate"
+        facts["canGetAndSetFMUstate"] = cs.get(state, "false") == "true"
+        # FMI 3.0 has no input derivatives: its inputs inside a step come by intermediate update
+        facts["canInterpolateInputs"] = not fmi3 and cs.get("canInterpolateInputs") == "true"
         try:
             facts["maxOutputDerivativeOrder"] = int(cs.get("maxOutputDerivativeOrder", "0"))
         except ValueError:
             pass
     fixed = {kind: {} for kind in KINDS}
-    for sv in root.iterfind("ModelVariables/ScalarVariable"):
+    for kind, sv in _variables(root, fmi3):
         variability = sv.get("variability", "continuous")
         causality = sv.get("causality", "local")
-        # FMI 2.0: after initialization only inputs and tunable parameters may be set
+        # after initialization only inputs and tunable parameters may be set (both standards)
         if variability == "constant" or (causality == "parameter" and variability == "fixed"):
-            for kind in KINDS:
-                if sv.find(kind) is not None:
-                    try:
-                        fixed[kind][int(sv.get("valueReference"))] = sv.get("name") or "?"
-                    except (TypeError, ValueError):
-                        pass
+            try:
+                fixed[kind][int(sv.get("valueReference"))] = sv.get("name") or "?"
+            except (TypeError, ValueError):
+                pass
     facts["fixed"] = tuple(tuple(sorted(fixed[kind].items())) for kind in KINDS)
     return facts
+
+
+#: FMI 3.0's element of each of the core's four kinds
+_FMI3_KINDS = {"Float64": "Real", "Int32": "Integer", "Boolean": "Boolean", "String": "String"}
+
+
+def _variables(root, fmi3):
+    """``(kind, element)`` of every variable: FMI 2.0's ScalarVariable (its attributes) with
+    its type's child, FMI 3.0's typed elements."""
+    if fmi3:
+        for sv in root.iterfind("ModelVariables/*"):
+            if sv.tag in _FMI3_KINDS:
+                yield _FMI3_KINDS[sv.tag], sv
+        return
+    for sv in root.iterfind("ModelVariables/ScalarVariable"):
+        for kind in KINDS:
+            if sv.find(kind) is not None:
+                yield kind, sv
 
 
 def _find_class(module, model_identifier, base):
@@ -359,7 +378,7 @@ def instantiate(location, guid, instance_name, visible):
     resources = resources_path(location)
     cls, facts = _load(resources)
     if facts["guid"] and guid and guid != facts["guid"]:
-        raise ValueError(f"the GUID {guid} given to fmi2Instantiate is not this FMU's "
+        raise ValueError(f"the GUID {guid} given at instantiation is not this FMU's "
                          f"({facts['guid']} in its modelDescription.xml): the host read another "
                          "version of the FMU")
     slave = cls(instance_name=instance_name, resources=resources, visible=bool(visible),

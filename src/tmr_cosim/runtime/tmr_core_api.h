@@ -1,17 +1,20 @@
-/* The interface between tmr-fmi2's two libraries.
+/* The interface between tmr-fmi2's libraries (tmr-fmi3's shim uses it too).
  *
  * The host loads the shim (binaries/linux64/<modelIdentifier>.so, tmr_fmi2_shim.c), which
  * refers to no Python symbol.  At the first fmi2Instantiate the shim makes sure the process has
  * a usable CPython (the host's own, or one it finds and starts), then loads the core
  * (binaries/linux64/tmr_fmi2_core.so, tmr_fmi2.c, built on CPython's stable ABI) and forwards
- * every FMI call to the table below.  The core's functions have the FMI 2.0 signatures. */
+ * every FMI call to the table below.  The core's functions have the FMI 2.0 signatures; an FMI
+ * 3.0 FMU's shim (tmr_fmi3_shim.c, binaries/x86_64-linux/<modelIdentifier>.so) makes its
+ * instances with Instantiate3 and translates each FMI 3.0 call into these. */
 #ifndef TMR_CORE_API_H
 #define TMR_CORE_API_H
 
 #include "fmi2_abi.h"
+#include "fmi3_abi.h"
 
 /* bumped whenever the table below changes */
-#define TMR_CORE_ABI 2
+#define TMR_CORE_ABI 3
 #define TMR_CORE_ENTRY "tmr_fmi2_core"
 #define TMR_CORE_FILE "tmr_fmi2_core.so"
 
@@ -92,12 +95,24 @@ typedef fmi2Component (*tmr_instantiate_fn)(fmi2String, fmi2Type, fmi2String, fm
                                             const fmi2CallbackFunctions *, fmi2Boolean,
                                             fmi2Boolean);
 
+/* fmi3InstantiateCoSimulation's arguments but eventModeUsed and earlyReturnAllowed (the shim
+ * answers those): the instance of an FMI 3.0 FMU, whose messages go to logMessage and whose
+ * slave may ask intermediateUpdate for the required variables inside a step */
+typedef fmi2Component (*tmr_instantiate3_fn)(fmi3String, fmi3String, fmi3String, fmi3Boolean,
+                                             fmi3Boolean, fmi3InstanceEnvironment,
+                                             fmi3LogMessageCallback,
+                                             fmi3IntermediateUpdateCallback,
+                                             const fmi3ValueReference[], size_t);
+
 #define TMR_POINTER(name, ret, params, args) ret(*name) params;
 typedef struct {
     int abi;             /* TMR_CORE_ABI */
     const char *version; /* "tmr-fmi2 x.y" */
     tmr_instantiate_fn Instantiate;
     void (*FreeInstance)(fmi2Component);
+    tmr_instantiate3_fn Instantiate3;
+    /* a message of the given status to the instance's logger (the FMI 3.0 shim's refusals) */
+    void (*Log)(fmi2Component, int status, const char *text);
     TMR_FORWARDED(TMR_POINTER)
 } TmrCore;
 #undef TMR_POINTER

@@ -153,6 +153,46 @@ static const struct {
     [F_GetStringStatus] = {"fmi2GetStringStatus", S_STATUS},
 };
 
+/* The same functions' FMI 3.0 names and masks (tmr_fmi3_core.c's shells call them); the FMI 3.0
+ * state machine (FMI 3.0, section 4.3.1, Co-Simulation without Event Mode) on the same states:
+ * StepComplete is Step Mode, StepFailed is Step Mode after a discarded step.  Where it differs
+ * from FMI 2.0: the getters also in Instantiated, the setters of Float64 also inside an
+ * intermediate update (tmr_fmi3_core.c). */
+static const char *const NAMES3[F_COUNT] = {
+    [F_SetDebugLogging] = "fmi3SetDebugLogging",
+    [F_SetupExperiment] = "fmi3EnterInitializationMode",
+    [F_EnterInitializationMode] = "fmi3EnterInitializationMode",
+    [F_ExitInitializationMode] = "fmi3ExitInitializationMode",
+    [F_Terminate] = "fmi3Terminate",
+    [F_Reset] = "fmi3Reset",
+    [F_GetReal] = "fmi3GetFloat64",
+    [F_GetInteger] = "fmi3GetInt32",
+    [F_GetBoolean] = "fmi3GetBoolean",
+    [F_GetString] = "fmi3GetString",
+    [F_SetReal] = "fmi3SetFloat64",
+    [F_SetInteger] = "fmi3SetInt32",
+    [F_SetBoolean] = "fmi3SetBoolean",
+    [F_SetString] = "fmi3SetString",
+    [F_GetFMUstate] = "fmi3GetFMUState",
+    [F_SetFMUstate] = "fmi3SetFMUState",
+    [F_FreeFMUstate] = "fmi3FreeFMUState",
+    [F_SerializedFMUstateSize] = "fmi3SerializedFMUStateSize",
+    [F_SerializeFMUstate] = "fmi3SerializeFMUState",
+    [F_DeSerializeFMUstate] = "fmi3DeserializeFMUState",
+    [F_GetDirectionalDerivative] = "fmi3GetDirectionalDerivative",
+    [F_SetRealInputDerivatives] = "fmi3SetFloat64 (input derivatives)",
+    [F_GetRealOutputDerivatives] = "fmi3GetOutputDerivatives",
+    [F_DoStep] = "fmi3DoStep",
+    [F_CancelStep] = "fmi3CancelStep",
+    [F_GetStatus] = "fmi3GetStatus",
+    [F_GetRealStatus] = "fmi3GetRealStatus",
+    [F_GetIntegerStatus] = "fmi3GetIntegerStatus",
+    [F_GetBooleanStatus] = "fmi3GetBooleanStatus",
+    [F_GetStringStatus] = "fmi3GetStringStatus",
+};
+
+#define FN_NAME(s, fn) ((s)->fmi3 ? NAMES3[fn] : CALLS[fn].name)
+
 /* ------------------------------------------------------------------ the slave's methods */
 typedef enum {
     M_setup_experiment, M_enter_initialization_mode, M_exit_initialization_mode, M_do_step,
@@ -230,6 +270,15 @@ typedef struct {
     int visible;
     fmi2CallbackLogger logger;
     fmi2ComponentEnvironment env;
+    /* FMI 3.0 (tmr_fmi3_core.c): the host's logMessage, and its intermediateUpdate as the shim
+     * wraps it (NULL: the host answers none, or asked for none of the inputs) */
+    int fmi3;
+    fmi3LogMessageCallback log3;
+    fmi3IntermediateUpdateCallback iu;
+    int in_intermediate; /* inside ask: the host may set Float64 inputs */
+    unsigned int *required; /* requiredIntermediateVariables, as the host gave them */
+    size_t n_required;
+    void **ask_cell; /* where the slave's _tmr_intermediate finds this instance (NULL: gone) */
     int state;
     int logging_on;
     char **categories; /* enabled by fmi2SetDebugLogging; none: all */
@@ -244,7 +293,8 @@ typedef struct {
     unsigned next_entry;
     PyObject *strings; /* the str objects behind the last fmi2GetString's pointers */
     Snapshot *snapshots; /* the FMU states made from this instance and not freed */
-    /* messages waiting for the GIL to be released (see Logging at the top) */
+    /* messages waiting for the GIL to be released (see Logging at the top); in_python counts
+     * nested entries (an fmi3SetFloat64 inside an intermediate update inside fmi3DoStep) */
     int in_python;
     Message *pending;
     size_t n_pending, cap_pending;
@@ -280,6 +330,10 @@ static int category_on(const Instance *s, const char *category)
 /* Hands one message to the host's logger, '%' doubled. */
 static void deliver_one(const Instance *s, int status, const char *category, const char *text)
 {
+    if (s->log3) { /* FMI 3.0's logMessage takes the text as it is, no format */
+        s->log3(s->env, (fmi3Status)status, category, text);
+        return;
+    }
     char *buf = tmr_printf_safe(text);
     if (!buf)
         return;
@@ -301,7 +355,7 @@ static void deliver(Instance *s)
 
 static void emit(Instance *s, fmi2Status status, const char *category, const char *text)
 {
-    if (!s->logger || (status < fmi2Warning && !category_on(s, category)))
+    if ((!s->logger && !s->log3) || (status < fmi2Warning && !category_on(s, category)))
         return;
     if (!s->in_python) {
         deliver_one(s, status, category, text);
@@ -392,16 +446,16 @@ static PyGILState_STATE py_enter(Instance *s)
     }
     PyGILState_STATE g = PyGILState_Ensure();
     if (s)
-        s->in_python = 1;
+        s->in_python++;
     return g;
 }
 
 static void py_leave(Instance *s, PyGILState_STATE g)
 {
     if (s)
-        s->in_python = 0;
+        s->in_python--;
     PyGILState_Release(g);
-    if (s)
+    if (s && !s->in_python)
         deliver(s);
 }
 
@@ -521,7 +575,7 @@ static fmi2Status python_failed(Instance *s, Fn fn, const char *method)
 {
     char *text = take_exception();
     flush(s);
-    logf_(s, fmi2Error, "%s: %s raised %s", CALLS[fn].name, method, text);
+    logf_(s, fmi2Error, "%s: %s raised %s", FN_NAME(s, fn), method, text);
     free(text);
     s->state = S_ERROR;
     return fmi2Error;
@@ -539,7 +593,7 @@ static fmi2Status slave_failed(Instance *s, Fn fn, const char *fmt, ...)
     va_end(ap);
     PyErr_Clear();
     flush(s);
-    logf_(s, fmi2Error, "%s: %s", CALLS[fn].name, text ? text : "out of memory");
+    logf_(s, fmi2Error, "%s: %s", FN_NAME(s, fn), text ? text : "out of memory");
     free(text);
     s->state = S_ERROR;
     return fmi2Error;
@@ -549,14 +603,21 @@ static int allowed(Instance *s, Fn fn)
 {
     if (!s)
         return 0;
-    if (s->state & CALLS[fn].mask)
+    int mask = CALLS[fn].mask;
+    if (s->fmi3 && (fn == F_GetReal || fn == F_GetInteger || fn == F_GetBoolean ||
+                    fn == F_GetString))
+        mask |= S_INSTANTIATED;
+    if (s->state & mask && (!s->in_intermediate || fn == F_SetReal || fn == F_GetReal))
         return 1;
-    if (fn == F_CancelStep)
+    if (s->in_intermediate)
+        logf_(s, fmi2Error, "%s: illegal call sequence: inside an intermediate update only "
+              "fmi3SetFloat64 and fmi3GetFloat64 are served", FN_NAME(s, fn));
+    else if (fn == F_CancelStep)
         logf_(s, fmi2Error, "fmi2CancelStep: no step is in progress (fmi2DoStep of this FMU "
               "returns only when its step is done)");
     else
         logf_(s, fmi2Error, "%s: illegal call sequence: not allowed in state %s",
-              CALLS[fn].name, state_name(s->state));
+              FN_NAME(s, fn), state_name(s->state));
     return 0;
 }
 
@@ -564,7 +625,7 @@ static int nonnull(Instance *s, Fn fn, const void *p, const char *what)
 {
     if (p)
         return 1;
-    logf_(s, fmi2Error, "%s: %s is NULL", CALLS[fn].name, what);
+    logf_(s, fmi2Error, "%s: %s is NULL", FN_NAME(s, fn), what);
     return 0;
 }
 
@@ -572,14 +633,14 @@ static int nvr_ok(Instance *s, Fn fn, size_t nvr)
 {
     if (nvr <= MAX_NVR)
         return 1;
-    logf_(s, fmi2Error, "%s: nvr = %zu is more than one call takes (%zu)", CALLS[fn].name, nvr,
+    logf_(s, fmi2Error, "%s: nvr = %zu is more than one call takes (%zu)", FN_NAME(s, fn), nvr,
           MAX_NVR);
     return 0;
 }
 
 static fmi2Status unsupported(Instance *s, Fn fn, const char *why)
 {
-    logf_(s, fmi2Error, "%s: not supported by this FMU (%s)", CALLS[fn].name, why);
+    logf_(s, fmi2Error, "%s: not supported by this FMU (%s)", FN_NAME(s, fn), why);
     return fmi2Error;
 }
 
@@ -667,6 +728,10 @@ static void clear_frozen(Instance *s)
 /* Releases the slave and everything bound to it. */
 static void detach(Instance *s)
 {
+    if (s->ask_cell) { /* the slave's _tmr_intermediate no longer reaches this instance */
+        *s->ask_cell = NULL;
+        s->ask_cell = NULL;
+    }
     for (int i = 0; i < VR_CACHE; i++)
         clear_entry(&s->cache[i]);
     for (int i = 0; i < M_COUNT; i++)
@@ -727,6 +792,8 @@ static int read_frozen(Instance *s, PyObject *per_kind)
     memcpy(s->frozen, fresh, sizeof fresh);
     return 1;
 }
+
+static int offer_intermediate(Instance *s); /* tmr_fmi3_core.c */
 
 /* Creates the slave object with the loader; returns 0 with a Python exception set on failure. */
 static int attach_new_slave(Instance *s)
@@ -794,7 +861,7 @@ static int attach_new_slave(Instance *s)
     s->can_interpolate = can_interpolate && s->m[M_set_real_input_derivatives];
     s->max_output_order = s->m[M_get_real_output_derivatives] ? max_order : 0;
     Py_DECREF(result);
-    return 1;
+    return offer_intermediate(s);
 }
 
 /* The cached tuple for this array of value references (a new one replaces the oldest). */
@@ -1008,7 +1075,7 @@ static fmi2Status set_values(Instance *s, Fn fn, Kind kind, const fmi2ValueRefer
         long bad = first_frozen(s, e, kind);
         if (bad >= 0) { /* refused; the instance and the value stay as they were */
             logf_(s, fmi2Error, "%s: %s (value reference %u) is a fixed %s variable: it can "
-                  "be set only before fmi2ExitInitializationMode", CALLS[fn].name,
+                  "be set only before fmi2ExitInitializationMode", FN_NAME(s, fn),
                   frozen_name(s, kind, vr[bad]), vr[bad], KIND_NAME[kind]);
             return fmi2Error;
         }
@@ -1076,44 +1143,46 @@ static void free_instance_memory(Instance *s)
     deliver(s);
     free(s->pending);
     clear_frozen(s);
+    free(s->required);
     free(s->name);
     free(s->location);
     free(s->guid);
     free(s);
 }
 
-static fmi2Component Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                                 fmi2String fmuResourceLocation,
-                                 const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                                 fmi2Boolean loggingOn)
+/* The new instance with its strings, or NULL (out of memory). */
+static Instance *new_instance(const char *name, const char *location, const char *guid,
+                              int visible, int logging_on)
 {
     Instance *s = calloc(1, sizeof *s);
     if (!s)
         return NULL;
-    s->logger = functions ? functions->logger : NULL;
-    s->env = functions ? functions->componentEnvironment : NULL;
-    s->logging_on = loggingOn;
+    s->logging_on = logging_on;
     s->visible = visible;
-    s->name = strdup(instanceName ? instanceName : "");
-    s->location = strdup(fmuResourceLocation ? fmuResourceLocation : "");
-    s->guid = strdup(fmuGUID ? fmuGUID : "");
+    s->name = strdup(name ? name : "");
+    s->location = strdup(location ? location : "");
+    s->guid = strdup(guid ? guid : "");
     if (!s->name || !s->location || !s->guid) {
         free_instance_memory(s);
         return NULL;
     }
-    if (!instanceName || !*instanceName) {
-        logf_(s, fmi2Error, "fmi2Instantiate: the instance name is empty");
-    } else if (fmuType != fmi2CoSimulation) {
-        logf_(s, fmi2Error, "fmi2Instantiate: this FMU supports Co-Simulation only "
-              "(fmuType = %d)", (int)fmuType);
+    return s;
+}
+
+/* Starts the slave of a new instance (fn: the instantiating function's name, for messages);
+ * frees it and returns NULL on failure, said to the logger. */
+static Instance *start_instance(Instance *s, const char *fn)
+{
+    if (!s->name[0]) {
+        logf_(s, fmi2Error, "%s: the instance name is empty", fn);
     } else if (!Py_IsInitialized()) {
-        logf_(s, fmi2Error, "fmi2Instantiate: the process's Python is not running");
+        logf_(s, fmi2Error, "%s: the process's Python is not running", fn);
     } else {
         PyGILState_STATE g = py_enter(s);
         int ok = load_loader() && attach_new_slave(s);
         if (!ok) {
             char *text = take_exception();
-            logf_(s, fmi2Error, "fmi2Instantiate: %s", text);
+            logf_(s, fmi2Error, "%s: %s", fn, text);
             free(text);
         }
         py_leave(s, g);
@@ -1124,6 +1193,25 @@ static fmi2Component Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2
     }
     free_instance_memory(s);
     return NULL;
+}
+
+static fmi2Component Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                                 fmi2String fmuResourceLocation,
+                                 const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                                 fmi2Boolean loggingOn)
+{
+    Instance *s = new_instance(instanceName, fmuResourceLocation, fmuGUID, visible, loggingOn);
+    if (!s)
+        return NULL;
+    s->logger = functions ? functions->logger : NULL;
+    s->env = functions ? functions->componentEnvironment : NULL;
+    if (fmuType != fmi2CoSimulation) {
+        logf_(s, fmi2Error, "fmi2Instantiate: this FMU supports Co-Simulation only "
+              "(fmuType = %d)", (int)fmuType);
+        free_instance_memory(s);
+        return NULL;
+    }
+    return start_instance(s, "fmi2Instantiate");
 }
 
 static void FreeInstance(fmi2Component c)
@@ -1277,7 +1365,7 @@ static Snapshot *snapshot_of(Instance *s, Fn fn, fmi2FMUstate state)
         if (snap == state)
             return snap;
     logf_(s, fmi2Error, "%s: the FMU state is not one made by fmi2GetFMUstate of this instance "
-          "and not yet freed", CALLS[fn].name);
+          "and not yet freed", FN_NAME(s, fn));
     return NULL;
 }
 
@@ -1641,6 +1729,8 @@ static fmi2Status GetStringStatus(fmi2Component c, const fmi2StatusKind kind,
     return fmi2Discard;
 }
 
+#include "tmr_fmi3_core.c" /* the FMI 3.0 entries of the table: Instantiate3, Log */
+
 /* ------------------------------------------------------------------ the table */
 #define TMR_ENTRY(name, ret, params, args) .name = name,
 static const TmrCore CORE = {
@@ -1648,6 +1738,8 @@ static const TmrCore CORE = {
     .version = RUNTIME_NAME,
     .Instantiate = Instantiate,
     .FreeInstance = FreeInstance,
+    .Instantiate3 = Instantiate3,
+    .Log = Log,
     TMR_FORWARDED(TMR_ENTRY)
 };
 #undef TMR_ENTRY

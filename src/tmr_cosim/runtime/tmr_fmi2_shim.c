@@ -1,4 +1,6 @@
 /* tmr-fmi2's shim: the library an FMI host loads (binaries/linux64/<modelIdentifier>.so).
+ * tmr-fmi3's shim (tmr_fmi3_shim.c, an FMI 3.0 FMU's binaries/x86_64-linux/<id>.so) is this
+ * file with TMR_SHIM_FMI3 defined: the same start-up, other exports.
  *
  * It refers to no Python symbol, so every host can load it, whatever it has loaded before.  At
  * the first fmi2Instantiate it
@@ -83,6 +85,7 @@ static void text_add(Text *t, const char *fmt, ...)
 }
 
 /* One message to the host's logger; the message is a printf format, so '%' is doubled. */
+#ifndef TMR_SHIM_FMI3
 static void host_log(const fmi2CallbackFunctions *f, fmi2String name, const char *text)
 {
     char *buf = f && f->logger && text ? tmr_printf_safe(text) : NULL;
@@ -91,6 +94,7 @@ static void host_log(const fmi2CallbackFunctions *f, fmi2String name, const char
     f->logger(f->componentEnvironment, name ? name : "", fmi2Error, "logStatusError", buf);
     free(buf);
 }
+#endif
 
 /* ------------------------------------------------------------------ files */
 /* snprintf that says whether all of it fitted (a path that does not fit is not tried). */
@@ -533,6 +537,8 @@ __attribute__((destructor)) static void unload_core(void)
 }
 
 /* ------------------------------------------------------------------ FMI */
+/* tmr_fmi3_shim.c includes this file for all of the above and exports FMI 3.0's functions */
+#ifndef TMR_SHIM_FMI3
 FMI2_EXPORT const char *fmi2GetTypesPlatform(void) { return TMR_FMI2_TYPES_PLATFORM; }
 
 FMI2_EXPORT const char *fmi2GetVersion(void) { return TMR_FMI2_VERSION; }
@@ -569,3 +575,4 @@ FMI2_EXPORT void fmi2FreeInstance(fmi2Component c)
     FMI2_EXPORT ret fmi2##name params { return c && g_core ? g_core->name args : fmi2Error; }
 TMR_FORWARDED(TMR_FORWARD)
 #undef TMR_FORWARD
+#endif /* TMR_SHIM_FMI3 */

@@ -7,7 +7,7 @@
 
 /* `text` with every '%' doubled (the logger's message is a printf format), malloc'd; NULL if
  * out of memory. */
-static char *tmr_printf_safe(const char *text)
+__attribute__((unused)) static char *tmr_printf_safe(const char *text)
 {
     size_t n = strlen(text), extra = 0;
     for (size_t i = 0; i < n; i++)

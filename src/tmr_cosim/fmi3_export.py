@@ -1,0 +1,185 @@
+"""A block's FMI 3.0 Co-Simulation FMU, made from its FMI 2.0 one (docs/other-tools.md, "FMI 3.0").
+
+The block script is the same; so are the resources (the slave's Python, the math core) and the
+runtime's core library.  What changes:
+
+- ``modelDescription.xml`` is written for FMI 3.0 (:func:`model_description`): every
+  ScalarVariable as its typed element (Real -> Float64, Integer -> Int32, Boolean, String),
+  with its unit, display unit, start and limits; ``instantiationToken`` is the FMI 2.0 GUID;
+  the ModelStructure names value references where FMI 2.0 names indices, with the same
+  dependencies; a block that interpolates its inputs under FMI 2.0 (canInterpolateInputs)
+  declares ``providesIntermediateUpdate`` and its Float64 inputs ``intermediateUpdate``: it
+  asks the host for them at its RK4 stages;
+- ``binaries/x86_64-linux/`` holds tmr-fmi3's shim as ``<modelIdentifier>.so`` (the FMI 3.0
+  functions over the same core, ``tmr_fmi3_shim.c``) beside the core and the Python record;
+- ``resources/tmr_runtime.txt`` names tmr-fmi3.
+
+The FMU's other entries are copied unchanged (tmr_cosim.build writes the checksums again).
+"""
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+#: FMI 2.0's type element -> FMI 3.0's variable element
+TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+#: the attributes a variable keeps (both standards spell them alike)
+_VARIABLE = ("name", "valueReference", "description", "causality", "variability", "initial")
+#: the attributes of a type's element that FMI 3.0 puts on the variable
+_TYPE_ATTRS = ("declaredType", "quantity", "unit", "displayUnit", "relativeQuantity", "min",
+               "max", "nominal", "unbounded", "start")
+PLATFORM2, PLATFORM3 = "binaries/linux64/", "binaries/x86_64-linux/"
+
+
+def _cosimulation(cs2: ET.Element, intermediate: bool) -> ET.Element:
+    cs = ET.Element("CoSimulation")
+    cs.set("modelIdentifier", cs2.get("modelIdentifier", ""))
+    for name2, name3 in (("needsExecutionTool", "needsExecutionTool"),
+                         ("canBeInstantiatedOnlyOncePerProcess",
+                          "canBeInstantiatedOnlyOncePerProcess"),
+                         ("canGetAndSetFMUstate", "canGetAndSetFMUState"),
+                         ("canSerializeFMUstate", "canSerializeFMUState"),
+                         ("canHandleVariableCommunicationStepSize",
+                          "canHandleVariableCommunicationStepSize"),
+                         ("maxOutputDerivativeOrder", "maxOutputDerivativeOrder")):
+        if cs2.get(name2) is not None:
+            cs.set(name3, cs2.get(name2))
+    cs.set("hasEventMode", "false")
+    cs.set("providesIntermediateUpdate", "true" if intermediate else "false")
+    cs.set("canReturnEarlyAfterIntermediateUpdate", "false")
+    return cs
+
+
+def _variable(sv: ET.Element, intermediate: bool) -> ET.Element:
+    (kind,) = [c for c in sv if c.tag in TYPES]
+    var = ET.Element(TYPES[kind.tag])
+    for attr in _VARIABLE:
+        if sv.get(attr) is not None:
+            var.set(attr, sv.get(attr))
+    for attr in _TYPE_ATTRS:
+        value = kind.get(attr)
+        if value is None or (attr == "start" and kind.tag == "String"):
+            continue
+        var.set(attr, value)
+    if kind.tag == "Real" and kind.get("derivative"):
+        var.set("derivative", kind.get("derivative"))  # an index in FMI 2.0: fixed below
+    if intermediate and kind.tag == "Real" and sv.get("causality") == "input":
+        var.set("intermediateUpdate", "true")
+    if kind.tag == "String" and kind.get("start") is not None:
+        ET.SubElement(var, "Start", value=kind.get("start"))
+    return var
+
+
+def _type_definitions(types2: ET.Element) -> ET.Element:
+    out = ET.Element("TypeDefinitions")
+    for simple in types2.iterfind("SimpleType"):
+        (kind,) = [c for c in simple if c.tag in TYPES]
+        t = ET.SubElement(out, TYPES[kind.tag] + "Type", name=simple.get("name", ""))
+        if simple.get("description"):
+            t.set("description", simple.get("description"))
+        for attr, value in kind.attrib.items():
+            t.set(attr, value)
+        for item in kind.iterfind("Item"):  # an Enumeration has none here: Integer items only
+            ET.SubElement(t, "Item", dict(item.attrib))
+    return out
+
+
+def _structure(ms2: ET.Element | None, vr_of: dict) -> ET.Element:
+    """FMI 2.0's Outputs and InitialUnknowns (by index) as FMI 3.0's Output and
+    InitialUnknown elements (by value reference)."""
+    ms = ET.Element("ModelStructure")
+    for section, tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
+        for unknown in ms2.iterfind(f"{section}/Unknown") if ms2 is not None else ():
+            el = ET.SubElement(ms, tag, valueReference=vr_of[unknown.get("index")])
+            deps = unknown.get("dependencies")
+            if deps is not None:
+                el.set("dependencies", " ".join(vr_of[i] for i in deps.split()))
+                kinds = unknown.get("dependenciesKind")
+                if kinds is not None:
+                    el.set("dependenciesKind", kinds)
+    return ms
+
+
+def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
+    """The FMI 3.0 model description of the block whose FMI 2.0 one is ``xml2``;
+    ``runtime2``/``runtime3`` (tmr-fmi2's and tmr-fmi3's names) rename the runtime in
+    generationTool."""
+    root2 = ET.fromstring(xml2)
+    root = ET.Element("fmiModelDescription", fmiVersion="3.0")
+    for attr in ("modelName", "description", "author", "version", "copyright", "license",
+                 "generationTool", "generationDateAndTime", "variableNamingConvention"):
+        if root2.get(attr) is not None:
+            root.set(attr, root2.get(attr))
+    root.set("instantiationToken", root2.get("guid", ""))
+    if root.get("generationTool"):
+        root.set("generationTool", root.get("generationTool").replace(runtime2, runtime3))
+    cs2 = root2.find("CoSimulation")
+    intermediate = cs2 is not None and cs2.get("canInterpolateInputs") == "true"
+    if cs2 is not None:
+        root.append(_cosimulation(cs2, intermediate))
+    units = root2.find("UnitDefinitions")
+    if units is None:
+        units = ET.Element("UnitDefinitions")
+    if units.find("Unit[@name='s']") is None:  # the time's unit
+        ET.SubElement(ET.SubElement(units, "Unit", name="s"), "BaseUnit", s="1")
+    root.append(units)
+    if root2.find("TypeDefinitions") is not None:
+        root.append(_type_definitions(root2.find("TypeDefinitions")))
+    if root2.find("LogCategories") is not None:
+        cats = root2.find("LogCategories")
+        for cat in cats:
+            if cat.get("description"):
+                cat.set("description", cat.get("description").replace("fmi2", "fmi3"))
+        root.append(cats)
+    if root2.find("DefaultExperiment") is not None:
+        root.append(root2.find("DefaultExperiment"))
+    variables = ET.SubElement(root, "ModelVariables")
+    svs = list(root2.iterfind("ModelVariables/ScalarVariable"))
+    vr_of = {str(i): sv.get("valueReference") for i, sv in enumerate(svs, 1)}
+    for sv in svs:
+        var = _variable(sv, intermediate)
+        if var.get("derivative"):
+            var.set("derivative", vr_of[var.get("derivative")])
+        variables.append(var)
+    # FMI 3.0 wants its independent variable: the value reference after the last one, which
+    # tmr_core's BlockSlave answers with its time
+    time_vr = 1 + max((int(sv.get("valueReference")) for sv in svs), default=-1)
+    ET.SubElement(variables, "Float64", name="time", valueReference=str(time_vr),
+                  causality="independent", variability="continuous",
+                  description="Simulation time", unit="s")
+    root.append(_structure(root2.find("ModelStructure"), vr_of))
+    tools = list(root2.iterfind("VendorAnnotations/Tool"))
+    if tools:  # FMI 3.0's Annotations, last: one Annotation per tool, the same content
+        annotations = ET.SubElement(root, "Annotations")
+        for tool in tools:
+            note = ET.SubElement(annotations, "Annotation", type=tool.get("name", ""))
+            note.extend(list(tool))
+    ET.indent(root, "  ")
+    return b"<?xml version='1.0' encoding='UTF-8'?>\n" + ET.tostring(root, encoding="utf-8")
+
+
+def entries(entries2: dict, shim3: bytes, runtime2: str, runtime3: str) -> dict:
+    """``{name: bytes}`` of the FMI 3.0 FMU of the FMI 2.0 FMU whose entries are ``entries2``
+    (see the module's text); the instantiationToken is derived from the new model
+    description's content, as the FMI 2.0 GUID is from its."""
+    import hashlib
+    import uuid
+
+    xml2 = entries2["modelDescription.xml"]
+    identifier = ET.fromstring(xml2).find("CoSimulation").get("modelIdentifier")
+    out = {}
+    for name, data in entries2.items():
+        if name == "modelDescription.xml":
+            root = ET.fromstring(model_description(data, runtime2, runtime3))
+            root.set("instantiationToken", "")
+            digest = hashlib.sha256(ET.tostring(root, encoding="utf-8")).digest()
+            root.set("instantiationToken", "{%s}" % uuid.UUID(bytes=digest[:16], version=5))
+            data = ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+        elif name.startswith(PLATFORM2):
+            leaf = name[len(PLATFORM2):]
+            name = PLATFORM3 + leaf
+            if leaf == f"{identifier}.so":
+                data = shim3
+        elif name == "resources/tmr_runtime.txt":
+            data = data.replace(runtime2.encode(), runtime3.encode())
+        out[name] = data
+    return out
