@@ -11,7 +11,8 @@ are held over the step, or follow the derivatives a master sets with
 
 
 from tmr_core.mathfn import substeps
-from tmr_core.plant import STATE_NAMES, RobotParams, lumped_disturbances, robot_step
+from tmr_core.plant import (STATE_NAMES, RobotParams, lumped_disturbances, robot_step,
+                            robot_step_sampled)
 from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
 
 _INIT = ("x0", "y0", "theta0", "v0", "omega0")
@@ -23,6 +24,7 @@ class TrackedRobot(Fmi2Slave):
 
     STATE_NAMES = STATE_NAMES
     INTERPOLATES = True
+    ASKED_INPUTS = _INPUTS
     VARIABLES = (
         param("m", 150.0, "kg", "Mass", "positive"),
         param("I", 35.0, "kg.m2", "Yaw moment of inertia", "positive"),
@@ -64,6 +66,11 @@ class TrackedRobot(Fmi2Slave):
         u = (self.tau_l, self.tau_r, self.d_x, self.d_y, self.d_theta)
         if h != self._substeps[0]:  # the sub-steps of this h (a master keeps h)
             self._substeps = (h, substeps(h, self.max_step))
+        asked = self.stage_inputs(_INPUTS, t, h, self._substeps[1])
+        if asked is not None:  # an FMI 3.0 host's values at every stage
+            self.state = robot_step_sampled(self.state, asked, h, self._substeps[1],
+                                            self.params)
+            return
         # the inputs held, or on their ramps (input interpolation)
         self.state = robot_step(self.state, u, self.slopes(_INPUTS), t, h, self._substeps[1],
                                 self.params)

@@ -7,7 +7,8 @@ depend directly on ``x, y, theta``), then ``psi_hat, theta_hat``.
 from __future__ import annotations
 
 from .mathfn import substeps
-from .observers import STATE_NAMES, ObserverParams, initial_state, iotas, observer_step
+from .observers import (STATE_NAMES, ObserverParams, initial_state, iotas, observer_step,
+                        observer_step_sampled)
 from .slave import BlockSlave, inp, out, param
 
 _MEAS = ("x", "y", "theta")
@@ -71,6 +72,7 @@ class ObserverSlave(BlockSlave):
     KIND = "FTESO"
     STATE_NAMES = STATE_NAMES
     INTERPOLATES = True
+    ASKED_INPUTS = _INPUTS
 
     def reset_state(self):
         gains = {n: getattr(self, n) for n in GAINS_OF[self.KIND]}
@@ -82,6 +84,11 @@ class ObserverSlave(BlockSlave):
         u = (self.x, self.y, self.theta, self.tau_l, self.tau_r)
         if h != self._substeps[0]:  # the sub-steps of this h (a master keeps h)
             self._substeps = (h, substeps(h, self.max_step))
+        asked = self.stage_inputs(_INPUTS, t, h, self._substeps[1])
+        if asked is not None:  # an FMI 3.0 host's values at every stage
+            self.state = observer_step_sampled(self.state, asked, h, self._substeps[1],
+                                               self.params)
+            return
         # the measurement and the torques held, or on their ramps (input interpolation)
         self.state = observer_step(self.state, u, self.slopes(_INPUTS), t, h,
                                    self._substeps[1], self.params)

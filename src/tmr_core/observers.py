@@ -198,6 +198,28 @@ def observer_step(x: State6, u: State5, du, t: cython.double, h: cython.double,
 
 
 @cython.ccall
+def observer_step_sampled(x: State6, samples: tuple, h: cython.double, n: cython.int,
+                          p: ObserverParams) -> State6:
+    """:func:`observer_step` with the measurement and the torques given at every RK4 stage
+    (an FMI 3.0 host's intermediate updates; the layout of
+    :func:`tmr_core.plant.robot_step_sampled`).  Samples that equal ``u + du (t' - t)`` give
+    :func:`observer_step`'s bits."""
+    dt = h / n
+    c = 0.5 * dt
+    i: cython.int
+    for i in range(n):
+        a: State5 = samples[3 * i]
+        m: State5 = samples[3 * i + 1]
+        e: State5 = samples[3 * i + 2]
+        k1 = observer_rhs(x, a[0], a[1], a[2], a[3], a[4], p)
+        k2 = observer_rhs(_axpy(x, c, k1), m[0], m[1], m[2], m[3], m[4], p)
+        k3 = observer_rhs(_axpy(x, c, k2), m[0], m[1], m[2], m[3], m[4], p)
+        k4 = observer_rhs(_axpy(x, dt, k3), e[0], e[1], e[2], e[3], e[4], p)
+        x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
+    return x
+
+
+@cython.ccall
 def iotas(state: State6, x: cython.double, y: cython.double, theta: cython.double,
           p: ObserverParams) -> State2:
     """``(iota_v, iota_omega) = (A2(psi - psi_hat), A2(theta - theta_hat))`` for this measurement."""

@@ -121,3 +121,26 @@ def robot_step(x: State5, u: State5, du, t: cython.double, h: cython.double,
         k4 = _rhs_at(ti + dt, _axpy(x, dt, k3), u, slopes, ramped, t, p)
         x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
     return x
+
+
+@cython.ccall
+def robot_step_sampled(x: State5, samples: tuple, h: cython.double, n: cython.int,
+                       p: RobotParams) -> State5:
+    """:func:`robot_step` with the inputs given at every RK4 stage instead of on ramps (an
+    FMI 3.0 host's intermediate updates): ``samples[3 i]``, ``samples[3 i + 1]`` and
+    ``samples[3 i + 2]`` are the inputs at ``t_i``, ``t_i + dt/2`` and ``t_i + dt`` of
+    sub-step ``i`` (tmr_core.slave.BlockSlave.stage_inputs).  Samples that equal
+    ``u + du (t' - t)`` give :func:`robot_step`'s bits."""
+    dt = h / n
+    c = 0.5 * dt
+    i: cython.int
+    for i in range(n):
+        a: State5 = samples[3 * i]
+        m: State5 = samples[3 * i + 1]
+        e: State5 = samples[3 * i + 2]
+        k1 = robot_rhs(x, a[0], a[1], a[2], a[3], a[4], p)
+        k2 = robot_rhs(_axpy(x, c, k1), m[0], m[1], m[2], m[3], m[4], p)
+        k3 = robot_rhs(_axpy(x, c, k2), m[0], m[1], m[2], m[3], m[4], p)
+        k4 = robot_rhs(_axpy(x, dt, k3), e[0], e[1], e[2], e[3], e[4], p)
+        x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
+    return x

@@ -97,6 +97,12 @@ class BlockSlave(Fmi2Slave):
     STATE_NAMES: tuple = ()
     #: True where the block follows input derivatives inside its step (canInterpolateInputs)
     INTERPOLATES: bool = False
+    #: the inputs the block asks for at its RK4 stages under an FMI 3.0 host that answers
+    #: intermediate updates (:meth:`stage_inputs`); its FMI 3.0 FMU declares them
+    #: ``intermediateUpdate`` (tmr_cosim.fmi3_export)
+    ASKED_INPUTS: tuple = ()
+    #: (ask, value references) given by tmr-fmi3 where the host answers intermediate updates
+    _tmr_intermediate = None
     #: checks over several parameters: keys of tmr_core.params.RELATIONS
     RELATIONS: tuple = ()
     author = "tmr-cosim"
@@ -282,6 +288,27 @@ class BlockSlave(Fmi2Slave):
         except KeyError:
             return tuple(slopes.get(n, 0.0) for n in names)
 
+    def stage_inputs(self, names, t, h, n):
+        """The inputs ``names`` at every RK4 stage of the step from ``t`` (``n`` sub-steps of
+        ``h / n``; at ``t_i``, ``t_i + dt/2`` and ``t_i + dt`` of each, the times the ramped
+        kernels evaluate), asked of an FMI 3.0 host by intermediate update, one time after the
+        other: what ``robot_step_sampled``/``observer_step_sampled`` take.  ``None`` where there
+        is no such host (FMI 2.0, or a host that answers none: the inputs are held, or on the
+        ramps of ``fmi2SetRealInputDerivatives``).  The values at ``t`` are those set before
+        the step; after it, the inputs are the ones at its end, as with ramps."""
+        offer = self._tmr_intermediate
+        if offer is None or self._slopes:
+            return None
+        ask = offer[0]
+        dt = h / n
+        out = [tuple(getattr(self, name) for name in names)]
+        for i in range(n):
+            ti = t + i * dt
+            for s in ((ti + 0.5 * dt, ti + dt) if i == 0 else (ti, ti + 0.5 * dt, ti + dt)):
+                ask(s)
+                out.append(tuple(getattr(self, name) for name in names))
+        return tuple(out)
+
     # ------------------------------------------------------------ FMI states
     def setup_experiment(self, start_time=0.0, *args, **kwargs):
         self.time = float(start_time)
@@ -425,6 +452,10 @@ class BlockSlave(Fmi2Slave):
                            allowed=CHECKS[var.check][1])
         for name in self.RELATIONS:
             SubElement(checks, "Relation", name=name, parameters=" ".join(RELATIONS[name][0]))
+        if self.ASKED_INPUTS:  # what the FMI 3.0 FMU asks for by intermediate update (a
+            #                    Tool of its own: FMI 2.0 allows one element in a Tool)
+            SubElement(SubElement(vendor, "Tool", name="tmr-cosim-fmi3"), "IntermediateUpdate",
+                       inputs=" ".join(self.ASKED_INPUTS))
         root.insert(list(root).index(root.find("ModelVariables")), vendor)
 
         root.remove(root.find("ModelStructure"))

@@ -61,13 +61,30 @@ def coupling(checked) -> dict:
     kinds = {}
     for c in sc.connections:
         earlier = exp.algorithm != "jacobi" and pos[c.src] < pos[c.dst]
-        if exp.input_interpolation != "linear" or \
-                not checked.interfaces[c.dst].can_interpolate_inputs or \
+        if exp.input_interpolation != "linear" or not ramps(checked, c) or \
                 not is_float64(checked, c.src, c.src_port):
             kinds[c] = HELD_NEXT if earlier else HELD
         else:
             kinds[c] = INTERPOLATED if earlier else EXTRAPOLATED
     return kinds
+
+
+def ramps(checked, c) -> bool:
+    """Whether connection ``c``'s input can follow a line over a step: its FMU declares
+    ``canInterpolateInputs`` (FMI 2.0: the master sets the input's derivative) or, FMI 3.0,
+    the input ``intermediateUpdate`` (the FMU asks for it inside the step and the master
+    answers from the same line)."""
+    iface = checked.interfaces[c.dst]
+    return c.dst_port in iface.intermediate_inputs if iface.fmi3 else \
+        iface.can_interpolate_inputs
+
+
+def asked_inputs(checked, name: str) -> list:
+    """The inputs of FMI 3.0 block ``name`` that this run ramps: what its instance requires
+    by intermediate update (none: the master is not asked)."""
+    kinds = coupling(checked)
+    return [c.dst_port for c in checked.scenario.connections
+            if c.dst == name and kinds[c] in (INTERPOLATED, EXTRAPOLATED)]
 
 
 def is_float64(checked, block: str, port: str) -> bool:
@@ -223,8 +240,11 @@ class Algorithm:
         raise NotImplementedError
 
     def release(self) -> None:
-        """Drop what points into the instances (before they are freed): the stepper."""
+        """Drop what points into the instances (before they are freed): the stepper, and the
+        plan that FMI 3.0 instances' intermediate updates read."""
         self._step = self._kernel = None
+        if getattr(self, "plan", None) is not None:
+            self.plan.release()
 
     # ------------------------------------------------------------- shared
     def _stepper(self):

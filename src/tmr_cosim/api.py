@@ -132,17 +132,19 @@ def _overrides(swap, set, settings, no_feedthrough=None) -> list:
     return out
 
 
-def load_scenario(scenario, *, swap=None, set=None, no_feedthrough=None,
+def load_scenario(scenario, *, swap=None, set=None, no_feedthrough=None, fmi_version=None,
                   **settings) -> Scenario:
     """The scenario (see the module docstring) with ``swap``, ``set``, ``no_feedthrough``
     (``{"observer": ["v_hat", ...]}``: outputs of an FMU that declares no dependencies that
-    depend on none of its inputs, see docs/own-block.md) and the experiment keywords applied;
-    nothing is checked against the FMUs yet (see :func:`validate`)."""
+    depend on none of its inputs, see docs/own-block.md), ``fmi_version`` (2 or 3: the
+    built-in blocks' FMUs of that standard, unless a block says) and the experiment keywords
+    applied; nothing is checked against the FMUs yet (see :func:`validate`)."""
     from .load import read
 
     from .scenario import Problem, ScenarioError
 
     sc = scenario if isinstance(scenario, Scenario) else read(scenario)
+    sc = sc.with_fmi_version(fmi_version)  # the built-in blocks as FMI 2.0 or 3.0 FMUs
     overrides = _overrides(swap, set, settings, no_feedthrough)
     bad = [o for o in overrides if o.kind == "set" and not o.name]
     if bad:
@@ -153,12 +155,15 @@ def load_scenario(scenario, *, swap=None, set=None, no_feedthrough=None,
     return sc.apply(overrides, note)
 
 
-def build_fmus(names=None, *, fmu_dir=None, runtime=None, quiet=True) -> list:
+def build_fmus(names=None, *, fmu_dir=None, runtime=None, quiet=True, fmi_version="2") -> list:
     """Build the named block FMUs (default: all) into ``fmu_dir`` (default: fmus/ of the
-    checkout, else ``$TMR_FMU_DIR`` or the per-user cache); return their paths."""
+    checkout, else ``$TMR_FMU_DIR`` or the per-user cache); return their paths.
+    ``fmi_version``: ``"2"`` (FMI 2.0), ``"3"`` (FMI 3.0, into ``fmu_dir/fmi3/``) or
+    ``"both"``."""
     from .build import build
 
-    return build(names, Path(fmu_dir) if fmu_dir else None, quiet=quiet, runtime=runtime)
+    return build(names, Path(fmu_dir) if fmu_dir else None, quiet=quiet, runtime=runtime,
+                 fmi_version=str(fmi_version))
 
 
 def ensure_fmus(sc: Scenario, fmu_dir=None) -> list[str]:
@@ -167,8 +172,13 @@ def ensure_fmus(sc: Scenario, fmu_dir=None) -> list[str]:
     from .build import ensure_built
 
     known = set(locations.block_names())
-    names = sorted({b.fmu for b in sc.blocks if b.fmu in known})
-    return ensure_built(names, dest=fmu_dir, quiet=True)
+    built = []
+    for version in ("2", "3"):  # fmus/ and fmus/fmi3/ (a block's fmi_version)
+        names = sorted({b.fmu for b in sc.blocks if b.fmu in known and
+                        (b.fmi_version or "2") == version})
+        if names:
+            built += ensure_built(names, dest=fmu_dir, quiet=True, fmi_version=version)
+    return built
 
 
 def validate(scenario, *, swap=None, set=None, no_feedthrough=None, fmu_dir=None, build=True,
@@ -194,7 +204,7 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
              step_size=None, output_interval=None, algorithm=None, input_interpolation=None,
              metrics=False, integrals=None, out=None, force=False, fmu_dir=None,
              progress=False, log=False, build=True, provenance=None, step_tolerance=None,
-             step_min=None, step_max=None) -> Result:
+             step_min=None, step_max=None, fmi_version=None) -> Result:
     """Run a scenario once and return its :class:`Result`.
 
     ``metrics``: ``True`` for the default per-run metrics (Table 4's IAE and ITAE, Table 5's
@@ -205,6 +215,7 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
     written and the rows are kept in memory.  ``progress`` prints a progress line, ``log`` the
     FMUs' messages.  The data are the same bits as the CLI's results.csv.  ``step_tolerance``
     (with ``step_min``, ``step_max``) turns on the step control (docs/master.md).
+    ``fmi_version``: 2 or 3, the built-in blocks' FMUs of that standard.
     """
     from .fmu import FMUCache
     from .master import Execution
@@ -212,7 +223,7 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
     from .scenario import check
 
     sc = load_scenario(scenario, swap=swap, set=set, no_feedthrough=no_feedthrough,
-                       start_time=start_time,
+                       fmi_version=fmi_version, start_time=start_time,
                        stop_time=stop_time, step_size=step_size,
                        output_interval=output_interval, algorithm=algorithm,
                        input_interpolation=input_interpolation, step_tolerance=step_tolerance,
@@ -252,7 +263,8 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
         raise ScenarioError([Problem(ARGUMENTS, f"swap {block}", "no variants given")])
     set_ = options.pop("set", None)
     say = print if progress else (lambda *a, **k: None)
-    base = _lenient(load_scenario(scenario, no_feedthrough=options.pop("no_feedthrough", None)),
+    base = _lenient(load_scenario(scenario, no_feedthrough=options.pop("no_feedthrough", None),
+                                  fmi_version=options.pop("fmi_version", None)),
                     block)
     notes, built = _check_variants(base, block, variants, set_, options)
     options["build"] = False  # built by the checks
@@ -344,20 +356,27 @@ def _typed_cell(key: str, text):
     return text
 
 
-def load_sweep(sweep, *, stop_time=None, fmu_dir=None, build=True):
+def load_sweep(sweep, *, stop_time=None, fmu_dir=None, build=True, fmi_version=None):
     """The checked sweep file (a built-in sweep's name, or a path), every run's scenario
-    checked against its FMUs (built first, unless ``build=False``); nothing is run."""
+    checked against its FMUs (built first, unless ``build=False``; FMI 2.0 and 3.0 ones);
+    nothing is run.  ``fmi_version`` (2 or 3): the built-in blocks as FMUs of that
+    standard."""
     from .build import ensure_built
     from .sweep import load
 
     if build:
         ensure_built(locations.block_names(), dest=fmu_dir, quiet=True)
-    return load(sweep, stop=stop_time, fmu_dir=fmu_dir)
+        # the FMI 3.0 ones where a run asks for them (read without checking the runs first)
+        first = load(sweep, stop=stop_time, fmu_dir=fmu_dir, fmi_version=fmi_version,
+                     check_runs=False)
+        if any(b.fmi_version == "3" for run in first.runs for b in run.scenario.blocks):
+            ensure_built(locations.block_names(), dest=fmu_dir, quiet=True, fmi_version="3")
+    return load(sweep, stop=stop_time, fmu_dir=fmu_dir, fmi_version=fmi_version)
 
 
 def run_sweep(sweep, *, out=None, workers=None, scheduler=None, stop_time=None,
               keep_runs=False, fmu_dir=None, progress=False, force=False,
-              plots=False) -> SweepResult:
+              plots=False, fmi_version=None) -> SweepResult:
     """Run a sweep file (a built-in sweep's name such as ``"observers"``, or a path) on Dask,
     writing ``out/sweep.csv`` (default ``out/<sweep name>``) as runs finish (the same call
     again resumes), and ``sweep.png`` with ``plots=True``; return its rows
@@ -366,7 +385,7 @@ def run_sweep(sweep, *, out=None, workers=None, scheduler=None, stop_time=None,
     from .sweep import plot_sweep, read_table
     from .sweep import run_sweep as _run
 
-    spec = load_sweep(sweep, stop_time=stop_time, fmu_dir=fmu_dir)
+    spec = load_sweep(sweep, stop_time=stop_time, fmu_dir=fmu_dir, fmi_version=fmi_version)
     out = Path(out) if out is not None else Path("out") / spec.name
     summary = _run(spec, out, workers=workers, scheduler=scheduler, keep_runs=keep_runs,
                    quiet=not progress, fmu_dir=fmu_dir, force=force)

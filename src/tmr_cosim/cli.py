@@ -40,7 +40,8 @@ def _formats(args):
 def cmd_build(args):
     from .api import build_fmus
 
-    build_fmus(args.names, fmu_dir=args.dest, quiet=args.quiet, runtime=args.runtime)
+    build_fmus(args.names, fmu_dir=args.dest, quiet=args.quiet, runtime=args.runtime,
+               fmi_version=args.fmi_version)
     return 0
 
 
@@ -228,12 +229,13 @@ def cmd_sweep(args):
         from .api import load_sweep
         from .sweep import dry_run_text
 
-        print(dry_run_text(load_sweep(args.sweep, stop_time=args.stop_time)))
+        print(dry_run_text(load_sweep(args.sweep, stop_time=args.stop_time,
+                                      fmi_version=args.fmi_version)))
         return 0
     result = run_sweep(args.sweep, out=args.out, workers=args.workers,
                        scheduler=args.scheduler, stop_time=args.stop_time,
                        keep_runs=args.keep_runs, progress=not args.quiet, force=args.force,
-                       plots=not args.no_plots)
+                       plots=not args.no_plots, fmi_version=args.fmi_version)
     s = result.summary
     _say(args, f"wrote {result.table}: {len(result)} rows ({s['ran']} run now in "
                f"{s['wall_time_s']:.1f} s, {s['skipped']} done before, {s['failed']} failed)"

@@ -62,6 +62,10 @@ SWAP_VARIANTS = ("--swap", dict(required=True, action="append", metavar="INSTANC
                                 help="the block and its variants, e.g. --swap "
                                      "observer=FTESO,LESO,FESO"))
 EXPERIMENT = _experiment
+FMI_VERSION = ("--fmi-version", dict(choices=["2", "3"], help="the built-in blocks as FMI 2.0 "
+                                     "FMUs (fmus/, the default) or FMI 3.0 FMUs (fmus/fmi3/, "
+                                     "built where missing); a block's own fmi_version in the "
+                                     "scenario stays"))
 RUN_OPTIONS = [
     ("--no-plots", dict(action="store_true", help="write results only")),
     ("--metrics", dict(action="store_true",
@@ -119,23 +123,28 @@ COMMANDS = [
                                 help="the FMI runtime inside the FMUs: tmr (the project's "
                                      "tmr-fmi2), stock (PythonFMU's binary) or auto (tmr where "
                                      "a C compiler is found; the default, or "
-                                     "$TMR_FMI_RUNTIME)"))]),
+                                     "$TMR_FMI_RUNTIME)")),
+             ("--fmi-version", dict(choices=["2", "3", "both"], default="2",
+                                    help="FMI 2.0 FMUs (2, the default, into DIR), FMI 3.0 "
+                                         "FMUs (3, into DIR/fmi3/) or both"))]),
     Command("validate", "check a scenario, print the stepping order",
             "Check a scenario against its FMUs and print the stepping order and which value "
             "each input sees. Nothing is run.",
-            [("scenario", dict(help=SCENARIO_HELP)), NO_FEEDTHROUGH, SWAP, SET, EXPERIMENT]),
+            [("scenario", dict(help=SCENARIO_HELP)), NO_FEEDTHROUGH, SWAP, SET, EXPERIMENT,
+             FMI_VERSION]),
     Command("run", "run a scenario: results.csv, the resolved scenario, plots",
             "Run a scenario. Writes DIR/results.csv, DIR/scenario.toml (the resolved scenario, "
             "to repeat the run exactly), DIR/run.json and the plots. Builds missing or stale "
             "FMUs first.",
             [("scenario", dict(help=SCENARIO_HELP)), NO_FEEDTHROUGH, SWAP, EXPERIMENT, SET,
-             *_out("out/<scenario name>"), *RUN_OPTIONS]),
+             FMI_VERSION, *_out("out/<scenario name>"), *RUN_OPTIONS]),
     Command("compare", "run variants of a scenario and tabulate the indices",
             "Run the scenario once per FMU given to --swap and print the paper's Table 4 "
             "indices (IAE and ITAE of the ZNN errors and of the velocity estimation errors), "
             "with overlay plots.",
             [("scenario", dict(help=SCENARIO_HELP)), NO_FEEDTHROUGH, SWAP_VARIANTS, EXPERIMENT,
-             SET, *_out("out/<scenario name>_compare_<block>, one folder per variant in it"),
+             SET, FMI_VERSION,
+             *_out("out/<scenario name>_compare_<block>, one folder per variant in it"),
              *RUN_OPTIONS]),
     Command("info", "ports, units, parameters and defaults of one FMU",
             "Describe one FMU: a block name (e.g. TrackedRobot) or a path to an .fmu file.",
@@ -191,7 +200,8 @@ COMMANDS = [
                                    "sweep resumes without it)")),
              ("--dry-run", dict(action="store_true", help="check the sweep and print its "
                                                           "runs, without running anything")),
-             ("--no-plots", dict(action="store_true", help="no sweep.png")), QUIET]),
+             ("--no-plots", dict(action="store_true", help="no sweep.png")), FMI_VERSION,
+             QUIET]),
     Command("export-ssp", "write a scenario as an SSP 1.0 package",
             "Write SCENARIO (TOML or SSP) as an SSP 1.0 package: SystemStructure.ssd and the "
             "FMUs under resources/, with the annotations libcosim and OMSimulator read.",
@@ -200,7 +210,7 @@ COMMANDS = [
              ("output", dict(help="the .ssp file to write (an existing one is refused unless "
                                   "--force)")),
              ("--force", dict(action="store_true", help="replace an existing .ssp file")),
-             NO_FEEDTHROUGH, SWAP, SET]),
+             NO_FEEDTHROUGH, SWAP, SET, FMI_VERSION]),
     Command("host-env", "optional settings for FMI hosts (none are needed)",
             "No host needs settings for these FMUs: they find a Python themselves.  This prints "
             "the one optional setting, TMR_FMI2_PYTHON, that makes them start the interpreter "
@@ -314,7 +324,8 @@ def scenario_of(args, swap=()):
     from .scenario import SETTINGS
 
     settings = {f.name: getattr(args, f.metadata["api"], None) for f in SETTINGS}
-    return read(args.scenario).with_overrides(
+    sc = read(args.scenario).with_fmi_version(getattr(args, "fmi_version", None))
+    return sc.with_overrides(
         swap=swap, set_=getattr(args, "set", []),
         no_feedthrough=getattr(args, "no_feedthrough", []), **settings)
 
@@ -325,7 +336,8 @@ def provenance_of(args, swap=()) -> dict:
 
     from .scenario import SETTINGS
 
-    given = [("swap", list(swap)), ("set", list(getattr(args, "set", [])))] + [
+    given = [("swap", list(swap)), ("set", list(getattr(args, "set", []))),
+             ("fmi_version", getattr(args, "fmi_version", None))] + [
         (f.metadata["api"], getattr(args, f.metadata["api"], None)) for f in SETTINGS]
     return {"command": ["tmr-cosim"] + sys.argv[1:], "cwd": str(Path.cwd()),
             "overrides": {k: v for k, v in given if v not in (None, [])}}

@@ -7,9 +7,9 @@ runtime's core library.  What changes:
   ScalarVariable as its typed element (Real -> Float64, Integer -> Int32, Boolean, String),
   with its unit, display unit, start and limits; ``instantiationToken`` is the FMI 2.0 GUID;
   the ModelStructure names value references where FMI 2.0 names indices, with the same
-  dependencies; a block that interpolates its inputs under FMI 2.0 (canInterpolateInputs)
-  declares ``providesIntermediateUpdate`` and its Float64 inputs ``intermediateUpdate``: it
-  asks the host for them at its RK4 stages;
+  dependencies; a block that asks for its inputs at its RK4 stages (``ASKED_INPUTS``, in the
+  FMI 2.0 description's annotation ``IntermediateUpdate``) declares
+  ``providesIntermediateUpdate`` and those inputs ``intermediateUpdate``;
 - ``binaries/x86_64-linux/`` holds tmr-fmi3's shim as ``<modelIdentifier>.so`` (the FMI 3.0
   functions over the same core, ``tmr_fmi3_shim.c``) beside the core and the Python record;
 - ``resources/tmr_runtime.txt`` names tmr-fmi3.
@@ -49,7 +49,7 @@ def _cosimulation(cs2: ET.Element, intermediate: bool) -> ET.Element:
     return cs
 
 
-def _variable(sv: ET.Element, intermediate: bool) -> ET.Element:
+def _variable(sv: ET.Element, intermediate: set) -> ET.Element:
     (kind,) = [c for c in sv if c.tag in TYPES]
     var = ET.Element(TYPES[kind.tag])
     for attr in _VARIABLE:
@@ -62,7 +62,8 @@ def _variable(sv: ET.Element, intermediate: bool) -> ET.Element:
         var.set(attr, value)
     if kind.tag == "Real" and kind.get("derivative"):
         var.set("derivative", kind.get("derivative"))  # an index in FMI 2.0: fixed below
-    if intermediate and kind.tag == "Real" and sv.get("causality") == "input":
+    if sv.get("name") in intermediate and kind.tag == "Real" and \
+            sv.get("causality") == "input":
         var.set("intermediateUpdate", "true")
     if kind.tag == "String" and kind.get("start") is not None:
         ET.SubElement(var, "Start", value=kind.get("start"))
@@ -113,9 +114,10 @@ def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
     if root.get("generationTool"):
         root.set("generationTool", root.get("generationTool").replace(runtime2, runtime3))
     cs2 = root2.find("CoSimulation")
-    intermediate = cs2 is not None and cs2.get("canInterpolateInputs") == "true"
+    asked = root2.find("VendorAnnotations/Tool[@name='tmr-cosim-fmi3']/IntermediateUpdate")
+    intermediate = set(asked.get("inputs", "").split()) if asked is not None else set()
     if cs2 is not None:
-        root.append(_cosimulation(cs2, intermediate))
+        root.append(_cosimulation(cs2, bool(intermediate)))
     units = root2.find("UnitDefinitions")
     if units is None:
         units = ET.Element("UnitDefinitions")

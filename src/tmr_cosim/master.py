@@ -36,12 +36,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .algorithm import (EXTRAPOLATED, HELD, HELD_NEXT, INTERPOLATED, Algorithm,  # noqa: F401
-                        FixedStep, coupling, describe_order)
+                        FixedStep, asked_inputs, coupling, describe_order)
 from .fmu import FMUCache, FMUCallError
 from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, SignalWatch,
                         TimeLimit, TimeLimitWatch)
 from .outdir import DiskFull, OutputError, RunFolder, write_json, write_text
-from .plan import NonFiniteError, Terminated
+from .plan import NonFiniteError, Terminated, intermediate_update_address
 from .scenario import Checked
 from .step_control import StepControl
 
@@ -379,8 +379,10 @@ class Execution:
         sc = self.checked.scenario
         exp = sc.experiment
         for name in self.checked.order:
-            inst = self.cache.instantiate(name, self.checked.paths[name], self.echo_log,
-                                          self.checked.interfaces[name])
+            iface = self.checked.interfaces[name]
+            asked = asked_inputs(self.checked, name) if iface.fmi3 else []
+            inst = self.cache.instantiate(name, self.checked.paths[name], self.echo_log, iface,
+                                          asked, intermediate_update_address() if asked else None)
             self.instances[name] = inst
             inst.setup(exp.start, exp.stop)
             inst.set_parameters(sc.block(name).parameters)

@@ -243,6 +243,18 @@ class StepPlan:
                 keep.append(ramps)
                 b.deriv_vrs, b.orders, b.derivs = p.deriv_buf.vrs, p.orders, p.deriv_buf.values
                 b.ramps, b.n_ramps = ramps, len(p.ramp_spec)
+                if inst.fmi3:  # answered by intermediate update (see tmr_plan.h)
+                    values = _FFI.new("double[]", len(p.ramp_spec))
+                    keep.append(values)
+                    b.iu_vals = values
+                    inst.iu_env[0] = _FFI.cast("void *", _FFI.addressof(b))
+        self._envs = [p.inst.iu_env for p in blocks if getattr(p.inst, "iu_env", None)]
+
+    def release(self):
+        """The FMI 3.0 instances' intermediate updates no longer reach this record."""
+        for env in self._envs:
+            env[0] = _FFI.NULL
+        self._envs = []
 
     @property
     def address(self) -> int:
@@ -288,7 +300,7 @@ def python_step(plan: StepPlan, t: float, h: float):
     for i in range(n):
         b = blocks[i]
         if b.n_in:
-            failed = _set_inputs(plan, i, b, h, have_prev, jacobi)
+            failed = _set_inputs(plan, i, b, t, h, have_prev, jacobi)
             if failed:
                 return failed
         if typed:
@@ -306,7 +318,7 @@ def python_step(plan: StepPlan, t: float, h: float):
     return None
 
 
-def _set_inputs(plan, i, b, h, have_prev, jacobi):
+def _set_inputs(plan, i, b, t, h, have_prev, jacobi):
     """Block ``i``'s Float64 inputs (and the slopes of its ramps) set; None or the failure."""
     if not jacobi:
         plan.gather(i)
@@ -324,7 +336,10 @@ def _set_inputs(plan, i, b, h, have_prev, jacobi):
         rc = b.set_real(b.component, b.in_vrs, b.n_in, b.in_vals)
     if rc > 1:
         return i, SET_REAL, rc
-    if b.n_ramps:
+    if b.fmi3:
+        b.step_t = t  # its ramps start here (the intermediate updates)
+        b.iu_status = 0
+    elif b.n_ramps:
         rc = b.set_derivs(b.component, b.deriv_vrs, b.n_ramps, b.orders, b.derivs)
         if rc > 1:
             return i, SET_DERIVATIVES, rc
@@ -346,6 +361,8 @@ def _step_block(plan, i, b, t, h):
         rc = b.do_step(b.component, t, h, 1)
     if rc > 1:
         return i, DO_STEP, rc
+    if b.fmi3 and b.iu_status > 1:
+        return i, SET_REAL, b.iu_status
     if b.n_link:
         if b.fmi3:
             rc = b.get_f64(b.component, b.link_vrs, b.n_link, b.link_vals, b.n_link)
@@ -360,3 +377,33 @@ def _step_block(plan, i, b, t, h):
         if not math.isfinite(total):
             return i, NON_FINITE, 0
     return None
+
+
+@_FFI.callback("void(void *, double, _Bool, _Bool, _Bool, _Bool, _Bool *, double *)")
+def _python_intermediate_update(env, time, set_requested, get_allowed, step_finished,
+                                can_return_early, early_return_requested, early_return_time):
+    """The stepping kernel's ``tmr_intermediate_update`` in Python, for a process without the
+    kernel: the same values, by the same operations."""
+    if early_return_requested != _FFI.NULL:
+        early_return_requested[0] = False
+    if env == _FFI.NULL or not set_requested:
+        return
+    b = _FFI.cast("tmr_iu_env *", env).block
+    if b == _FFI.NULL or not b.n_ramps or b.iu_vals == _FFI.NULL:
+        return
+    for j in range(b.n_ramps):
+        b.iu_vals[j] = b.in_vals[b.ramps[j].input] + b.derivs[j] * (time - b.step_t)
+    rc = b.set_f64(b.component, b.deriv_vrs, b.n_ramps, b.iu_vals, b.n_ramps)
+    if rc > b.iu_status:
+        b.iu_status = rc
+
+
+def intermediate_update_address() -> int:
+    """The address of the function that answers FMI 3.0 intermediate updates: the stepping
+    kernel's (C), else :func:`_python_intermediate_update`."""
+    from . import runtime
+
+    module = runtime.stepper()
+    if module is not None:
+        return module.intermediate_update
+    return int(_FFI.cast("uintptr_t", _python_intermediate_update))

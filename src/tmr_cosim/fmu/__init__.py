@@ -44,16 +44,19 @@ class FMUCache:
             self._dirs[path] = extract(str(path), tempfile.mkdtemp(prefix=f"tmr_{path.stem}_"))
         return self._dirs[path]
 
-    def instantiate(self, name: str, path, echo_log=False, interface=None) -> FMUInstance:
+    def instantiate(self, name: str, path, echo_log=False, interface=None, asked=(),
+                    callback=None) -> FMUInstance:
         """An instance of the FMU at ``path`` (``interface``: the one the checks settled, a
-        table block's with its column types)."""
+        table block's with its column types; ``asked``, ``callback``: an FMI 3.0 instance's
+        inputs answered by intermediate update, see :class:`FMU3Instance`)."""
         iface = interface or self.interface(path)
         if iface.fmi_version == "table":
             from ..table import TableInstance
 
             return TableInstance(name, iface)
-        kind = FMU3Instance if iface.fmi3 else FMUInstance
-        return kind(name, iface, self.unzip_dir(path), echo_log)
+        if iface.fmi3:
+            return FMU3Instance(name, iface, self.unzip_dir(path), echo_log, asked, callback)
+        return FMUInstance(name, iface, self.unzip_dir(path), echo_log)
 
     def cleanup(self):
         for d in self._dirs.values():

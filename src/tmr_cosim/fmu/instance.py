@@ -84,9 +84,13 @@ class FMUInstance:
     F = {"set": "fmi2SetReal", "get": "fmi2GetReal", "step": "fmi2DoStep",
          "instantiate": "fmi2Instantiate"}
 
-    def __init__(self, name: str, interface: FMUInterface, unzip_dir: str, echo_log=False):
+    def __init__(self, name: str, interface: FMUInterface, unzip_dir: str, echo_log=False,
+                 asked=(), callback: int | None = None):
         self.name = name
         self.interface = interface
+        #: FMI 3.0: the inputs this run answers by intermediate update, and the address of
+        #: the C function that answers (tmr_cosim.plan.intermediate_update_address)
+        self.asked, self._callback = tuple(asked), callback
         self.log: list[str] = []
         self.time: float | None = None
         #: which math core the FMU runs, where it says (this project's blocks do), else None
@@ -314,8 +318,39 @@ class FMU3Instance(FMUInstance):
     def _instantiate(self):
         self._flags = _FFI.new("_Bool[3]")  # event handling needed, terminate, early return
         self._last = _FFI.new("double *")
-        self._call("fmi3InstantiateCoSimulation", self.slave.instantiate, loggingOn=True,
-                   logMessage=self._on_log3)
+        #: the instanceEnvironment where the run answers intermediate updates: one pointer,
+        #: the plan's block (tmr_plan.h's tmr_iu_env), set when the plan is laid out
+        self.iu_env = _FFI.new("void *[1]") if self.asked else None
+        if self.asked:
+            self._call("fmi3InstantiateCoSimulation", self._instantiate_asked)
+        else:
+            self._call("fmi3InstantiateCoSimulation", self.slave.instantiate, loggingOn=True,
+                       logMessage=self._on_log3)
+
+    def _instantiate_asked(self):
+        """fmi3InstantiateCoSimulation with ``self.asked`` as requiredIntermediateVariables,
+        the C callback of :mod:`tmr_cosim.plan` as intermediateUpdate and :attr:`iu_env` as
+        the instanceEnvironment (fmpy's instantiate passes neither)."""
+        import os
+
+        from fmpy.fmi3 import (fmi3Boolean, fmi3InstanceEnvironment,
+                               fmi3IntermediateUpdateCallback, fmi3LogMessageCallback,
+                               fmi3ValueReference)
+
+        s = self.slave
+        vrs = [self.interface.variables[n].vr for n in self.asked]
+        # kept on the slave, alive as long as the instance
+        s.logMessage = fmi3LogMessageCallback(self._on_log3)
+        s.intermediateUpdate = fmi3IntermediateUpdateCallback(self._callback)
+        s.required_vrs = (fmi3ValueReference * len(vrs))(*vrs)
+        resources = os.path.join(s.unzipDirectory, "resources") + os.path.sep
+        s.component = s.fmi3InstantiateCoSimulation(
+            s.instanceName.encode("utf-8"), s.guid.encode("utf-8"), resources.encode("utf-8"),
+            fmi3Boolean(False), fmi3Boolean(True), fmi3Boolean(False), fmi3Boolean(False),
+            s.required_vrs, len(vrs), fmi3InstanceEnvironment(address(self.iu_env)),
+            s.logMessage, s.intermediateUpdate)
+        if not s.component:
+            raise RuntimeError("fmi3InstantiateCoSimulation returned NULL")
 
     def _on_log3(self, env, status, category, message):
         self._logged(status, message.decode("utf-8", "replace") if message else "")

@@ -88,8 +88,10 @@ class FMUInterface:
     #: the Co-Simulation modelIdentifier: the library's name (often not the modelName)
     model_identifier: str = ""
     can_handle_variable_step: bool = False
-    #: FMI 3.0: the FMU calls the importer's intermediateUpdate during fmi3DoStep
+    #: FMI 3.0: the FMU calls the importer's intermediateUpdate during fmi3DoStep, and the
+    #: inputs it may ask for there (intermediateUpdate="true"): the ones a master can ramp
     provides_intermediate_update: bool = False
+    intermediate_inputs: frozenset = frozenset()
 
     @classmethod
     def read(cls, path) -> "FMUInterface":
@@ -97,7 +99,7 @@ class FMUInterface:
 
     @property
     def has_tmr_runtime(self) -> bool:
-        return self.runtime.startswith("tmr-fmi2")
+        return self.runtime.startswith(("tmr-fmi2", "tmr-fmi3"))
 
     @property
     def fmi3(self) -> bool:
@@ -141,7 +143,23 @@ def read(path) -> FMUInterface:
         runtime_of(path), bool(cs.canInterpolateInputs) and version.startswith("2"),
         int(cs.maxOutputDerivativeOrder or 0), bool(state), checks, relations, version,
         cs.modelIdentifier, bool(cs.canHandleVariableCommunicationStepSize),
-        bool(getattr(cs, "providesIntermediateUpdate", False)) and version.startswith("3"))
+        bool(getattr(cs, "providesIntermediateUpdate", False)) and version.startswith("3"),
+        _intermediate_inputs(path) if getattr(cs, "providesIntermediateUpdate", False) and
+        version.startswith("3") else frozenset())
+
+
+def _intermediate_inputs(path: Path) -> frozenset:
+    """The Float64 inputs an FMI 3.0 FMU declares intermediateUpdate="true" (fmpy does not
+    read the attribute)."""
+    from xml.etree import ElementTree as ET
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+    except (KeyError, OSError, zipfile.BadZipFile, ET.ParseError):
+        return frozenset()
+    return frozenset(v.get("name") for v in root.iterfind("ModelVariables/Float64")
+                     if v.get("intermediateUpdate") == "true" and v.get("causality") == "input")
 
 
 def _co_simulation(path: Path, md, version: str):

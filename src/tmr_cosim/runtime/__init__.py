@@ -272,7 +272,7 @@ def _build_stepper() -> Path:
         for name in ("stepper.c", "tmr_plan.h"):
             shutil.copyfile(HERE / name, Path(tmp) / name)
         out = _compile(Path(tmp), "stepper.c", target.name, "the stepping kernel",
-                       "_tmr_stepper", [], ["-lm"])
+                       "_tmr_stepper", ["-ffp-contract=off"], ["-lm"])
         os.replace(out, target)  # atomic: a concurrent build finds a whole file or none
     return target
 

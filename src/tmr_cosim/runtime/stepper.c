@@ -18,11 +18,12 @@
  *   Jacobi:       first copy every block's inputs (all sources' outputs at t_k), then the rest
  *
  * Input interpolation (input_interpolation = "linear", for inputs of FMUs that declare
- * canInterpolateInputs): at the start of each step every block's outputs that a ramp reads are
+ * canInterpolateInputs, or FMI 3.0 inputs with intermediateUpdate): at the start of each step every block's outputs that a ramp reads are
  * kept as "snap" (their values at t_k; the previous snap becomes "prev", the values at
  * t_(k-1)).  An interpolated input is then set to its source's snap value and, with
  * fmi2SetRealInputDerivatives, the slope (cur - snap) / h where the ramp interpolates (cur is
- * the source's value at t_(k+1)), else (snap - prev) / h (0 in the first step).
+ * the source's value at t_(k+1)), else (snap - prev) / h (0 in the first step).  An FMI 3.0
+ * block gets the same lines inside its fmi3DoStep: tmr_intermediate_update below.
  *
  * step returns None, or (block index, what failed, status) with `what` an enum
  * tmr_step_failure.  The GIL stays held through the FMI calls, so a Python FMU's runtime finds
@@ -73,8 +74,10 @@ static int check_plan(const tmr_plan *plan, int *interpolate)
         if (b->n_link && ((b->fmi3 ? !b->get_f64 : !b->get_real) || !b->link_vrs ||
                           !b->link_vals))
             return bad((Py_ssize_t)i, "outputs without their getter or their arrays");
-        if (b->fmi3 && b->n_ramps)
-            return bad((Py_ssize_t)i, "an FMI 3.0 block has no input derivatives to ramp");
+        if (b->fmi3 && b->n_ramps && (!b->iu_vals || !b->ramps || !b->deriv_vrs ||
+                                      !b->derivs))
+            return bad((Py_ssize_t)i, "an FMI 3.0 block's ramps need iu_vals, ramps, deriv_vrs "
+                       "and derivs");
         if (!b->snap != !b->prev || (b->snap && !b->n_link))
             return bad((Py_ssize_t)i, "snap and prev go together, with outputs");
         if (b->n_copies && !b->copies)
@@ -87,8 +90,8 @@ static int check_plan(const tmr_plan *plan, int *interpolate)
                 c->count > plan->blocks[c->src_block].n_link - c->src_off)
                 return bad((Py_ssize_t)i, "a copy is out of range");
         }
-        if (b->n_ramps && (!b->ramps || !b->set_derivs || !b->deriv_vrs || !b->orders ||
-                           !b->derivs))
+        if (!b->fmi3 && b->n_ramps && (!b->ramps || !b->set_derivs || !b->deriv_vrs ||
+                                       !b->orders || !b->derivs))
             return bad((Py_ssize_t)i, "ramps without fmi2SetRealInputDerivatives or their "
                        "arrays");
         for (size_t j = 0; j < b->n_ramps; j++) {
@@ -198,9 +201,12 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
                          : b->set_real(b->component, b->in_vrs, b->n_in, b->in_vals);
             if (rc > 1)
                 return failure(i, TMR_FAIL_SET_REAL, rc);
-            if (b->n_ramps &&
-                (rc = b->set_derivs(b->component, b->deriv_vrs, b->n_ramps, b->orders,
-                                    b->derivs)) > 1)
+            if (b->fmi3) {
+                b->step_t = t;   /* its ramps start here (tmr_intermediate_update) */
+                b->iu_status = 0;
+            } else if (b->n_ramps &&
+                       (rc = b->set_derivs(b->component, b->deriv_vrs, b->n_ramps, b->orders,
+                                           b->derivs)) > 1)
                 return failure(i, TMR_FAIL_SET_DERIVATIVES, rc);
         }
         enum tmr_step_failure ended = TMR_FAIL_DO_STEP;  /* DO_STEP: no, it did not end */
@@ -215,6 +221,8 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
         }
         if (rc > 1)
             return failure(i, TMR_FAIL_DO_STEP, rc);
+        if (b->fmi3 && b->iu_status > 1)
+            return failure(i, TMR_FAIL_SET_REAL, b->iu_status);
         if (b->n_link) {
             rc = b->fmi3 ? b->get_f64(b->component, b->link_vrs, b->n_link, b->link_vals,
                                       b->n_link)
@@ -231,6 +239,28 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
             return failure(i, ended, rc);
     }
     Py_RETURN_NONE;
+}
+
+/* An FMI 3.0 instance's intermediateUpdate (its instanceEnvironment a tmr_iu_env): the inputs
+ * the block ramps, at `time`, on the lines the step set up (the FMI 2.0 slave computes the
+ * same u + du (t' - t) from fmi2SetRealInputDerivatives), set with fmi3SetFloat64. */
+static void tmr_intermediate_update(void *env, double time, bool set_requested,
+                                    bool get_allowed, bool step_finished,
+                                    bool can_return_early, bool *early_return_requested,
+                                    double *early_return_time)
+{
+    (void)get_allowed, (void)step_finished, (void)can_return_early, (void)early_return_time;
+    if (early_return_requested)
+        *early_return_requested = false;
+    const tmr_iu_env *e = env;
+    tmr_block *b = e ? e->block : NULL;
+    if (!b || !set_requested || !b->n_ramps || !b->iu_vals)
+        return;
+    for (size_t j = 0; j < b->n_ramps; j++)
+        b->iu_vals[j] = b->in_vals[b->ramps[j].input] + b->derivs[j] * (time - b->step_t);
+    int rc = b->set_f64(b->component, b->deriv_vrs, b->n_ramps, b->iu_vals, b->n_ramps);
+    if (rc > b->iu_status)
+        b->iu_status = rc;
 }
 
 static PyMethodDef kernel_methods[] = {
@@ -267,6 +297,12 @@ PyMODINIT_FUNC PyInit__tmr_stepper(void)
     Py_INCREF(&KernelType);
     if (PyModule_AddObject(m, "Kernel", (PyObject *)&KernelType) < 0) {
         Py_DECREF(&KernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    /* the address of tmr_intermediate_update, for FMI 3.0 instantiations */
+    if (PyModule_AddObject(m, "intermediate_update",
+                           PyLong_FromVoidPtr((void *)(uintptr_t)&tmr_intermediate_update)) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -728,9 +728,12 @@ static void clear_frozen(Instance *s)
 /* Releases the slave and everything bound to it. */
 static void detach(Instance *s)
 {
-    if (s->ask_cell) { /* the slave's _tmr_intermediate no longer reaches this instance */
+    if (s->ask_cell) { /* the slave's _tmr_intermediate no longer reaches this instance, */
         *s->ask_cell = NULL;
         s->ask_cell = NULL;
+        /* and goes now, while this library (its function and method table) is loaded */
+        if (s->slave && PyObject_DelAttrString(s->slave, "_tmr_intermediate") < 0)
+            PyErr_Clear();
     }
     for (int i = 0; i < VR_CACHE; i++)
         clear_entry(&s->cache[i]);

@@ -14,8 +14,10 @@
  * intermediateVariableSetRequested, during which the host may call fmi3SetFloat64 (only that,
  * and fmi3GetFloat64, are served inside it); ``required`` is the tuple of the value references
  * the host said it would set.  tmr_core's blocks ask at their RK4 stage times
- * (BlockSlave.asked_inputs).  ``ask`` reaches its instance through a cell that detach() empties,
- * so a slave that outlives its instance gets an exception, never a freed pointer. */
+ * (BlockSlave.stage_inputs).  ``ask`` reaches its instance through a cell that detach() empties,
+ * so a slave that outlives its instance gets an exception, never a freed pointer; detach()
+ * also deletes the attribute, so that no Python object refers to this library's code once the
+ * instance is freed (the host may unload the library then). */
 
 #define CELL_NAME "tmr_fmi3.instance"
 

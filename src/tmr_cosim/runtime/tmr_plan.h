@@ -47,7 +47,10 @@ typedef struct {
 } tmr_ramp;
 
 /* A block's FMI functions are FMI 2.0's (fmi3 = 0: set_real, get_real, do_step, set_derivs)
- * or FMI 3.0's (fmi3 = 1: set_f64, get_f64, do_step3; an FMI 3.0 block has no ramps). */
+ * or FMI 3.0's (fmi3 = 1: set_f64, get_f64, do_step3).  An FMI 3.0 block's ramps are answered
+ * inside its fmi3DoStep, by intermediate update (tmr_intermediate_update): the FMU asks for its
+ * inputs at a time t' and gets in_vals + derivs (t' - step_t), set with fmi3SetFloat64 through
+ * iu_vals; the worst status of those calls is kept in iu_status. */
 typedef struct {
     int fmi3;
     int (*set_real)(void *, const unsigned int *, size_t, const double *);
@@ -74,7 +77,16 @@ typedef struct {
     double *derivs;                 /* their slopes */
     tmr_ramp *ramps;
     size_t n_ramps;
+    double step_t;                  /* FMI 3.0 ramps: the step's start, */
+    double *iu_vals;                /* n_ramps values set inside an intermediate update, */
+    int iu_status;                  /* and the worst status of those fmi3SetFloat64 calls */
 } tmr_block;
+
+/* an FMI 3.0 instance's instanceEnvironment: the block of the plan that steps it (NULL until
+ * the plan is laid out and after it is released) */
+typedef struct {
+    tmr_block *block;
+} tmr_iu_env;
 
 typedef struct {
     tmr_block *blocks;

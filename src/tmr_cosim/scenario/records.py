@@ -51,6 +51,9 @@ class Block:
     #: a table block's CSV file (its columns are its outputs; see tmr_cosim.table); "" for an
     #: FMU
     table: str = ""
+    #: a built-in block's FMU: the FMI 2.0 one ("2", fmus/<name>.fmu) or the FMI 3.0 one
+    #: ("3", fmus/fmi3/<name>.fmu); "" for a path (its file says which standard it is)
+    fmi_version: str = ""
 
     def fmu_path(self, base: Path, fmu_dir: Path | None = None) -> Path:
         """Where the FMU (or a table block's CSV file) is: a block name means
@@ -59,7 +62,8 @@ class Block:
             path = Path(self.table).expanduser()
             return path if path.is_absolute() else (base / path)
         if self.fmu in locations.block_names():
-            return Path(fmu_dir or locations.fmu_dir()) / f"{self.fmu}.fmu"
+            folder = Path(fmu_dir or locations.fmu_dir())
+            return (folder / "fmi3" if self.fmi_version == "3" else folder) / f"{self.fmu}.fmu"
         path = Path(self.fmu)
         return path if path.is_absolute() else (base / path)
 
@@ -120,9 +124,12 @@ class Scenario:
             if o.kind == "swap":
                 value = str(o.value)
                 table = value if value.lower().endswith(".csv") else ""
+                builtin = value in locations.block_names()
                 blocks[o.block] = replace(blocks[o.block], fmu="" if table else value,
                                           table=table,
-                                          parameters={} if table else blocks[o.block].parameters)
+                                          parameters={} if table else blocks[o.block].parameters,
+                                          fmi_version=blocks[o.block].fmi_version if builtin
+                                          else "")
                 origins[(o.block,)] = o.origin
             elif o.kind == "no_feedthrough":
                 blocks[o.block] = replace(blocks[o.block], no_feedthrough=tuple(o.value))
@@ -141,6 +148,20 @@ class Scenario:
         return replace(self, blocks=tuple(blocks[b.name] for b in self.blocks),
                        experiment=replace(self.experiment, **experiment),
                        description=description, origins=origins, given=given)
+
+    def with_fmi_version(self, version) -> "Scenario":
+        """A copy whose built-in blocks without a ``fmi_version`` of their own run the FMUs
+        of FMI ``version`` (2 or 3: ``run --fmi-version``); None: unchanged."""
+        if version is None:
+            return self
+        version = str(version)
+        if version not in ("2", "3"):
+            raise ScenarioError([Problem(COMMAND_LINE, f"--fmi-version {version}",
+                                         "must be 2 or 3")])
+        names = locations.block_names()
+        return replace(self, blocks=tuple(
+            replace(b, fmi_version=version) if b.fmu in names and not b.fmi_version else b
+            for b in self.blocks))
 
     def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
                        output_interval=None, input_interpolation=None,
@@ -214,6 +235,8 @@ class Scenario:
                 lines.append(f"parameters = {{ {items} }}")
             if b.no_feedthrough:
                 lines.append(f"no_feedthrough = [{', '.join(map(_toml, b.no_feedthrough))}]")
+            if b.fmi_version == "3":
+                lines.append("fmi_version = 3")
         if self.record is not None:
             lines += ["", "[record]", "variables = ["]
             lines += [f"    {_toml(v)}," for v in self.record]

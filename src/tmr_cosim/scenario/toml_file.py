@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from .. import locations
 from .experiment import Experiment
 from .problems import Problem, ScenarioError
 from .records import Block, Connection, Scenario
@@ -122,12 +123,12 @@ def name_problem(name) -> str | None:
 
 
 
-_BLOCK_KEYS = ("fmu", "table", "parameters", "no_feedthrough")
+_BLOCK_KEYS = ("fmu", "table", "parameters", "no_feedthrough", "fmi_version")
 
 
 def _block(name, spec, err) -> Block | None:
-    """One ``[blocks.NAME]`` table: an FMU (``fmu``, ``parameters``, ``no_feedthrough``) or a
-    table of values (``table = "inputs.csv"``, see :mod:`tmr_cosim.table`)."""
+    """One ``[blocks.NAME]`` table: an FMU (``fmu``, ``parameters``, ``no_feedthrough``, for a
+    built-in block ``fmi_version`` = 2 or 3) or a table of values (``table = "inputs.csv"``, see :mod:`tmr_cosim.table`)."""
     if not isinstance(spec, dict):
         err(name, "a block must be a table with fmu = ... and parameters = {...}")
         return None
@@ -157,4 +158,14 @@ def _block(name, spec, err) -> Block | None:
         err(f"{name}.no_feedthrough", "must be a list of output names (or [\"*\"]: all "
             "outputs), e.g. no_feedthrough = [\"v_hat\", \"omega_hat\"]")
         nof = []
-    return Block(name, fmu, dict(params), tuple(nof))
+    version = spec.get("fmi_version")
+    if version is not None:
+        if version not in (2, 3, "2", "3") or isinstance(version, bool):
+            err(f"{name}.fmi_version", f"must be 2 or 3, not {version!r}")
+            version = None
+        elif fmu not in locations.block_names():
+            err(f"{name}.fmi_version", f"is for the built-in blocks ({fmu!r} is a file: it "
+                "says which standard it is)")
+            version = None
+    return Block(name, fmu, dict(params), tuple(nof),
+                 fmi_version=str(version) if version is not None else "")

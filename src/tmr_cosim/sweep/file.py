@@ -44,8 +44,10 @@ class Sweep:
     run_timeout: float | None = None
 
 
-def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
-    """Read and check a sweep file; raise :class:`ScenarioError` with every problem."""
+def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True,
+         fmi_version=None) -> Sweep:
+    """Read and check a sweep file; raise :class:`ScenarioError` with every problem.
+    ``fmi_version`` (2 or 3): the base scenarios' built-in blocks as FMUs of that standard."""
     from .. import locations
     from ..fmu import FMUCache
     from ..load import read_text_file, resolve
@@ -53,6 +55,7 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True) -> Sweep:
 
     path = resolve(path, "sweeps")
     loader = _Loader(path, cache or FMUCache(), fmu_dir or locations.fmu_dir())
+    loader.fmi_version = fmi_version
     data = load_toml(read_text_file(path, WHAT), loader.file, WHAT)
     return loader.sweep(data, stop, check_runs)
 
@@ -65,6 +68,7 @@ class _Loader:
         self.cache, self.fmu_dir = cache, fmu_dir
         self.problems: list = []
         self.bases: dict = {}  # name as written -> (Scenario, its path)
+        self.fmi_version = None  # load()'s
 
     def err(self, where, message):
         self.problems.append(Problem(self.file, where, message))
@@ -131,7 +135,8 @@ class _Loader:
             given = self.path.parent / given_name
             try:
                 scenario_path = (given if given.exists() else resolve(given_name)).resolve()
-                self.bases[given_name] = (read(scenario_path), scenario_path)
+                self.bases[given_name] = (read(scenario_path).with_fmi_version(
+                    self.fmi_version), scenario_path)
             except ScenarioError as exc:
                 self.fail([Problem(self.file, "scenario", f"the base scenario {given_name}: "
                                    f"{p}") for p in exc.problems])
