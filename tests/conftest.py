@@ -43,7 +43,8 @@ def pytest_configure(config):
 
 @pytest.fixture(scope="session")
 def fmu_dir() -> Path:
-    """All the block FMUs, built once per test run into the run's temporary folder by a child
+    """All the block FMUs (FMI 2.0, and FMI 3.0 in its fmi3/ folder), built once per test run
+    into the run's temporary folder by a child
     process (never build and load in one process: PythonFMU's builder leaves the slave modules
     imported); the other workers wait for the first one's build (a file lock)."""
     import fcntl
@@ -56,7 +57,7 @@ def fmu_dir() -> Path:
             dest.mkdir(exist_ok=True)
             env = dict(os.environ, TMR_CACHE_DIR=str(base / "build-cache"))
             subprocess.run([sys.executable, str(ROOT / "build_fmus.py"), "--quiet", "--dest",
-                            str(dest)], check=True, env=env)
+                            str(dest), "--fmi-version", "both"], check=True, env=env)
             (dest / ".built").write_text("")
     return dest
 

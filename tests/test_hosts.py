@@ -187,9 +187,12 @@ def wiring(tmp_path_factory):
     return path
 
 
-def _fmpy_run(python, fmu_dir, wiring):
-    r = subprocess.run([python, str(DATA / "fmpy_run.py"), str(fmu_dir), str(wiring), "300"],
-                       capture_output=True, text=True, timeout=900)
+def _fmpy_run(python, fmu_dir, wiring, fmi3=False):
+    """fmpy_run.py's results under ``python``, in an environment of PATH=/usr/bin:/bin only
+    (``fmi3``: the FMI 3.0 FMUs)."""
+    r = subprocess.run([python, str(DATA / "fmpy_run.py"), str(fmu_dir), str(wiring), "300",
+                        *(["3"] if fmi3 else [])],
+                       capture_output=True, text=True, timeout=900, env=EMPTY_ENV)
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout)
 
@@ -205,7 +208,8 @@ def test_fmpy_on_another_python_runs_every_fmu_to_the_same_bits(minor, fmu_dir, 
                                                                 reference_run,
                                                                 tmp_path_factory):
     """A venv of CPython 3.x with fmpy: simulate_fmu of every FMU for 0.1 s and the paper's
-    loop through fmpy's API, equal to this Python's results to the last bit."""
+    loop through fmpy's API, equal to this Python's results to the last bit; the FMI 3.0
+    FMUs too (equal to the FMI 2.0 ones' results)."""
     exe = PYTHONS.get(minor)
     if not exe:
         pytest.skip(f"CPython 3.{minor} is not on this machine")
@@ -222,6 +226,10 @@ def test_fmpy_on_another_python_runs_every_fmu_to_the_same_bits(minor, fmu_dir, 
     assert got["python"].startswith(f"3.{minor}.")
     assert got["simulate_fmu"] == reference_run["simulate_fmu"]
     assert got["loop"] == reference_run["loop"]
+    # the FMI 3.0 FMUs in the same venv: the FMI 2.0 ones' bits (held inputs)
+    got3 = _fmpy_run(str(venv / "bin" / "python"), fmu_dir, wiring, fmi3=True)
+    assert got3["simulate_fmu"] == reference_run["simulate_fmu"]
+    assert got3["loop"] == reference_run["loop"]
 
 
 # ------------------------------------------------------------------ one process, many FMUs

@@ -211,7 +211,7 @@ class BlockSlave(Fmi2Slave):
         The value reference after the last variable is the time (read only): the FMI 3.0
         FMU's independent variable (tmr_cosim.fmi3_export)."""
         if what == "get" and len(self.vars) in vrs:
-            table = dict(table, **{len(self.vars): "time"})
+            table = {**table, len(self.vars): "time"}
         bad = [vr for vr in vrs if vr not in table]
         if bad:
             kind = "Real variables" if what == "get" else "settable Real variables"
@@ -301,13 +301,13 @@ class BlockSlave(Fmi2Slave):
             return None
         ask = offer[0]
         dt = h / n
-        out = [tuple(getattr(self, name) for name in names)]
+        samples = [tuple(getattr(self, name) for name in names)]
         for i in range(n):
             ti = t + i * dt
             for s in ((ti + 0.5 * dt, ti + dt) if i == 0 else (ti, ti + 0.5 * dt, ti + dt)):
                 ask(s)
-                out.append(tuple(getattr(self, name) for name in names))
-        return tuple(out)
+                samples.append(tuple(getattr(self, name) for name in names))
+        return tuple(samples)
 
     # ------------------------------------------------------------ FMI states
     def setup_experiment(self, start_time=0.0, *args, **kwargs):

@@ -1,12 +1,14 @@
 """Runs the FMUs through fmpy's API alone, for the tests of the FMUs on other Pythons.
 
-Usage: python fmpy_run.py FMU_DIR WIRING.json STEPS
+Usage: python fmpy_run.py FMU_DIR WIRING.json STEPS [3]
 
 Needs only the standard library and fmpy (it runs on CPython 3.10 to 3.13, in a venv made by
 the test).  Prints one JSON object: for every FMU, fmpy's ``simulate_fmu`` for 0.1 s (the last
 row, as ``float.hex``), and the paper's loop (WIRING.json: blocks and connections, written by
 the test from scenarios/paper.toml) stepped by hand with fmpy's ``FMU2Slave``, Jacobi, held
-inputs, ``STEPS`` steps of 0.1 ms (every output at the end, as ``float.hex``).
+inputs, ``STEPS`` steps of 0.1 ms (every output at the end, as ``float.hex``).  With ``3``:
+the FMI 3.0 FMUs of FMU_DIR (``FMU3Slave``), the same loop; the values are comparable with the
+FMI 2.0 run's, name for name.
 """
 import json
 import shutil
@@ -14,6 +16,7 @@ import sys
 
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
 
 
 def hexes(values):
@@ -28,7 +31,7 @@ def simulate_each(fmu_dir, names):
     return out
 
 
-def paper_loop(fmu_dir, wiring, steps, h=1e-4):
+def paper_loop(fmu_dir, wiring, steps, h=1e-4, fmi3=False):
     blocks, connections = wiring["blocks"], wiring["connections"]
     slaves, variables, reals, folders = {}, {}, {}, []
     for inst, name in blocks.items():
@@ -36,14 +39,19 @@ def paper_loop(fmu_dir, wiring, steps, h=1e-4):
         md = read_model_description(path)
         folder = extract(path)
         folders.append(folder)
-        slave = FMU2Slave(guid=md.guid, unzipDirectory=folder,
-                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
+        kind = FMU3Slave if fmi3 else FMU2Slave
+        slave = kind(guid=md.guid, unzipDirectory=folder,
+                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName=inst)
         slave.instantiate()
-        slave.setupExperiment(startTime=0.0)
-        slave.enterInitializationMode()
+        if fmi3:
+            slave.enterInitializationMode(startTime=0.0)
+        else:
+            slave.setupExperiment(startTime=0.0)
+            slave.enterInitializationMode()
         slaves[inst] = slave
         variables[inst] = {v.name: v.valueReference for v in md.modelVariables}
-        reals[inst] = [v.valueReference for v in md.modelVariables if v.type == "Real"]
+        reals[inst] = [v.valueReference for v in md.modelVariables
+                       if v.type in ("Real", "Float64") and v.causality != "independent"]
     for slave in slaves.values():
         slave.exitInitializationMode()
     links = []
@@ -51,15 +59,17 @@ def paper_loop(fmu_dir, wiring, steps, h=1e-4):
         src, dst = (part.strip() for part in text.split("->"))
         (si, sp), (di, dp) = src.split("."), dst.split(".")
         links.append((si, variables[si][sp], di, variables[di][dp]))
+    get = "getFloat64" if fmi3 else "getReal"
+    set_ = "setFloat64" if fmi3 else "setReal"
     for k in range(steps):
-        values = [slaves[si].getReal([svr])[0] for si, svr, _, _ in links]
+        values = [getattr(slaves[si], get)([svr])[0] for si, svr, _, _ in links]
         for (_, _, di, dvr), value in zip(links, values):
-            slaves[di].setReal([dvr], [value])
+            getattr(slaves[di], set_)([dvr], [value])
         for slave in slaves.values():
             slave.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
     out = {}
     for inst, slave in slaves.items():
-        out[inst] = hexes(slave.getReal(reals[inst]))
+        out[inst] = hexes(getattr(slave, get)(reals[inst]))
         slave.terminate()
         slave.freeInstance()
     for folder in folders:
@@ -69,12 +79,15 @@ def paper_loop(fmu_dir, wiring, steps, h=1e-4):
 
 def main():
     fmu_dir, wiring_file, steps = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    fmi3 = sys.argv[4:] == ["3"]
+    if fmi3:
+        fmu_dir = f"{fmu_dir}/fmi3"
     with open(wiring_file) as f:
         wiring = json.load(f)
     names = sorted(set(wiring["all"]))
     print(json.dumps({"python": sys.version.split()[0],
                       "simulate_fmu": simulate_each(fmu_dir, names),
-                      "loop": paper_loop(fmu_dir, wiring, steps)}))
+                      "loop": paper_loop(fmu_dir, wiring, steps, fmi3=fmi3)}))
 
 
 if __name__ == "__main__":
