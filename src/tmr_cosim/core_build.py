@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import stat
 import shutil
 import subprocess
 import sys
@@ -135,10 +136,11 @@ def core_hash(cc: list[str] | None = None) -> str:
 
 
 def _cache() -> Path:
-    where = locations.cache_dir() / "core"
-    where.mkdir(parents=True, exist_ok=True)
-    os.chmod(where, 0o700)
-    return where
+    """The compiled cores' private folder (:func:`tmr_cosim.locations.private_dir`)."""
+    try:
+        return locations.private_dir(locations.cache_dir() / "core")
+    except OSError as exc:
+        raise CoreUnavailable(str(exc)) from None
 
 
 def _cythonize(folder: Path) -> dict:
@@ -263,7 +265,10 @@ def for_this_python() -> Path | None:
     installed (its version is part of the key)."""
     try:  # looks only: makes no folder
         folder = locations.cache_dir() / "core" / core_hash()
+        st = os.lstat(folder.parent)
     except (ImportError, OSError, CoreUnavailable):
         return None
+    if st.st_uid != os.getuid() or st.st_mode & 0o022 or not stat.S_ISDIR(st.st_mode):
+        return None  # not private: what is in it is not trusted (locations.private_dir)
     tag = f"cp{sys.version_info[0]}{sys.version_info[1]}"
     return folder / tag if verified(folder / tag) else None

@@ -207,24 +207,15 @@ def write_json(path, data) -> None:
 
 
 def private_dir(path) -> Path:
-    """A cache folder that only this user can write: made with mode 0700; an existing one that
-    is a link, someone else's, or writable by others is refused (what is in it would be
-    trusted)."""
-    import stat
+    """A cache folder that only this user can write (:func:`tmr_cosim.locations.private_dir`);
+    :class:`OutputError` where it cannot be made or is not private."""
+    from .locations import private_dir as make
 
-    path = Path(path)
     try:
-        path.mkdir(mode=0o700, parents=True, exist_ok=True)
-        st = os.lstat(path)
+        return make(path)
     except OSError as exc:
-        raise OutputError(f"cannot create the cache folder {path}: {_reason(exc)}") from None
-    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
-        raise OutputError(f"the cache folder {path} is not a folder of its own (a link or a "
-                          "file); remove it")
-    if st.st_uid != os.getuid() or st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        raise OutputError(f"the cache folder {path} belongs to another user or others may "
-                          "write into it; remove it, or set TMR_CACHE_DIR to a folder of yours")
-    return path
+        raise OutputError(str(exc) if not exc.errno else
+                          f"cannot create the cache folder {path}: {_reason(exc)}") from None
 
 
 def cached_blob(folder, data: bytes, suffix: str = ".fmu") -> Path:

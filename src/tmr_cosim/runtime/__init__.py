@@ -17,9 +17,11 @@ Where no compiler (or no Python headers) is found, :func:`plan` says why in one 
 build falls back to PythonFMU's stock binary.
 
 The master's stepping kernel (``stepper.c``, the extension module ``_tmr_stepper``) is compiled
-here too, on first use, into a cache folder (``$TMR_CACHE_DIR``, else ``$XDG_CACHE_HOME`` or
-``~/.cache``, ``/tmr-cosim``); :func:`stepper` returns it, or ``None`` where it cannot be built
-(the master then steps in Python, to the same bits).  ``TMR_STEPPER=0`` turns it off.
+here too, on first use, into a private cache folder (``$TMR_CACHE_DIR``, else
+``$XDG_CACHE_HOME`` or ``~/.cache``, ``/tmr-cosim/stepper``: mode 0700, refused where it is a
+link, another user's or writable by others; the library is loaded only if it has the SHA-256
+recorded when it was compiled, else it is compiled again); :func:`stepper` returns it, or
+``None`` where it cannot be built (the master then steps in Python, to the same bits).  ``TMR_STEPPER=0`` turns it off.
 """
 from __future__ import annotations
 
@@ -264,17 +266,37 @@ def _build_stepper() -> Path:
     for part in (sys.version, " ".join(cc), " ".join(CFLAGS)):
         h.update(part.encode())
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    target = cache_dir() / f"_tmr_stepper-{h.hexdigest()[:16]}{suffix}"
-    if target.is_file():
+    from ..locations import private_dir
+
+    try:  # a private folder: what is loaded from it runs in every tmr-cosim process
+        folder = private_dir(cache_dir() / "stepper")
+    except OSError as exc:
+        raise RuntimeUnavailable(str(exc)) from None
+    target = folder / f"_tmr_stepper-{h.hexdigest()[:16]}{suffix}"
+    record = folder / (target.name + ".sha256")
+    if _verified(target, record):
         return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="tmr_stepper_", dir=target.parent) as tmp:
+    with tempfile.TemporaryDirectory(prefix="tmr_stepper_", dir=folder) as tmp:
         for name in ("stepper.c", "tmr_plan.h"):
             shutil.copyfile(HERE / name, Path(tmp) / name)
         out = _compile(Path(tmp), "stepper.c", target.name, "the stepping kernel",
                        "_tmr_stepper", ["-ffp-contract=off"], ["-lm"])
+        digest = hashlib.sha256(out.read_bytes()).hexdigest()
+        (Path(tmp) / "record").write_text(digest + "\n")
         os.replace(out, target)  # atomic: a concurrent build finds a whole file or none
+        os.replace(Path(tmp) / "record", record)
     return target
+
+
+def _verified(target: Path, record: Path) -> bool:
+    """Whether ``target`` has the SHA-256 its build recorded (a truncated or replaced library
+    is compiled again instead of loaded)."""
+    try:
+        if target.is_symlink() or record.is_symlink():
+            return False
+        return hashlib.sha256(target.read_bytes()).hexdigest() == record.read_text().strip()
+    except OSError:
+        return False
 
 
 def stepper():
