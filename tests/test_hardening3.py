@@ -1,5 +1,6 @@
 """The third round of hardening (issue 30): compiled code loaded from caches only when it is
 what its build recorded, in a private folder; bad numbers and arguments refused in one line."""
+import json
 import os
 import stat
 import subprocess
@@ -67,3 +68,187 @@ def test_a_cache_folder_others_may_write_is_not_trusted(tmp_path):
     assert not list((cache / "stepper").glob("*.so"))
     os.chmod(cache / "stepper", stat.S_IRWXU)
     assert _stepper(cache).endswith(".so")
+
+
+# ------------------------------------------------------------------ 3, 4, 14. numbers that bound a run
+@pytest.mark.parametrize("value", ["inf", "1e400", "abc", "nan", "", "2.5", "0"])
+def test_tmr_max_steps_that_is_no_whole_number_is_refused_in_one_line(value, tmp_path):
+    r = cli("validate", PAPER, env=dict(os.environ, TMR_MAX_STEPS=value))
+    assert r.returncode == 1, r.stderr
+    assert "Traceback" not in r.stderr and "OverflowError" not in r.stderr, r.stderr
+    assert f"TMR_MAX_STEPS: error: {value!r} is not a whole number" in r.stderr, r.stderr
+
+
+def test_tmr_max_steps_written_as_a_float_still_counts(tmp_path):
+    from tmr_cosim.scenario import max_steps
+
+    os.environ["TMR_MAX_STEPS"] = "1e9"
+    try:
+        assert max_steps() == 10**9
+    finally:
+        del os.environ["TMR_MAX_STEPS"]
+    assert max_steps() == 10**8
+
+
+@pytest.mark.parametrize("step_min, needle", [
+    ("1e-300", "below the resolution of the time near 120.0 s"),
+    ("5e-324", "below the resolution of the time near 120.0 s"),
+    ("1e-12", "would be 1.2e+14 steps, more than the 1e+08 a run may take"),
+])
+def test_a_step_control_that_could_walk_below_any_bound_is_refused(step_min, needle):
+    r = cli("validate", PAPER, "--step-tolerance", "1e-3", "--step-min", step_min,
+            "--input-interpolation", "none")
+    assert r.returncode == 1, r.stderr
+    assert f"command line: --step-min {step_min} (experiment.step_min): error:" in r.stderr
+    assert needle in r.stderr, r.stderr
+
+
+def test_step_min_counted_against_tmr_max_steps():
+    r = cli("validate", PAPER, "--stop-time", "0.1", "--step-tolerance", "1e-3",
+            "--step-min", "1e-9", "--input-interpolation", "none",
+            env=dict(os.environ, TMR_MAX_STEPS="1000000"))
+    assert r.returncode == 1 and "would be 1e+08 steps, more than the 1e+06" in r.stderr, \
+        r.stderr
+
+
+@pytest.mark.parametrize("steps, needle", [
+    ("1e-12", "--steps: 1e-12 s over 0.01 s is 1e+10 steps, more than the 1e+08"),
+    ("0", "--steps: 0.0 is not a positive number of seconds"),
+    ("1e-3,abc", "--steps 1e-3,abc: not a comma-separated list of numbers"),
+    ("3e-4", "--steps: 0.0003 s does not divide the 0.001 s recording grid"),
+])
+def test_a_study_checks_its_steps_before_it_runs(steps, needle, tmp_path):
+    import time
+
+    t0 = time.monotonic()
+    r = cli("study", PAPER, "--steps", steps, "--stop-time", "0.01", "--out", tmp_path / "s")
+    _one_line_error(r, needle)
+    assert not (tmp_path / "s").exists()
+    assert time.monotonic() - t0 < 60  # not the continuous loop first (23 s before)
+
+
+def test_plot_refuses_a_device_and_a_header_only_file(tmp_path):
+    r = cli("plot", "/dev/zero", timeout=60)
+    _one_line_error(r, "/dev/zero: not a regular file")
+    (tmp_path / "results.csv").write_text('"time","robot.x"\n')
+    for command in ("plot", "animate"):
+        r = cli(command, tmp_path / "results.csv", timeout=60)
+        _one_line_error(r, "no rows, only a header")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.csv"]
+
+
+@pytest.mark.parametrize("redirect", [">&-", "2>&-", ">&- 2>&-"])
+def test_a_closed_stdout_or_stderr_is_no_traceback(redirect, tmp_path):
+    out = tmp_path / "run"
+    script = (f"exec 3>{tmp_path / 'rc'}; {sys.executable} -m tmr_cosim.cli run {PAPER} "
+              f"--stop-time 0.01 --no-plots --out {out} {redirect}; echo $? >&3")
+    subprocess.run(["bash", "-c", script], cwd=ROOT, timeout=300, capture_output=True)
+    assert (tmp_path / "rc").read_text().strip() == "0"
+    assert (out / "results.csv").is_file()
+    assert json.loads((out / "run.json").read_text())["status"] == "done"
+
+
+# ------------------------------------------------------------------ 15. the API's arguments
+@pytest.mark.parametrize("kwargs, error, needle", [
+    (dict(swap="observer=LESO"), TypeError, "swap= takes a dict such as {'observer': 'LESO'}"),
+    (dict(swap=["observer=LESO"]), TypeError, "swap= takes a dict"),
+    (dict(no_feedthrough="observer=*"), TypeError, "no_feedthrough= takes a dict"),
+    (dict(set=[("controller.gamma", 1)]), TypeError, "set= takes a dict"),
+    (dict(metrics="iae_znn_v"), TypeError, "metrics= takes True or a list of names"),
+    (dict(metrics=["nope"]), ValueError, "metrics=: no metric 'nope' (the metrics are"),
+    (dict(integrals={"e": ("robot.v", 3)}), TypeError, "integrals={'e': ...}: expected"),
+])
+def test_the_apis_wrong_arguments_are_named(kwargs, error, needle):
+    import tmr_cosim
+
+    with pytest.raises(error) as info:
+        tmr_cosim.simulate("paper", stop_time=0.01, **kwargs)
+    assert needle in str(info.value)
+
+
+def test_the_api_refuses_no_scenario_in_its_own_words():
+    import tmr_cosim
+
+    with pytest.raises(TypeError, match=r"the scenario is a built-in name \('paper'\), a path"):
+        tmr_cosim.simulate(None)
+
+
+def test_numbers_of_numpy_and_decimal_are_numbers_and_one_variable_is_an_integral():
+    from decimal import Decimal
+
+    import numpy as np
+
+    import tmr_cosim
+
+    def final(value, **kw):
+        r = tmr_cosim.simulate("paper", stop_time=0.01, set={"controller.gamma": value}, **kw)
+        return r.data[-1].tolist(), r
+
+    plain, _ = final(150.0)
+    changed, _ = final(100.0)
+    assert plain != changed  # the parameter matters, so equal rows below mean it was read
+    for value in (np.float32(150), np.int64(150), Decimal("150"), 150):
+        assert final(value)[0] == plain, value
+    _, one = final(150.0, integrals={"v": "robot.v"})
+    _, pair = final(150.0, integrals={"v": ("robot.v", None)})
+    assert one.integrals == pair.integrals and one.integrals["v"]["IAE"] > 0
+
+
+def test_run_sweep_says_workers_must_be_a_whole_number():
+    import tmr_cosim
+    from tmr_cosim.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match="must be a whole number .1 or more., not str '2'"):
+        tmr_cosim.run_sweep("observers", workers="2", stop_time=0.01)
+
+
+# ------------------------------------------------------------------ 6. resume and changed FMUs
+@pytest.mark.slow
+def test_resume_runs_again_the_rows_of_an_fmu_that_changed(tmp_path, fmu_dir):
+    import csv
+    import shutil
+
+    obs = tmp_path / "Obs.fmu"
+    shutil.copyfile(fmu_dir / "LESO.fmu", obs)
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'name = "s"\nscenario = "{PAPER}"\nmetrics = ["iae_estimation_v"]\n'
+                     f'[experiment]\nstop = 0.02\n[grid]\nobserver = ["{obs}"]\n'
+                     '"noise.kind" = [0, 1]\n')
+
+    def sweep_into(out):
+        r = cli("sweep", sweep, "--workers", "1", "--out", out, "--no-plots")
+        assert r.returncode == 0, r.stderr
+        with open(out / "sweep.csv", newline="") as f:
+            return r.stdout, [row["iae_estimation_v"] for row in csv.DictReader(f)]
+
+    _, leso = sweep_into(tmp_path / "a")
+    said, again = sweep_into(tmp_path / "a")
+    assert "2 runs, 2 already done, 0 to run" in said and again == leso
+    shutil.copyfile(fmu_dir / "FESO.fmu", obs)  # the same path, another observer
+    said, changed = sweep_into(tmp_path / "a")
+    assert "2 runs, 0 already done, 2 to run" in said, said
+    _, fresh = sweep_into(tmp_path / "fresh")
+    assert changed == fresh and changed != leso
+
+
+# ------------------------------------------------------------------ 9. comparison labels
+def test_a_comparison_gives_clashing_variants_their_own_labels_and_folders(tmp_path, fmu_dir):
+    import shutil
+
+    import tmr_cosim
+    from tmr_cosim.scenario import ScenarioError
+
+    (tmp_path / "other").mkdir()
+    shutil.copyfile(fmu_dir / "LESO.fmu", tmp_path / "other" / "LESO.fmu")
+    out = tmp_path / "c"
+    c = tmr_cosim.compare("paper", {"observer": ["LESO", str(tmp_path / "other" / "LESO.fmu")]},
+                          out=out, stop_time=0.01)
+    assert list(c.indices) == ["LESO", "other-LESO"]
+    assert (out / "LESO" / "results.csv").read_bytes() == \
+        (out / "other-LESO" / "results.csv").read_bytes()  # the same FMU's bytes
+    header = (out / "indices.txt").read_text().splitlines()[0]
+    assert "LESO" in header and "other-LESO" in header
+    with pytest.raises(ScenarioError, match="FTESO is given twice"):
+        tmr_cosim.compare("paper", {"observer": ["FTESO", "FTESO"]}, out=tmp_path / "d",
+                          stop_time=0.01)
+    assert not (tmp_path / "d").exists()

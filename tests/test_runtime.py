@@ -71,7 +71,7 @@ def test_the_runtime_compiles_without_warnings_and_reproducibly(tmp_path):
                                 text=True, check=True)
         assert result.stderr == ""  # no warnings under -Wall -Wextra
         libs.append({p.name: p.read_bytes() for p in sorted(out.iterdir())})
-    assert sorted(libs[0]) == ["tmr_fmi2_core.so", "tmr_fmi2_shim.so"]
+    assert sorted(libs[0]) == ["tmr_fmi2_core.so", "tmr_fmi2_shim.so", "tmr_fmi3_shim.so"]
     assert libs[0] == libs[1]
 
 
@@ -81,7 +81,7 @@ def test_the_stepping_kernel_compiles_without_warnings(tmp_path):
                             env=dict(os.environ, TMR_CACHE_DIR=str(tmp_path)))
     assert result.returncode == 0, result.stderr
     assert result.stderr == ""
-    assert len(list(tmp_path.glob("_tmr_stepper-*"))) == 1
+    assert len(list((tmp_path / "stepper").glob("_tmr_stepper-*.so"))) == 1  # its folder
 
 
 def test_a_compile_error_names_its_line_and_warnings_are_shown(tmp_path, capsys):

@@ -21,6 +21,8 @@ override applier (:meth:`Scenario.apply`), with the checks and messages a scenar
 """
 from __future__ import annotations
 
+import os
+
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,18 +108,48 @@ def scenarios() -> list[str]:
     return locations.builtin_names("scenarios")
 
 
+def _mapping(value, name: str, example: str) -> dict:
+    """``value`` (a keyword of the API) as a dict, or a one-line TypeError that shows the
+    form it takes."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise TypeError(f"{name}= takes a dict such as {example}, not {type(value).__name__} "
+                        f"{value!r}")
+    return value
+
+
+def _number(value):
+    """A parameter value as TOML would give it: numpy's and the decimal module's numbers as
+    int or float (the checks then compare them with the FMU's types), anything else as is."""
+    import numbers
+    from decimal import Decimal
+
+    if isinstance(value, bool) or type(value).__name__ == "bool_":
+        return bool(value)
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, (numbers.Real, Decimal)):
+        return float(value)
+    return value
+
+
 def _overrides(swap, set, settings, no_feedthrough=None) -> list:
     out = []
-    for block, outputs in (no_feedthrough or {}).items():
+    swap = _mapping(swap, "swap", "{'observer': 'LESO'}")
+    set = _mapping(set, "set", "{'controller.gamma': 150}")
+    no_feedthrough = _mapping(no_feedthrough, "no_feedthrough", "{'observer': '*'}")
+    for block, outputs in no_feedthrough.items():
         outputs = [outputs] if isinstance(outputs, str) else list(outputs)
         out.append(Override("no_feedthrough", block, None, outputs,
                             (ARGUMENTS, f"no_feedthrough {block}={outputs!r}")))
-    for block, fmu in (swap or {}).items():
+    for block, fmu in swap.items():
         fmu = str(fmu)
         if fmu.lower().endswith(".fmu"):  # a path: from the current folder
             fmu = str(Path(fmu).expanduser().absolute())
         out.append(Override("swap", block, None, fmu, (ARGUMENTS, f"swap {block}={fmu!r}")))
-    for target, value in (set or {}).items():
+    for target, value in set.items():
+        value = _number(value)
         block, _, name = str(target).partition(".")
         out.append(Override("set", block, name or None, value,
                             (ARGUMENTS, f"set {target}={value!r}")))
@@ -143,6 +175,9 @@ def load_scenario(scenario, *, swap=None, set=None, no_feedthrough=None, fmi_ver
 
     from .scenario import Problem, ScenarioError
 
+    if not isinstance(scenario, (Scenario, str, os.PathLike)):
+        raise TypeError("the scenario is a built-in name ('paper'), a path to a .toml or .ssp "
+                        f"file, or a Scenario, not {type(scenario).__name__} {scenario!r}")
     sc = scenario if isinstance(scenario, Scenario) else read(scenario)
     sc = sc.with_fmi_version(fmi_version)  # the built-in blocks as FMI 2.0 or 3.0 FMUs
     overrides = _overrides(swap, set, settings, no_feedthrough)
@@ -229,7 +264,8 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
                        input_interpolation=input_interpolation, step_tolerance=step_tolerance,
                        step_min=step_min, step_max=step_max)
     built = ensure_fmus(sc, fmu_dir) if build else []
-    names = list(DEFAULT) if metrics is True else list(metrics or [])
+    names = _metric_names(metrics, DEFAULT)
+    integrals = _integrals(integrals)
     cache = FMUCache()
     try:
         checked = check(sc, cache, fmu_dir)
@@ -241,6 +277,44 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
     return Result(run, run.metrics, run.integrals, run.meta, checked.scenario,
                   [str(w) for w in checked.warnings], Path(out) if out is not None else None,
                   built)
+
+
+def _metric_names(metrics, default) -> list:
+    """``metrics=`` as a list of known names: True for the default set, a list of names, or
+    nothing; anything else a one-line error naming what is wrong."""
+    from .metrics import METRICS
+
+    if metrics is True:
+        return list(default)
+    if metrics is None or metrics is False:
+        return []
+    if isinstance(metrics, str) or not hasattr(metrics, "__iter__"):
+        raise TypeError(f"metrics= takes True or a list of names such as ['iae_znn_v'], not "
+                        f"{type(metrics).__name__} {metrics!r}")
+    names, known = list(metrics), METRICS
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"metrics=: no metric {', '.join(map(repr, unknown))} (the metrics "
+                         f"are {', '.join(sorted(known))})")
+    return names
+
+
+def _integrals(integrals) -> dict | None:
+    """``integrals=`` as ``{name: (a, b or None)}``; a name mapped to one ``"block.port"``
+    integrates that variable alone."""
+    if integrals is None:
+        return None
+    integrals = _mapping(integrals, "integrals", "{'e': ('robot.v', 'controller.v_ref')}")
+    out = {}
+    for name, pair in integrals.items():
+        if isinstance(pair, str):
+            pair = (pair, None)
+        if not (isinstance(pair, (tuple, list)) and len(pair) == 2
+                and all(p is None or isinstance(p, str) for p in pair) and pair[0]):
+            raise TypeError(f"integrals={{{name!r}: ...}}: expected 'block.port' or "
+                            f"('block.port', 'block.port' or None), not {pair!r}")
+        out[name] = tuple(pair)
+    return out
 
 
 def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **options) -> Comparison:
@@ -269,10 +343,11 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
     notes, built = _check_variants(base, block, variants, set_, options)
     options["build"] = False  # built by the checks
 
+    labels = variant_labels(block, variants)
+
     def run_all():
         indices, runs = {}, {}
-        for fmu in variants:
-            label = Path(str(fmu)).stem if str(fmu).lower().endswith(".fmu") else str(fmu)
+        for fmu, label in zip(variants, labels):
             say(f"running with {block} = {fmu} ...")
             run = simulate(base, swap={block: fmu}, set=set_, integrals=table4_integrals(block),
                            out=Path(out) / label if out is not None else None, force=force,
@@ -290,6 +365,36 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
         return run_all()
     with RunFolder(Path(out), force=force, markers=("indices.txt",)):
         return run_all()
+
+
+def variant_labels(block: str, variants) -> list:
+    """A distinct label for each variant of a comparison (its table column and its folder):
+    a block name as it is, an FMU path its file's stem, the stem with its folder's name where
+    two stems clash (``LESO`` and ``other-LESO``), a number after that where they still do.
+    A variant given twice is refused (``ScenarioError``) before anything runs."""
+    from .scenario import Problem, ScenarioError
+
+    def same(v):
+        text = str(v)
+        return str(Path(text).expanduser().resolve()) if text.lower().endswith(".fmu") else text
+
+    seen = {}
+    for v in variants:
+        if same(v) in seen:
+            raise ScenarioError([Problem(ARGUMENTS, f"swap {block}", f"{v} is given twice "
+                                         "(each variant once)")])
+        seen[same(v)] = v
+    stems = [Path(str(v)).stem if str(v).lower().endswith(".fmu") else str(v) for v in variants]
+    labels = []
+    for v, stem in zip(variants, stems):
+        label = stem
+        if stems.count(stem) > 1 and str(v).lower().endswith(".fmu"):
+            label = f"{Path(same(v)).parent.name}-{stem}"
+        n = 2
+        while label in labels:
+            label, n = f"{stem}-{n}", n + 1
+        labels.append(label)
+    return labels
 
 
 def _lenient(sc: Scenario, block: str) -> Scenario:

@@ -161,6 +161,13 @@ def _results_file(arg) -> Path:
     return path
 
 
+def _rows(res, path):
+    """``res``, or a one-line error where the file has a header and no rows."""
+    if len(res) == 0:
+        raise ValueError(f"{path}: no rows, only a header (the run recorded nothing)")
+    return res
+
+
 def cmd_plot(args):
     import json
 
@@ -169,7 +176,7 @@ def cmd_plot(args):
     from .results import read_results
 
     path = _results_file(args.results)
-    res = read_results(path, max_rows=PLOT_ROWS)
+    res = _rows(read_results(path, max_rows=PLOT_ROWS), path)
     out = Path(args.out) if args.out else path.parent
     try:  # the run's own record says what it was
         record = json.loads((path.parent / "run.json").read_text())
@@ -189,7 +196,7 @@ def cmd_animate(args):
     from .results import read_results
 
     path = _results_file(args.results)
-    res = read_results(path, max_rows=PLOT_ROWS)
+    res = _rows(read_results(path, max_rows=PLOT_ROWS), path)
     out = Path(args.out) if args.out else path.parent / "animation.gif"
     animate(res, out, fps=args.fps, duration=args.duration, scale=args.scale,
             force=args.force)
@@ -210,9 +217,14 @@ def cmd_paper(args):
 
 def cmd_study(args):
     from .load import read
-    from .study import COUPLINGS, run_study
+    from .study import COUPLINGS, check_steps, run_study
 
-    steps = [float(x) for x in args.steps.split(",") if x]
+    try:
+        steps = [float(x) for x in args.steps.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--steps {args.steps}: not a comma-separated list of numbers "
+                         "(e.g. 1e-3,1e-4)") from None
+    check_steps(steps, args.stop_time)
     couplings = (args.input_interpolation,) if args.input_interpolation else COUPLINGS
     sc = read(args.scenario)
     out = Path(args.out or Path("out") / f"{sc.name}_study")
@@ -389,7 +401,14 @@ def entry_point():
     """
     import os
 
-    code = main()
+    for name in ("stdout", "stderr"):  # closed by the caller (`>&-`): written to nowhere
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w"))
+    try:
+        code = main()
+    except KeyboardInterrupt:  # Ctrl-C before main's own handler (while importing)
+        print("interrupted", file=sys.stderr)
+        code = 130
     sys.stdout.flush()
     sys.stderr.flush()
     instance = sys.modules.get("tmr_cosim.fmu.instance")  # no FMU loaded where not imported

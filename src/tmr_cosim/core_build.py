@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import locations
+from .private import private_dir
 
 from tmr_core import COMPILED as MODULES  # noqa: E402 (the adapters, which subclass PythonFMU's
 #                                           classes and hold per-FMU state, stay Python)
@@ -136,9 +137,9 @@ def core_hash(cc: list[str] | None = None) -> str:
 
 
 def _cache() -> Path:
-    """The compiled cores' private folder (:func:`tmr_cosim.locations.private_dir`)."""
+    """The compiled cores' private folder (:func:`tmr_cosim.private.private_dir`)."""
     try:
-        return locations.private_dir(locations.cache_dir() / "core")
+        return private_dir(locations.cache_dir() / "core")
     except OSError as exc:
         raise CoreUnavailable(str(exc)) from None
 
@@ -265,10 +266,10 @@ def for_this_python() -> Path | None:
     installed (its version is part of the key)."""
     try:  # looks only: makes no folder
         folder = locations.cache_dir() / "core" / core_hash()
-        st = os.lstat(folder.parent)
+        st = os.stat(folder.parent)  # the folder a link leads to, if one does
     except (ImportError, OSError, CoreUnavailable):
         return None
     if st.st_uid != os.getuid() or st.st_mode & 0o022 or not stat.S_ISDIR(st.st_mode):
-        return None  # not private: what is in it is not trusted (locations.private_dir)
+        return None  # not private: what is in it is not trusted (private.private_dir)
     tag = f"cp{sys.version_info[0]}{sys.version_info[1]}"
     return folder / tag if verified(folder / tag) else None

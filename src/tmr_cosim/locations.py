@@ -70,25 +70,6 @@ def cache_dir() -> Path:
     return Path(base)
 
 
-def private_dir(path) -> Path:
-    """A cache folder that only this user can write: made with mode 0700; an existing one that
-    is a link, someone else's, or writable by others is refused with an ``OSError`` (errno
-    None) that says so, since what is in it would be trusted (compiled code is loaded from
-    there)."""
-    import stat
-
-    path = Path(path)
-    path.mkdir(mode=0o700, parents=True, exist_ok=True)
-    st = os.lstat(path)
-    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
-        raise OSError(f"the cache folder {path} is not a folder of its own (a link or a "
-                      "file); remove it")
-    if st.st_uid != os.getuid() or st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        raise OSError(f"the cache folder {path} belongs to another user or others may write "
-                      "into it; remove it, or set TMR_CACHE_DIR to a folder of yours")
-    return path
-
-
 def fmu_dir() -> Path:
     """Where the block FMUs are built and found by default (see the module docstring)."""
     given = os.environ.get("TMR_FMU_DIR")

@@ -207,9 +207,9 @@ def write_json(path, data) -> None:
 
 
 def private_dir(path) -> Path:
-    """A cache folder that only this user can write (:func:`tmr_cosim.locations.private_dir`);
+    """A cache folder that only this user can write (:func:`tmr_cosim.private.private_dir`);
     :class:`OutputError` where it cannot be made or is not private."""
-    from .locations import private_dir as make
+    from .private import private_dir as make
 
     try:
         return make(path)

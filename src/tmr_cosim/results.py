@@ -21,21 +21,7 @@ def read_results(path, columns=None, max_rows: int | None = None) -> np.ndarray:
     the output interval of the run.
     """
     path = Path(path)
-    try:
-        with open(path) as f:
-            header = f.readline().strip()
-            n_rows = 0
-            last = ""
-            for last in f:
-                n_rows += 1
-    except UnicodeDecodeError:
-        raise ValueError(f"{path}: not a results file of this tool (not text)") from None
-    if not header:
-        raise ValueError(f"{path}: empty results file")
-    names = [n.strip().strip('"') for n in header.split(",")]
-    if names[0] != "time" or len(names) < 2:
-        raise ValueError(f"{path}: not a results file of this tool (its header does not start "
-                         "with \"time\" and block.port columns)")
+    names, n_rows, last = _scan(path)
     if n_rows and (not last.endswith("\n") or last.count(",") + 1 != len(names)):
         import warnings
 
@@ -70,6 +56,48 @@ def read_results(path, columns=None, max_rows: int | None = None) -> np.ndarray:
     for i, n in enumerate(wanted):
         out[n] = data[:, i]
     return out
+
+
+def _scan(path: Path) -> tuple[list, int, str]:
+    """``(the column names, the number of data lines, the last line)`` of a results file, or
+    a one-line ``ValueError`` where it is none."""
+    _regular(path)
+    try:
+        with open(path) as f:
+            header = f.readline(MAX_HEADER + 1)
+            if len(header) > MAX_HEADER:
+                raise ValueError(f"{path}: not a results file of this tool (a first line of "
+                                 f"more than {MAX_HEADER} characters)")
+            header = header.strip()
+            n_rows = 0
+            last = ""
+            for last in f:
+                n_rows += 1
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a results file of this tool (not text)") from None
+    if not header:
+        raise ValueError(f"{path}: empty results file")
+    names = [n.strip().strip('"') for n in header.split(",")]
+    if names[0] != "time" or len(names) < 2:
+        raise ValueError(f"{path}: not a results file of this tool (its header does not start "
+                         "with \"time\" and block.port columns)")
+    return names, n_rows, last
+
+
+#: the longest header a results file may have (10 000 columns of long names)
+MAX_HEADER = 10**6
+
+
+def _regular(path: Path) -> None:
+    """A results file is a regular file: a FIFO or a device (``/dev/zero``) would be read for
+    ever."""
+    import os
+    import stat
+
+    st = os.stat(path)  # FileNotFoundError: one line in the CLI
+    if not stat.S_ISREG(st.st_mode):
+        raise ValueError(f"{path}: not a regular file (a folder, a FIFO or a device); give a "
+                         "results.csv")
 
 
 def first_line(path) -> str:

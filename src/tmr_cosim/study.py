@@ -43,10 +43,34 @@ def _why(exc) -> str:
     return str(exc)
 
 
+def check_steps(steps, stop, grid=1e-3) -> None:
+    """Every step of a study checked before anything runs (the continuous loop alone takes
+    tens of seconds): positive, a divisor of the recording grid, and not more steps over
+    ``stop`` than a run may take (:func:`tmr_cosim.scenario.max_steps`); ``ValueError`` naming
+    the step otherwise."""
+    from .scenario import max_steps
+
+    if not steps:
+        raise ValueError("--steps: no step given (e.g. --steps 1e-3,1e-4)")
+    if not (math.isfinite(stop) and stop > 0):
+        raise ValueError(f"--stop-time {stop!r}: the study needs a positive time")
+    limit = max_steps()
+    for h in steps:
+        if not (math.isfinite(h) and h > 0):
+            raise ValueError(f"--steps: {h!r} is not a positive number of seconds")
+        if h > grid or abs(round(grid / h) * h - grid) > 1e-9 * grid:
+            raise ValueError(f"--steps: {h:g} s does not divide the {grid:g} s recording grid")
+        if stop / h > limit:
+            raise ValueError(f"--steps: {h:g} s over {stop:g} s is {stop / h:.3g} steps, more "
+                             f"than the {limit:.0e} a run may take (set TMR_MAX_STEPS to "
+                             "allow more)")
+
+
 def step_study(scenario, steps, stop=1.0, grid=1e-3, rtol=1e-9, method="DOP853",
                couplings=COUPLINGS):
     """Rows ``{"coupling", "h", "status", quantity: difference, ...}`` and the continuous
     solver's info."""
+    check_steps(steps, stop, grid)
     base = scenario.with_overrides(stop=stop)
     cont, info = ContinuousLoop(LoopConfig.from_scenario(base)).run(
         stop=stop, method=method, rtol=rtol, atol=rtol * 1e-2, record_dt=grid)

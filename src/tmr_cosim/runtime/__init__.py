@@ -266,7 +266,7 @@ def _build_stepper() -> Path:
     for part in (sys.version, " ".join(cc), " ".join(CFLAGS)):
         h.update(part.encode())
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
-    from ..locations import private_dir
+    from ..private import private_dir
 
     try:  # a private folder: what is loaded from it runs in every tmr-cosim process
         folder = private_dir(cache_dir() / "stepper")

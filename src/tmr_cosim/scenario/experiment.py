@@ -13,16 +13,26 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 INTERPOLATIONS = ("linear", "none")
 
 
+#: the most communication steps a run may have where $TMR_MAX_STEPS does not say
+MAX_STEPS = 10**8
+
+
 def max_steps() -> int:
     """The most communication steps a run may have: 10^8 (over an hour at 45 us a step);
-    $TMR_MAX_STEPS raises it."""
+    $TMR_MAX_STEPS, a whole number from 1 to 10^15 (``1e9`` is one), changes it; anything
+    else is refused with a :class:`ScenarioError` that names the variable."""
+    given = os.environ.get("TMR_MAX_STEPS")
+    if given is None:
+        return MAX_STEPS
     try:
-        return max(1, int(float(os.environ.get("TMR_MAX_STEPS", "1e8"))))
+        value = float(given)
     except ValueError:
-        return 10**8
-
-
-MAX_STEPS = max_steps()
+        value = math.nan
+    if not (math.isfinite(value) and value == int(value) and 1 <= value <= 1e15):
+        raise ScenarioError([Problem("environment", "TMR_MAX_STEPS", f"{given!r} is not a "
+                                     "whole number of steps from 1 to 1e15")],
+                            "the environment")
+    return int(value)
 
 
 def _setting(default, doc, api, ssp, unit="", choices=(), optional=False):

@@ -10,7 +10,8 @@ from dataclasses import dataclass, field, replace
 from .. import metrics as M
 from ..scenario import SETTINGS, Problem, Scenario, ScenarioError, check, name_problem, \
     setting_problem
-from .plan import SCENARIO_KEY, apply, distribution_problem, is_number, kind_of, rows, run_key
+from .plan import (SCENARIO_KEY, FileHashes, apply, distribution_problem, is_number, kind_of,
+                   rows, run_key)
 
 TOP_KEYS = {"name", "description", "scenario", "metrics", "threshold", "run_timeout",
             "experiment", "parameters", "grid", "zip", "random"}
@@ -319,12 +320,12 @@ class _Loader:
 
     # --------------------------------------------------------------- runs
     def runs(self, base, groups, experiment, fixed, metrics, threshold) -> list:
-        runs = []
+        runs, hashes = [], FileHashes(self.fmu_dir)
         for index, (g, z, r) in enumerate(itertools.product(*groups)):
             values = {**g, **z, **r}
             run_base = self.bases[values[SCENARIO_KEY]][0] if SCENARIO_KEY in values else base
             sc = apply(run_base, values, self.file, f"run {index}:", experiment, fixed)
-            runs.append(Run(index, values, sc, run_key(sc, metrics, threshold)))
+            runs.append(Run(index, values, sc, run_key(sc, metrics, threshold, hashes.of(sc))))
         return runs
 
     def check_runs(self, runs):

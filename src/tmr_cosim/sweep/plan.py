@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import math
 import random
+from pathlib import Path
 
 from ..scenario import Override, Scenario, toml_literal
 
@@ -119,10 +120,43 @@ def apply(base: Scenario, values: dict, file: str, where: str, experiment: dict,
     return base.apply(overrides, f"[sweep: {varied}]" if values else "")
 
 
-def run_key(scenario: Scenario, metrics, threshold) -> str:
-    """What a run is, for resuming: its resolved scenario, metrics and threshold."""
+def run_key(scenario: Scenario, metrics, threshold, fmu_hashes=()) -> str:
+    """What a run is, for resuming: its resolved scenario, metrics and threshold, and the
+    SHA-256 of every FMU (or table file) it loads (``fmu_hashes``: ``(block, sha256)``
+    pairs, see :class:`FileHashes`), so that a row of an FMU that changed since is run
+    again."""
     import hashlib
 
     h = hashlib.sha256(scenario.to_toml().encode())
     h.update(repr((tuple(metrics), threshold)).encode())
+    h.update(repr(tuple(fmu_hashes)).encode())
     return h.hexdigest()[:16]
+
+
+class FileHashes:
+    """The SHA-256 of the files a sweep's runs load, each file read once (a 100 000-run grid
+    names the same few FMUs); a file that cannot be read hashes as its error, and the run's
+    check says what is wrong with it."""
+
+    def __init__(self, fmu_dir):
+        self.fmu_dir, self.by_block, self.by_path = fmu_dir, {}, {}
+
+    def of(self, scenario: Scenario) -> tuple:
+        base = Path(scenario.file).resolve().parent
+        return tuple((b.name, self._block(b, base)) for b in scenario.blocks)
+
+    def _block(self, block, base) -> str:
+        key = (block.fmu, block.table, block.fmi_version, base)
+        if key not in self.by_block:
+            self.by_block[key] = self._file(block.fmu_path(base, self.fmu_dir).resolve())
+        return self.by_block[key]
+
+    def _file(self, path: Path) -> str:
+        import hashlib
+
+        if path not in self.by_path:
+            try:
+                self.by_path[path] = hashlib.sha256(path.read_bytes()).hexdigest()
+            except OSError as exc:
+                self.by_path[path] = f"unreadable: {type(exc).__name__}"
+        return self.by_path[path]

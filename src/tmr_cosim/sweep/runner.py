@@ -111,9 +111,12 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
     from .. import locations
 
     out = Path(out_dir)
-    if workers is not None and (not isinstance(workers, int) or workers < 1):
+    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool)
+                                or workers < 1):
+        what = "must be 1 or more" if isinstance(workers, int) else \
+            f"must be a whole number (1 or more), not {type(workers).__name__} {workers!r}"
         raise ScenarioError([Problem("command line", f"--workers {workers}",
-                                     "the number of worker processes must be 1 or more")],
+                                     f"the number of worker processes {what}")],
                             COMMAND_LINE)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     with RunFolder(out, force=True, markers=(), links=False):  # a lock; resuming is the point
