@@ -69,12 +69,15 @@ def _fmus_outside_the_checkout(fmu_dir):
     temporary TMR_CACHE_DIR of this worker's own."""
     saved = {k: os.environ.get(k) for k in ("TMR_FMU_DIR",)}
     os.environ["TMR_FMU_DIR"] = str(fmu_dir)
-    # a cache of this worker's own; the compiled core the build made is shared (each of its
+    # a cache of this worker's own; the compiled core the build made is copied (each of its
     # files is checked against its hash before it is used)
     cache = Path(os.environ["TMR_CACHE_DIR"])
     cache.mkdir(exist_ok=True)
+    # (a copy, not a link: a cache folder that is a link is not trusted, see tmr_cosim.private)
     if (fmu_dir.parent / "build-cache" / "core").is_dir() and not (cache / "core").exists():
-        (cache / "core").symlink_to(fmu_dir.parent / "build-cache" / "core")
+        import shutil
+
+        shutil.copytree(fmu_dir.parent / "build-cache" / "core", cache / "core")
     yield
     for k, v in saved.items():
         if v is None:

@@ -252,3 +252,27 @@ def test_a_comparison_gives_clashing_variants_their_own_labels_and_folders(tmp_p
         tmr_cosim.compare("paper", {"observer": ["FTESO", "FTESO"]}, out=tmp_path / "d",
                           stop_time=0.01)
     assert not (tmp_path / "d").exists()
+
+
+# ------------------------------------------------------------------ issue 31, item 9
+def test_the_default_metrics_of_a_run_with_motors_include_the_saturation(tmp_path):
+    import tmr_cosim
+
+    motors = tmr_cosim.simulate("paper_motors", stop_time=0.02, metrics=True).metrics
+    plain = tmr_cosim.simulate("paper", stop_time=0.02, metrics=True).metrics
+    assert {"time_saturated", "saturated_until"} <= set(motors)
+    assert not {"time_saturated", "saturated_until"} & set(plain)
+    assert motors["time_saturated"] >= 0 and set(plain) <= set(motors)
+
+
+def test_sweep_help_names_every_built_in_sweep_and_workers_are_checked_in_a_dry_run():
+    from tmr_cosim import locations
+
+    r = cli("sweep", "--help")
+    text = " ".join(r.stdout.split())
+    assert "a built-in sweep's name (" + ", ".join(locations.builtin_names("sweeps")) + ")" \
+        in text, text
+    assert len(locations.builtin_names("sweeps")) >= 4
+    r = cli("sweep", "observers", "--workers", "0", "--dry-run")
+    _one_line_error(r, "1 problem in the command line")
+    assert "--workers 0: error: the number of worker processes must be 1 or more" in r.stderr

@@ -50,7 +50,7 @@ def _check_animation(res, path, fps, duration, scale, force):
 
     from matplotlib import animation
 
-    from .outdir import OutputError
+    from .outdir import OutputError, add_force, another_out
 
     for name, value in (("--fps", fps), ("--duration", duration), ("--scale", scale)):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -66,7 +66,7 @@ def _check_animation(res, path, fps, duration, scale, force):
     if not _have(res, "robot.x", "robot.y", "robot.theta"):
         raise ValueError("the results have no robot.x, robot.y, robot.theta to animate")
     if (path.exists() or path.is_symlink()) and not force:
-        raise OutputError(f"{path} exists; choose another --out, or add --force to replace it")
+        raise OutputError(f"{path} exists; {another_out()}, or {add_force()} to replace it")
 
 
 class _RobotDrawing:

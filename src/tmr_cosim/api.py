@@ -254,7 +254,7 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
     """
     from .fmu import FMUCache
     from .master import Execution
-    from .metrics import DEFAULT
+    from .metrics import defaults_for
     from .scenario import check
 
     sc = load_scenario(scenario, swap=swap, set=set, no_feedthrough=no_feedthrough,
@@ -264,7 +264,7 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
                        input_interpolation=input_interpolation, step_tolerance=step_tolerance,
                        step_min=step_min, step_max=step_max)
     built = ensure_fmus(sc, fmu_dir) if build else []
-    names = _metric_names(metrics, DEFAULT)
+    names = _metric_names(metrics, defaults_for(b.name for b in sc.blocks))
     integrals = _integrals(integrals)
     cache = FMUCache()
     try:

@@ -236,7 +236,9 @@ def cmd_study(args):
 
 def cmd_sweep(args):
     from .api import run_sweep
+    from .sweep.plan import check_workers
 
+    check_workers(args.workers)
     if args.dry_run:
         from .api import load_sweep
         from .sweep import dry_run_text
@@ -249,10 +251,14 @@ def cmd_sweep(args):
                        keep_runs=args.keep_runs, progress=not args.quiet, force=args.force,
                        plots=not args.no_plots, fmi_version=args.fmi_version)
     s = result.summary
-    _say(args, f"wrote {result.table}: {len(result)} rows ({s['ran']} run now in "
+    _say(args, f"wrote {result.table}: {_count(len(result), 'row')} (ran {s['ran']} in "
                f"{s['wall_time_s']:.1f} s, {s['skipped']} done before, {s['failed']} failed)"
                + (f"; plot {result.figures[0]}" if result.figures else ""))
     return 0
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def cmd_export_ssp(args):
@@ -345,6 +351,9 @@ def main(argv=None) -> int:
     import os
 
     from .cli_options import negative_numbers, take_fmu_dir
+    from .outdir import speak_as_cli
+
+    speak_as_cli()  # remedies name --out and --force, not the API's out= and force=True
 
     # the CLI draws into files only (a library user keeps their backend); matplotlib itself
     # is imported only by the commands that draw

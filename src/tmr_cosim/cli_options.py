@@ -10,7 +10,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import __version__
+from . import __version__, locations
 
 SCENARIO_HELP = ("scenario: a built-in name (see tmr-cosim scenarios), a TOML file or an SSP "
                  "package (.ssp)")
@@ -155,7 +155,7 @@ COMMANDS = [
             "Run the co-simulation and the continuous-time loop for FTESO, LESO, FESO "
             "(noise-free) and FTESO (noisy), the step-size study, and write DIR/report.md with "
             "the tables beside the paper's, DIR/figures and DIR/data.json. The full 120 s runs "
-            "take about an hour on two cores.",
+            "take 20 minutes to an hour on two cores.",
             [(("--stop-time", "--stop"), dict(dest="stop", type=float, default=120.0,
                                               metavar="T", help="simulated seconds of each run "
                                                                 "(default 120, the paper's)")),
@@ -185,7 +185,8 @@ COMMANDS = [
             "taken together, seeded random samples), one Dask task per run, on a local cluster "
             "or an existing scheduler. Writes DIR/sweep.csv as runs finish (the same command "
             "again resumes) and DIR/sweep.png.",
-            [("sweep", dict(help="a sweep file (TOML), or a built-in sweep's name (observers)")),
+            [("sweep", dict(help="a sweep file (TOML), or a built-in sweep's name ("
+                                 f"{', '.join(locations.builtin_names('sweeps'))})")),
              ("--workers", dict(type=int, metavar="N",
                                 help="worker processes of the local cluster, one thread each "
                                      "(default: the machine's cores)")),

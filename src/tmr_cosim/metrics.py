@@ -46,6 +46,16 @@ DEFAULT = ("iae_znn_v", "iae_znn_omega", "itae_znn_v", "itae_znn_omega", "iae_es
            "final_position_error", "peak_tau_l", "peak_tau_r")
 
 
+#: what a run with track motors (a block named ``motors``) records besides
+WITH_MOTORS = ("time_saturated", "saturated_until")
+
+
+def defaults_for(block_names) -> tuple:
+    """The default metrics of a run of these blocks: :data:`DEFAULT`, and the saturation
+    metrics where there is a ``motors`` block."""
+    return DEFAULT + (WITH_MOTORS if "motors" in set(block_names) else ())
+
+
 def needed_variables(metrics) -> set:
     """The ``block.port`` names the metrics read."""
     out = set()

@@ -85,6 +85,24 @@ def _earlier(path: Path, markers) -> str | None:
     return None
 
 
+#: how a remedy names the output folder and the replacing: the Python API's keywords, unless
+#: the command line says it speaks (:func:`speak_as_cli`)
+WORDS = {"out": "out=", "force": "force=True"}
+
+
+def speak_as_cli() -> None:
+    """Remedies name the CLI's options (``--out``, ``--force``) from now on in this process."""
+    WORDS.update(out="--out", force="--force")
+
+
+def another_out() -> str:
+    return f"choose another {WORDS['out']}"
+
+
+def add_force() -> str:
+    return f"add {WORDS['force']}"
+
+
 class RunFolder:
     """One claimed output folder; use as a context manager or call :meth:`release`."""
 
@@ -102,9 +120,9 @@ class RunFolder:
         path = self.path
         if path.is_symlink() and not path.exists():
             raise OutputError(f"the output folder {path} is a symbolic link to "
-                              f"{os.readlink(path)}, which does not exist; choose another --out")
+                              f"{os.readlink(path)}, which does not exist; {another_out()}")
         if path.exists() and not path.is_dir():
-            raise OutputError(f"the output folder {path} is a file; choose another --out")
+            raise OutputError(f"the output folder {path} is a file; {another_out()}")
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -116,7 +134,7 @@ class RunFolder:
             earlier = _earlier(path, self.markers)
             if earlier and not self.force:
                 raise OutputError(f"{path} holds an earlier run's results ({earlier}); "
-                                  "choose another --out, or add --force to replace them")
+                                  f"{another_out()}, or {add_force()} to replace them")
             if earlier:
                 self._remove_own_files()
         except BaseException:
@@ -136,7 +154,7 @@ class RunFolder:
                     pid = -1
                 if pid > 0 and pid != os.getpid() and _alive(pid):
                     raise OutputError(f"{self.path} is in use by another run (process {pid}); "
-                                      "wait for it, or choose another --out") from None
+                                      f"wait for it, or {another_out()}") from None
                 lock.unlink(missing_ok=True)  # left by a run that died: take it over
                 continue
             except OSError as exc:
@@ -157,7 +175,7 @@ class RunFolder:
             raise OutputError(f"{first} is a symbolic link (to {os.readlink(first)}); this "
                               "tool writes only into its output folder: remove the link"
                               + (f" and {len(links) - 1} more" if len(links) > 1 else "")
-                              + ", or add --force, which removes the links")
+                              + f", or {add_force()}, which removes the links")
         for link in links:
             link.unlink()
 

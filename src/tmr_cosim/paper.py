@@ -332,7 +332,8 @@ def _table5(data, bound) -> list:
     L = ["", f"## Table 5: time for the velocity tracking error to reach and stay below "
          f"{THRESHOLD:g}", "",
          f"Theoretical bound (eq. 27, computed from γ, g₁, g₂, l₁, l₂): **{bound:.4g} s**. "
-         "The co-simulated times are read at every communication step by the master.", "",
+         "The co-simulated times are read at every communication step by the master, the "
+         "continuous loop's on its 1 ms recording grid.", "",
          "| case | channel | " + " | ".join(cols) + " |",
          "|---|---|" + "---|" * len(cols)]
     for label, key in (("FTESO", "noise-free"), ("FTESO noisy", "noisy")):

@@ -254,12 +254,14 @@ class _ExtensionLoader(importlib.machinery.ExtensionFileLoader):
                  if n == "tmr_core" or n.startswith("tmr_core.")}
         prefix = self.package + "."
         sys.modules["tmr_core"] = sys.modules[self.package]
-        for name in [n for n in sys.modules if n.startswith(prefix)]:
+        # list(sys.modules): a copy made in one C call; other threads import meanwhile
+        for name in [n for n in list(sys.modules) if n.startswith(prefix)]:
             sys.modules["tmr_core." + name[len(prefix):]] = sys.modules[name]
         try:
             super().exec_module(module)
         finally:
-            for name in [n for n in sys.modules if n == "tmr_core" or n.startswith("tmr_core.")]:
+            for name in [n for n in list(sys.modules)
+                         if n == "tmr_core" or n.startswith("tmr_core.")]:
                 if name not in saved:
                     del sys.modules[name]
             sys.modules.update(saved)
@@ -332,7 +334,7 @@ def _drop(root):
     classes (PythonFMU's ``List[ModelOptions]``) in typing's caches, cleared as CPython's own
     test suite clears them (``typing._cleanups``)."""
     _roots.pop(root, None)
-    for name in [n for n in sys.modules if n == root or n.startswith(root + ".")]:
+    for name in [n for n in list(sys.modules) if n == root or n.startswith(root + ".")]:
         del sys.modules[name]
     logging = sys.modules.get("logging")
     if logging is not None:

@@ -160,3 +160,18 @@ class FileHashes:
             except OSError as exc:
                 self.by_path[path] = f"unreadable: {type(exc).__name__}"
         return self.by_path[path]
+
+
+def check_workers(workers) -> None:
+    """The number of worker processes of a local cluster: None (the machine's cores) or a
+    whole number from 1; a :class:`~tmr_cosim.scenario.ScenarioError` otherwise (before a
+    dry run too)."""
+    from ..scenario import Problem, ScenarioError
+
+    if workers is None or (isinstance(workers, int) and not isinstance(workers, bool)
+                           and workers >= 1):
+        return
+    what = "must be 1 or more" if isinstance(workers, int) else \
+        f"must be a whole number (1 or more), not {type(workers).__name__} {workers!r}"
+    raise ScenarioError([Problem("command line", f"--workers {workers}",
+                                 f"the number of worker processes {what}")], "the command line")

@@ -14,6 +14,7 @@ from pathlib import Path
 from ..outdir import OutputError, RunFolder, write_bytes
 from ..scenario import Problem, ScenarioError, check, parse
 from .file import Sweep
+from .plan import check_workers
 from .table import SweepTable, sort_table, table_row
 
 #: what a block's log says when it refused a step because its numbers blew up
@@ -111,13 +112,7 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
     from .. import locations
 
     out = Path(out_dir)
-    if workers is not None and (not isinstance(workers, int) or isinstance(workers, bool)
-                                or workers < 1):
-        what = "must be 1 or more" if isinstance(workers, int) else \
-            f"must be a whole number (1 or more), not {type(workers).__name__} {workers!r}"
-        raise ScenarioError([Problem("command line", f"--workers {workers}",
-                                     f"the number of worker processes {what}")],
-                            COMMAND_LINE)
+    check_workers(workers)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     with RunFolder(out, force=True, markers=(), links=False):  # a lock; resuming is the point
         table = SweepTable(out / "sweep.csv", sweep)

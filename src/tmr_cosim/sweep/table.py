@@ -6,7 +6,7 @@ import csv
 import io
 from pathlib import Path
 
-from ..outdir import OutputError, write_text
+from ..outdir import OutputError, add_force, another_out, write_text
 from ..scenario import toml_literal
 from .file import Run, Sweep
 
@@ -35,7 +35,7 @@ class SweepTable:
                 raise OutputError(
                     f"{self.path} holds the results of another sweep (its columns differ: "
                     f"{', '.join(diff[:6])}{', ...' if len(diff) > 6 else ''}); nothing was "
-                    "run: choose another --out, or add --force to replace that file")
+                    f"run: {another_out()}, or {add_force()} to replace that file")
             rows = [r for r in reader if r.get("status") == "done" and r.get("key")]
         return {r["key"]: r for r in rows}
 
