@@ -147,3 +147,35 @@ def windows_only(dest: Path) -> Path:
     """An FMU whose only binary is for win64."""
     text = _md2("WinOnly", "").replace(MODEL_NAME, "WinOnly")
     return description_only(dest, "WinOnly", text, [("binaries/win64/WinOnly.dll", b"MZ")])
+
+
+OBS_IN = ("x", "y", "theta", "tau_l", "tau_r")
+OBS_OUT = ("v_hat", "omega_hat", "rho3_hat", "rho4_hat", "iota_v", "iota_omega")
+
+
+def c_observer(base: Path, defines=()) -> Path:
+    """tests/data/CObserver.c compiled into base/CObserver.fmu, with a model description that
+    declares its outputs' (empty) dependencies; ``defines``: ``-D`` flags (``SLEEP_AFTER=50``:
+    an fmi2DoStep that never returns after 50 steps)."""
+    gcc = compiler()
+    lib = base / "CObserver.so"
+    subprocess.run([gcc, "-std=gnu11", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
+                    *(f"-D{d}" for d in defines), f"-I{RUNTIME}", "-o", str(lib),
+                    str(DATA / "CObserver.c"), "-lm"], check=True)
+    rows = [f'    <ScalarVariable name="{n}" valueReference="{i}" causality="input">'
+            '<Real start="0"/></ScalarVariable>' for i, n in enumerate(OBS_IN)]
+    rows += [f'    <ScalarVariable name="{n}" valueReference="{i + 5}" causality="output" '
+             'initial="calculated"><Real/></ScalarVariable>' for i, n in enumerate(OBS_OUT)]
+    outs = "".join(f'<Unknown index="{i + 6}" dependencies=""/>' for i in range(len(OBS_OUT)))
+    md = ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" '
+          'modelName="CObserver" guid="{8c4e810f-3df3-4a00-8276-176fa3c9f000}" '
+          'variableNamingConvention="flat" numberOfEventIndicators="0">\n'
+          '  <CoSimulation modelIdentifier="CObserver" canHandleVariableCommunicationStepSize='
+          '"true"/>\n  <ModelVariables>\n' + "\n".join(rows) + '\n  </ModelVariables>\n'
+          f'  <ModelStructure><Outputs>{outs}</Outputs><InitialUnknowns>{outs}'
+          '</InitialUnknowns></ModelStructure>\n</fmiModelDescription>\n')
+    fmu = base / "CObserver.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.writestr("modelDescription.xml", md)
+        zf.write(lib, "binaries/linux64/CObserver.so")
+    return fmu

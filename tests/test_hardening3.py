@@ -276,3 +276,105 @@ def test_sweep_help_names_every_built_in_sweep_and_workers_are_checked_in_a_dry_
     r = cli("sweep", "observers", "--workers", "0", "--dry-run")
     _one_line_error(r, "1 problem in the command line")
     assert "--workers 0: error: the number of worker processes must be 1 or more" in r.stderr
+
+
+# ------------------------------------------------------------------ 8. --force and others' files
+def test_force_replaces_a_runs_own_files_and_refuses_another_commands_folder(tmp_path):
+    sweep_dir, report_dir = tmp_path / "s", tmp_path / "p"
+    for folder, files in ((sweep_dir, {"sweep.csv": "index,key\n0,abc\n"}),
+                          (report_dir, {"report.md": "# report\n", "data.json": "{}\n"})):
+        folder.mkdir()
+        for name, text in files.items():
+            (folder / name).write_text(text)
+        for extra in ((), ("--force",)):
+            r = cli("run", PAPER, "--stop-time", "0.01", "--no-plots", "--out", folder, *extra)
+            _one_line_error(r, "holds the results of another command")
+            assert "a run does not replace them, with --force neither" in r.stderr
+        assert {p.name: p.read_text() for p in folder.iterdir() if p.is_file()} == files
+    run_dir = tmp_path / "r"
+    assert cli("run", PAPER, "--stop-time", "0.01", "--no-plots", "--out", run_dir).returncode \
+        == 0
+    (run_dir / "notes.txt").write_text("mine\n")
+    first = (run_dir / "results.csv").read_bytes()
+    r = cli("run", PAPER, "--stop-time", "0.02", "--no-plots", "--out", run_dir, "--force")
+    assert r.returncode == 0, r.stderr
+    assert (run_dir / "results.csv").read_bytes() != first  # replaced: 0.02 s this time
+    assert (run_dir / "notes.txt").read_text() == "mine\n"
+    r = cli("sweep", "observers", "--stop-time", "0.01", "--out", run_dir, "--no-plots")
+    _one_line_error(r, "holds the results of another command (results.csv: a run's); a sweep")
+
+
+# ------------------------------------------------------------------ 2. a step that never returns
+@pytest.fixture(scope="module")
+def sleeping_observer(tmp_path_factory):
+    """tests/data/CObserver.c with an fmi2DoStep that never returns after 50 steps."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from cfmus import c_observer, compiler
+
+    if not compiler():
+        pytest.skip("no C compiler")
+    return c_observer(tmp_path_factory.mktemp("sleeper"), defines=("SLEEP_AFTER=50",))
+
+
+def _wait_running(out: Path, proc, limit=120.0):
+    import time
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < limit:
+        try:
+            if json.loads((out / "run.json").read_text())["status"] == "running":
+                return
+        except (OSError, ValueError, KeyError):
+            pass
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    raise AssertionError("the run did not start")
+
+
+@pytest.mark.parametrize("sig, status", [("SIGTERM", "terminated"), ("SIGINT", "interrupted")])
+def test_a_signal_ends_a_run_whose_fmu_never_returns(sleeping_observer, tmp_path, sig, status):
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "run", PAPER, "--swap",
+                             f"observer={sleeping_observer}", "--stop-time", "0.05",
+                             "--output-interval", "0.001", "--no-plots", "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    _wait_running(out, proc)
+    time.sleep(1.5)  # well into the 51st step, which never ends
+    assert proc.poll() is None
+    t0 = time.monotonic()
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=30)
+    took = time.monotonic() - t0
+    assert proc.returncode == 128 + getattr(signal, sig), err
+    assert took < 10, took  # the grace of 2 s, not for ever
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == status
+    assert record["stuck"] == {"block": "observer", "call": "fmi2DoStep", "t": 50 * 1e-4}
+    assert f"{status} by {sig}: observer did not return from fmi2DoStep" in err, err
+    rows = (out / "results.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6  # the header, t = 0 and the 1 ms rows up to 5 ms: kept
+    assert rows[-1].startswith("0.005")
+
+
+def test_the_time_limit_ends_a_run_whose_fmu_never_returns(sleeping_observer, tmp_path):
+    import time
+
+    out = tmp_path / "run"
+    code = ("import sys; from tmr_cosim import api; from tmr_cosim.fmu import FMUCache; "
+            "from tmr_cosim.master import Execution; from tmr_cosim.scenario import check; "
+            "sc = api.load_scenario(sys.argv[1], swap={'observer': sys.argv[2]}, "
+            "stop_time=0.05); c = FMUCache(); "
+            "Execution(check(sc, c), sys.argv[3], cache=c, quiet=True, time_limit=1.0).run()")
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", code, str(PAPER), str(sleeping_observer),
+                        str(out)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1, r.stderr
+    assert time.monotonic() - t0 < 30
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "failed" and record["stuck"]["call"] == "fmi2DoStep"
+    assert "more than its time limit of 1 s of wall time: observer did not return" in \
+        record["error"]

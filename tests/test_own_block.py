@@ -7,7 +7,6 @@ import math
 import shutil
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -39,31 +38,11 @@ def my_observer(tmp_path_factory):
 def c_observer(tmp_path_factory):
     """tests/data/CObserver.c compiled into an FMU with a model description that declares its
     outputs' (empty) dependencies."""
-    gcc = shutil.which("gcc") or shutil.which("cc")
-    if not gcc:
+    from cfmus import c_observer as build
+
+    if not (shutil.which("gcc") or shutil.which("cc")):
         pytest.skip("no C compiler")
-    base = tmp_path_factory.mktemp("cobserver")
-    lib = base / "CObserver.so"
-    subprocess.run([gcc, "-std=gnu11", "-O2", "-fPIC", "-shared", "-fvisibility=hidden",
-                    f"-I{ROOT / 'src' / 'tmr_cosim' / 'runtime'}", "-o", str(lib),
-                    str(DATA / "CObserver.c"), "-lm"], check=True)
-    rows = [f'    <ScalarVariable name="{n}" valueReference="{i}" causality="input">'
-            '<Real start="0"/></ScalarVariable>' for i, n in enumerate(OBS_IN)]
-    rows += [f'    <ScalarVariable name="{n}" valueReference="{i + 5}" causality="output" '
-             'initial="calculated"><Real/></ScalarVariable>' for i, n in enumerate(OBS_OUT)]
-    outs = "".join(f'<Unknown index="{i + 6}" dependencies=""/>' for i in range(len(OBS_OUT)))
-    md = ('<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" '
-          'modelName="CObserver" guid="{8c4e810f-3df3-4a00-8276-176fa3c9f000}" '
-          'variableNamingConvention="flat" numberOfEventIndicators="0">\n'
-          '  <CoSimulation modelIdentifier="CObserver" canHandleVariableCommunicationStepSize='
-          '"true"/>\n  <ModelVariables>\n' + "\n".join(rows) + '\n  </ModelVariables>\n'
-          f'  <ModelStructure><Outputs>{outs}</Outputs><InitialUnknowns>{outs}'
-          '</InitialUnknowns></ModelStructure>\n</fmiModelDescription>\n')
-    fmu = base / "CObserver.fmu"
-    with zipfile.ZipFile(fmu, "w") as zf:
-        zf.writestr("modelDescription.xml", md)
-        zf.write(lib, "binaries/linux64/CObserver.so")
-    return fmu
+    return build(tmp_path_factory.mktemp("cobserver"))
 
 
 def _results(out):

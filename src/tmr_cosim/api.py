@@ -363,7 +363,7 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
 
     if out is None:
         return run_all()
-    with RunFolder(Path(out), force=force, markers=("indices.txt",)):
+    with RunFolder(Path(out), force=force, markers=("indices.txt",), kind="compare"):
         return run_all()
 
 

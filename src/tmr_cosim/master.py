@@ -44,6 +44,7 @@ from .outdir import DiskFull, OutputError, RunFolder, write_json, write_text
 from .plan import NonFiniteError, Terminated, intermediate_update_address
 from .scenario import Checked
 from .step_control import StepControl
+from .watchdog import Watchdog
 
 __all__ = ["Execution", "RunError", "Interrupted", "NonFiniteError", "TimeLimit", "RunResult",
            "Progress", "coupling", "describe_order"]
@@ -260,7 +261,8 @@ class Execution:
                 SignalWatch(self._interrupted)]
         if self.time_limit is not None:
             obs.append(TimeLimitWatch(self.time_limit))
-        return obs + self._extra_observers
+        # last, so that its finished() comes first: a run that ends itself is not ended again
+        return obs + self._extra_observers + [Watchdog(self.time_limit)]
 
     def _interrupted(self, signum, t):
         raise Interrupted(signum, t, self.results_path)

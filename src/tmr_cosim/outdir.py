@@ -22,10 +22,21 @@ from pathlib import Path
 from .paper_model import COMPARE_FIGURES, FIGURES
 
 LOCK = ".tmr-cosim.lock"
-#: the files this tool writes into an output folder (removed by --force before a new run)
+#: the files this tool writes into an output folder
 OWN_FILES = ("results.csv", "run.json", "scenario.toml", "indices.txt", "animation.gif",
              "report.md", "data.json", "sweep.csv", "sweep.png", "study.txt", "step_study.png")
 OWN_FIGURES = FIGURES + COMPARE_FIGURES
+#: each command's folder: ``(the files that say a folder is one, the files it replaces with
+#: --force, the figure stems it replaces)``; --force replaces the folder's own command's files
+#: only, and a folder of another command is refused
+KINDS = {
+    "run": (("results.csv", "run.json"), ("results.csv", "run.json", "scenario.toml",
+                                          "animation.gif"), FIGURES),
+    "compare": (("indices.txt",), ("indices.txt",), COMPARE_FIGURES),
+    "sweep": (("sweep.csv",), (), ()),
+    "paper": (("report.md", "data.json"), ("report.md", "data.json"), ()),
+    "study": (("study.txt",), ("study.txt", "step_study.png"), ()),
+}
 
 
 def _own_names():
@@ -107,10 +118,12 @@ class RunFolder:
     """One claimed output folder; use as a context manager or call :meth:`release`."""
 
     def __init__(self, path, force: bool = False, markers=("run.json", "results.csv"),
-                 links: bool | None = None):
+                 links: bool | None = None, kind: str = "run"):
         """``links``: whether symbolic links at this tool's file names may be removed (default:
-        with ``force``); else they are refused."""
+        with ``force``); else they are refused.  ``kind``: the command whose folder it is
+        (:data:`KINDS`)."""
         self.path = Path(path)
+        self.kind = kind
         self.force = force
         self.links = force if links is None else links
         self.markers = markers
@@ -131,6 +144,7 @@ class RunFolder:
         self._take_lock()
         try:
             self._no_links()
+            self._not_anothers()
             earlier = _earlier(path, self.markers)
             if earlier and not self.force:
                 raise OutputError(f"{path} holds an earlier run's results ({earlier}); "
@@ -179,10 +193,22 @@ class RunFolder:
         for link in links:
             link.unlink()
 
+    def _not_anothers(self):
+        """A folder that holds another command's results (a sweep's sweep.csv, a report's
+        report.md, ...) is refused, with --force too: those files are not this run's to
+        replace."""
+        for kind, (signature, _, _) in KINDS.items():
+            there = [n for n in signature if (self.path / n).exists()]
+            if kind != self.kind and there and not set(there) & set(KINDS[self.kind][0]):
+                raise OutputError(f"{self.path} holds the results of another command ("
+                                  f"{there[0]}: a {kind}'s); a {self.kind} does not replace "
+                                  f"them, with {WORDS['force']} neither: {another_out()}")
+
     def _remove_own_files(self):
-        for name in OWN_FILES:
+        _, files, stems = KINDS[self.kind]
+        for name in files:
             (self.path / name).unlink(missing_ok=True)
-        for stem in OWN_FIGURES:
+        for stem in stems:
             for ext in ("png", "pdf"):
                 (self.path / f"{stem}.{ext}").unlink(missing_ok=True)
 

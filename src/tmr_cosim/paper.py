@@ -78,7 +78,7 @@ def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False, couplings=COUPLI
     """The report; ``couplings``: the co-simulations to run (held ``none``, interpolated
     ``linear``, or both); the figures come from the last one.  A folder with an earlier report
     is refused unless ``force``."""
-    with RunFolder(out_dir, force=force, markers=("report.md", "data.json")):
+    with RunFolder(out_dir, force=force, markers=("report.md", "data.json"), kind="paper"):
         return _run_paper(Path(out_dir), stop, study_stop, quiet, couplings)
 
 

@@ -209,6 +209,7 @@ class StepPlan:
         self.record.n_blocks = len(blocks)
         self.record.jacobi = int(jacobi)
         self.record.steps = 0
+        self.record.at_block = -1
         #: some block moves values of other types (only the Python loop does that)
         self.typed = any(p.typed_in or p.typed_out for p in blocks)
         self.flags = _FFI.new("_Bool[3]")  # fmi3DoStep's event, terminate, early return
@@ -223,6 +224,8 @@ class StepPlan:
                 if inst._set_derivs is not None:
                     b.set_derivs = inst._set_derivs
             b.component = inst.component
+            # another tool's FMU steps with the GIL released (the watchdog: observers.py)
+            b.release_gil = 0 if inst.interface.has_tmr_runtime else 1
             if p.in_buf:
                 b.in_vrs, b.in_vals, b.n_in = p.in_buf.vrs, p.in_buf.values, p.in_buf.n
             if p.link_buf:
@@ -277,8 +280,17 @@ class StepPlan:
 def python_step(plan: StepPlan, t: float, h: float):
     """One communication step of every block, as the kernel's ``step`` does it, over the same
     record: ``None``, or ``(block index, what failed, status)``.  Values of other types than
-    Float64 (the blocks' typed inputs and outputs) are moved here too, through the instances."""
+    Float64 (the blocks' typed inputs and outputs) are moved here too, through the instances.
+    The record's ``at_block``, ``at_call`` and ``at_t`` say where it is, as the kernel's."""
+    try:
+        return _python_step(plan, t, h)
+    finally:
+        plan.record.at_block = -1
+
+
+def _python_step(plan: StepPlan, t: float, h: float):
     rec = plan.record
+    rec.at_t = t
     blocks = plan.table
     n = rec.n_blocks
     have_prev = rec.steps > 0
@@ -299,6 +311,7 @@ def python_step(plan: StepPlan, t: float, h: float):
                 pending[i] = plan.blocks[i].gather_typed()
     for i in range(n):
         b = blocks[i]
+        rec.at_block, rec.at_call = i, SET_REAL
         if b.n_in:
             failed = _set_inputs(plan, i, b, t, h, have_prev, jacobi)
             if failed:
@@ -308,6 +321,7 @@ def python_step(plan: StepPlan, t: float, h: float):
             p.inst.time = t
             if p.typed_in:
                 p.set_typed(pending[i] if jacobi else p.gather_typed())
+        rec.at_call = DO_STEP
         failed = _step_block(plan, i, b, t, h)
         if failed:
             return failed

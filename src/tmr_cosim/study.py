@@ -182,7 +182,7 @@ def run_study(scenario, steps, stop, couplings, out, force=False):
     step_study.png; ``(the text, the figure's path)``."""
     from .outdir import RunFolder, write_text
 
-    with RunFolder(out, force=force, markers=("study.txt", "step_study.png")):
+    with RunFolder(out, force=force, markers=("study.txt", "step_study.png"), kind="study"):
         rows, info = step_study(scenario, steps, stop=stop, couplings=couplings)
         text = format_study(rows, info)
         write_text(out / "study.txt", text + "\n")

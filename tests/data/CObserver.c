@@ -7,6 +7,7 @@
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "fmi2_abi.h"
 
@@ -116,6 +117,12 @@ FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2B
     Obs *o = c;
     if (!(h > 0.0))
         return fmi2Error;
+#ifdef SLEEP_AFTER  /* a step that never returns (the master's watchdog tests) */
+    static long steps;
+    if (++steps > SLEEP_AFTER)
+        for (;;)
+            sleep(1000);
+#endif
     if (o->have_prev) {
         o->v[5] = hypot(o->v[0] - o->prev[0], o->v[1] - o->prev[1]) / h;
         o->v[6] = (o->v[2] - o->prev[2]) / h;

@@ -27,7 +27,10 @@
  *
  * step returns None, or (block index, what failed, status) with `what` an enum
  * tmr_step_failure.  The GIL stays held through the FMI calls, so a Python FMU's runtime finds
- * it taken by its own thread (the cheap path of PyGILState_Ensure).  Numbers are untouched
+ * it taken by its own thread (the cheap path of PyGILState_Ensure); only another tool's FMU
+ * (release_gil) steps with the GIL released, so that a DoStep of it that never returns leaves
+ * the master's watchdog thread able to end the run.  The plan's at_block, at_call and at_t say
+ * which call is running (for that watchdog's record).  Numbers are untouched
  * (copies only), so a run gives the same bits as the Python loop.
  */
 #define PY_SSIZE_T_CLEAN
@@ -155,7 +158,11 @@ static PyObject *failure(size_t block, enum tmr_step_failure what, int status)
     return Py_BuildValue("(nii)", (Py_ssize_t)block, (int)what, status);
 }
 
-static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
+/* where the step is, for the master's watchdog thread (plain stores: it reads them only when
+ * a call has not returned for seconds) */
+#define AT(plan, i, call) ((plan)->at_block = (long)(i), (plan)->at_call = (call))
+
+static PyObject *kernel_step_blocks(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
 {
     if (nargs != 2) {
         PyErr_SetString(PyExc_TypeError, "step(t, h)");
@@ -171,6 +178,7 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
         return NULL;
     int have_prev = plan->steps > 0;
     plan->steps++;
+    plan->at_t = t;
     if (self->interpolate)
         for (size_t i = 0; i < plan->n_blocks; i++) {
             const tmr_block *b = &plan->blocks[i];
@@ -197,6 +205,7 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
                                : have_prev    ? (snap - src->prev[r->src_off]) / h
                                               : 0.0;
             }
+            AT(plan, i, TMR_FAIL_SET_REAL);
             rc = b->fmi3 ? b->set_f64(b->component, b->in_vrs, b->n_in, b->in_vals, b->n_in)
                          : b->set_real(b->component, b->in_vrs, b->n_in, b->in_vals);
             if (rc > 1)
@@ -204,18 +213,31 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
             if (b->fmi3) {
                 b->step_t = t;   /* its ramps start here (tmr_intermediate_update) */
                 b->iu_status = 0;
-            } else if (b->n_ramps &&
+            } else if (b->n_ramps && (AT(plan, i, TMR_FAIL_SET_DERIVATIVES), 1) &&
                        (rc = b->set_derivs(b->component, b->deriv_vrs, b->n_ramps, b->orders,
                                            b->derivs)) > 1)
                 return failure(i, TMR_FAIL_SET_DERIVATIVES, rc);
         }
         enum tmr_step_failure ended = TMR_FAIL_DO_STEP;  /* DO_STEP: no, it did not end */
-        if (!b->fmi3)
-            rc = b->do_step(b->component, t, h, 1);
-        else {
+        AT(plan, i, TMR_FAIL_DO_STEP);
+        if (!b->fmi3) {
+            if (b->release_gil) {
+                Py_BEGIN_ALLOW_THREADS
+                rc = b->do_step(b->component, t, h, 1);
+                Py_END_ALLOW_THREADS
+            } else
+                rc = b->do_step(b->component, t, h, 1);
+        } else {
             _Bool event = 0, terminate = 0, early = 0;
             b->last_time = t + h;
-            rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early, &b->last_time);
+            if (b->release_gil) {
+                Py_BEGIN_ALLOW_THREADS
+                rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early,
+                                 &b->last_time);
+                Py_END_ALLOW_THREADS
+            } else
+                rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early,
+                                 &b->last_time);
             if (rc <= 1 && (terminate || early))
                 ended = terminate ? TMR_FAIL_TERMINATED : TMR_FAIL_EARLY_RETURN;
         }
@@ -224,6 +246,7 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
         if (b->fmi3 && b->iu_status > 1)
             return failure(i, TMR_FAIL_SET_REAL, b->iu_status);
         if (b->n_link) {
+            AT(plan, i, TMR_FAIL_GET_REAL);
             rc = b->fmi3 ? b->get_f64(b->component, b->link_vrs, b->n_link, b->link_vals,
                                       b->n_link)
                          : b->get_real(b->component, b->link_vrs, b->n_link, b->link_vals);
@@ -239,6 +262,14 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
             return failure(i, ended, rc);
     }
     Py_RETURN_NONE;
+}
+
+static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    PyObject *result = kernel_step_blocks(self, args, nargs);
+    if (self->plan)
+        self->plan->at_block = -1;  /* between steps: no block in a call */
+    return result;
 }
 
 /* An FMI 3.0 instance's intermediateUpdate (its instanceEnvironment a tmr_iu_env): the inputs

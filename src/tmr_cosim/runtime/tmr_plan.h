@@ -80,6 +80,9 @@ typedef struct {
     double step_t;                  /* FMI 3.0 ramps: the step's start, */
     double *iu_vals;                /* n_ramps values set inside an intermediate update, */
     int iu_status;                  /* and the worst status of those fmi3SetFloat64 calls */
+    int release_gil;                /* 1: another tool's FMU: the kernel releases the GIL
+                                       around its DoStep (one that never returns leaves the
+                                       master's watchdog thread able to end the run) */
 } tmr_block;
 
 /* an FMI 3.0 instance's instanceEnvironment: the block of the plan that steps it (NULL until
@@ -93,6 +96,10 @@ typedef struct {
     size_t n_blocks;
     int jacobi;                     /* 1: every block reads the outputs at t_k */
     long steps;                     /* steps done (the first has no t_k-1) */
+    long at_block;                  /* the block in an FMI call now (-1: none), */
+    int at_call;                    /* which call (enum tmr_step_failure's SET_REAL, DO_STEP,
+                                       GET_REAL, SET_DERIVATIVES), */
+    double at_t;                    /* the step's start: read by the master's watchdog */
 } tmr_plan;
 /* TMR_PLAN_END */
 

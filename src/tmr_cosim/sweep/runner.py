@@ -114,7 +114,7 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
     out = Path(out_dir)
     check_workers(workers)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
-    with RunFolder(out, force=True, markers=(), links=False):  # a lock; resuming is the point
+    with RunFolder(out, force=True, markers=(), links=False, kind="sweep"):  # a lock; resuming is the point
         table = SweepTable(out / "sweep.csv", sweep)
         done = table.done_rows(force)
         kept = [done[r.key] for r in sweep.runs if r.key in done]
