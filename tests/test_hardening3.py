@@ -378,3 +378,56 @@ def test_the_time_limit_ends_a_run_whose_fmu_never_returns(sleeping_observer, tm
     assert record["status"] == "failed" and record["stuck"]["call"] == "fmi2DoStep"
     assert "more than its time limit of 1 s of wall time: observer did not return" in \
         record["error"]
+
+
+# ------------------------------------------------------------------ 10. one folder, one run
+def test_threads_of_one_process_cannot_share_an_output_folder(tmp_path):
+    import threading
+
+    import tmr_cosim
+    from tmr_cosim.outdir import OutputError
+
+    out, barrier, outcomes = tmp_path / "d", threading.Barrier(3), []
+
+    def one():
+        barrier.wait()
+        try:
+            outcomes.append(tmr_cosim.simulate("paper", stop_time=0.5, out=out, force=True))
+        except OutputError as exc:
+            outcomes.append(exc)
+
+    threads = [threading.Thread(target=one) for _ in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(300)
+    done = [o for o in outcomes if not isinstance(o, Exception)]
+    refused = [o for o in outcomes if isinstance(o, Exception)]
+    assert len(done) == 1 and len(refused) == 2, outcomes
+    assert all("in use by another run of this process" in str(e) for e in refused)
+    assert len(done[0].data) == 51 and not (out / ".tmr-cosim.lock").exists()
+    again = tmr_cosim.simulate("paper", stop_time=0.01, out=out, force=True)  # free again
+    assert len(again.data) == 2
+
+
+# ------------------------------------------------------------------ 7. only the blocks a command needs
+def test_scripts_in_the_current_blocks_folder_run_only_where_a_command_needs_them(tmp_path):
+    (tmp_path / "blocks").mkdir()
+    (tmp_path / "blocks" / "Widget.py").write_text('raise SystemExit("Widget ran")\n')
+    (tmp_path / "blocks" / "Gadget.py").write_text(
+        'raise SystemExit("Gadget ran")\nclass Gadget(object):\n    pass\n')
+    for args in (("sweep", "observers", "--dry-run", "--stop-time", "0.01"),
+                 ("info", "FTESO")):
+        r = subprocess.run([sys.executable, "-m", "tmr_cosim.cli", *args], cwd=tmp_path,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        assert "ran" not in r.stderr, r.stderr
+    from tmr_cosim import locations
+
+    old = os.getcwd()
+    os.chdir(tmp_path)
+    try:  # a script that declares its class is a block; one that does not, not
+        names = locations.block_sources()
+    finally:
+        os.chdir(old)
+    assert "Gadget" in names and "Widget" not in names

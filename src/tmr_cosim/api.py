@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import locations
+from .api_args import _integrals, _mapping, _metric_names, _number
 from .scenario import BY_API, SETTINGS, Override, Scenario
 
 #: the ``file`` of a problem caused by an argument of these functions
@@ -106,32 +107,6 @@ class Comparison:
 def scenarios() -> list[str]:
     """The names of the built-in scenarios."""
     return locations.builtin_names("scenarios")
-
-
-def _mapping(value, name: str, example: str) -> dict:
-    """``value`` (a keyword of the API) as a dict, or a one-line TypeError that shows the
-    form it takes."""
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise TypeError(f"{name}= takes a dict such as {example}, not {type(value).__name__} "
-                        f"{value!r}")
-    return value
-
-
-def _number(value):
-    """A parameter value as TOML would give it: numpy's and the decimal module's numbers as
-    int or float (the checks then compare them with the FMU's types), anything else as is."""
-    import numbers
-    from decimal import Decimal
-
-    if isinstance(value, bool) or type(value).__name__ == "bool_":
-        return bool(value)
-    if isinstance(value, numbers.Integral):
-        return int(value)
-    if isinstance(value, (numbers.Real, Decimal)):
-        return float(value)
-    return value
 
 
 def _overrides(swap, set, settings, no_feedthrough=None) -> list:
@@ -277,44 +252,6 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
     return Result(run, run.metrics, run.integrals, run.meta, checked.scenario,
                   [str(w) for w in checked.warnings], Path(out) if out is not None else None,
                   built)
-
-
-def _metric_names(metrics, default) -> list:
-    """``metrics=`` as a list of known names: True for the default set, a list of names, or
-    nothing; anything else a one-line error naming what is wrong."""
-    from .metrics import METRICS
-
-    if metrics is True:
-        return list(default)
-    if metrics is None or metrics is False:
-        return []
-    if isinstance(metrics, str) or not hasattr(metrics, "__iter__"):
-        raise TypeError(f"metrics= takes True or a list of names such as ['iae_znn_v'], not "
-                        f"{type(metrics).__name__} {metrics!r}")
-    names, known = list(metrics), METRICS
-    unknown = [n for n in names if n not in known]
-    if unknown:
-        raise ValueError(f"metrics=: no metric {', '.join(map(repr, unknown))} (the metrics "
-                         f"are {', '.join(sorted(known))})")
-    return names
-
-
-def _integrals(integrals) -> dict | None:
-    """``integrals=`` as ``{name: (a, b or None)}``; a name mapped to one ``"block.port"``
-    integrates that variable alone."""
-    if integrals is None:
-        return None
-    integrals = _mapping(integrals, "integrals", "{'e': ('robot.v', 'controller.v_ref')}")
-    out = {}
-    for name, pair in integrals.items():
-        if isinstance(pair, str):
-            pair = (pair, None)
-        if not (isinstance(pair, (tuple, list)) and len(pair) == 2
-                and all(p is None or isinstance(p, str) for p in pair) and pair[0]):
-            raise TypeError(f"integrals={{{name!r}: ...}}: expected 'block.port' or "
-                            f"('block.port', 'block.port' or None), not {pair!r}")
-        out[name] = tuple(pair)
-    return out
 
 
 def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **options) -> Comparison:
@@ -469,13 +406,17 @@ def load_sweep(sweep, *, stop_time=None, fmu_dir=None, build=True, fmi_version=N
     from .build import ensure_built
     from .sweep import load
 
-    if build:
-        ensure_built(locations.block_names(), dest=fmu_dir, quiet=True)
-        # the FMI 3.0 ones where a run asks for them (read without checking the runs first)
+    if build:  # the blocks the runs use, of the standard each asks for (runs not checked yet)
         first = load(sweep, stop=stop_time, fmu_dir=fmu_dir, fmi_version=fmi_version,
                      check_runs=False)
-        if any(b.fmi_version == "3" for run in first.runs for b in run.scenario.blocks):
-            ensure_built(locations.block_names(), dest=fmu_dir, quiet=True, fmi_version="3")
+        known, wanted = set(locations.block_names()), {"2": set(), "3": set()}
+        for run in first.runs:
+            for b in run.scenario.blocks:
+                if b.fmu in known:
+                    wanted[b.fmi_version or "2"].add(b.fmu)
+        for version, names in wanted.items():
+            if names:
+                ensure_built(sorted(names), dest=fmu_dir, quiet=True, fmi_version=version)
     return load(sweep, stop=stop_time, fmu_dir=fmu_dir, fmi_version=fmi_version)
 
 

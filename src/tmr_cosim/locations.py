@@ -93,14 +93,25 @@ def block_dirs() -> list[Path]:
 
 
 def block_sources() -> dict:
-    """``{block name: slave script}`` of every block this tool can build (a script named like
-    its class, ``TrackedRobot.py``); a name in an earlier folder wins."""
+    """``{block name: slave script}`` of every block this tool can build: a script named like
+    the class it declares (``TrackedRobot.py`` with ``class TrackedRobot(``; read as text,
+    never imported here: another script in a blocks/ folder is not a block); a name in an
+    earlier folder wins."""
     found = {}
     for d in block_dirs():
         for script in sorted(d.glob("*.py")):
-            if script.stem.isidentifier() and not script.stem.startswith("_"):
-                found.setdefault(script.stem, script)
+            if script.stem.isidentifier() and not script.stem.startswith("_") and \
+                    script.stem not in found and _declares(script, script.stem):
+                found[script.stem] = script
     return found
+
+
+def _declares(script: Path, name: str) -> bool:
+    try:
+        text = script.read_text(errors="replace")
+    except OSError:
+        return False
+    return f"class {name}(" in text or f"class {name}:" in text
 
 
 def block_names() -> list[str]:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import errno
 import json
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -114,6 +115,12 @@ def add_force() -> str:
     return f"add {WORDS['force']}"
 
 
+#: the folders this process has claimed (a lock with this process's id is another thread's
+#: while its folder is here, else left by an earlier process that had the same id)
+_CLAIMED: set = set()
+_CLAIMING = threading.Lock()
+
+
 class RunFolder:
     """One claimed output folder; use as a context manager or call :meth:`release`."""
 
@@ -156,7 +163,14 @@ class RunFolder:
             raise
         return self
 
+    def _key(self) -> str:
+        return os.path.realpath(self.path)
+
     def _take_lock(self):
+        with _CLAIMING:  # one thread of this process at a time (the lock file says pid only)
+            self._take_lock_file()
+
+    def _take_lock_file(self):
         lock = self.path / LOCK
         for _ in range(2):
             try:
@@ -169,6 +183,10 @@ class RunFolder:
                 if pid > 0 and pid != os.getpid() and _alive(pid):
                     raise OutputError(f"{self.path} is in use by another run (process {pid}); "
                                       f"wait for it, or {another_out()}") from None
+                if pid == os.getpid() and self._key() in _CLAIMED:
+                    raise OutputError(f"{self.path} is in use by another run of this process "
+                                      f"(another thread's); wait for it, or {another_out()}") \
+                        from None
                 lock.unlink(missing_ok=True)  # left by a run that died: take it over
                 continue
             except OSError as exc:
@@ -177,6 +195,7 @@ class RunFolder:
             with os.fdopen(fd, "w") as f:
                 f.write(f"{os.getpid()}\n")
             self._lock = lock
+            _CLAIMED.add(self._key())
             return
         raise OutputError(f"cannot take the lock {lock}")
 
@@ -214,8 +233,10 @@ class RunFolder:
 
     def release(self):
         if self._lock is not None:
-            self._lock.unlink(missing_ok=True)
-            self._lock = None
+            with _CLAIMING:
+                self._lock.unlink(missing_ok=True)
+                self._lock = None
+                _CLAIMED.discard(self._key())
 
     def __enter__(self):
         return self.claim()
