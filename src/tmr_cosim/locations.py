@@ -12,11 +12,13 @@ them takes ``--fmu-dir`` as well.
 """
 from __future__ import annotations
 
+import functools
 import os
 from importlib import resources
 from pathlib import Path
 
 
+@functools.lru_cache(maxsize=None)  # where a package is does not change in a process
 def _package_dir(name: str) -> Path:
     """The folder of a data package, found without importing it: an imported
     ``tmr_cosim.scenarios`` would become the package's attribute ``scenarios`` and hide the
@@ -97,13 +99,31 @@ def block_sources() -> dict:
     the class it declares (``TrackedRobot.py`` with ``class TrackedRobot(``; read as text,
     never imported here: another script in a blocks/ folder is not a block); a name in an
     earlier folder wins."""
+    given = os.environ.get("TMR_BLOCKS_DIR", "")
+    key = (os.getcwd() if os.path.isdir("blocks") else "", given,
+           tuple(_mtime(d) for d in [blocks_dir(), *given.split(os.pathsep), "blocks"] if d))
+    if _SOURCES and _SOURCES[0] == key:  # a sweep asks for every block of every run
+        return dict(_SOURCES[1])
     found = {}
     for d in block_dirs():
         for script in sorted(d.glob("*.py")):
             if script.stem.isidentifier() and not script.stem.startswith("_") and \
                     script.stem not in found and _declares(script, script.stem):
                 found[script.stem] = script
+    _SOURCES[:] = [key, dict(found)]
     return found
+
+
+#: the last answer of block_sources and the folders (with their modification times: a
+#: script added, removed or renamed changes its folder's) it came from
+_SOURCES: list = []
+
+
+def _mtime(folder) -> int:
+    try:
+        return os.stat(os.path.expanduser(folder)).st_mtime_ns
+    except OSError:
+        return -1
 
 
 def _declares(script: Path, name: str) -> bool:
