@@ -431,3 +431,47 @@ def test_scripts_in_the_current_blocks_folder_run_only_where_a_command_needs_the
     finally:
         os.chdir(old)
     assert "Gadget" in names and "Widget" not in names
+
+
+# ------------------------------------------------------------------ 12. a file-size limit
+def test_a_file_size_limit_on_the_results_is_one_line_and_keeps_whole_rows(tmp_path):
+    import resource
+
+    def limit():  # above the FMUs' largest file (extracted), below the results of every step
+        resource.setrlimit(resource.RLIMIT_FSIZE, (400_000, 400_000))
+
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "tmr_cosim.cli", "run", PAPER, "--stop-time",
+                        "0.5", "--output-interval", "0", "--no-plots", "--out", str(out)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600, preexec_fn=limit)
+    _one_line_error(r, "the file is larger than the limit on file sizes (ulimit -f)")
+    assert "rows of results;" in r.stderr and "holds the rows up to t = " in r.stderr, r.stderr
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "failed"
+    text = (out / "results.csv").read_text()
+    assert text.endswith("\n") and 0 < len(text) <= 400_000
+    assert len({line.count(",") for line in text.splitlines()}) == 1  # whole rows only
+
+
+def test_a_figure_that_cannot_be_written_is_named_in_one_line(tmp_path, monkeypatch, capsys):
+    import errno
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tmr_cosim import cli, plot
+
+    def full(self, *a, **k):
+        raise OSError(errno.EFBIG, "File too large")
+
+    monkeypatch.setattr(plt.Figure, "savefig", full)
+    fig = plt.figure()
+    with pytest.raises(OSError) as info:
+        plot._save(fig, tmp_path, "trajectory", ("png",))
+    assert cli._failed(info.value, debug=False) == 1
+    err = capsys.readouterr().err
+    assert err == (f"error: {tmp_path / 'trajectory.png'}: the file is larger than the limit on "
+                   "file sizes (ulimit -f)\n")
+    assert list(tmp_path.iterdir()) == []

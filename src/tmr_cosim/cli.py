@@ -394,6 +394,11 @@ def _failed(exc, debug) -> int:
     if isinstance(exc, (ValueError, FileNotFoundError)) or _is(exc, ONE_LINE):
         print(f"error: {exc}", file=sys.stderr)
         return 1
+    from .outdir import FILE_ERRORS, file_error
+
+    if isinstance(exc, OSError) and exc.errno in FILE_ERRORS:  # a full disk, a read-only one
+        print(f"error: {file_error(exc)}", file=sys.stderr)
+        return 1
     print(f"internal error: {type(exc).__name__}: {exc}; rerun with --debug for the "
           "traceback", file=sys.stderr)
     return 2

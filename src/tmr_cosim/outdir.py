@@ -55,8 +55,21 @@ class OutputError(RuntimeError):
 def _reason(exc: OSError) -> str:
     return {errno.EACCES: "permission denied", errno.EROFS: "read-only file system",
             errno.ENOSPC: "no space left on the device", errno.ENOTDIR: "a part of the path "
-            "is a file", errno.ENAMETOOLONG: "the name is too long"}.get(
+            "is a file", errno.ENAMETOOLONG: "the name is too long", errno.EDQUOT:
+            "the disk quota is used up", errno.EFBIG: "the file is larger than the limit on "
+            "file sizes (ulimit -f)"}.get(
         exc.errno, exc.strerror or str(exc))
+
+
+#: the errors of writing or reading a file that are the machine's, not a bug: one line each
+FILE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES,
+               errno.ENAMETOOLONG, errno.ENOTDIR, errno.EISDIR, errno.EPERM)
+
+
+def file_error(exc: OSError) -> str:
+    """The one line for an OSError of :data:`FILE_ERRORS`: the file, then the reason."""
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{_reason(exc)}"
 
 
 def _alive(pid: int) -> bool:
@@ -319,7 +332,9 @@ class DiskFull(OSError):
         where = _mount_of(path.parent)
         upto = (f"{path} holds the rows up to t = {last_time:.9g} s" if last_time is not None
                 else f"{path} holds the header only")
-        self.message = (f"no space left on {where} after {rows} rows of results; {upto}")
+        why = f"no space left on {where}" if cause.errno == errno.ENOSPC else \
+            f"{_reason(cause)} ({where})"
+        self.message = f"{why} after {rows} rows of results; {upto}"
         super().__init__(cause.errno, self.message)
 
 
@@ -427,7 +442,7 @@ class CsvWriter:
                 self.f.truncate(self.good)  # back to the last whole row
             except OSError:
                 pass
-            if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
                 raise DiskFull(self.path, self.rows, self.last_time, exc) from None
             raise
         self.good += len(data)

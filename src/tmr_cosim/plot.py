@@ -48,6 +48,9 @@ def _save(fig, out_dir: Path, name: str, formats) -> list[Path]:
             tmp.unlink(missing_ok=True)
             fig.savefig(tmp, dpi=130, bbox_inches="tight", format=fmt)
             os.replace(tmp, p)
+        except OSError as exc:  # named by the figure it was to be, not its temporary name
+            _plt().close(fig)
+            raise OSError(exc.errno, exc.strerror, str(p)) from None
         finally:
             tmp.unlink(missing_ok=True)
         paths.append(p)
