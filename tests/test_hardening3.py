@@ -475,3 +475,21 @@ def test_a_figure_that_cannot_be_written_is_named_in_one_line(tmp_path, monkeypa
     assert err == (f"error: {tmp_path / 'trajectory.png'}: the file is larger than the limit on "
                    "file sizes (ulimit -f)\n")
     assert list(tmp_path.iterdir()) == []
+
+
+# ------------------------------------------------------------------ issue 31, item 6
+def test_compare_checks_every_variant_first_and_blames_the_command_line(tmp_path):
+    import time
+
+    t0 = time.monotonic()
+    r = cli("compare", PAPER, "--swap", "observer=FTESO,LESOO", "--stop-time", "5",
+            "--out", tmp_path / "c")
+    _one_line_error(r, "1 problem in the comparison of 2 variants of observer")
+    assert "command line: --swap observer=LESOO (observer): error: unknown block 'LESOO'" \
+        in r.stderr and "arguments:" not in r.stderr, r.stderr
+    r = cli("compare", PAPER, "--swap", "observer=FTESO,LESO", "--set", "observer.Y=0.2",
+            "--stop-time", "5", "--out", tmp_path / "d")
+    assert "command line: --set observer.Y=0.2 (observer.Y): error: LESO has no parameter 'Y'" \
+        in r.stderr, r.stderr
+    assert time.monotonic() - t0 < 120  # neither ran FTESO's 5 s first (50 000 steps)
+    assert not (tmp_path / "c" / "FTESO").exists() and not (tmp_path / "d" / "FTESO").exists()

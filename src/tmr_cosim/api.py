@@ -34,6 +34,16 @@ from .scenario import BY_API, SETTINGS, Override, Scenario
 ARGUMENTS = "arguments"
 
 
+def said(api: str, cli: str) -> tuple:
+    """Where a problem comes from, in the caller's words: ``("arguments", "swap observer=
+    'LESOO'")`` for a Python caller, ``("command line", "--swap observer=LESOO")`` where the
+    CLI speaks (:func:`tmr_cosim.outdir.speak_as_cli`)."""
+    from .outdir import WORDS
+    from .scenario import COMMAND_LINE
+
+    return (COMMAND_LINE, cli) if WORDS["cli"] else (ARGUMENTS, api)
+
+
 @dataclass
 class Result:
     """One run: ``data`` (the recorded rows: ``time`` then ``block.port``, a numpy structured
@@ -117,17 +127,19 @@ def _overrides(swap, set, settings, no_feedthrough=None) -> list:
     for block, outputs in no_feedthrough.items():
         outputs = [outputs] if isinstance(outputs, str) else list(outputs)
         out.append(Override("no_feedthrough", block, None, outputs,
-                            (ARGUMENTS, f"no_feedthrough {block}={outputs!r}")))
+                            said(f"no_feedthrough {block}={outputs!r}",
+                                 f"--no-feedthrough {block}={','.join(outputs)}")))
     for block, fmu in swap.items():
         fmu = str(fmu)
         if fmu.lower().endswith(".fmu"):  # a path: from the current folder
             fmu = str(Path(fmu).expanduser().absolute())
-        out.append(Override("swap", block, None, fmu, (ARGUMENTS, f"swap {block}={fmu!r}")))
+        out.append(Override("swap", block, None, fmu,
+                            said(f"swap {block}={fmu!r}", f"--swap {block}={fmu}")))
     for target, value in set.items():
         value = _number(value)
         block, _, name = str(target).partition(".")
         out.append(Override("set", block, name or None, value,
-                            (ARGUMENTS, f"set {target}={value!r}")))
+                            said(f"set {target}={value!r}", f"--set {target}={value}")))
     for key, value in settings.items():
         if value is None:
             continue
@@ -271,7 +283,8 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
     (block, variants), = swap.items()
     variants = [variants] if isinstance(variants, (str, Path)) else list(variants)
     if not variants:
-        raise ScenarioError([Problem(ARGUMENTS, f"swap {block}", "no variants given")])
+        raise ScenarioError([Problem(*said(f"swap {block}", f"--swap {block}="),
+                                     "no variants given")])
     set_ = options.pop("set", None)
     say = print if progress else (lambda *a, **k: None)
     base = _lenient(load_scenario(scenario, no_feedthrough=options.pop("no_feedthrough", None),
@@ -318,7 +331,8 @@ def variant_labels(block: str, variants) -> list:
     seen = {}
     for v in variants:
         if same(v) in seen:
-            raise ScenarioError([Problem(ARGUMENTS, f"swap {block}", f"{v} is given twice "
+            raise ScenarioError([Problem(*said(f"swap {block}", f"--swap {block}"),
+                                         f"{v} is given twice "
                                          "(each variant once)")])
         seen[same(v)] = v
     stems = [Path(str(v)).stem if str(v).lower().endswith(".fmu") else str(v) for v in variants]

@@ -112,12 +112,13 @@ def _earlier(path: Path, markers) -> str | None:
 
 #: how a remedy names the output folder and the replacing: the Python API's keywords, unless
 #: the command line says it speaks (:func:`speak_as_cli`)
-WORDS = {"out": "out=", "force": "force=True"}
+WORDS = {"out": "out=", "force": "force=True", "cli": False}
 
 
 def speak_as_cli() -> None:
-    """Remedies name the CLI's options (``--out``, ``--force``) from now on in this process."""
-    WORDS.update(out="--out", force="--force")
+    """Remedies name the CLI's options (``--out``, ``--force``), and problems the command line
+    (:func:`tmr_cosim.api.said`), from now on in this process."""
+    WORDS.update(out="--out", force="--force", cli=True)
 
 
 def another_out() -> str:
