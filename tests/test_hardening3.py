@@ -493,3 +493,25 @@ def test_compare_checks_every_variant_first_and_blames_the_command_line(tmp_path
         in r.stderr, r.stderr
     assert time.monotonic() - t0 < 120  # neither ran FTESO's 5 s first (50 000 steps)
     assert not (tmp_path / "c" / "FTESO").exists() and not (tmp_path / "d" / "FTESO").exists()
+
+
+# ------------------------------------------------------------------ 13, 17. names and folders
+@pytest.mark.parametrize("args, needle", [
+    (("new-block", "None", "--like", "FTESO"), "'None' is a name of Python's own"),
+    (("new-block", "A" * 300, "--like", "FTESO"), "a block name of 300 characters: at most 100"),
+    (("validate", PAPER, "--fmu-dir", ""), "--fmu-dir '': give a folder"),
+])
+def test_names_and_folders_that_cannot_be_are_one_line(args, needle, tmp_path):
+    r = cli(*args, "--dir", tmp_path / "b") if args[0] == "new-block" else cli(*args)
+    _one_line_error(r, needle)
+    assert not (tmp_path / "b").exists() and not (ROOT / "TrackedRobot.fmu").exists()
+
+
+def test_a_file_where_a_folder_should_be_is_one_line(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("mine\n")
+    r = cli("new-block", "Xyz", "--like", "FTESO", "--dir", afile)
+    _one_line_error(r, f"{afile}: there is a file of that name already")
+    r = cli("validate", PAPER, env=dict(os.environ, TMR_FMU_DIR=str(afile)))
+    _one_line_error(r, f"the FMU folder {afile} is a file, not a folder")
+    assert afile.read_text() == "mine\n"

@@ -368,6 +368,9 @@ def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
     missing or stale; return their names."""
     _check_layout()
     dest = Path(dest or locations.fmu_dir())
+    if dest.exists() and not dest.is_dir():
+        raise BuildError(f"the FMU folder {dest} is a file, not a folder (from --fmu-dir or "
+                         "TMR_FMU_DIR): give a folder")
     try:
         plan = rt.plan(runtime_choice(runtime))
     except (rt.RuntimeUnavailable, ValueError) as exc:
@@ -383,8 +386,11 @@ def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
             cmd.append("--quiet")
         result = subprocess.run(cmd + todo, capture_output=quiet, text=True)
         if result.returncode != 0:
+            said = [ln[len("error: "):] for ln in (result.stderr or "").splitlines()
+                    if ln.startswith("error: ")]  # the child's own one-line errors
             raise BuildError(f"building {', '.join(todo)} failed"
-                             + (f":\n{result.stderr.strip()}" if quiet else ""))
+                             + (f": {said[-1]}" if said else
+                                f":\n{result.stderr.strip()}" if quiet else ""))
     return todo
 
 
@@ -412,6 +418,11 @@ def main(argv=None) -> int:
               runtime=args.runtime, fmi_version=args.fmi_version)
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # a folder that cannot be written: the file and why, one line
+        from .outdir import file_error
+
+        print(f"error: {file_error(exc)}", file=sys.stderr)
         return 1
     return 0
 

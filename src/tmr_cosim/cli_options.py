@@ -306,15 +306,21 @@ def take_fmu_dir(argv: list) -> list:
     while i < len(argv):
         a = argv[i]
         if a == "--fmu-dir" and i + 1 < len(argv) and argv[0] != "build":
-            os.environ["TMR_FMU_DIR"] = str(Path(argv[i + 1]).expanduser().absolute())
+            os.environ["TMR_FMU_DIR"] = _fmu_dir(argv[i + 1])
             i += 2
             continue
         if a.startswith("--fmu-dir=") and argv[0] != "build":
-            os.environ["TMR_FMU_DIR"] = str(Path(a.split("=", 1)[1]).expanduser().absolute())
+            os.environ["TMR_FMU_DIR"] = _fmu_dir(a.split("=", 1)[1])
         else:
             out.append(a)
         i += 1
     return out
+
+
+def _fmu_dir(text: str) -> str:
+    if not text.strip():  # Path("") is the current folder: seven FMUs written there
+        raise SystemExit("error: --fmu-dir '': give a folder (e.g. --fmu-dir fmus)")
+    return str(Path(text).expanduser().absolute())
 
 
 # ------------------------------------------------ the arguments, for the API

@@ -9,6 +9,7 @@ once.  It is written to the checkout's ``blocks/`` when the command runs inside 
 """
 from __future__ import annotations
 
+import builtins
 import keyword
 from pathlib import Path
 
@@ -151,7 +152,13 @@ def _variable_lines(iface):
 def new_block(name: str, like: str, folder=None, fmu_dir=None) -> Path:
     """Write the script of a new block ``name`` copying ``like``'s interface into ``folder``
     (default: :func:`default_dir`); return its path.  Refuses names that are taken."""
-    if not name.isidentifier() or keyword.iskeyword(name) or not name[0].isupper():
+    if keyword.iskeyword(name) or name in dir(builtins):
+        raise NewBlockError(f"{name!r} is a name of Python's own (a keyword or a built-in); "
+                            "choose another block name (e.g. MyObserver)")
+    if len(name) > 100:
+        raise NewBlockError(f"a block name of {len(name)} characters: at most 100 (it names "
+                            "the FMU file, its library and the folders it is unpacked to)")
+    if not name.isidentifier() or not name[0].isupper():
         raise NewBlockError(f"{name!r}: a block name is a Python class name starting with a "
                             "capital letter (e.g. MyObserver)")
     if name in locations.block_names():

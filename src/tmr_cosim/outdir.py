@@ -57,13 +57,14 @@ def _reason(exc: OSError) -> str:
             errno.ENOSPC: "no space left on the device", errno.ENOTDIR: "a part of the path "
             "is a file", errno.ENAMETOOLONG: "the name is too long", errno.EDQUOT:
             "the disk quota is used up", errno.EFBIG: "the file is larger than the limit on "
-            "file sizes (ulimit -f)"}.get(
+            "file sizes (ulimit -f)", errno.EEXIST: "there is a file of that name already "
+            "(a folder was to be made there)"}.get(
         exc.errno, exc.strerror or str(exc))
 
 
 #: the errors of writing or reading a file that are the machine's, not a bug: one line each
 FILE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCES,
-               errno.ENAMETOOLONG, errno.ENOTDIR, errno.EISDIR, errno.EPERM)
+               errno.ENAMETOOLONG, errno.ENOTDIR, errno.EISDIR, errno.EPERM, errno.EEXIST)
 
 
 def file_error(exc: OSError) -> str:
