@@ -515,3 +515,13 @@ def test_a_file_where_a_folder_should_be_is_one_line(tmp_path):
     r = cli("validate", PAPER, env=dict(os.environ, TMR_FMU_DIR=str(afile)))
     _one_line_error(r, f"the FMU folder {afile} is a file, not a folder")
     assert afile.read_text() == "mine\n"
+
+
+# ------------------------------------------------------------------ issue 31, item 18
+def test_a_step_controlled_runs_title_says_so():
+    from tmr_cosim.paper_model import run_title
+
+    record = {"scenario": "paper", "input_interpolation": "none", "algorithm": "gauss-seidel",
+              "step_control": {"tolerance": 0.001, "accepted_steps": 371}}
+    assert run_title(record) == "paper, held inputs, step control, tolerance 0.001"
+    assert run_title(dict(record, step_control=None)) == "paper, held inputs"

@@ -68,7 +68,7 @@ CATEGORY_NAMES = {"noise.kind": ("none", "the paper's", "constant", "periodic", 
 def run_title(record: dict, fallback: str = "") -> str:
     """What a run is, for its figures' titles, from its record (run.json): the scenario, the
     swaps and parameters set on the command line, and the coupling where it is not the
-    default: ``"paper, observer = LESO, held inputs"``."""
+    default, and the step control where it ran: ``"paper, observer = LESO, held inputs"``."""
     if not record:
         return fallback
     parts = [str(record.get("scenario") or fallback)]
@@ -79,6 +79,9 @@ def run_title(record: dict, fallback: str = "") -> str:
         parts.append("held inputs")
     if record.get("algorithm") == "jacobi":
         parts.append("Jacobi")
+    control = record.get("step_control")
+    if isinstance(control, dict) and control.get("tolerance"):
+        parts.append(f"step control, tolerance {control['tolerance']:g}")
     return ", ".join(p for p in parts if p)
 
 
