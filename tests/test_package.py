@@ -247,12 +247,17 @@ def test_the_example_notebook_runs(tmp_path):
     nbclient = pytest.importorskip("nbclient")
     path = ROOT / "docs" / "examples" / "observers.ipynb"
     nb = nbformat.read(path, as_version=4)
-    assert all(not c.get("outputs") for c in nb.cells if c.cell_type == "code"), \
-        "the notebook is stored with its outputs stripped"
+
+    def printed(book):
+        return "".join(o.get("text", "") for c in book.cells if c.cell_type == "code"
+                       for o in c.get("outputs", ()))
+
+    stored = printed(nb)  # stored executed, so that a reader sees its output and figures
+    assert "FTESO: 501 rows" in stored and stored.count("gamma = ") == 4
     nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
                             resources={"metadata": {"path": str(tmp_path)}}).execute()
-    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code"
-                   for o in c.outputs)
+    text = printed(nb)
+    assert text == stored  # what it prints today is what it shows (the same digits)
     assert "FTESO: 501 rows" in text and "LESO: 501 rows" in text
     assert text.count("gamma = ") == 4
     figures = sum("image/png" in o.get("data", {}) for c in nb.cells
