@@ -114,7 +114,9 @@ def test_no_python_found_is_one_line_naming_versions_tried_and_the_way_out(hosts
     assert lines == [
         "[c_host 3] fmi2Instantiate: no usable Python: this FMU runs its code on CPython 3.10 "
         "or later (tested with 3.10 to 3.13) through its shared library libpython3.X.so; tried "
-        "TMR_FMI2_PYTHON=/nonexistent/libpython3.12.so.1.0 (no such file); set "
+        "TMR_FMI2_PYTHON=/nonexistent/libpython3.12.so.1.0 (no such file); a Python without "
+        "its shared library cannot run it: install that library (Debian, Ubuntu: apt install "
+        "libpython3.X; pyenv: PYTHON_CONFIGURE_OPTS=--enable-shared pyenv install 3.X), or set "
         "TMR_FMI2_PYTHON to a Python's libpython3.X.so.1.0, python3.X executable or "
         "installation folder"]
 

@@ -403,7 +403,8 @@ def plot_overview(runs: dict, path, title="FTESO, noise-free, h = 0.1 ms") -> Pa
         ex.set_ylim(*lim)
     ex.set(xlabel="t [s]", ylabel="ZNN linear velocity error |v_c − v̂| [m/s]",
            title="Held against interpolated inputs")
-    ex.legend(loc="upper right", fontsize=8)
+    # below the panel: inside it, it covered the held curve's last 20 s
+    ex.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8)
     ex.grid(alpha=0.3, which="both")
     fig.suptitle(title)
     fig.tight_layout()

@@ -492,8 +492,11 @@ static int ensure_python(Text *msg)
     if (!ok)
         text_add(msg, "no usable Python: this FMU runs its code on CPython 3.%d or later "
                  "(tested with 3.%d to 3.%d) through its shared library libpython3.X.so; "
-                 "tried %s; set " OVERRIDE " to a Python's libpython3.X.so.1.0, python3.X "
-                 "executable or installation folder",
+                 "tried %s; a Python without its shared library cannot run it: install "
+                 "that library (Debian, Ubuntu: apt install libpython3.X; pyenv: "
+                 "PYTHON_CONFIGURE_OPTS=--enable-shared pyenv install 3.X), or set "
+                 OVERRIDE " to a Python's libpython3.X.so.1.0, python3.X executable or "
+                 "installation folder",
                  MIN_MINOR, MIN_MINOR, TESTED_MINOR, tried.s ? tried.s : "nothing");
     free(tried.s);
     process_unlock(lock);
