@@ -525,3 +525,27 @@ def test_a_step_controlled_runs_title_says_so():
               "step_control": {"tolerance": 0.001, "accepted_steps": 371}}
     assert run_title(record) == "paper, held inputs, step control, tolerance 0.001"
     assert run_title(dict(record, step_control=None)) == "paper, held inputs"
+
+
+# ------------------------------------------------------------------ 5. Ctrl-C while the cluster starts
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.5, 1.5, 2.5, 3.5])
+def test_ctrl_c_in_the_first_seconds_of_a_sweep_stops_it(delay, tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "sweep", "observers",
+                             "--stop-time", "2", "--workers", "2", "--out", str(out),
+                             "--no-plots"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert time.monotonic() - t0 < 30, err  # 20 runs of 2 s would take minutes
+    assert "Traceback" not in err, err
+    rows = (out / "sweep.csv").read_text().splitlines()[1:] if (out / "sweep.csv").exists() \
+        else []
+    assert len(rows) < 20

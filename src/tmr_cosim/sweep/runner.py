@@ -157,10 +157,15 @@ def _client(scheduler, workers):
                                 COMMAND_LINE) from None
         return client, None
     n = workers or os.cpu_count() or 1
-    # the workers start with SIGINT ignored (an ignored signal stays ignored in a child):
-    # Ctrl-C in the terminal reaches this process only, which stops the sweep in order,
-    # instead of every worker printing its traceback
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the workers start with SIGINT blocked (a child inherits the signal mask): Ctrl-C in the
+    # terminal stops this process only, which stops the sweep in order, instead of every worker
+    # printing its traceback.  Here it is blocked, not ignored, while the cluster starts: a
+    # Ctrl-C then waits and is taken when it is unblocked (ignored, it was lost, and the whole
+    # sweep ran); a SIGTERM meanwhile is noted by the handler
+    caught = []
+    handlers = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)} if threading_main() else {}
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         # the workers log nothing below CRITICAL: a run's failure comes back with its future
         # (and a dead worker is said so), while a worker whose heartbeat meets the closed
@@ -168,7 +173,14 @@ def _client(scheduler, workers):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=50)
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+    if caught:
+        cluster.close()
+        name = "terminated" if caught[0] == signal.SIGTERM else "interrupted"
+        raise SweepInterrupted(f"{name} while the local cluster started: no run was started",
+                               128 + caught[0])
     return Client(cluster), cluster
 
 
