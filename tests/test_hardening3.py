@@ -549,3 +549,15 @@ def test_ctrl_c_in_the_first_seconds_of_a_sweep_stops_it(delay, tmp_path):
     rows = (out / "sweep.csv").read_text().splitlines()[1:] if (out / "sweep.csv").exists() \
         else []
     assert len(rows) < 20
+
+
+# ------------------------------------------------------------------ 17. step_control = {}
+@pytest.mark.parametrize("table", ["{}", "{min_step = 1e-6}"])
+def test_a_step_control_table_without_its_tolerance_is_refused(table, tmp_path):
+    text = PAPER.read_text().replace("[experiment]", f"[experiment]\nstep_control = {table}", 1)
+    assert text != PAPER.read_text()
+    f = tmp_path / "s.toml"
+    f.write_text(text)
+    r = cli("validate", f)
+    assert r.returncode == 1 and "experiment.step_control: error: needs its tolerance" in \
+        r.stderr, r.stderr

@@ -33,6 +33,9 @@ def _step_control_table(exp_data: dict, err) -> dict:
         err("experiment.step_control", "must be a table like {tolerance = 1e-3, "
             "min_step = 1e-6, max_step = 5e-4}")
         return out
+    if "tolerance" not in table:  # {} or bounds alone: no step control, which it cannot mean
+        err("experiment.step_control", "needs its tolerance (step_control = {tolerance = "
+            "1e-3, ...}); without it there is no step control: remove the table")
     for key, value in table.items():
         flat = STEP_CONTROL_KEYS.get(key)
         if flat is None:
