@@ -561,3 +561,12 @@ def test_a_step_control_table_without_its_tolerance_is_refused(table, tmp_path):
     r = cli("validate", f)
     assert r.returncode == 1 and "experiment.step_control: error: needs its tolerance" in \
         r.stderr, r.stderr
+
+
+def test_a_deleted_current_folder_is_said_in_one_line(tmp_path):
+    gone = tmp_path / "gone"
+    gone.mkdir()
+    r = subprocess.run(f"cd {gone} && rmdir {gone} && {sys.executable} -m tmr_cosim.cli run "
+                       "paper --stop-time 0.01", shell=True, capture_output=True, text=True,
+                       timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT / "src")))
+    _one_line_error(r, "the current folder no longer exists")

@@ -358,6 +358,12 @@ def main(argv=None) -> int:
     # the CLI draws into files only (a library user keeps their backend); matplotlib itself
     # is imported only by the commands that draw
     os.environ["MPLBACKEND"] = "Agg"
+    try:
+        os.getcwd()
+    except FileNotFoundError:  # every relative path would fail, each with a bare errno
+        print("error: the current folder no longer exists (deleted since this shell entered "
+              "it): cd to a folder that does", file=sys.stderr)
+        return 1
     parser = make_parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     argv = take_fmu_dir(argv)
