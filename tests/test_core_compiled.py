@@ -162,6 +162,7 @@ def _run(name: str, out: Path, stop: float, pure: bool) -> tuple[bytes, dict]:
     return (out / "results.csv").read_bytes(), json.loads((out / "run.json").read_text())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", ["paper", "paper_noisy", "paper_motors"])
 def test_a_cosimulation_with_the_compiled_core_equals_the_pure_one(scenario, tmp_path,
                                                                       fmu_dir):

@@ -144,6 +144,7 @@ def _largest_difference(a, b) -> float:
                for x, y in zip(ra[1:], rb[1:]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
 def test_the_paper_loop_of_fmi3_fmus_equals_the_fmi2_loop(tmp_path, fmu_dir, algorithm):
     """Held inputs: every value of every step to the bit.  Interpolated inputs (the FMI 3.0
@@ -164,6 +165,7 @@ def test_the_paper_loop_of_fmi3_fmus_equals_the_fmi2_loop(tmp_path, fmu_dir, alg
     assert 0 < rounding < 1e-4 * effect, (rounding, effect)
 
 
+@pytest.mark.slow
 def test_a_loop_mixing_fmi2_and_fmi3_blocks(tmp_path, fmu_dir):
     """The robot and the observer as FMI 3.0 FMUs, the rest FMI 2.0 (a block's fmi_version),
     held inputs: the FMI 2.0 loop's bits; the resolved scenario says which block is which."""
