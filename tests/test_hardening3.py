@@ -533,10 +533,13 @@ def test_ctrl_c_in_the_first_seconds_of_a_sweep_stops_it(delay, tmp_path):
     import time
 
     out = tmp_path / "s"
+    # started as from a terminal: SIGINT at its default (a pytest-xdist worker ignores it, and
+    # an ignored signal stays ignored in a child, which would lose every early Ctrl-C)
     proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "sweep", "observers",
                              "--stop-time", "2", "--workers", "2", "--out", str(out),
                              "--no-plots"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
