@@ -569,3 +569,18 @@ def test_a_deleted_current_folder_is_said_in_one_line(tmp_path):
                        "paper --stop-time 0.01", shell=True, capture_output=True, text=True,
                        timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT / "src")))
     _one_line_error(r, "the current folder no longer exists")
+
+
+# ------------------------------------------------------------------ issue 31, item 3
+@pytest.mark.slow
+def test_run_sweep_from_a_script_without_a_main_guard(tmp_path):
+    script = tmp_path / "s.py"
+    script.write_text('import tmr_cosim\nprint("script body ran")\n'
+                      'r = tmr_cosim.run_sweep("observers", out="out/api_sweep", '
+                      'stop_time=0.01, workers=2)\n'
+                      'print(len(r.rows), type(r.rows[0]["iae_znn_v"]).__name__)\n')
+    r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.count("script body ran") == 1, r.stdout  # the workers did not run it
+    assert r.stdout.splitlines()[-1] == "20 float"

@@ -3,9 +3,11 @@ workers by content, the rows appended to sweep.csv as runs finish (:func:`run_sw
 SIGINT/SIGTERM stopping it in order."""
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import signal
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -170,8 +172,9 @@ def _client(scheduler, workers):
         # the workers log nothing below CRITICAL: a run's failure comes back with its future
         # (and a dead worker is said so), while a worker whose heartbeat meets the closed
         # scheduler after SIGTERM logged a traceback at ERROR
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=50)
+        with _main_script_hidden():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=50)
     finally:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         for sig, handler in handlers.items():
@@ -182,6 +185,26 @@ def _client(scheduler, workers):
         raise SweepInterrupted(f"{name} while the local cluster started: no run was started",
                                128 + caught[0])
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def _main_script_hidden():
+    """The calling script hidden from the workers while they start: multiprocessing's spawn
+    runs the ``__main__`` file again in every new process (to find what it defines), so a
+    script calling :func:`tmr_cosim.run_sweep` without an ``if __name__ == "__main__":``
+    guard started sweeps from its workers.  The runs need nothing of it (tasks are this
+    package's functions)."""
+    main = sys.modules.get("__main__")
+    saved = {k: main.__dict__[k] for k in ("__file__", "__spec__") if main and k in
+             main.__dict__}
+    try:
+        if main is not None and saved.get("__file__"):
+            del main.__file__
+            main.__spec__ = None
+        yield
+    finally:
+        if main is not None:
+            main.__dict__.update(saved)
 
 
 class _Batch:
