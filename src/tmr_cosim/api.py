@@ -324,23 +324,22 @@ def variant_labels(block: str, variants) -> list:
     A variant given twice is refused (``ScenarioError``) before anything runs."""
     from .scenario import Problem, ScenarioError
 
-    def same(v):
-        text = str(v)
-        return str(Path(text).expanduser().resolve()) if text.lower().endswith(".fmu") else text
-
-    seen = {}
-    for v in variants:
-        if same(v) in seen:
+    # an FMU path as the file it names; a block name as it is
+    files = [Path(str(v)).expanduser().resolve() if str(v).lower().endswith(".fmu") else None
+             for v in variants]
+    seen = set()
+    for v, f in zip(variants, files):
+        if (f or str(v)) in seen:
             raise ScenarioError([Problem(*said(f"swap {block}", f"--swap {block}"),
                                          f"{v} is given twice "
                                          "(each variant once)")])
-        seen[same(v)] = v
-    stems = [Path(str(v)).stem if str(v).lower().endswith(".fmu") else str(v) for v in variants]
+        seen.add(f or str(v))
+    stems = [Path(str(v)).stem if f else str(v) for v, f in zip(variants, files)]
     labels = []
-    for v, stem in zip(variants, stems):
+    for f, stem in zip(files, stems):
         label = stem
-        if stems.count(stem) > 1 and str(v).lower().endswith(".fmu"):
-            label = f"{Path(same(v)).parent.name}-{stem}"
+        if stems.count(stem) > 1 and f:
+            label = f"{f.parent.name}-{stem}"
         n = 2
         while label in labels:
             label, n = f"{stem}-{n}", n + 1

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import stat
 import shutil
 import subprocess
 import sys
@@ -29,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import locations
-from .private import private_dir
+from .private import is_private, private_dir
 
 from tmr_core import COMPILED as MODULES  # noqa: E402 (the adapters, which subclass PythonFMU's
 #                                           classes and hold per-FMU state, stay Python)
@@ -266,10 +265,9 @@ def for_this_python() -> Path | None:
     installed (its version is part of the key)."""
     try:  # looks only: makes no folder
         folder = locations.cache_dir() / "core" / core_hash()
-        st = os.stat(folder.parent)  # the folder a link leads to, if one does
     except (ImportError, OSError, CoreUnavailable):
         return None
-    if st.st_uid != os.getuid() or st.st_mode & 0o022 or not stat.S_ISDIR(st.st_mode):
-        return None  # not private: what is in it is not trusted (private.private_dir)
+    if not is_private(folder.parent):
+        return None  # what is in it is not trusted (private.private_dir)
     tag = f"cp{sys.version_info[0]}{sys.version_info[1]}"
     return folder / tag if verified(folder / tag) else None

@@ -85,9 +85,9 @@ class Watchdog(Observer):
         signum, due = None, None
         try:
             while not self.done.is_set():
-                ready = select.select([r], [], [], 0.2)[0] if r is not None else \
-                    self.done.wait(0.2) and []
-                if ready:
+                if r is None:  # the time limit only
+                    self.done.wait(0.2)
+                elif select.select([r], [], [], 0.2)[0]:
                     got = [b for b in os.read(r, 64) if b in (signal.SIGINT, signal.SIGTERM)]
                     if got and signum is None:
                         signum, due = got[0], _time.monotonic() + GRACE

@@ -220,27 +220,18 @@ static PyObject *kernel_step_blocks(Kernel *self, PyObject *const *args, Py_ssiz
         }
         enum tmr_step_failure ended = TMR_FAIL_DO_STEP;  /* DO_STEP: no, it did not end */
         AT(plan, i, TMR_FAIL_DO_STEP);
-        if (!b->fmi3) {
-            if (b->release_gil) {
-                Py_BEGIN_ALLOW_THREADS
-                rc = b->do_step(b->component, t, h, 1);
-                Py_END_ALLOW_THREADS
-            } else
-                rc = b->do_step(b->component, t, h, 1);
-        } else {
-            _Bool event = 0, terminate = 0, early = 0;
+        PyThreadState *released = b->release_gil ? PyEval_SaveThread() : NULL;
+        _Bool event = 0, terminate = 0, early = 0;
+        if (!b->fmi3)
+            rc = b->do_step(b->component, t, h, 1);
+        else {
             b->last_time = t + h;
-            if (b->release_gil) {
-                Py_BEGIN_ALLOW_THREADS
-                rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early,
-                                 &b->last_time);
-                Py_END_ALLOW_THREADS
-            } else
-                rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early,
-                                 &b->last_time);
-            if (rc <= 1 && (terminate || early))
-                ended = terminate ? TMR_FAIL_TERMINATED : TMR_FAIL_EARLY_RETURN;
+            rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early, &b->last_time);
         }
+        if (released)
+            PyEval_RestoreThread(released);
+        if (b->fmi3 && rc <= 1 && (terminate || early))
+            ended = terminate ? TMR_FAIL_TERMINATED : TMR_FAIL_EARLY_RETURN;
         if (rc > 1)
             return failure(i, TMR_FAIL_DO_STEP, rc);
         if (b->fmi3 && b->iu_status > 1)
