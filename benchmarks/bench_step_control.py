@@ -37,7 +37,8 @@ def contenders(stop):
            ("fixed 0.5 ms, held", dict(held, step_size=5e-4, output_interval=5e-4))]
     for tol in (1e-2, 1e-3, 1e-4):
         out.append((f"step control, tol {tol:g}", dict(held, step_size=1e-4, step_tolerance=tol,
-                                                       step_min=1e-6, step_max=5e-4)))
+                                                       step_min=1e-6, step_max=5e-4,
+                                                       output_interval=0)))  # every step
     return out
 
 

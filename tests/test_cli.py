@@ -38,6 +38,18 @@ def test_validate_prints_the_order():
     assert re.search(r"theta +<- robot.theta +held at its value at t_k\+1", r.stdout)
 
 
+def test_validate_says_what_the_step_control_records():
+    """Issue 30, item 17: with the step control, validate named 10^6 steps of the first step
+    and "every 100 steps", neither of which the run does."""
+    held = ("--step-tolerance", "1e-3", "--input-interpolation", "none", "--step-min", "1e-5")
+    r = cli("validate", "scenarios/paper.toml", *held)
+    assert r.returncode == 0, r.stderr
+    assert "steps chosen by the step control (tolerance 0.001, first 0.0001 s) from 0 to " \
+           "120 s, recording 40 variables every 0.01 s" in r.stdout
+    r = cli("validate", "scenarios/paper.toml", *held, "--output-interval", "0")
+    assert "recording 40 variables every accepted step" in r.stdout
+
+
 def test_bad_scenario_is_one_clear_message_and_exit_1(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text('connections = ["a.y -> b.u"]\n[blocks.a]\nfmu = "Nope"\n')

@@ -80,7 +80,8 @@ def test_step_control_follows_fine_fixed_steps(fmu_dir):
     errors = []
     for tol in (1e-2, 1e-4):
         r = api.simulate("paper", stop_time=stop, step_size=1e-4, step_tolerance=tol,
-                         step_min=1e-6, step_max=5e-4, fmu_dir=fmu_dir, **HELD)
+                         step_min=1e-6, step_max=5e-4, fmu_dir=fmu_dir, output_interval=0,
+                         **HELD)
         d, meta = r.data, r.record["step_control"]
         assert len(d) == meta["accepted_steps"] + 1
         assert np.all(np.diff(d["time"]) > 0) and d["time"][-1] == pytest.approx(stop,
@@ -113,7 +114,7 @@ def test_the_step_control_keys_stay_out_of_a_scenario_that_does_not_use_them(tmp
 def test_run_json_counts_the_steps_of_the_step_control(fmu_dir, tmp_path):
     out = tmp_path / "run"
     api.simulate("paper", stop_time=0.005, step_tolerance=1e-3, step_min=1e-6, step_max=5e-4,
-                 out=out, fmu_dir=fmu_dir, **HELD)
+                 out=out, fmu_dir=fmu_dir, output_interval=0, **HELD)
     meta = json.loads((out / "run.json").read_text())
     sc = meta["step_control"]
     assert meta["status"] == "done" and sc["accepted_steps"] == meta["steps_done"]
@@ -136,3 +137,30 @@ def test_the_step_control_table_spells_out_the_three_settings():
     assert "experiment.step_control.tolerance: error: given twice" in message
     with pytest.raises(ScenarioError, match="step_control: error: must be a table"):
         parse(base.replace("[experiment]", "[experiment]\nstep_control = 1e-3", 1), "t.toml")
+
+
+def test_the_step_control_lands_on_the_output_instants(fmu_dir):
+    """Issue 30, item 17: the recording follows output_interval (it recorded every accepted
+    step whatever the interval said), and the steps that land on an output instant do not
+    hold the controller back: the run takes as many steps as one that records every step."""
+    opts = dict(stop_time=0.0205, step_size=1e-4, step_tolerance=1e-3, step_min=1e-6,
+                step_max=5e-4, fmu_dir=fmu_dir, **HELD)
+    every = api.simulate("paper", output_interval=0, **opts)
+    grid = api.simulate("paper", output_interval=2.5e-3, **opts)
+    t = grid.data["time"]
+    assert list(t) == [0.0] + [pytest.approx(n * 2.5e-3, abs=1e-15) for n in range(1, 9)] + [
+        0.0205]
+    steps_every = every.record["step_control"]["accepted_steps"]
+    steps_grid = grid.record["step_control"]["accepted_steps"]
+    assert len(every.data) == steps_every + 1
+    assert steps_every <= steps_grid <= steps_every + 8 + 8  # at most one landing and one more
+    # the values at the output instants: those of the every-step run there (interpolated
+    # between its steps of 5-30 us: landing changed the steps, not the accuracy; measured
+    # 3.3e-9 m), and those of fixed held steps of 10 us (an independent path; 2.9e-6 m, the
+    # held coupling's own error at 10 us is of that order)
+    x = np.interp(t, every.data["time"], every.data["robot.x"])
+    assert np.max(np.abs(grid.data["robot.x"] - x)) < 1e-7
+    fine = api.simulate("paper", stop_time=0.0205, step_size=1e-5, output_interval=1e-5,
+                        fmu_dir=fmu_dir, **HELD).data
+    x = np.interp(t, fine["time"], fine["robot.x"])
+    assert np.max(np.abs(grid.data["robot.x"] - x)) < 1e-5

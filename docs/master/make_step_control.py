@@ -53,7 +53,7 @@ def main(argv=None):
     runs = []
     for tol in TOLERANCES:
         r = api.simulate("paper", stop_time=args.stop, step_tolerance=tol, step_min=1e-6,
-                         step_max=5e-4, **held)
+                         step_max=5e-4, **dict(held, output_interval=0))  # every step
         runs.append((f"step control, tol {tol:g} ({len(r.data) - 1} steps)", r.data))
     fixed = [("fixed 0.1 ms, held", api.simulate("paper", stop_time=args.stop, **held).data),
              ("fixed 0.1 ms, interpolated",

@@ -53,9 +53,16 @@ def cmd_validate(args):
     checked = validate(sc)
     _warn(checked.warnings, checked.notes)
     exp = checked.scenario.experiment  # with what the FMUs' DefaultExperiment gave
+    if exp.step_control:
+        steps = (f"steps chosen by the step control (tolerance {exp.step_tolerance:g}, first "
+                 f"{exp.step:g} s)")
+        every = (f"every {exp.output_interval:g} s" if exp.output_interval > 0
+                 else "every accepted step")
+    else:
+        steps, every = f"{exp.n_steps} steps of {exp.step:g} s", f"every {exp.record_every} steps"
     print(f"{sc.file}: OK: {len(sc.blocks)} blocks, {len(sc.connections)} connections, "
-          f"{exp.n_steps} steps of {exp.step:g} s from {exp.start:g} to {exp.stop:g} s, "
-          f"recording {len(checked.record)} variables every {exp.record_every} steps")
+          f"{steps} from {exp.start:g} to {exp.stop:g} s, "
+          f"recording {len(checked.record)} variables {every}")
     print(describe_order(checked))
     return 0
 

@@ -43,7 +43,8 @@ class Observer:
 
 
 class Recorder(Observer):
-    """The recorded variables at the start time and every ``every``-th step (and the last),
+    """The recorded variables at the start time and every ``every``-th step (and the last;
+    with the step control, the steps its ``record_due`` names),
     into ``results.csv`` at ``path`` (a :class:`~tmr_cosim.outdir.CsvWriter`, opened when the
     run starts) or, without a path, into memory (a ``MemoryWriter``: :attr:`writer`)."""
 
@@ -61,11 +62,15 @@ class Recorder(Observer):
     def initialized(self, execution, t):
         self.blocks = execution.algorithm.blocks
         self.step = execution.checked.scenario.experiment.step
+        # an algorithm that chooses its steps says which of them land on the recording grid
+        self.due = getattr(execution.algorithm, "record_due", None)
         self.writer.header(["time"] + execution.columns,
                            [None] + execution.algorithm.column_types)
         execution._record(self.writer, t)
 
     def step_complete(self, execution, k, t):
+        if self.due is not None and not self.due():
+            return
         for p in self.blocks:
             p.inst.time = t
         execution._record(self.writer, t)

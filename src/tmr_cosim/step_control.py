@@ -17,12 +17,15 @@ step) makes the master choose every communication step.  Each step from ``t``:
    step retried with a smaller ``h``.  A step an FMU refuses (a non-finite state, an overflow:
    beyond its stability limit) is a rejection too, with ``h`` divided by 4.
 5. the next ``h`` is ``h * min(2, max(0.2, 0.9 sqrt(TOL / err)))``, within
-   ``[step_min, step_max]`` and not past the stop time.
+   ``[step_min, step_max]`` and not past the stop time; with an ``output_interval``, not past
+   the next output instant either (``start + n * output_interval``): a step that would pass
+   it ends on it, and the step after it is the controller's, not the shortened one.
 
 It needs held inputs (``input_interpolation = "none"``: a line through t_k-1 and t_k assumes
 equal steps) and FMUs that save and restore their state (``canGetAndSetFMUstate``);
-:func:`tmr_cosim.scenario.check` says so before anything starts.  Every accepted step is
-recorded; the run's record (``run.json``, ``RunResult.meta``) counts the accepted and rejected
+:func:`tmr_cosim.scenario.check` says so before anything starts.  The run records its
+start, every output instant and its stop time (with ``output_interval = 0``: every accepted
+step); the run's record (``run.json``, ``RunResult.meta``) counts the accepted and rejected
 steps.
 """
 from __future__ import annotations
@@ -62,6 +65,9 @@ class StepControl(Algorithm):
                               and not v.depends])
                          for p in self.readers]
         self.compared = [(p, idx) for p, idx in self.compared if idx]
+        #: the recording grid (0: every accepted step), the next output instant's index, and
+        #: whether the last accepted step ended on an output instant or the stop time
+        self.dt_out, self.n_out, self.landed = exp.output_interval, 1, True
         self._saved = {p.name: double_array(p.n_link) for p in self.readers}
         self._full = {p.name: double_array(p.n_link) for p in self.readers}
 
@@ -97,11 +103,22 @@ class StepControl(Algorithm):
             return False
         return False
 
+    def _bounded(self, t):
+        """This try's step from ``t``, its end, and whether it ends on the stop time or an
+        output instant (a step within 1 % of step_min of either ends on it)."""
+        h, end, landed = self.h, None, False
+        if self.dt_out > 0:
+            t_out = self.t0 + self.n_out * self.dt_out
+            if t_out < self.stop and t + h > t_out - 0.01 * self.h_min:
+                end, landed = t_out, True
+        if end is None and t + h > self.stop - 0.01 * self.h_min:
+            end, landed = self.stop, True
+        return (end - t, end, True) if landed else (h, t + h, False)
+
     def do_step(self, k, t):
         while True:
-            h = self.h
-            if t + h > self.stop - 0.01 * self.h_min:  # the last step ends at the stop time
-                h = self.stop - t
+            proposed = self.h
+            h, end, landed = self._bounded(t)
             states = self._save()
             try:
                 ok = self._advance(t, h)
@@ -118,7 +135,12 @@ class StepControl(Algorithm):
                         self.raise_failure(failed, t, t + h, h) if failed else None
                     self.accepted.append(h)
                     self.h = self._next(h, err)
-                    return t + h
+                    if landed and h < proposed:  # shortened to land: not the controller's
+                        self.h = max(self.h, min(proposed, self.h_max))
+                    self.landed = landed or self.dt_out <= 0
+                    if landed and end < self.stop:
+                        self.n_out += 1
+                    return end
                 self.rejected += 1
                 self._restore(states)
                 self.h = max(self.h_min, h / 4 if not ok else h * max(
@@ -143,6 +165,11 @@ class StepControl(Algorithm):
     @property
     def record_every(self) -> int:
         return 1
+
+    def record_due(self) -> bool:
+        """Whether the step just accepted is recorded: it ended on an output instant or the
+        stop time (or every step is recorded)."""
+        return self.landed
 
     def progress(self, k, t):
         exp = self.checked.scenario.experiment

@@ -46,8 +46,8 @@ def _output_interval(exp, blame, step_ok):
         return
     if not (math.isfinite(exp.output_interval) and exp.output_interval > 0):
         blame(where, f"{exp.output_interval!r} must be positive (or 0: every step)", *keys)
-    elif not step_ok:
-        return
+    elif not step_ok or exp.step_control:
+        return  # the step control ends a step on every output instant: any interval will do
     elif exp.output_interval >= exp.step:
         ratio, limit = exp.output_interval / exp.step, max_steps()
         if not math.isfinite(ratio) or ratio > limit:
