@@ -212,14 +212,14 @@ def _full_panel(ax, res, name, ylabel, present, zoom):
         ax.ticklabel_format(axis="y", useOffset=False)  # no "+1" above the axis
 
 
-def _say_clipped(ax, res, present, lim):
+def _say_clipped(ax, res, present, lim, where=" (right)"):
     """Where the limits cut curves off, say so on the panel: the largest value off the scale
     and where to see it."""
     peaks = [(float(np.nanmax(np.abs(res[c]))), c) for c, _ in present if len(res[c])]
     off = [(v, c) for v, c in peaks if v > max(abs(lim[0]), abs(lim[1]))]
     if off:
         v, c = max(off)
-        ax.annotate(f"{c} reaches {v:.3g} in the first {ZOOM:g} s, off this scale (right)",
+        ax.annotate(f"{c} reaches {v:.3g} in the first {ZOOM:g} s, off this scale{where}",
                     (0, 1), xycoords="axes fraction", xytext=(4, -10),
                     textcoords="offset points", fontsize=7,
                     bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.85))
@@ -272,6 +272,9 @@ def _errors(plt, res, out_dir, suffix, formats):
         lim = _limits(t, [res["kinematic.x_e"], res["kinematic.y_e"]], after=ZOOM)
         if lim and t[-1] > 2 * ZOOM:
             ax.set_ylim(*lim)
+        if lim and t[-1] > 2 * ZOOM:
+            _say_clipped(ax, res, [("kinematic.x_e", None), ("kinematic.y_e", None)], lim,
+                         where="")
         ax.set_ylabel("position errors\nin the robot's frame [m]")
         ax.legend(loc="upper right", fontsize=7)
         ax = axes[len(rows) + 1]
@@ -284,10 +287,22 @@ def _errors(plt, res, out_dir, suffix, formats):
         ax.set_ylabel("heading error [rad]")
         for a in axes[len(rows):]:
             a.grid(alpha=0.3)
+    _say_first_sample(axes[0], t)
     axes[0].set_title("Errors" + suffix)
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     return _save(fig, out_dir, "errors", formats)
+
+
+def _say_first_sample(ax, t):
+    """A log axis starts at the first sample after t = 0: where the recording is coarse, what
+    happened before it is not on the figure; say so, and how to see it."""
+    if len(t) > 1 and t[1] - t[0] > 1e-3:
+        ax.annotate(f"recorded every {t[1] - t[0]:.3g} s: the first {t[1] - t[0]:.3g} s lie "
+                    "before the first point (--output-interval 1e-4 shows them)", (0, 0),
+                    xycoords="axes fraction", xytext=(4, 4), textcoords="offset points",
+                    fontsize=7, bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none",
+                                          alpha=0.85))
 
 
 def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:

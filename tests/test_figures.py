@@ -1,0 +1,44 @@
+"""What the figures say about what they do not show (issue 31, items 15 and 18): a panel
+whose scale cuts a curve off names the curve and its peak, and a coarse recording says that
+the first instants lie before its first point.  The texts are read off the figures as drawn
+(each figure's annotations, caught where it is saved), from a real run of the paper's loop."""
+import numpy as np
+
+from tmr_cosim import api, plot
+
+
+def _texts(res, monkeypatch, tmp_path) -> dict:
+    drawn = {}
+
+    def keep(fig, out_dir, name, formats):
+        drawn[name] = [t.get_text() for ax in fig.axes for t in ax.texts]
+        plot._plt().close(fig)
+        return []
+
+    monkeypatch.setattr(plot, "_save", keep)
+    plot.plot_results(res, tmp_path)
+    return drawn
+
+
+def test_clipped_panels_and_a_coarse_recording_say_so(fmu_dir, monkeypatch, tmp_path):
+    res = api.simulate("paper", stop_time=5.0, fmu_dir=fmu_dir).data  # every 10 ms
+    drawn = _texts(res, monkeypatch, tmp_path)
+    # the position errors' panel is scaled to t > 2 s; y_e's peak is before
+    peak = float(np.max(np.abs(res["kinematic.y_e"][res["time"] <= 2.0])))
+    assert peak > 0.1 and float(np.max(np.abs(res["kinematic.y_e"][res["time"] > 2.0]))) < 0.02
+    assert f"kinematic.y_e reaches {peak:.3g} in the first 2 s, off this scale" in drawn["errors"]
+    # the angular velocities' panel: the largest of its curves is named (ω_c's 4 rad/s)
+    cols = [c for c in ("robot.omega", "observer.omega_hat", "kinematic.omega_c")
+            if c in res.dtype.names]
+    peak, col = max((float(np.max(np.abs(res[c]))), c) for c in cols)
+    assert col == "kinematic.omega_c" and peak > 3.0
+    assert f"{col} reaches {peak:.3g} in the first 2 s, off this scale (right)" in \
+        drawn["velocities"], drawn["velocities"]
+    assert ("recorded every 0.01 s: the first 0.01 s lie before the first point "
+            "(--output-interval 1e-4 shows them)") in drawn["errors"]
+
+
+def test_a_fine_recording_needs_no_note(fmu_dir, monkeypatch, tmp_path):
+    res = api.simulate("paper", stop_time=0.05, output_interval=1e-4, fmu_dir=fmu_dir).data
+    drawn = _texts(res, monkeypatch, tmp_path)
+    assert not any(t.startswith("recorded every") for t in drawn["errors"]), drawn["errors"]
