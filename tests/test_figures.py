@@ -42,3 +42,40 @@ def test_a_fine_recording_needs_no_note(fmu_dir, monkeypatch, tmp_path):
     res = api.simulate("paper", stop_time=0.05, output_interval=1e-4, fmu_dir=fmu_dir).data
     drawn = _texts(res, monkeypatch, tmp_path)
     assert not any(t.startswith("recorded every") for t in drawn["errors"]), drawn["errors"]
+
+
+def test_the_gains_heat_map_colours_values_close_together_linearly(fmu_dir, fmu_cache,
+                                                                  monkeypatch, tmp_path):
+    """Issue 31, item 17: values 0.1 % apart had a log10 colour bar (-0.7618 ... -0.7628), and
+    no title said how long a run was.  The rows are made up (the figure is what is tested):
+    one metric 0.1 % apart, one over three decades."""
+    from matplotlib.figure import Figure
+
+    from tmr_cosim.locations import sweeps_dir
+    from tmr_cosim.sweep import file as sweep_file
+    from tmr_cosim.sweep.figures import plot_sweep
+
+    sweep = sweep_file.load(sweeps_dir() / "gains.toml", fmu_cache, fmu_dir, stop=0.5,
+                            check_runs=False)
+    sweep.metrics = ("max_position_error", "iae_znn_v")
+    rows = [{"index": str(r.index), "status": "done",
+             **{k: str(v) for k, v in r.values.items()},
+             "max_position_error": str(0.1823 + 1e-4 * (i % 4) / 3),
+             "iae_znn_v": str(10.0 ** (-2 - i / 5))} for i, r in enumerate(sweep.runs)]
+    drawn = {}
+
+    def keep(fig, path, **kw):
+        drawn["title"] = fig._suptitle.get_text()
+        drawn["bars"] = [ax.get_ylabel() for ax in fig.axes if ax.get_label() == "<colorbar>"]
+        fig.canvas.draw()
+        drawn["ticks"] = [t.get_text() for ax in fig.axes if ax.get_label() == "<colorbar>"
+                          for t in ax.get_yticklabels()]
+        drawn["offsets"] = [ax.yaxis.get_offset_text().get_text() for ax in fig.axes
+                            if ax.get_label() == "<colorbar>"]
+
+    monkeypatch.setattr(Figure, "savefig", keep)
+    plot_sweep(sweep, rows, tmp_path)
+    assert drawn["title"] == "sweep gains: 16 runs done, 0.5 s each"
+    assert drawn["bars"] == ["value", "log10 of the value"]
+    assert drawn["offsets"] == ["", ""]  # no "+1.82e-1" above the bar: the values themselves
+    assert any(t.startswith("0.182") for t in drawn["ticks"]), drawn["ticks"]

@@ -119,11 +119,22 @@ class _SweepFigure:
         for ax in list(axes.flat)[len(self.metrics):]:
             ax.set_visible(False)
         fig.suptitle(f"sweep {self.sweep.name}: {len(self.done)} runs done"
-                     + (f", {failed} failed (not shown)" if failed else ""))
+                     + (f", {failed} failed (not shown)" if failed else "") + self.length())
         self.legend(fig, axes.flat[0])
         fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
         return path
+
+    def length(self) -> str:
+        """The simulated time of a run, for the title: one span, or the range where the runs
+        differ (a swept stop time)."""
+        spans = sorted({r.scenario.experiment.stop - r.scenario.experiment.start
+                        for r in self.sweep.runs})
+        if not spans:
+            return ""
+        if len(spans) == 1:
+            return f", {spans[0]:g} s each"
+        return f", {spans[0]:g} to {spans[-1]:g} s"
 
     def panel(self, fig, ax, m):
         from ..paper_model import metric_label
@@ -173,13 +184,20 @@ class _SweepFigure:
             v = number(r[m])
             if v is not None:
                 grid[ys.index(number(r[ky])), xs.index(number(r[kx]))] = v
-        pos = np.nanmin(grid) > 0 if np.isfinite(grid).any() else False
-        im = ax.imshow(np.log10(grid) if pos else grid, origin="lower", aspect="auto",
+        # log10 colours only where the values span a decade (0.1 % apart, its colour bar
+        # read -0.7618 to -0.7628: the values themselves say more)
+        finite = grid[np.isfinite(grid)]
+        log = finite.size > 0 and finite.min() > 0 and finite.max() >= 10 * finite.min()
+        im = ax.imshow(np.log10(grid) if log else grid, origin="lower", aspect="auto",
                        cmap="viridis")
         ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs], fontsize=8)
         ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys], fontsize=8)
         ax.set(xlabel=kx, ylabel=ky)
-        fig.colorbar(im, ax=ax, label="log10 of the value" if pos else "value")
+        bar = fig.colorbar(im, ax=ax, label="log10 of the value" if log else "value")
+        if not log:
+            bar.formatter.set_useOffset(False)
+            bar.formatter.set_powerlimits((-3, 4))
+            bar.update_ticks()
         return f" ({self.groups[0]})" if len(self.groups) > 1 else ""
 
     def lines(self, fig, ax, m, positive):
