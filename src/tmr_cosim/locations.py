@@ -178,11 +178,17 @@ def builtin_descriptions(kind: str = "scenarios") -> dict:
 def copy_builtins(dest: Path, force: bool = False) -> int:
     """Copy the built-in scenarios and sweeps into ``dest/scenarios`` and ``dest/sweeps``;
     the number of files.  Files that are there are refused (nothing copied) unless
-    ``force``."""
-    import shutil
+    ``force``; so is a ``scenarios`` or ``sweeps`` that is a symbolic link (the files would
+    land wherever it points) or not a folder.  Each file is written atomically (a temporary
+    name, then a rename): a full disk leaves no empty or torn file to block the name."""
+    from .outdir import OutputError, write_bytes
 
-    from .outdir import OutputError
-
+    for kind in ("scenarios", "sweeps"):
+        folder = dest / kind
+        if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+            what = "a symbolic link" if folder.is_symlink() else "not a folder"
+            raise OutputError(f"{folder}: is {what}; nothing was copied; init writes into "
+                              "folders of its own (choose another folder)")
     pairs = [(builtin_dir(kind) / f"{name}.toml", dest / kind / f"{name}.toml")
              for kind in ("scenarios", "sweeps") for name in builtin_names(kind)]
     there = [str(d) for _, d in pairs if d.exists() or d.is_symlink()]
@@ -192,7 +198,5 @@ def copy_builtins(dest: Path, force: bool = False) -> int:
                           "nothing was copied; --force replaces them")
     for src, dst in pairs:
         dst.parent.mkdir(parents=True, exist_ok=True)
-        if dst.is_symlink():
-            dst.unlink()
-        shutil.copyfile(src, dst)
+        write_bytes(dst, src.read_bytes())  # a link at dst is replaced, not written through
     return len(pairs)

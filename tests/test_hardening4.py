@@ -1,0 +1,94 @@
+"""Hardening, round three continued (issue 30): what init writes stays in its folders and
+leaves nothing half-written."""
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cli(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "tmr_cosim.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+
+
+def _one_line_error(r, needle):
+    assert r.returncode == 1, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], r.stderr
+
+
+@pytest.fixture()
+def tiny_disk():
+    """A 16 kB tmpfs: room for a few of init's ten files, not all."""
+    where = Path(tempfile.mkdtemp(prefix="tmr_tiny_disk_"))
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(where)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        where.rmdir()
+        pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip() or r.returncode}")
+    yield where
+    subprocess.run(["umount", str(where)], capture_output=True)
+    where.rmdir()
+
+
+def test_init_does_not_write_through_a_linked_folder(tmp_path):
+    """Issue 30, item 11: init D with D/scenarios a link wrote the files where it pointed."""
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    (tmp_path / "d").mkdir()
+    (tmp_path / "d" / "scenarios").symlink_to(elsewhere)
+    r = cli("init", tmp_path / "d")
+    _one_line_error(r, f"{tmp_path / 'd' / 'scenarios'}: is a symbolic link; nothing was "
+                       "copied")
+    assert list(elsewhere.iterdir()) == [] and not (tmp_path / "d" / "sweeps").exists()
+    (tmp_path / "f").mkdir()
+    (tmp_path / "f" / "sweeps").write_text("a file")
+    _one_line_error(cli("init", tmp_path / "f"), "sweeps: is not a folder")
+
+
+def test_init_replaces_a_linked_file_with_force_and_does_not_follow_it(tmp_path):
+    target = tmp_path / "precious.txt"
+    target.write_text("keep")
+    assert cli("init", tmp_path / "d").returncode == 0
+    planted = tmp_path / "d" / "scenarios" / "paper.toml"
+    planted.unlink()
+    planted.symlink_to(target)
+    r = cli("init", tmp_path / "d", "--force")
+    assert r.returncode == 0, r.stderr
+    assert target.read_text() == "keep" and not planted.is_symlink()
+    assert planted.read_bytes() == (ROOT / "scenarios" / "paper.toml").read_bytes()
+
+
+def test_init_on_a_full_disk_leaves_no_empty_file(tiny_disk):
+    """Issue 30, item 12: init on a full disk left 0-byte files that then blocked the name."""
+    r = cli("init", tiny_disk / "d")
+    _one_line_error(r, "no space left")
+    written = [p for p in (tiny_disk / "d").rglob("*") if p.is_file()]
+    assert written, "the disk took none of the files: the test shows nothing"
+    for p in written:  # each whole, as built in; no temporary left
+        kind = p.parent.name
+        assert not p.name.startswith("."), p
+        assert p.read_bytes() == (ROOT / kind / p.name).read_bytes(), p
+
+
+def test_new_block_on_a_full_disk_leaves_no_empty_file(tiny_disk):
+    """Issue 30, item 12: new-block on a full disk left a 0-byte X.py that then blocked the
+    name ("exists: nothing was written")."""
+    filler = tiny_disk / "filler"
+    with open(filler, "wb") as f:  # leave less room than the block's source takes
+        try:
+            f.write(b"x" * (15 * 1024))
+        except OSError:
+            pass
+    r = cli("new-block", "MyObserver", "--like", "FTESO", "--dir", tiny_disk / "blocks")
+    _one_line_error(r, "no space left")
+    assert list((tiny_disk / "blocks").iterdir()) == []  # nothing, not an empty file
+    filler.unlink()
+    r = cli("new-block", "MyObserver", "--like", "FTESO", "--dir", tiny_disk / "blocks")
+    assert r.returncode == 0, r.stderr
+    assert "class MyObserver" in (tiny_disk / "blocks" / "MyObserver.py").read_text()
