@@ -17,13 +17,14 @@ its non-recursive form::
     z3'   = lambda3 L sign(e)              (rho_hat' = M lambda3 L sign(e), M = I or m)
 
 A. Levant, "Higher-order sliding modes, differentiation and output-feedback control",
-Int. J. Control 76 (2003) 924-941; the gains lambda = (2, 2.12, 1.1) are the ones given there
-for this order (the recursive form's 2, 1.5, 1.1, with 2.12 = 1.5 sqrt(2) in the non-recursive
-form).  In exact arithmetic the estimates become exact in finite time when the unknown part of
-the measurement's third derivative, ``d/dt (rho / M)``, stays below ``L``.  The gains are not
-tuned: ``L = 1`` (m/s^3, rad/s^3) is 50 times the bound that the paper's disturbance gives for
-``|d(rho3/m)/dt|`` (about 0.02 m/s^3; ``rho4`` is a constant), a margin for the observer's own
-transient; it was fixed before any run of the loop.  The velocity injections ``iota_v = A2(psi -
+Int. J. Control 76 (2003) 924-941: the recursive form and, as this project reads it, its gains
+for this order (2, 1.5, 1.1); the non-recursive gains (2, 2.12, 1.1) follow by an exact
+substitution (2.12 = 1.5 sqrt(2); docs/model.md, "Observers").  In exact arithmetic the
+estimates become exact in finite time when the unknown part of the measurement's third
+derivative, ``d/dt (rho / M)``, stays below ``L``.  The gains are not tuned: ``L = 1`` (m/s^3,
+rad/s^3) was fixed before any run of the loop; measured, ``|d(rho3/m)/dt|`` stays below 0.1
+m/s^3 after the first 0.1 s, but the skid term takes it to 160 m/s^3 at the start, above L for
+the first 2.4 ms (docs/own_block/hosmo_checks.py).  The velocity injections ``iota_v = A2(psi -
 psi_hat)``, ``iota_omega = A2(theta - theta_hat)`` are output for the FXZNN as the other
 observers' are.
 """

@@ -164,3 +164,27 @@ def test_the_step_control_lands_on_the_output_instants(fmu_dir):
                         fmu_dir=fmu_dir, **HELD).data
     x = np.interp(t, fine["time"], fine["robot.x"])
     assert np.max(np.abs(grid.data["robot.x"] - x)) < 1e-5
+
+
+def test_the_steps_do_not_depend_on_whether_the_metrics_are_on(fmu_dir, monkeypatch):
+    """Issue 31, item 13: the error estimate took in the robot's velocities only where the
+    metrics watched them (no block reads them), so --metrics could change the steps (on this
+    loop the observer's estimates dominate the estimate: the steps were the same)."""
+    from tmr_cosim.step_control import StepControl
+
+    compared, setup = [], StepControl.setup
+
+    def spy(self, instances, watched=()):
+        setup(self, instances, watched)
+        compared.append({p.name: [p.link_names[i] for i in idx] for p, idx in self.compared})
+
+    monkeypatch.setattr(StepControl, "setup", spy)
+    opts = dict(stop_time=0.02, step_size=1e-4, step_tolerance=1e-3, step_min=1e-6,
+                step_max=5e-4, output_interval=0, fmu_dir=fmu_dir, **HELD)
+    plain = api.simulate("paper", **opts)
+    watched = api.simulate("paper", metrics=True, **opts)
+    assert watched.metrics["iae_znn_v"] > 0  # the metrics were on
+    assert compared[0] == compared[1] and compared[0]["robot"] == ["x", "y", "theta"]
+    assert plain.record["step_control"] == watched.record["step_control"]
+    for name in ("time", "robot.x", "robot.v", "observer.v_hat"):
+        assert np.array_equal(plain.data[name], watched.data[name]), name

@@ -7,11 +7,13 @@ step) makes the master choose every communication step.  Each step from ``t``:
 2. one Gauss-Seidel step of ``h`` is taken and its outputs kept; the states are restored
    (``fmi2SetFMUstate``), and two steps of ``h/2`` are taken;
 3. the error estimate is the largest difference between the two results over the *state
-   outputs* the plan reads (outputs that declare no dependency on any input: the robot's pose
-   and velocities, the observer's estimates; the algebraic outputs, the torques and the
+   outputs* that connections read (outputs that declare no dependency on any input: the
+   robot's pose, the observer's estimates; not what only the metrics watch, so that the steps
+   do not depend on whether they are on; the algebraic outputs, the torques and the
    injections, follow the states at a gain of thousands and would measure that gain, not the
    error), each scaled by ``1 + |y|``: ``err = max |y_h - y_h/2| / (1 + |y_h/2|)``.  With held
-   inputs the coupling is first order, the local error of order 2;
+   inputs the coupling is first order; at the running step the estimate grows about as h^1.1
+   on the paper's loop, not h^2 (docs/master.md, "Step control");
 4. if ``err <= TOL`` (or ``h`` is at ``step_min``), the step is accepted with the two half
    steps' result (the more accurate one) and recorded; else the states are restored and the
    step retried with a smaller ``h``.  A step an FMU refuses (a non-finite state, an overflow:
@@ -59,9 +61,11 @@ class StepControl(Algorithm):
         self.t0, self.stop, self.h = exp.start, exp.stop, exp.step
         self.h_min, self.h_max = exp.step_bounds
         self.readers = [p for p in self.blocks if p.n_link]
-        # the state outputs: declared, and depending on no input
-        self.compared = [(p, [i for i, n in enumerate(p.link_names)
-                              if (v := checked.interfaces[p.name].variables[n]).declared
+        # the state outputs that connections read: declared, and depending on no input (not
+        # the values only the metrics watch: the steps do not depend on whether they are on)
+        connected = {(c.src, c.src_port) for c in checked.scenario.connections}
+        self.compared = [(p, [i for i, n in enumerate(p.link_names) if (p.name, n) in connected
+                              and (v := checked.interfaces[p.name].variables[n]).declared
                               and not v.depends])
                          for p in self.readers]
         self.compared = [(p, idx) for p, idx in self.compared if idx]
