@@ -92,3 +92,18 @@ def test_new_block_on_a_full_disk_leaves_no_empty_file(tiny_disk):
     r = cli("new-block", "MyObserver", "--like", "FTESO", "--dir", tiny_disk / "blocks")
     assert r.returncode == 0, r.stderr
     assert "class MyObserver" in (tiny_disk / "blocks" / "MyObserver.py").read_text()
+
+
+def test_plot_of_values_near_the_largest_float_draws_without_noise(tmp_path):
+    """Issue 30, item 17: a results file with a time of 1e308 (it said "arange: cannot compute
+    length"; then matplotlib's overflow warnings on stderr)."""
+    run = tmp_path / "run"
+    assert cli("run", ROOT / "scenarios" / "paper.toml", "--stop-time", "0.02", "--no-plots",
+               "--quiet", "--out", run).returncode == 0
+    lines = (run / "results.csv").read_text().splitlines()
+    lines[2] = ",".join(["1e308"] + lines[2].split(",")[1:])
+    big = tmp_path / "big.csv"
+    big.write_text("\n".join(lines[:3]) + "\n")
+    r = cli("plot", big, "--out", tmp_path / "figures")
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert (tmp_path / "figures" / "errors.png").stat().st_size > 0

@@ -13,6 +13,7 @@ track motors (a ``motors`` block) the applied ones next to the commanded.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -107,6 +108,12 @@ def _time_panels(plt, rows, title, zoom=True):
 
 def plot_results(res: np.ndarray, out_dir, title: str = "", formats=("png",)) -> list[Path]:
     """Draw every figure whose columns ``res`` has into ``out_dir``; return the files."""
+    with warnings.catch_warnings():  # values near 1e308: matplotlib's ticks overflow
+        warnings.filterwarnings("ignore", "overflow encountered", RuntimeWarning)
+        return _plot_results(res, out_dir, title, formats)
+
+
+def _plot_results(res, out_dir, title, formats):
     plt = _plt()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
