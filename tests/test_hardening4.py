@@ -107,3 +107,19 @@ def test_plot_of_values_near_the_largest_float_draws_without_noise(tmp_path):
     r = cli("plot", big, "--out", tmp_path / "figures")
     assert r.returncode == 0 and r.stderr == "", r.stderr
     assert (tmp_path / "figures" / "errors.png").stat().st_size > 0
+
+
+def test_a_run_leaves_nothing_behind_in_the_ffi(fmu_dir):
+    """Issue 30, item 16: every FMU instance opened its library a second time with cffi's
+    dlopen, which keeps each library object in its FFI for ever (about 50 kB a run in a long
+    sweep; 64 kB/run measured in one process over 200 runs).  The functions are now cast from
+    fmpy's own library: nothing accumulates."""
+    from tmr_cosim import api
+    from tmr_cosim.fmu.instance import _FFI
+
+    api.simulate("paper", stop_time=0.001, fmu_dir=fmu_dir)
+    before = (len(_FFI._libraries), len(_FFI._function_caches))
+    for _ in range(3):
+        r = api.simulate("paper", stop_time=0.001, fmu_dir=fmu_dir)
+    assert r.record["steps_done"] == 10  # the runs ran
+    assert (len(_FFI._libraries), len(_FFI._function_caches)) == before

@@ -21,6 +21,8 @@ teardown (see the README's "Known issues").
 """
 from __future__ import annotations
 
+import ctypes
+
 from cffi import FFI
 from fmpy.fmi1 import FMICallException
 
@@ -46,21 +48,33 @@ def stock_binary_loaded() -> bool:
 #: fmi2Boolean an int, fmi3Boolean a C bool, value references unsigned ints; instances are
 #: pointers)
 _FFI = FFI()
-_FFI.cdef("""
-int fmi2SetReal(void *c, const unsigned int vr[], size_t nvr, const double value[]);
-int fmi2GetReal(void *c, const unsigned int vr[], size_t nvr, double value[]);
-int fmi2DoStep(void *c, double currentCommunicationPoint, double communicationStepSize,
-               int noSetFMUStatePriorToCurrentPoint);
-int fmi2SetRealInputDerivatives(void *c, const unsigned int vr[], size_t nvr,
-                                const int order[], const double value[]);
-int fmi3SetFloat64(void *c, const unsigned int vr[], size_t nvr, const double value[],
-                   size_t nValues);
-int fmi3GetFloat64(void *c, const unsigned int vr[], size_t nvr, double value[],
-                   size_t nValues);
-int fmi3DoStep(void *c, double currentCommunicationPoint, double communicationStepSize,
-               _Bool noSetFMUStatePriorToCurrentPoint, _Bool *eventHandlingNeeded,
-               _Bool *terminateSimulation, _Bool *earlyReturn, double *lastSuccessfulTime);
-""")
+
+#: the C types of the exported functions the hot path calls (as the plan's table holds them)
+FUNCTION_TYPES = {
+    "fmi2SetReal": "int(*)(void *, unsigned int *, size_t, double *)",
+    "fmi2GetReal": "int(*)(void *, unsigned int *, size_t, double *)",
+    "fmi2DoStep": "int(*)(void *, double, double, int)",
+    "fmi2SetRealInputDerivatives": "int(*)(void *, unsigned int *, size_t, int *, double *)",
+    "fmi3SetFloat64": "int(*)(void *, unsigned int *, size_t, double *, size_t)",
+    "fmi3GetFloat64": "int(*)(void *, unsigned int *, size_t, double *, size_t)",
+    "fmi3DoStep": "int(*)(void *, double, double, _Bool, _Bool *, _Bool *, _Bool *, double *)",
+}
+
+
+def exported(dll, names) -> list:
+    """The functions ``names`` of the library fmpy loaded (``dll``, a ctypes library), as cffi
+    function pointers to the same code (None where one is not exported).  A cast of each
+    address: no second ``dlopen``, which cffi would keep in its FFI object for ever (a leak
+    of about 50 kB a run in a long sweep); the library stays loaded as long as fmpy's."""
+    out = []
+    for name in names:
+        try:
+            address = ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
+        except AttributeError:
+            out.append(None)
+            continue
+        out.append(_FFI.cast(FUNCTION_TYPES[name], address))
+    return out
 
 
 class FMUCallError(RuntimeError):
@@ -210,8 +224,7 @@ class FMUInstance:
             if self.interface.path in _STOCK_LOADED:
                 self.slave.fmi2FreeInstance(self.slave.component)
             else:
-                _FFI.dlclose(self._cffi_lib)  # cffi's reference first, then fmpy's
-                self.slave.freeInstance()
+                self.slave.freeInstance()  # and fmpy unloads the library
         except Exception:
             pass
 
@@ -220,19 +233,13 @@ class FMUInstance:
         """``(fmi2SetReal, fmi2GetReal, fmi2DoStep, fmi2SetRealInputDerivatives)`` for the hot
         path, returning the status.
 
-        The same exported functions fmpy calls, opened with cffi from the library fmpy has
-        loaded (``dlopen`` of a loaded library returns it, it is not loaded twice).  They take
+        The same exported functions fmpy calls, their addresses in the library fmpy loaded
+        as cffi function pointers (:func:`exported`).  They take
         the component as :attr:`component` and the arrays of :class:`RealBuffers`; status codes
         are checked by the callers (``> 1`` is a failure).
         """
-        lib = self._open()
-        return lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep, \
-            getattr(lib, "fmi2SetRealInputDerivatives", None)
-
-    def _open(self):
-        lib = _FFI.dlopen(self.slave.dll._name)
-        self._cffi_lib = lib  # keeps the functions' library open as long as this instance
-        return lib
+        return tuple(exported(self.slave.dll, ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep",
+                                               "fmi2SetRealInputDerivatives")))
 
     @property
     def component(self):
@@ -361,8 +368,8 @@ class FMU3Instance(FMUInstance):
 
     def raw_functions(self):
         """``(fmi3SetFloat64, fmi3GetFloat64, fmi3DoStep, None)``: see the FMI 2.0 one."""
-        lib = self._open()
-        return lib.fmi3SetFloat64, lib.fmi3GetFloat64, lib.fmi3DoStep, None
+        return tuple(exported(self.slave.dll, ("fmi3SetFloat64", "fmi3GetFloat64",
+                                               "fmi3DoStep"))) + (None,)
 
     def setup(self, start, stop=None):
         self.time, self._stop = start, stop  # given with fmi3EnterInitializationMode
@@ -389,7 +396,6 @@ class FMU3Instance(FMUInstance):
     def free(self):
         self._set_real = self._get_real = self._do_step = self._set_derivs = None
         try:
-            _FFI.dlclose(self._cffi_lib)
             self.slave.freeInstance()
         except Exception:
             pass

@@ -266,12 +266,13 @@ class _Batch:
         from distributed import as_completed
 
         finished = 0
-        for fut in as_completed(self.futures):
-            run = self.futures[fut]
+        for fut in as_completed(list(self.futures)):
+            run = self.futures.pop(fut)  # a future held keeps its result on the worker
             try:
                 result = fut.result()
             except Exception as exc:  # the worker died (a crash), or was lost
                 result = _lost(exc)
+            fut.release()
             self.table.append(table_row(self.sweep, run, result))
             if self.keep_runs and result.get("files"):
                 self.keep(run, result["files"])
