@@ -23,11 +23,19 @@ class FMUCache:
     def __init__(self):
         self._dirs: dict[Path, str] = {}
         self._interfaces: dict[Path, FMUInterface] = {}
+        self._resolved: dict = {}  # a path as given -> resolved (a sweep asks 10^5 times)
+        #: stepping orders by structure (:func:`tmr_cosim.scenario.checks._order`)
+        self.orders: dict = {}
 
     def interface(self, path) -> FMUInterface:
         """The FMU's interface (a ``.csv`` file: a table block's, see :mod:`tmr_cosim.table`);
         a table's is read afresh each time, since the checks narrow its column types."""
-        path = Path(path).resolve()
+        given = path
+        path = self._resolved.get(given) if isinstance(given, (str, Path)) else None
+        if path is None:
+            path = Path(given).resolve()
+            if isinstance(given, (str, Path)):
+                self._resolved[given] = path
         if path.suffix.lower() == ".csv":
             from ..table import read_table
 

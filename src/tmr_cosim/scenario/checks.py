@@ -53,11 +53,29 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
     c.step_control()
     order = []
     if not c.errors():
-        order = stepping_order(scenario, c.interfaces, list(c.fed.values()), c.err)
+        order = _order(c, scenario, cache)
     if c.errors():
         raise ScenarioError(c.problems)
     return Checked(scenario, c.interfaces, c.paths, order, record,
                    [p for p in c.problems if p.warning], c.notes)
+
+
+def _order(c, scenario, cache) -> list:
+    """The stepping order, once per structure for a cache (a sweep's runs that differ in
+    parameters only share theirs): keyed by the blocks, their FMUs and feedthrough
+    settings, the connections fed and the algorithm; an order that reported a problem is
+    not kept."""
+    fed = list(c.fed.values())
+    memo = getattr(cache, "orders", None)
+    key = (tuple((b.name, str(c.paths.get(b.name)), b.no_feedthrough, b.no_feedthrough_lenient)
+                 for b in scenario.blocks), tuple(fed), scenario.experiment.algorithm)
+    if memo is not None and key in memo:
+        return list(memo[key])
+    before = len(c.problems)
+    order = stepping_order(scenario, c.interfaces, fed, c.err)
+    if memo is not None and len(c.problems) == before:
+        memo[key] = list(order)
+    return order
 
 
 class _Checker:
@@ -116,7 +134,6 @@ class _Checker:
     def _fmu_path(self, b, fmu_dir) -> Path | None:
         """The block's FMU file, or None (the problem reported)."""
         swapped = self.origins.get((b.name,))
-        names = locations.block_names()
         path = b.fmu_path(self.base, fmu_dir)
         if b.table:
             try:
@@ -133,6 +150,9 @@ class _Checker:
             self.err(b.name, f"fmu = {b.fmu[:60]!r}{'...' if len(b.fmu) > 60 else ''}: not a "
                      f"usable path ({exc.strerror})", origin=swapped)
             return None
+        if exists:
+            return path
+        names = locations.block_names()  # only to say what is wrong
         if b.fmu not in names and not exists and not looks_like_path(b.fmu):
             import difflib
 
