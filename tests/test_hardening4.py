@@ -1,5 +1,6 @@
 """Hardening, round three continued (issue 30): what init writes stays in its folders and
 leaves nothing half-written."""
+import os
 import subprocess
 import sys
 import tempfile
@@ -10,9 +11,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def cli(*args, timeout=300):
+def cli(*args, timeout=300, env=None):
     return subprocess.run([sys.executable, "-m", "tmr_cosim.cli", *map(str, args)],
-                          capture_output=True, text=True, cwd=ROOT, timeout=timeout)
+                          capture_output=True, text=True, cwd=ROOT, timeout=timeout, env=env)
 
 
 def _one_line_error(r, needle):
@@ -123,3 +124,11 @@ def test_a_run_leaves_nothing_behind_in_the_ffi(fmu_dir):
         r = api.simulate("paper", stop_time=0.001, fmu_dir=fmu_dir)
     assert r.record["steps_done"] == 10  # the runs ran
     assert (len(_FFI._libraries), len(_FFI._function_caches)) == before
+
+
+def test_a_full_temporary_folder_is_named_and_left_tidy(tiny_disk, tmp_path):
+    """Issue 30, item 12: a full TMPDIR (where the FMUs are unpacked)."""
+    r = cli("run", ROOT / "scenarios" / "paper.toml", "--stop-time", "0.01", "--no-plots",
+            "--out", tmp_path / "run", env=dict(os.environ, TMPDIR=str(tiny_disk)))
+    _one_line_error(r, f"error: {tiny_disk}: no space left on the device")
+    assert list(tiny_disk.iterdir()) == []  # the half-unpacked FMU removed

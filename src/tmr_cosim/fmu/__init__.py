@@ -3,6 +3,7 @@ while it runs (:mod:`.instance`, FMI 2.0 and 3.0), the variable types (:mod:`.ty
 cache that extracts each FMU once (:class:`FMUCache`)."""
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -49,7 +50,16 @@ class FMUCache:
 
         path = Path(path).resolve()
         if path not in self._dirs:
-            self._dirs[path] = extract(str(path), tempfile.mkdtemp(prefix=f"tmr_{path.stem}_"))
+            where = None
+            try:
+                where = tempfile.mkdtemp(prefix=f"tmr_{path.stem}_")
+                self._dirs[path] = extract(str(path), where)
+            except OSError as exc:  # a full or read-only temporary folder: named, and tidied
+                if where is not None:
+                    shutil.rmtree(where, ignore_errors=True)
+                folder = os.path.dirname(where) if where else tempfile.gettempdir()
+                raise OSError(exc.errno, f"{exc.strerror} (unpacking {path.name} into the "
+                              "temporary folder; TMPDIR chooses another)", folder) from None
         return self._dirs[path]
 
     def instantiate(self, name: str, path, echo_log=False, interface=None, asked=(),
