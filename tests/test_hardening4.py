@@ -132,3 +132,49 @@ def test_a_full_temporary_folder_is_named_and_left_tidy(tiny_disk, tmp_path):
             "--out", tmp_path / "run", env=dict(os.environ, TMPDIR=str(tiny_disk)))
     _one_line_error(r, f"error: {tiny_disk}: no space left on the device")
     assert list(tiny_disk.iterdir()) == []  # the half-unpacked FMU removed
+
+
+def _children(pid) -> list:
+    out = subprocess.run(["pgrep", "-P", str(pid), "-f", "spawn_main"], capture_output=True,
+                         text=True).stdout.split()
+    return [int(p) for p in out]
+
+
+def _gone(pid) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+@pytest.mark.slow
+def test_a_stopped_worker_is_not_left_behind(tmp_path):
+    """Issue 30, item 5: a SIGSTOPped sweep worker was left behind, stopped, after the sweep
+    ended.  Ended here by Ctrl-C, the code before the change (Dask's own close) also ended
+    it: this test holds the behaviour, it did not reproduce the report; close_cluster now
+    kills whatever worker is left once the cluster has closed."""
+    import signal
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "sweep", "observers",
+                          "--stop-time", "3", "--workers", "2", "--out", str(tmp_path / "s"),
+                          "--no-plots"], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 120
+        while len(_children(p.pid)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.5)
+        workers = _children(p.pid)
+        assert len(workers) == 2, "the sweep's workers did not start"
+        time.sleep(3)  # the runs under way
+        os.kill(workers[0], signal.SIGSTOP)
+        time.sleep(2)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130 and "interrupted" in err, err
+    assert all(_gone(w) for w in workers), [w for w in workers if not _gone(w)]

@@ -180,7 +180,7 @@ def _client(scheduler, workers):
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
     if caught:
-        cluster.close()
+        close_cluster(cluster)
         name = "terminated" if caught[0] == signal.SIGTERM else "interrupted"
         raise SweepInterrupted(f"{name} while the local cluster started: no run was started",
                                128 + caught[0])
@@ -248,7 +248,7 @@ class _Batch:
             logging.getLogger("distributed").setLevel(logging.CRITICAL)  # quiet teardown
             client.close()
             if cluster is not None:
-                cluster.close()
+                close_cluster(cluster)
 
     def submit(self, client, todo, blobs, per_run):
         sweep = self.sweep
@@ -289,6 +289,37 @@ class _Batch:
         where.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():
             write_bytes(where / name, data)
+
+
+def close_cluster(cluster) -> None:
+    """Close a local cluster, then end any of its worker processes still there: a worker
+    stopped by SIGSTOP (or stuck) ignores the polite way and was left behind, stopped."""
+    pids = []
+    for nanny in getattr(cluster, "workers", {}).values():
+        try:
+            pids.append(nanny.process.process.pid)
+        except AttributeError:
+            pass
+    try:
+        cluster.close(timeout=10)
+    finally:
+        for pid in pids:
+            if _child_alive(pid):
+                try:
+                    os.kill(pid, signal.SIGKILL)  # also ends a stopped process
+                except (ProcessLookupError, PermissionError):
+                    pass
+
+
+def _child_alive(pid) -> bool:
+    """Whether ``pid`` is still a running child of this process (not a zombie, not a
+    process that took over the number)."""
+    try:
+        with open(f"/proc/{int(pid)}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except (OSError, ValueError, TypeError, IndexError):
+        return False
+    return fields[0] != "Z" and int(fields[1]) == os.getpid()
 
 
 def _lost(exc) -> dict:
