@@ -178,3 +178,15 @@ def test_a_stopped_worker_is_not_left_behind(tmp_path):
             p.kill()
     assert p.returncode == 130 and "interrupted" in err, err
     assert all(_gone(w) for w in workers), [w for w in workers if not _gone(w)]
+
+
+def test_export_ssp_and_animate_on_a_full_disk_name_the_file(tiny_disk, tmp_path):
+    """Issue 30, item 12: "error: no space left on the device", naming no file."""
+    _one_line_error(cli("export-ssp", "paper", tiny_disk / "x.ssp"),
+                    f"error: {tiny_disk / 'x.ssp'}: no space left on the device")
+    run = tmp_path / "run"
+    assert cli("run", ROOT / "scenarios" / "paper.toml", "--stop-time", "0.02", "--no-plots",
+               "--quiet", "--out", run).returncode == 0
+    _one_line_error(cli("animate", run / "results.csv", "--out", tiny_disk / "a.gif"),
+                    f"error: {tiny_disk / 'a.gif'}: no space left on the device")
+    assert list(tiny_disk.iterdir()) == []  # no temporary left

@@ -39,9 +39,11 @@ def animate(res: np.ndarray, path, fps: int = 20, duration: float = 10.0,
     try:  # through a temporary file: a link at that name is replaced, never written through
         anim.save(str(tmp), writer=writer)
         os.replace(tmp, path)
+    except OSError as exc:  # named by the file it was to be, not its temporary name
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
     finally:
         tmp.unlink(missing_ok=True)
-    plt.close(fig)
+        plt.close(fig)
     return path
 
 
