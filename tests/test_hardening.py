@@ -12,6 +12,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from disks import tmpfs
 
 from tmr_cosim.results import read_results
 from tmr_cosim.scenario import ScenarioError, check, parse
@@ -157,15 +158,7 @@ def test_after_sigkill_run_json_says_running_and_the_folder_can_be_taken_over(tm
 # ------------------------------------------------------------------ a full disk
 @pytest.fixture()
 def small_disk():
-    where = Path(tempfile.mkdtemp(prefix="tmr_small_disk_"))
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(where)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        where.rmdir()
-        pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip() or r.returncode}")
-    yield where
-    subprocess.run(["umount", str(where)], capture_output=True)
-    where.rmdir()
+    yield from tmpfs("2m")
 
 
 def test_a_full_disk_is_one_line_and_the_results_end_on_a_whole_row(small_disk):

@@ -3,10 +3,10 @@ leaves nothing half-written."""
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pytest
+from disks import tmpfs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -26,15 +26,7 @@ def _one_line_error(r, needle):
 @pytest.fixture()
 def tiny_disk():
     """A 16 kB tmpfs: room for a few of init's ten files, not all."""
-    where = Path(tempfile.mkdtemp(prefix="tmr_tiny_disk_"))
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(where)],
-                       capture_output=True, text=True)
-    if r.returncode != 0:
-        where.rmdir()
-        pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip() or r.returncode}")
-    yield where
-    subprocess.run(["umount", str(where)], capture_output=True)
-    where.rmdir()
+    yield from tmpfs("16k")
 
 
 def test_init_does_not_write_through_a_linked_folder(tmp_path):
