@@ -170,25 +170,10 @@ def new_block(name: str, like: str, folder=None, fmu_dir=None) -> Path:
         raise NewBlockError(f"{target} exists: nothing was written")
     text = source(name, _interface(like, fmu_dir), like)
     folder.mkdir(parents=True, exist_ok=True)
-    _write_new(target, text)
+    from .outdir import write_bytes
+
+    try:  # whole or not at all (a full disk leaves no empty file to block the name)
+        write_bytes(target, text.encode(), replace=False)
+    except FileExistsError:  # a file appeared meanwhile: never over it
+        raise NewBlockError(f"{target} exists: nothing was written") from None
     return target
-
-
-def _write_new(target: Path, text: str) -> None:
-    """``text`` at ``target``, whole or not at all: written to a temporary name and then
-    linked to ``target``, which fails where a file appeared meanwhile (never over it); a full
-    disk leaves no empty file to block the name."""
-    import os
-
-    tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-    try:
-        tmp.unlink(missing_ok=True)
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        try:
-            os.link(tmp, target)
-        except FileExistsError:
-            raise NewBlockError(f"{target} exists: nothing was written") from None
-    finally:
-        tmp.unlink(missing_ok=True)

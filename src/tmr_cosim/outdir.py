@@ -260,10 +260,11 @@ class RunFolder:
         self.release()
 
 
-def write_bytes(path, data: bytes) -> None:
+def write_bytes(path, data: bytes, replace: bool = True) -> None:
     """``data`` at ``path``, atomically: a temporary file beside it, then a rename, so that a
     reader (or a second process writing the same file) sees the old file or the new one, never a
-    torn one."""
+    torn one.  ``replace=False``: a link instead of the rename, which raises FileExistsError
+    where a file appeared at ``path`` meanwhile (never over it)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -271,7 +272,7 @@ def write_bytes(path, data: bytes) -> None:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-        os.replace(tmp, path)
+        (os.replace if replace else os.link)(tmp, path)
     except OSError as exc:  # named by the file it was to be (a write error names none)
         raise OSError(exc.errno, exc.strerror, str(path)) from None
     finally:

@@ -219,6 +219,11 @@ def _full_panel(ax, res, name, ylabel, present, zoom):
         ax.ticklabel_format(axis="y", useOffset=False)  # no "+1" above the axis
 
 
+#: a note on a panel: in its corner (axes fraction), offset in points, on a white box
+NOTE = dict(xycoords="axes fraction", textcoords="offset points", fontsize=7,
+            bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.85))
+
+
 def _say_clipped(ax, res, present, lim, where=" (right)"):
     """Where the limits cut curves off, say so on the panel: the largest value off the scale
     and where to see it."""
@@ -227,9 +232,7 @@ def _say_clipped(ax, res, present, lim, where=" (right)"):
     if off:
         v, c = max(off)
         ax.annotate(f"{c} reaches {v:.3g} in the first {ZOOM:g} s, off this scale{where}",
-                    (0, 1), xycoords="axes fraction", xytext=(4, -10),
-                    textcoords="offset points", fontsize=7,
-                    bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.85))
+                    (0, 1), xytext=(4, -10), **NOTE)
 
 
 def _zoom_panel(zax, res, name, present):
@@ -279,7 +282,6 @@ def _errors(plt, res, out_dir, suffix, formats):
         lim = _limits(t, [res["kinematic.x_e"], res["kinematic.y_e"]], after=ZOOM)
         if lim and t[-1] > 2 * ZOOM:
             ax.set_ylim(*lim)
-        if lim and t[-1] > 2 * ZOOM:
             _say_clipped(ax, res, [("kinematic.x_e", None), ("kinematic.y_e", None)], lim,
                          where="")
         ax.set_ylabel("position errors\nin the robot's frame [m]")
@@ -307,9 +309,7 @@ def _say_first_sample(ax, t):
     if len(t) > 1 and t[1] - t[0] > 1e-3:
         ax.annotate(f"recorded every {t[1] - t[0]:.3g} s: the first {t[1] - t[0]:.3g} s lie "
                     "before the first point (--output-interval 1e-4 shows them)", (0, 0),
-                    xycoords="axes fraction", xytext=(4, 4), textcoords="offset points",
-                    fontsize=7, bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none",
-                                          alpha=0.85))
+                    xytext=(4, 4), **NOTE)
 
 
 def plot_overlay(runs: dict, out_dir, formats=("png",)) -> list[Path]:

@@ -31,12 +31,10 @@ class FMUCache:
     def interface(self, path) -> FMUInterface:
         """The FMU's interface (a ``.csv`` file: a table block's, see :mod:`tmr_cosim.table`);
         a table's is read afresh each time, since the checks narrow its column types."""
-        given = path
-        path = self._resolved.get(given) if isinstance(given, (str, Path)) else None
-        if path is None:
-            path = Path(given).resolve()
-            if isinstance(given, (str, Path)):
-                self._resolved[given] = path
+        resolved = self._resolved.get(path)
+        if resolved is None:
+            resolved = self._resolved[path] = Path(path).resolve()
+        path = resolved
         if path.suffix.lower() == ".csv":
             from ..table import read_table
 

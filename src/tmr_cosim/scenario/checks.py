@@ -153,7 +153,7 @@ class _Checker:
         if exists:
             return path
         names = locations.block_names()  # only to say what is wrong
-        if b.fmu not in names and not exists and not looks_like_path(b.fmu):
+        if b.fmu not in names and not looks_like_path(b.fmu):
             import difflib
 
             close = difflib.get_close_matches(b.fmu, names, n=1, cutoff=0.6) or \
@@ -163,15 +163,12 @@ class _Checker:
                      + f" (the blocks: {', '.join(names)}; or give a path to an .fmu file)",
                      origin=swapped)
             return None
-        if b.fmu not in names and not exists:
+        if b.fmu not in names:
             self.err(b.name, f"unknown FMU {b.fmu!r}: not one of the blocks "
                      f"({', '.join(names)}) and no file {path}", origin=swapped)
             return None
-        if not exists:
-            self.err(b.name, f"FMU {b.fmu} is not built ({path} missing): run 'tmr-cosim "
-                     "build'")
-            return None
-        return path
+        self.err(b.name, f"FMU {b.fmu} is not built ({path} missing): run 'tmr-cosim build'")
+        return None
 
     def max_step(self, b, iface):
         """A block's RK4 sub-step bound against the communication step."""

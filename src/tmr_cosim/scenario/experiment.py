@@ -58,7 +58,8 @@ class Experiment:
     stop: float = _setting(120.0, "stop time", "stop_time", "stopTime", "s")
     step: float = _setting(1e-4, "communication step", "step_size", "step", "s")
     output_interval: float = _setting(0.0, "recording interval, a multiple of the step (with "
-                                      "step control: any; 0: every step)", "output_interval", "outputInterval", "s")
+                                      "step control: any; 0: every step)", "output_interval",
+                                      "outputInterval", "s")
     algorithm: str = _setting("gauss-seidel", "coupling algorithm", "algorithm", "algorithm",
                               choices=ALGORITHMS)
     #: "linear": inputs of FMUs that declare canInterpolateInputs follow straight lines over a
