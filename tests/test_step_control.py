@@ -142,7 +142,8 @@ def test_the_step_control_table_spells_out_the_three_settings():
 def test_the_step_control_lands_on_the_output_instants(fmu_dir):
     """Issue 30, item 17: the recording follows output_interval (it recorded every accepted
     step whatever the interval said), and the steps that land on an output instant do not
-    hold the controller back: the run takes as many steps as one that records every step."""
+    hold the controller back: the run takes at most two steps more per output instant than
+    one that records every step (measured: 779 against 777)."""
     opts = dict(stop_time=0.0205, step_size=1e-4, step_tolerance=1e-3, step_min=1e-6,
                 step_max=5e-4, fmu_dir=fmu_dir, **HELD)
     every = api.simulate("paper", output_interval=0, **opts)
