@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark: ``tmr-cosim sweep FILE --dry-run`` of a large grid (every run resolved and
 checked, nothing run): the wall time of the whole command, median of ``--repeats``, per run
-and scaled to 100 000 runs.  The grid is the paper's scenario over controller.gamma x
+and scaled to 100 000 runs, and the largest resident memory of the repeats.  The grid is the paper's scenario over controller.gamma x
 controller.g3 (``--runs`` of them, default 5000), written to a temporary folder.
 
     python benchmarks/bench_dry_run.py [--runs 5000] [--repeats 3]
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import resource
 import statistics
 import subprocess
 import sys
@@ -50,8 +51,9 @@ def main():
     wall = statistics.median(walls)
     print(f"# sweep --dry-run of a {n}-run grid, {time.strftime('%Y-%m-%d')}, median of "
           f"{args.repeats}")
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # kB on Linux
     print(f"wall {wall:.2f} s ({', '.join(f'{w:.2f}' for w in walls)}); {wall / n * 1e3:.2f} ms "
-          f"per run; {wall / n * 1e5:.0f} s per 100 000 runs")
+          f"per run; {wall / n * 1e5:.0f} s per 100 000 runs; peak memory {peak:.0f} MB")
 
 
 if __name__ == "__main__":

@@ -419,18 +419,18 @@ def load_sweep(sweep, *, stop_time=None, fmu_dir=None, build=True, fmi_version=N
     from .build import ensure_built
     from .sweep import load
 
-    if build:  # the blocks the runs use, of the standard each asks for (runs not checked yet)
-        first = load(sweep, stop=stop_time, fmu_dir=fmu_dir, fmi_version=fmi_version,
-                     check_runs=False)
+    def build_blocks(scenarios):  # the built-in blocks the runs use, of their standard
         known, wanted = set(locations.block_names()), {"2": set(), "3": set()}
-        for run in first.runs:
-            for b in run.scenario.blocks:
+        for scenario in scenarios:
+            for b in scenario.blocks:
                 if b.fmu in known:
                     wanted[b.fmi_version or "2"].add(b.fmu)
         for version, names in wanted.items():
             if names:
                 ensure_built(sorted(names), dest=fmu_dir, quiet=True, fmi_version=version)
-    return load(sweep, stop=stop_time, fmu_dir=fmu_dir, fmi_version=fmi_version)
+
+    return load(sweep, stop=stop_time, fmu_dir=fmu_dir, fmi_version=fmi_version,
+                prepare=build_blocks if build else None)
 
 
 def run_sweep(sweep, *, out=None, workers=None, scheduler=None, stop_time=None,

@@ -27,6 +27,17 @@ class FMUCache:
         self._resolved: dict = {}  # a path as given -> resolved (a sweep asks 10^5 times)
         #: stepping orders by structure (:func:`tmr_cosim.scenario.checks._order`)
         self.orders: dict = {}
+        self._folders: dict = {}  # a scenario file -> the folder its relative paths start from
+
+    def folder_of(self, file) -> Path:
+        """The folder a scenario file's relative paths start from (the current folder for one
+        made in code), once per file for this cache."""
+        folder = self._folders.get(file)
+        if folder is None:
+            from ..scenario.checks import _folder_of
+
+            folder = self._folders[file] = _folder_of(file)
+        return folder
 
     def interface(self, path) -> FMUInterface:
         """The FMU's interface (a ``.csv`` file: a table block's, see :mod:`tmr_cosim.table`);

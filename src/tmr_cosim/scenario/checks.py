@@ -40,7 +40,7 @@ class Checked:
 
 def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
     """Check the scenario against its FMUs; raise :class:`ScenarioError` with every problem."""
-    c = _Checker(scenario)
+    c = _Checker(scenario, cache)
     c.blocks(cache, fmu_dir)
     scenario = c.scenario = c.experiment_from_fmus()
     check_experiment(scenario.experiment, c.err, scenario.origins)
@@ -78,13 +78,21 @@ def _order(c, scenario, cache) -> list:
     return order
 
 
+def _folder_of(file) -> Path:
+    """The folder relative paths in the scenario ``file`` start from (the current folder for
+    a scenario made in code)."""
+    return Path(file).resolve().parent if Path(file).exists() else Path.cwd()
+
+
 class _Checker:
     """The state the checks share: the problems found, the FMUs' interfaces, the inputs fed."""
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, cache=None):
         self.scenario = scenario
         self.file = scenario.file
-        self.base = Path(self.file).resolve().parent if Path(self.file).exists() else Path.cwd()
+        folder_of = getattr(cache, "folder_of", None)  # a sweep's runs share their file's
+        self.base = folder_of(self.file) if folder_of else _folder_of(self.file)
+        self.names = locations.block_names()  # once a check, not once a block
         self.origins = scenario.origins
         self.problems: list[Problem] = []
         self.interfaces, self.paths = {}, {}
@@ -134,7 +142,7 @@ class _Checker:
     def _fmu_path(self, b, fmu_dir) -> Path | None:
         """The block's FMU file, or None (the problem reported)."""
         swapped = self.origins.get((b.name,))
-        path = b.fmu_path(self.base, fmu_dir)
+        path = b.fmu_path(self.base, fmu_dir, self.names)
         if b.table:
             try:
                 if path.is_file():
@@ -152,7 +160,7 @@ class _Checker:
             return None
         if exists:
             return path
-        names = locations.block_names()  # only to say what is wrong
+        names = self.names  # only to say what is wrong
         if b.fmu not in names and not looks_like_path(b.fmu):
             import difflib
 

@@ -55,13 +55,14 @@ class Block:
     #: ("3", fmus/fmi3/<name>.fmu); "" for a path (its file says which standard it is)
     fmi_version: str = ""
 
-    def fmu_path(self, base: Path, fmu_dir: Path | None = None) -> Path:
+    def fmu_path(self, base: Path, fmu_dir: Path | None = None, names=None) -> Path:
         """Where the FMU (or a table block's CSV file) is: a block name means
-        ``fmu_dir/<name>.fmu``, else a path (relative ones from the scenario's folder)."""
+        ``fmu_dir/<name>.fmu``, else a path (relative ones from the scenario's folder).
+        ``names``: the block names, where the caller has them (else looked up)."""
         if self.table:
             path = Path(self.table).expanduser()
             return path if path.is_absolute() else (base / path)
-        if self.fmu in locations.block_names():
+        if self.fmu in (locations.block_names() if names is None else names):
             folder = Path(fmu_dir or locations.fmu_dir())
             return (folder / "fmi3" if self.fmi_version == "3" else folder) / f"{self.fmu}.fmu"
         path = Path(self.fmu)

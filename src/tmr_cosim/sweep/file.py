@@ -46,9 +46,11 @@ class Sweep:
 
 
 def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True,
-         fmi_version=None) -> Sweep:
+         fmi_version=None, prepare=None) -> Sweep:
     """Read and check a sweep file; raise :class:`ScenarioError` with every problem.
-    ``fmi_version`` (2 or 3): the base scenarios' built-in blocks as FMUs of that standard."""
+    ``fmi_version`` (2 or 3): the base scenarios' built-in blocks as FMUs of that standard.
+    ``prepare``: called with every run's scenario once they are made, before the runs are
+    keyed (with their FMUs' hashes) and checked (load_sweep builds the FMUs they use)."""
     from .. import locations
     from ..fmu import FMUCache
     from ..load import read_text_file, resolve
@@ -56,7 +58,7 @@ def load(path, cache=None, fmu_dir=None, stop=None, check_runs=True,
 
     path = resolve(path, "sweeps")
     loader = _Loader(path, cache or FMUCache(), fmu_dir or locations.fmu_dir())
-    loader.fmi_version = fmi_version
+    loader.fmi_version, loader.prepare = fmi_version, prepare
     data = load_toml(read_text_file(path, WHAT), loader.file, WHAT)
     return loader.sweep(data, stop, check_runs)
 
@@ -69,7 +71,7 @@ class _Loader:
         self.cache, self.fmu_dir = cache, fmu_dir
         self.problems: list = []
         self.bases: dict = {}  # name as written -> (Scenario, its path)
-        self.fmi_version = None  # load()'s
+        self.fmi_version = self.prepare = None  # load()'s
 
     def err(self, where, message):
         self.problems.append(Problem(self.file, where, message))
@@ -320,13 +322,17 @@ class _Loader:
 
     # --------------------------------------------------------------- runs
     def runs(self, base, groups, experiment, fixed, metrics, threshold) -> list:
-        runs, hashes = [], FileHashes(self.fmu_dir)
+        made = []
         for index, (g, z, r) in enumerate(itertools.product(*groups)):
             values = {**g, **z, **r}
             run_base = self.bases[values[SCENARIO_KEY]][0] if SCENARIO_KEY in values else base
-            sc = apply(run_base, values, self.file, f"run {index}:", experiment, fixed)
-            runs.append(Run(index, values, sc, run_key(sc, metrics, threshold, hashes.of(sc))))
-        return runs
+            made.append((values, apply(run_base, values, self.file, f"run {index}:",
+                                       experiment, fixed)))
+        if self.prepare is not None:
+            self.prepare([sc for _, sc in made])
+        hashes = FileHashes(self.fmu_dir)
+        return [Run(index, values, sc, run_key(sc, metrics, threshold, hashes.of(sc)))
+                for index, (values, sc) in enumerate(made)]
 
     def check_runs(self, runs):
         for run in runs:

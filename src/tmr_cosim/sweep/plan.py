@@ -139,10 +139,12 @@ class FileHashes:
     check says what is wrong with it."""
 
     def __init__(self, fmu_dir):
-        self.fmu_dir, self.by_block, self.by_path = fmu_dir, {}, {}
+        self.fmu_dir, self.by_block, self.by_path, self.folders = fmu_dir, {}, {}, {}
 
     def of(self, scenario: Scenario) -> tuple:
-        base = Path(scenario.file).resolve().parent
+        base = self.folders.get(scenario.file)
+        if base is None:
+            base = self.folders[scenario.file] = Path(scenario.file).resolve().parent
         return tuple((b.name, self._block(b, base)) for b in scenario.blocks)
 
     def _block(self, block, base) -> str:
