@@ -182,3 +182,32 @@ def test_export_ssp_and_animate_on_a_full_disk_name_the_file(tiny_disk, tmp_path
     _one_line_error(cli("animate", run / "results.csv", "--out", tiny_disk / "a.gif"),
                     f"error: {tiny_disk / 'a.gif'}: no space left on the device")
     assert list(tiny_disk.iterdir()) == []  # no temporary left
+
+
+def test_a_dry_run_makes_keys_and_checks_each_run_once(fmu_dir, tmp_path, monkeypatch):
+    """Issue 30, item 4: load_sweep loaded the whole sweep twice (once to learn which FMUs
+    to build), keying every run twice; and each run's check looked the block names up once a
+    block (each lookup stats the blocks folders)."""
+    from tmr_cosim import api, locations
+    from tmr_cosim.sweep import file
+
+    sweep = tmp_path / "g.toml"
+    sweep.write_text(f'scenario = "{ROOT / "scenarios" / "paper.toml"}"\nmetrics = ["iae_znn_v"]'
+                     '\n[grid]\n"controller.gamma" = [100.0, 150.0, 200.0]\n'
+                     'observer = ["FTESO", "LESO"]\n')
+    calls = {"key": 0, "check": 0, "names": 0}
+
+    def counted(name, function):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return function(*args, **kwargs)
+        return wrapper
+
+    monkeypatch.setattr(file, "run_key", counted("key", file.run_key))
+    monkeypatch.setattr(file, "check", counted("check", file.check))
+    monkeypatch.setattr(locations, "block_names", counted("names", locations.block_names))
+    spec = api.load_sweep(sweep, fmu_dir=fmu_dir)
+    assert len(spec.runs) == 6 and len({r.key for r in spec.runs}) == 6
+    assert calls["key"] == 6 and calls["check"] == 6, calls
+    blocks = len(spec.runs[0].scenario.blocks)
+    assert calls["names"] < blocks * len(spec.runs), calls  # was one a block per run and more
