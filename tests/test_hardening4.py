@@ -211,3 +211,39 @@ def test_a_dry_run_makes_keys_and_checks_each_run_once(fmu_dir, tmp_path, monkey
     assert calls["key"] == 6 and calls["check"] == 6, calls
     blocks = len(spec.runs[0].scenario.blocks)
     assert calls["names"] < blocks * len(spec.runs), calls  # was one a block per run and more
+
+
+@pytest.mark.slow
+def test_the_local_workers_keep_no_profile_of_every_run(monkeypatch):
+    """Issue 30, item 16: a sweep worker grew 150 kB a run (600 runs of 1 ms: 111 to 213 MB):
+    Dask's statistical profiler kept a call tree a second and one per task for 1000 s.  The
+    local cluster's workers start without it; the environment variable turns it back on."""
+    from tmr_cosim.sweep import runner
+
+    def sampled(seconds):  # a task long enough for the profiler to sample it
+        import time
+
+        time.sleep(seconds)
+        return seconds
+
+    def history(dask_worker):
+        import dask
+
+        return (dask.config.get("distributed.worker.profile.enabled"),
+                len(dask_worker.profile_history), len(dask_worker.profile_keys_history))
+
+    name = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"
+    monkeypatch.delenv(name, raising=False)
+    for asked, enabled in ((None, False), ("true", True)):
+        if asked:
+            monkeypatch.setenv(name, asked)
+        client, cluster = runner._client(None, 1)
+        try:
+            assert client.submit(sampled, 2.5, pure=False).result() == 2.5
+            (on, kept, per_task), = client.run(history).values()
+        finally:
+            client.close()
+            runner.close_cluster(cluster)
+        assert on is enabled, asked
+        assert (kept > 0 and per_task > 0) if enabled else (kept == 0 and per_task == 0), \
+            (asked, kept, per_task)

@@ -172,7 +172,7 @@ def _client(scheduler, workers):
         # the workers log nothing below CRITICAL: a run's failure comes back with its future
         # (and a dead worker is said so), while a worker whose heartbeat meets the closed
         # scheduler after SIGTERM logged a traceback at ERROR
-        with _main_script_hidden():
+        with _main_script_hidden(), _no_worker_profiler():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=":0", silence_logs=50)
     finally:
@@ -185,6 +185,26 @@ def _client(scheduler, workers):
         raise SweepInterrupted(f"{name} while the local cluster started: no run was started",
                                128 + caught[0])
     return Client(cluster), cluster
+
+
+#: the environment variable that turns the local workers' statistical profiler back on
+PROFILE_ENV = "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED"
+
+
+@contextlib.contextmanager
+def _no_worker_profiler():
+    """The local cluster's workers start without Dask's statistical profiler, unless
+    ``$DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED`` asks for it: sampling every 10 ms, it
+    keeps a call tree a second, and one per task, for the last 1000 s; a sweep of 1-ms runs
+    grew its worker by 150 kB a run (docs/sweeps.md).  The workers take the configuration
+    in force when their nannies are made."""
+    import dask
+
+    if os.environ.get(PROFILE_ENV):
+        yield
+        return
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        yield
 
 
 @contextlib.contextmanager
