@@ -122,7 +122,8 @@ def test_a_full_temporary_folder_is_named_and_left_tidy(tiny_disk, tmp_path):
     """Issue 30, item 12: a full TMPDIR (where the FMUs are unpacked)."""
     r = cli("run", ROOT / "scenarios" / "paper.toml", "--stop-time", "0.01", "--no-plots",
             "--out", tmp_path / "run", env=dict(os.environ, TMPDIR=str(tiny_disk)))
-    _one_line_error(r, f"error: {tiny_disk}: no space left on the device")
+    _one_line_error(r, f"error: {tiny_disk}: no space left on the device (unpacking ")
+    assert "TMPDIR chooses another" in r.stderr  # the hint was dropped by the one-line form
     assert list(tiny_disk.iterdir()) == []  # the half-unpacked FMU removed
 
 

@@ -68,9 +68,14 @@ FILE_ERRORS = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EACCE
 
 
 def file_error(exc: OSError) -> str:
-    """The one line for an OSError of :data:`FILE_ERRORS`: the file, then the reason."""
+    """The one line for an OSError of :data:`FILE_ERRORS`: the file, then the reason, then
+    what the raiser added to the system's message (e.g. "(unpacking X into the temporary
+    folder; TMPDIR chooses another)")."""
     where = f"{exc.filename}: " if exc.filename else ""
-    return f"{where}{_reason(exc)}"
+    plain = os.strerror(exc.errno) if exc.errno else ""
+    added = exc.strerror[len(plain):] if plain and exc.strerror and \
+        exc.strerror.startswith(plain) else ""
+    return f"{where}{_reason(exc)}{added}"
 
 
 def _alive(pid: int) -> bool:
