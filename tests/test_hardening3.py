@@ -380,6 +380,34 @@ def test_the_time_limit_ends_a_run_whose_fmu_never_returns(sleeping_observer, tm
         record["error"]
 
 
+@pytest.mark.slow
+def test_a_sweep_row_says_its_run_passed_its_time_limit_in_a_call_that_never_returned(
+        sleeping_observer, tmp_path):
+    """Issue 30, item 2: a sweep's run past its run_timeout inside an FMU call that never
+    returns ends its worker; its row said only "its worker died (... a crash or a kill)" and
+    the run's temporary folder was left behind.  The row says the time limit and the call;
+    the folder is removed."""
+    import csv
+
+    sweep = tmp_path / "stuck.toml"
+    sweep.write_text(f'name = "stuck"\nscenario = "{PAPER}"\nmetrics = ["iae_znn_v"]\n'
+                     f'run_timeout = 2\n[experiment]\nstop = 0.05\n[grid]\n'
+                     f'observer = ["{sleeping_observer}"]\n')
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    r = cli("sweep", sweep, "--workers", "1", "--out", tmp_path / "sw", "--no-plots",
+            env=dict(os.environ, TMPDIR=str(tmp)), timeout=120)
+    assert r.returncode == 0, r.stderr
+    (row,) = list(csv.DictReader((tmp_path / "sw" / "sweep.csv").open()))
+    assert row["status"] == "failed"
+    assert row["error"] == ("the run took more than its time limit of 2 s of wall time: "
+                            "observer did not return from fmi2DoStep in the step from "
+                            "t = 0.005 s; its worker was ended (a call that does not return "
+                            "cannot be unwound)"), row["error"]
+    assert "row kept in" not in r.stderr, r.stderr  # the row says it, not a stale path
+    assert not list(tmp.glob("tmr_sweep_*")), list(tmp.iterdir())
+
+
 # ------------------------------------------------------------------ 10. one folder, one run
 def test_threads_of_one_process_cannot_share_an_output_folder(tmp_path):
     import threading

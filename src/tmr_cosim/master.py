@@ -209,6 +209,8 @@ class Execution:
         self.overwrite = overwrite
         #: seconds of wall time the stepping may take (a sweep's run_timeout); None: no limit
         self.time_limit = time_limit
+        #: the watchdog's message goes here, not to stderr, before it ends the process (sweeps)
+        self.last_words = None
         #: the algorithm stepping the run (see tmr_cosim.algorithm)
         self.algorithm = for_scenario(checked)
         #: the FMU instances by block name, while the run lasts
@@ -262,7 +264,7 @@ class Execution:
         if self.time_limit is not None:
             obs.append(TimeLimitWatch(self.time_limit))
         # last, so that its finished() comes first: a run that ends itself is not ended again
-        return obs + self._extra_observers + [Watchdog(self.time_limit)]
+        return obs + self._extra_observers + [Watchdog(self.time_limit, self.last_words)]
 
     def _interrupted(self, signum, t):
         raise Interrupted(signum, t, self.results_path)

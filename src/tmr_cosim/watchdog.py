@@ -39,8 +39,11 @@ class Watchdog(Observer):
     """See the module docstring.  ``time_limit``: seconds of wall time the stepping may take
     (None: none)."""
 
-    def __init__(self, time_limit: float | None = None):
+    def __init__(self, time_limit: float | None = None, last_words=None):
+        """``last_words``: called with the message, instead of printing it, just before the
+        process is ended (a sweep's run tells its scheduler why its worker is about to end)."""
         self.time_limit, self.execution = time_limit, None
+        self.last_words = last_words
         self.done = threading.Event()
         self.deadline = None
         self.pipe = self.old_fd = None
@@ -143,7 +146,10 @@ class Watchdog(Observer):
         kept = (f"; {rows} row{'' if rows == 1 else 's'} kept in {ex.results_path}"
                 if ex.results_path else "")
         try:
-            print(f"error: {message}; the run was ended there{kept}", file=sys.stderr,
-                  flush=True)
+            if self.last_words is not None:  # whoever asked says it (a sweep: in its row)
+                self.last_words(message)
+            else:
+                print(f"error: {message}; the run was ended there{kept}", file=sys.stderr,
+                      flush=True)
         finally:
             os._exit(code)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import shutil
 import signal
 import sys
 import tempfile
@@ -87,8 +88,10 @@ def _execute(row, checked, out, cache, metrics, threshold, time_limit, keep):
     from ..master import Execution, NonFiniteError, RunError
 
     try:
-        result = Execution(checked, out, cache=cache, quiet=True, metrics=metrics,
-                           threshold=threshold, time_limit=time_limit).run()
+        execution = Execution(checked, out, cache=cache, quiet=True, metrics=metrics,
+                              threshold=threshold, time_limit=time_limit)
+        execution.last_words = _tell_the_sweep(out.parent)
+        result = execution.run()
         row["metrics"] = result.metrics
     except RunError as exc:
         cause = exc.__cause__
@@ -290,8 +293,8 @@ class _Batch:
             run = self.futures.pop(fut)  # a future held keeps its result on the worker
             try:
                 result = fut.result()
-            except Exception as exc:  # the worker died (a crash), or was lost
-                result = _lost(exc)
+            except Exception as exc:  # the worker died (a crash, its watchdog), or was lost
+                result = _lost(exc, _last_words(fut))
             fut.release()
             self.table.append(table_row(self.sweep, run, result))
             if self.keep_runs and result.get("files"):
@@ -309,6 +312,42 @@ class _Batch:
         where.mkdir(parents=True, exist_ok=True)
         for name, data in files.items():
             write_bytes(where / name, data)
+
+
+#: the Dask event topic of a run whose worker its watchdog is about to end
+ENDED_TOPIC = "tmr-cosim-run-ended"
+
+
+def _tell_the_sweep(folder: Path):
+    """On a Dask worker, the watchdog's last words for the run of the current task: the
+    message, logged to the scheduler as an event under the task's key, so that its row says
+    why the worker ended rather than only that it died; the run's temporary ``folder``
+    removed (the process ends without unwinding).  None elsewhere."""
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+        key = worker.get_current_task()
+    except (ImportError, ValueError, AttributeError):  # not in a Dask task
+        return None
+
+    def tell(message):
+        worker.log_event(ENDED_TOPIC, {"key": str(key), "error": message})
+        shutil.rmtree(folder, ignore_errors=True)
+        time.sleep(0.5)  # the worker's batched stream sends every few milliseconds
+
+    return tell
+
+
+def _last_words(fut) -> str | None:
+    """What the watchdog of the run of ``fut`` said before it ended the worker, if it did."""
+    try:
+        events = fut.client.get_events(ENDED_TOPIC)
+    except Exception:  # the scheduler is gone: no more to learn
+        return None
+    said = [msg.get("error") for _, msg in events
+            if isinstance(msg, dict) and msg.get("key") == str(fut.key)]
+    return said[-1] if said else None
 
 
 def close_cluster(cluster) -> None:
@@ -342,12 +381,16 @@ def _child_alive(pid) -> bool:
     return fields[0] != "Z" and int(fields[1]) == os.getpid()
 
 
-def _lost(exc) -> dict:
-    """The result of a run whose worker died or failed."""
+def _lost(exc, last_words=None) -> dict:
+    """The result of a run whose worker died or failed; ``last_words``: what the run's
+    watchdog said before it ended the worker (a call that never returned)."""
     name = type(exc).__name__
     why = ("its worker died (the process running it ended: a crash or a kill)"
            if "Cancelled" in name or "forgotten" in str(exc) or "KilledWorker" in name else
            f"the worker running it failed ({name}: {exc})")
+    if last_words:
+        why = (f"{last_words}; its worker was ended (a call that does not return cannot be "
+               "unwound)")
     return {"status": "failed", "error": why, "diverged_at": None, "metrics": {}, "files": {},
             "wall_time_s": float("nan")}
 
