@@ -248,3 +248,42 @@ def test_the_local_workers_keep_no_profile_of_every_run(monkeypatch):
         assert on is enabled, asked
         assert (kept > 0 and per_task > 0) if enabled else (kept == 0 and per_task == 0), \
             (asked, kept, per_task)
+
+
+def test_the_local_workers_start_with_sigint_blocked():
+    """Issue 30, item 5 (found by tests/probes.py): the workers took a terminal's Ctrl-C (a
+    KeyboardInterrupt traceback each, or "Nanny failed to start"): multiprocessing's resource
+    tracker, started by the first spawn, unblocked SIGINT in Dask's loop thread, which then
+    spawned every worker with it unblocked."""
+    from tmr_cosim.sweep import runner
+
+    def blocked():
+        with open("/proc/self/status") as f:
+            mask = next(int(line.split()[1], 16) for line in f if line.startswith("SigBlk"))
+        return bool(mask & (1 << (2 - 1)))  # SIGINT is signal 2
+
+    client, cluster = runner._client(None, 2)
+    try:
+        assert list(client.run(blocked).values()) == [True, True]
+    finally:
+        client.close()
+        runner.close_cluster(cluster)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("after", [1.5, 4.0])
+def test_a_terminals_ctrl_c_stops_a_sweep_in_one_line(tmp_path, after):
+    """Ctrl-C in a terminal goes to the whole process group, the workers too."""
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "sweep", "observers",
+                             "--workers", "2", "--no-plots", "--out", str(tmp_path / "sw")],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    time.sleep(after)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    lines = [ln for ln in err.splitlines() if not ln.startswith("progress: ")]
+    assert proc.returncode == 130, err
+    assert len(lines) == 1 and lines[0].startswith("error: interrupted"), err

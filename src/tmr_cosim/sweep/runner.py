@@ -166,7 +166,14 @@ def _client(scheduler, workers):
     # terminal stops this process only, which stops the sweep in order, instead of every worker
     # printing its traceback.  Here it is blocked, not ignored, while the cluster starts: a
     # Ctrl-C then waits and is taken when it is unblocked (ignored, it was lost, and the whole
-    # sweep ran); a SIGTERM meanwhile is noted by the handler
+    # sweep ran); a SIGTERM meanwhile is noted by the handler.  multiprocessing's resource
+    # tracker is started first, here: started by the first worker's spawn, it unblocks SIGINT
+    # in the thread that spawns (Dask's loop thread, which then spawns every worker), and
+    # every worker took a terminal's Ctrl-C (a KeyboardInterrupt traceback each, or "Nanny
+    # failed to start")
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
     caught = []
     handlers = {sig: signal.signal(sig, lambda signum, frame: caught.append(signum))
                 for sig in (signal.SIGINT, signal.SIGTERM)} if threading_main() else {}
