@@ -256,7 +256,12 @@ def read_model(path):
     (b"\xff\xfe" + "name = 'x'".encode("utf-16-le"), "is UTF-16 text; scenario and sweep "
                                                      "files are UTF-8: save it as UTF-8"),
     (b"a = " + b"[" * 100000 + b"]" * 100000, "tables or arrays nested too deeply"),
-    (b"[experiment]\nstop = " + b"9" * 5000, "an integer of more digits than can be read"),
+    (b"[experiment]\nstop = " + b"9" * 5000, "an integer of more digits than can be read "
+                                            "at line 2 (stop)"),
+    (b"\xff\xfe\x00\x00" + "name = 'x'".encode("utf-32-le"), "is UTF-32 text; scenario"),
+    ("name = 'x'".encode("utf-16-be"), "is UTF-16 text without a byte-order mark; scenario"),
+    ("name = 'x'".encode("utf-16-le"), "is UTF-16 text without a byte-order mark; scenario"),
+    ("name = 'x'".encode("utf-32-be"), "is UTF-32 text without a byte-order mark; scenario"),
     (b"name = 'caf\xe9'", "not UTF-8 text (byte 11 is 0xe9)"),
 ])
 @pytest.mark.slow

@@ -35,8 +35,8 @@ MAX_FILE_BYTES = 16 << 20
 
 def read_text_file(path, what: str = "the scenario") -> str:
     """The text of a scenario or sweep file: a regular file (not a FIFO or a device) of at most
-    :data:`MAX_FILE_BYTES`, UTF-8 (with or without a byte-order mark; UTF-16 is named as
-    such).  Every failure is a :class:`ScenarioError` naming the file."""
+    :data:`MAX_FILE_BYTES`, UTF-8 (with or without a byte-order mark; UTF-16 and UTF-32 are
+    named as such, with or without one).  Every failure is a :class:`ScenarioError` naming the file."""
     import stat
 
     path = Path(path)
@@ -59,8 +59,9 @@ def read_text_file(path, what: str = "the scenario") -> str:
             data = f.read(MAX_FILE_BYTES + 1)
     except OSError as exc:
         raise fail(f"cannot read: {exc.strerror or exc}") from None
-    if data[:2] in (b"\xff\xfe", b"\xfe\xff"):
-        raise fail("is UTF-16 text; scenario and sweep files are UTF-8: save it as UTF-8")
+    wide = _wide_encoding(data[:400])
+    if wide:
+        raise fail(f"is {wide}; scenario and sweep files are UTF-8: save it as UTF-8")
     if data[:3] == b"\xef\xbb\xbf":
         data = data[3:]  # a UTF-8 byte-order mark, as some editors write: harmless
     try:
@@ -68,6 +69,25 @@ def read_text_file(path, what: str = "the scenario") -> str:
     except UnicodeDecodeError as exc:
         raise fail(f"not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x}); scenario "
                    "and sweep files are UTF-8") from None
+
+
+def _wide_encoding(head: bytes) -> str | None:
+    """The name of a UTF-16 or UTF-32 encoding the start of a file is in, by its byte-order
+    mark or, without one, by where its NUL bytes fall (TOML text has none); None otherwise."""
+    if head.startswith((b"\xff\xfe\x00\x00", b"\x00\x00\xfe\xff")):
+        return "UTF-32 text"
+    if head[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return "UTF-16 text"
+    n = len(head) // 4 * 4
+    if n == 0 or b"\x00" not in head:
+        return None
+    zeros = [head[k:n:4].count(0) for k in range(4)]
+    quads = n // 4
+    if zeros[1] == zeros[2] == quads and quads in (zeros[0], zeros[3]):
+        return "UTF-32 text without a byte-order mark"
+    if sum(zeros[0::2]) > quads or sum(zeros[1::2]) > quads:  # one of each pair of bytes
+        return "UTF-16 text without a byte-order mark"
+    return None
 
 
 def read(path) -> Scenario:

@@ -40,7 +40,20 @@ def load_toml(text: str, file: str, what: str = "the scenario") -> dict:
     except ValueError as exc:  # e.g. an integer of more than 4300 digits
         message = str(exc)
         if "integer string conversion" in message:
-            message = ("an integer of more digits than can be read (Python reads up to 4300); "
-                       "no parameter needs one")
+            message = (f"an integer of more digits than can be read{_where_long(text)} "
+                       "(Python reads up to 4300); no parameter needs one")
         raise ScenarioError([Problem(file, "TOML", message)], what) from None
 
+
+
+def _where_long(text: str) -> str:
+    """Where the first integer of over 4300 digits is: " at line N (key)", or ""."""
+    import re
+
+    found = re.search(r"[0-9][0-9_]{4300,}", text)
+    if not found:
+        return ""
+    start = text.rfind("\n", 0, found.start()) + 1
+    line = text.count("\n", 0, found.start()) + 1
+    key = re.match(r"\s*([A-Za-z0-9_.\"'-]+)\s*=", text[start:found.start()])
+    return f" at line {line}" + (f" ({key.group(1).strip()})" if key else "")
