@@ -195,8 +195,12 @@ def test_run_sweep_says_workers_must_be_a_whole_number():
     import tmr_cosim
     from tmr_cosim.scenario import ScenarioError
 
-    with pytest.raises(ScenarioError, match="must be a whole number .1 or more., not str '2'"):
+    with pytest.raises(ScenarioError, match="must be a whole number .1 or more., not str '2'") \
+            as raised:
         tmr_cosim.run_sweep("observers", workers="2", stop_time=0.01)
+    # in the caller's words, not the command line's (found by rerunning the probes)
+    assert str(raised.value).splitlines()[1].strip().startswith("arguments: workers='2': "), \
+        str(raised.value)
 
 
 # ------------------------------------------------------------------ 6. resume and changed FMUs

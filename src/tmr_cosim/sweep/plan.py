@@ -175,5 +175,9 @@ def check_workers(workers) -> None:
         return
     what = "must be 1 or more" if isinstance(workers, int) else \
         f"must be a whole number (1 or more), not {type(workers).__name__} {workers!r}"
-    raise ScenarioError([Problem("command line", f"--workers {workers}",
-                                 f"the number of worker processes {what}")], "the command line")
+    from ..outdir import WORDS
+
+    where = ("command line", f"--workers {workers}") if WORDS["cli"] else \
+        ("arguments", f"workers={workers!r}")  # in the caller's words, as api.said
+    raise ScenarioError([Problem(*where, f"the number of worker processes {what}")],
+                        f"the {where[0]}")
