@@ -287,3 +287,24 @@ def test_a_terminals_ctrl_c_stops_a_sweep_in_one_line(tmp_path, after):
     lines = [ln for ln in err.splitlines() if not ln.startswith("progress: ")]
     assert proc.returncode == 130, err
     assert len(lines) == 1 and lines[0].startswith("error: interrupted"), err
+
+
+def test_a_sigterm_before_a_runs_own_handler_releases_its_folder(tmp_path):
+    """Found by rerunning the probes (issue 22, item 7): SIGTERM in the moment between taking
+    an output folder and the run's own handler (0.7 s into a sweep) ended the process at once
+    (Python's default), leaving the folder's lock.  The CLI unwinds it like Ctrl-C."""
+    script = tmp_path / "term.py"
+    script.write_text(
+        "import os, signal, sys\nfrom tmr_cosim import cli, master\n"
+        "observers = master.Execution._observers\n"
+        "def made(self, *a, **k):\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)  # the folder held, no handler of the run's\n"
+        "    return observers(self, *a, **k)\n"
+        "master.Execution._observers = made\n"
+        "sys.argv = ['tmr-cosim', 'run', 'paper', '--stop-time', '0.01', '--no-plots', "
+        "'--out', sys.argv[1]]\ncli.entry_point()\n")
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, str(script), str(out)], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 143 and r.stderr.strip() == "terminated", (r.returncode, r.stderr)
+    assert not (out / ".tmr-cosim.lock").exists()

@@ -358,9 +358,10 @@ def main(argv=None) -> int:
     import os
 
     from .cli_options import negative_numbers, take_fmu_dir
-    from .outdir import speak_as_cli
+    from .outdir import speak_as_cli, unwind_on_sigterm
 
     speak_as_cli()  # remedies name --out and --force, not the API's out= and force=True
+    unwind_on_sigterm()  # a SIGTERM before a command's own handler releases what it holds
 
     # the CLI draws into files only (a library user keeps their backend); matplotlib itself
     # is imported only by the commands that draw
@@ -386,9 +387,9 @@ def main(argv=None) -> int:
         return 2
     try:
         return COMMANDS[args.command](args)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (outdir.Terminated)
+        print(getattr(exc, "word", "interrupted"), file=sys.stderr)
+        return getattr(exc, "exit_code", 130)
     except BrokenPipeError:  # the reader went away (`tmr-cosim info FTESO | head`)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

@@ -48,6 +48,26 @@ def _own_names():
     yield "runs"
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM before a command's own handler: unwound like Ctrl-C, so that the finally blocks
+    release the output folder's lock and remove temporary files (Python's default ends the
+    process where it stands); said "terminated", exit status 143."""
+
+    word, exit_code = "terminated", 143
+
+
+def unwind_on_sigterm() -> None:
+    """SIGTERM raises :class:`Terminated` in the main thread from now on (the CLI's start;
+    a run's and a sweep's own handlers take over while they run, and give it back)."""
+    import signal
+
+    def terminated(signum, frame):
+        raise Terminated()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, terminated)
+
+
 class OutputError(RuntimeError):
     """An output folder that cannot be used; the message says why and what to do."""
 
