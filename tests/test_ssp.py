@@ -117,3 +117,27 @@ def test_libcosim_runs_the_exported_scenario_like_our_jacobi_master(fmu_dir, fmu
     # our default Gauss-Seidel differs by the one-step lag only: far less than the state
     gs_v = abs(ours["gauss-seidel"]["robot.v"] - theirs["robot.v"])
     assert 0 < gs_v < 1e-2 * abs(theirs["robot.v"])
+
+
+def test_export_never_replaces_a_package_written_meanwhile(fmu_dir, fmu_cache, tmp_path,
+                                                             monkeypatch):
+    """Issue 30, item 11 (rerun by tests/probes.py: three export-ssp at once, two succeeded):
+    the name was checked, then the package renamed over whatever had appeared there."""
+    import tmr_cosim.ssp as ssp
+    from tmr_cosim.outdir import OutputError
+
+    target = tmp_path / "x.ssp"
+    build = ssp.build_ssd
+
+    def meanwhile(checked):  # another export finishes between the check and the write
+        target.write_bytes(b"the other one")
+        return build(checked)
+
+    monkeypatch.setattr(ssp, "build_ssd", meanwhile)
+    checked = check(read(ROOT / "scenarios" / "paper.toml"), fmu_cache, fmu_dir)
+    with pytest.raises(OutputError, match="x.ssp exists .written meanwhile"):
+        export_ssp(checked, target)
+    assert target.read_bytes() == b"the other one"
+    assert [p.name for p in tmp_path.iterdir()] == ["x.ssp"]  # no temporary file left
+    export_ssp(checked, target, force=True)  # with force it is replaced
+    assert zipfile.is_zipfile(target)

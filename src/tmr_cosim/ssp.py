@@ -181,7 +181,11 @@ def export_ssp(checked, out_path, force: bool = False) -> Path:
             if arcname not in written:
                 zf.write(checked.paths[block], arcname)
                 written.add(arcname)
-    write_bytes(out_path, buf.getvalue())  # atomic; never through a link at that name
+    try:  # atomic, never through a link at that name; without force never over a file
+        write_bytes(out_path, buf.getvalue(), replace=force)  # that appeared meanwhile
+    except FileExistsError:
+        raise OutputError(f"{out_path} exists (written meanwhile by another process); "
+                          "choose another name, or add --force to replace it") from None
     return out_path
 
 
