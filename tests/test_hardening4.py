@@ -308,3 +308,24 @@ def test_a_sigterm_before_a_runs_own_handler_releases_its_folder(tmp_path):
                        timeout=120)
     assert r.returncode == 143 and r.stderr.strip() == "terminated", (r.returncode, r.stderr)
     assert not (out / ".tmr-cosim.lock").exists()
+
+
+def test_a_local_cluster_that_cannot_start_is_one_line(tmp_path, monkeypatch, capsys):
+    """Found by rerunning the probes (issue 30, item 14's SIGKILLed worker, killed while the
+    cluster started): "internal error: RuntimeError: Nanny failed to start."."""
+    import distributed
+
+    from tmr_cosim import cli
+
+    def failing(**kwargs):
+        raise RuntimeError("Nanny failed to start.")
+
+    monkeypatch.setattr(distributed, "LocalCluster", failing)
+    code = cli.main(["sweep", "observers", "--stop-time", "0.01", "--workers", "1",
+                     "--no-plots", "--out", str(tmp_path / "sw")])
+    err = capsys.readouterr().err.strip()
+    assert code == 1, err
+    assert err == ("error: the local Dask cluster did not start (Nanny failed to start.): a "
+                   "worker process ended while it started; nothing was run: run the command "
+                   "again"), err
+    assert not (tmp_path / "sw" / ".tmr-cosim.lock").exists()

@@ -56,7 +56,7 @@ _ERRORS = {"ScenarioError": "scenario", "Problem": "scenario", "RunError": "mast
            "Interrupted": "master", "FMUCallError": "fmu", "UnsupportedFMU": "fmu",
            "BuildError": "build", "DamagedFMU": "build", "OutputError": "outdir",
            "SweepInterrupted": "sweep", "NonFiniteError": "plan", "TableError": "table",
-           "NewBlockError": "newblock"}
+           "NewBlockError": "newblock", "ClusterError": "sweep"}
 __all__ = list(_API) + list(_ERRORS)
 
 

@@ -344,7 +344,8 @@ COMMANDS = {"new-block": cmd_new_block, "scenarios": cmd_scenarios, "init": cmd_
 #: ScenarioError, UnsupportedFMU, TableError and DamagedFMU are, and FileNotFoundError):
 #: (module, class), looked up only where the module was imported (else none was raised)
 ONE_LINE = (("tmr_cosim.master", "RunError"), ("tmr_cosim.fmu.instance", "FMUCallError"),
-            ("tmr_cosim.build", "BuildError"), ("tmr_cosim.outdir", "OutputError"))
+            ("tmr_cosim.build", "BuildError"), ("tmr_cosim.outdir", "OutputError"),
+            ("tmr_cosim.sweep.runner", "ClusterError"))
 #: the interruptions, with their own exit status (``exit_code``)
 STOPPED = (("tmr_cosim.master", "Interrupted"), ("tmr_cosim.sweep.runner", "SweepInterrupted"))
 

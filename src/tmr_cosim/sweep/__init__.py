@@ -52,9 +52,10 @@ from __future__ import annotations
 from .figures import plot_sweep
 from .file import MAX_RUNS, WHAT, Run, Sweep, load
 from .plan import SCENARIO_KEY, apply, run_key
-from .runner import SweepInterrupted, run_sweep, run_task, threading_main
+from .runner import ClusterError, SweepInterrupted, run_sweep, run_task, threading_main
 from .table import SweepTable, dry_run_text, read_table
 
-__all__ = ["MAX_RUNS", "SCENARIO_KEY", "WHAT", "Run", "Sweep", "SweepInterrupted",
+__all__ = ["MAX_RUNS", "SCENARIO_KEY", "WHAT", "ClusterError", "Run", "Sweep",
+           "SweepInterrupted",
            "SweepTable", "apply", "dry_run_text", "load", "plot_sweep", "read_table",
            "run_key", "run_sweep", "run_task", "threading_main"]

@@ -182,19 +182,37 @@ def _client(scheduler, workers):
         # the workers log nothing below CRITICAL: a run's failure comes back with its future
         # (and a dead worker is said so), while a worker whose heartbeat meets the closed
         # scheduler after SIGTERM logged a traceback at ERROR
-        with _main_script_hidden(), _no_worker_profiler():
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=50)
+        cluster = _local_cluster(LocalCluster, n)
     finally:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
     if caught:
-        close_cluster(cluster)
+        if not isinstance(cluster, Exception):
+            close_cluster(cluster)
         name = "terminated" if caught[0] == signal.SIGTERM else "interrupted"
         raise SweepInterrupted(f"{name} while the local cluster started: no run was started",
                                128 + caught[0])
+    if isinstance(cluster, Exception):
+        raise ClusterError(f"the local Dask cluster did not start ({cluster}): a worker "
+                           "process ended while it started; nothing was run: run the "
+                           "command again") from None
     return Client(cluster), cluster
+
+
+def _local_cluster(LocalCluster, n):
+    """The local cluster of ``n`` worker processes, or the RuntimeError it failed with (a
+    worker killed while starting: "Nanny failed to start")."""
+    try:
+        with _main_script_hidden(), _no_worker_profiler():
+            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                dashboard_address=":0", silence_logs=50)
+    except RuntimeError as exc:
+        return exc
+
+
+class ClusterError(RuntimeError):
+    """The local cluster could not be started; one line, nothing was run."""
 
 
 #: the environment variable that turns the local workers' statistical profiler back on
