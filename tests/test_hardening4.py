@@ -325,7 +325,48 @@ def test_a_local_cluster_that_cannot_start_is_one_line(tmp_path, monkeypatch, ca
                      "--no-plots", "--out", str(tmp_path / "sw")])
     err = capsys.readouterr().err.strip()
     assert code == 1, err
-    assert err == ("error: the local Dask cluster did not start (Nanny failed to start.): a "
-                   "worker process ended while it started; nothing was run: run the command "
-                   "again"), err
+    assert err == ("error: the local Dask cluster did not start (RuntimeError: Nanny failed "
+                   "to start.): a worker process ended, or did not start within 60 s; nothing "
+                   "was run: run the command again"), err
     assert not (tmp_path / "sw" / ".tmr-cosim.lock").exists()
+
+
+@pytest.mark.slow
+def test_a_worker_stopped_while_the_cluster_starts_neither_hangs_nor_stays(tmp_path):
+    """Found by rerunning the probes (issue 30, item 5): a worker SIGSTOPped while the local
+    cluster started, then Ctrl-C: the start never ended (Dask waits for the worker), and once
+    bounded, Dask's AssertionError was an internal error and the command then waited at exit
+    for the stopped worker for ever.  The start is bounded (START_TIMEOUT, 5 s here) and the
+    worker ended."""
+    import signal
+    import time
+
+    script = tmp_path / "sweep.py"
+    script.write_text(
+        "import sys\nfrom tmr_cosim.sweep import runner\nrunner.START_TIMEOUT = 5\n"
+        "from tmr_cosim import cli\nsys.argv = ['tmr-cosim', 'sweep', 'observers', "
+        f"'--workers', '1', '--no-plots', '--out', {str(tmp_path / 'sw')!r}]\n"
+        "cli.entry_point()\n")
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        t0, workers = time.monotonic(), []
+        while not workers and time.monotonic() - t0 < 60:
+            workers = _children(proc.pid)
+            time.sleep(0.05)
+        assert workers, "no worker started"
+        os.kill(workers[0], signal.SIGSTOP)
+        time.sleep(1)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)  # hung for ever before
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in workers:
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == ("error: interrupted while the local cluster "
+                                            "started: no run was started"), err
+    time.sleep(1)
+    assert all(_gone(pid) for pid in workers)

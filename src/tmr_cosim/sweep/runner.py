@@ -187,6 +187,8 @@ def _client(scheduler, workers):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
+    if isinstance(cluster, Exception):
+        _end_leftover_workers()  # one stopped while starting: exit would wait for it for ever
     if caught:
         if not isinstance(cluster, Exception):
             close_cluster(cluster)
@@ -194,20 +196,28 @@ def _client(scheduler, workers):
         raise SweepInterrupted(f"{name} while the local cluster started: no run was started",
                                128 + caught[0])
     if isinstance(cluster, Exception):
-        raise ClusterError(f"the local Dask cluster did not start ({cluster}): a worker "
-                           "process ended while it started; nothing was run: run the "
-                           "command again") from None
+        raise ClusterError(f"the local Dask cluster did not start ({type(cluster).__name__}"
+                           f": {cluster}): a worker process ended, or did not start within "
+                           f"{START_TIMEOUT} s; nothing was run: run the command again") \
+            from None
     return Client(cluster), cluster
 
 
+#: seconds a local worker may take to start (Dask's death_timeout): a worker stopped or stuck
+#: while starting fails the start then, and a Ctrl-C meanwhile is taken (it waits till then)
+START_TIMEOUT = 60
+
+
 def _local_cluster(LocalCluster, n):
-    """The local cluster of ``n`` worker processes, or the RuntimeError it failed with (a
-    worker killed while starting: "Nanny failed to start")."""
+    """The local cluster of ``n`` worker processes, or the exception it failed with (a
+    worker killed while starting: "Nanny failed to start"; one not started in
+    :data:`START_TIMEOUT` s)."""
     try:
         with _main_script_hidden(), _no_worker_profiler():
             return LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                dashboard_address=":0", silence_logs=50)
-    except RuntimeError as exc:
+                                dashboard_address=":0", silence_logs=50,
+                                death_timeout=START_TIMEOUT)
+    except Exception as exc:  # Dask's own: RuntimeError, or AssertionError at the timeout
         return exc
 
 
@@ -393,6 +403,19 @@ def close_cluster(cluster) -> None:
                     os.kill(pid, signal.SIGKILL)  # also ends a stopped process
                 except (ProcessLookupError, PermissionError):
                     pass
+        _end_leftover_workers()  # and any no longer in the cluster's list
+
+
+def _end_leftover_workers() -> None:
+    """SIGKILL to any Dask worker process of this process's still alive (one stopped while
+    the cluster started is in no cluster to close, and multiprocessing's exit joins it:
+    SIGTERM does not reach a stopped process, so the command never ended)."""
+    import multiprocessing
+
+    for proc in multiprocessing.active_children():
+        if proc.name.startswith("Dask Worker process"):
+            proc.kill()
+            proc.join(5)
 
 
 def _child_alive(pid) -> bool:
