@@ -26,7 +26,10 @@ SWEEP_30 = ("printf '%s\\n' 'name = \"thirty\"' \"scenario = \\\"$PAPER\\\"\" "
 TINY = "mkdir M && mount -t tmpfs -o size={} tmpfs M"
 SWEEP_BG = "tmr-cosim sweep observers --out sw --no-plots --workers 2 2>err & S=$!; "
 WORKER = ("for i in $(seq 300); do W=$(pgrep -s 0 -f 'spawn_mai[n]' | tail -1); "
-          "[ -n \"$W\" ] && [ -s sw/sweep.csv ] && break; sleep 0.2; done; ")
+          "[ -n \"$W\" ] && [ -s sw/sweep.csv ] && [ $(wc -l < sw/sweep.csv) -gt 1 ] && break; "
+          "sleep 0.2; done; ")  # a worker, once the first row is in (the cluster is up)
+STARTING = ("for i in $(seq 300); do W=$(pgrep -s 0 -f 'spawn_mai[n]' | tail -1); "
+            "[ -n \"$W\" ] && break; sleep 0.05; done; ")  # a worker while the cluster starts
 CSV_COL = ("$PYTHON -c \"import csv,sys; rows=lambda f: [r['{col}'] for r in "
            "csv.DictReader(open(f))]; a, b = rows(sys.argv[1]), rows(sys.argv[2]); "
            "sys.exit(0 if a == b else f'{{a}} != {{b}}')\" {a} {b}")
@@ -44,7 +47,7 @@ def api(code: str, needle: str = "", expect: str = "error", item: str = "30.15")
               "    if 'tmr_cosim' not in tb or isinstance(e, (AttributeError, KeyError, "
               "IndexError)):\n"
               "        raise\n"
-              "    sys.exit('error: ' + str(e).splitlines()[0])\n")
+              "    sys.exit('error: ' + ' '.join(str(e).split()))\n")
     return Probe(f"api: {code[:46]}", item, f"exec $PYTHON - <<'EOF'\n{script}EOF",
                  expect=expect, needle=needle)
 
@@ -110,6 +113,10 @@ def _issue30_1_to_5() -> list[Probe]:
                 check_class="wrong") for s in (0.5, 1.0, 1.5, 2.0, 3.0)],
         Probe("a SIGSTOPped worker, then Ctrl-C: no worker left", "30.5",
               SWEEP_BG + WORKER + "kill -STOP $W; sleep 2; kill -INT $S; wait $S; sleep 3; "
+              "cat err >&2; if kill -0 $W 2>/dev/null; then kill -9 $W; echo \"worker $W left "
+              "behind\"; exit 3; fi", expect="done", timeout=120),
+        Probe("a worker SIGSTOPped while the cluster starts, then Ctrl-C", "30.5",
+              SWEEP_BG + STARTING + "kill -STOP $W; sleep 1; kill -INT $S; wait $S; sleep 3; "
               "cat err >&2; if kill -0 $W 2>/dev/null; then kill -9 $W; echo \"worker $W left "
               "behind\"; exit 3; fi", expect="done", timeout=120),
     ]

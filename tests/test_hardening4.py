@@ -286,7 +286,10 @@ def test_a_terminals_ctrl_c_stops_a_sweep_in_one_line(tmp_path, after):
     _, err = proc.communicate(timeout=60)
     lines = [ln for ln in err.splitlines() if not ln.startswith("progress: ")]
     assert proc.returncode == 130, err
-    assert len(lines) == 1 and lines[0].startswith("error: interrupted"), err
+    assert "Traceback" not in err, err
+    # "interrupted" alone where the Ctrl-C came before the command began (a loaded machine)
+    assert lines == ["interrupted"] or (len(lines) == 1 and
+                                        lines[0].startswith("error: interrupted")), err
 
 
 def test_a_sigterm_before_a_runs_own_handler_releases_its_folder(tmp_path):

@@ -146,21 +146,7 @@ def _client(scheduler, workers):
     from distributed import Client, LocalCluster
 
     if scheduler:
-        try:
-            client = Client(scheduler, timeout="30s")
-        except OSError as exc:
-            raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
-                                         f"cannot reach the Dask scheduler: {exc}")],
-                                COMMAND_LINE) from None
-        try:
-            client.wait_for_workers(1, timeout=120)
-        except Exception:  # dask raises TimeoutError of its own
-            client.close()
-            raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
-                                         "the scheduler has no workers after 120 s; start "
-                                         f"some with 'dask worker {scheduler}'")],
-                                COMMAND_LINE) from None
-        return client, None
+        return _remote_client(Client, scheduler), None
     n = workers or os.cpu_count() or 1
     # the workers start with SIGINT blocked (a child inherits the signal mask): Ctrl-C in the
     # terminal stops this process only, which stops the sweep in order, instead of every worker
@@ -206,6 +192,25 @@ def _client(scheduler, workers):
 #: seconds a local worker may take to start (Dask's death_timeout): a worker stopped or stuck
 #: while starting fails the start then, and a Ctrl-C meanwhile is taken (it waits till then)
 START_TIMEOUT = 60
+
+
+def _remote_client(Client, scheduler):
+    """A client of someone else's scheduler, once it has a worker (120 s at most)."""
+    try:
+        client = Client(scheduler, timeout="30s")
+    except OSError as exc:
+        raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
+                                     f"cannot reach the Dask scheduler: {exc}")],
+                            COMMAND_LINE) from None
+    try:
+        client.wait_for_workers(1, timeout=120)
+    except Exception:  # dask raises TimeoutError of its own
+        client.close()
+        raise ScenarioError([Problem("command line", f"--scheduler {scheduler}",
+                                     "the scheduler has no workers after 120 s; start "
+                                     f"some with 'dask worker {scheduler}'")],
+                            COMMAND_LINE) from None
+    return client
 
 
 def _local_cluster(LocalCluster, n):
