@@ -313,24 +313,25 @@ def test_a_sigterm_before_a_runs_own_handler_releases_its_folder(tmp_path):
     assert not (out / ".tmr-cosim.lock").exists()
 
 
-def test_a_local_cluster_that_cannot_start_is_one_line(tmp_path, monkeypatch, capsys):
+def test_a_local_cluster_that_cannot_start_is_one_line(tmp_path):
     """Found by rerunning the probes (issue 30, item 14's SIGKILLed worker, killed while the
-    cluster started): "internal error: RuntimeError: Nanny failed to start."."""
-    import distributed
-
-    from tmr_cosim import cli
-
-    def failing(**kwargs):
-        raise RuntimeError("Nanny failed to start.")
-
-    monkeypatch.setattr(distributed, "LocalCluster", failing)
-    code = cli.main(["sweep", "observers", "--stop-time", "0.01", "--workers", "1",
-                     "--no-plots", "--out", str(tmp_path / "sw")])
-    err = capsys.readouterr().err.strip()
-    assert code == 1, err
-    assert err == ("error: the local Dask cluster did not start (RuntimeError: Nanny failed "
-                   "to start.): a worker process ended, or did not start within 60 s; nothing "
-                   "was run: run the command again"), err
+    cluster started): "internal error: RuntimeError: Nanny failed to start."  (A child
+    process: the CLI sets the process's backend, words and SIGTERM handler.)"""
+    script = tmp_path / "failing.py"
+    script.write_text(
+        "import sys, distributed\n"
+        "def failing(**kwargs):\n    raise RuntimeError('Nanny failed to start.')\n"
+        "distributed.LocalCluster = failing\nfrom tmr_cosim import cli\n"
+        "sys.argv = ['tmr-cosim', 'sweep', 'observers', '--stop-time', '0.01', '--workers', "
+        f"'1', '--no-plots', '--out', {str(tmp_path / 'sw')!r}]\ncli.entry_point()\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       cwd=ROOT, timeout=120)
+    err = r.stderr.strip()
+    assert r.returncode == 1, err
+    assert err == (
+        "error: the local Dask cluster did not start (RuntimeError: Nanny failed to start.): a "
+        "worker process ended, or did not start within 60 s; nothing was run: run the command "
+        "again"), err
     assert not (tmp_path / "sw" / ".tmr-cosim.lock").exists()
 
 
