@@ -87,11 +87,10 @@ def _folder_of(file) -> Path:
 class _Checker:
     """The state the checks share: the problems found, the FMUs' interfaces, the inputs fed."""
 
-    def __init__(self, scenario: Scenario, cache=None):
+    def __init__(self, scenario: Scenario, cache):
         self.scenario = scenario
         self.file = scenario.file
-        folder_of = getattr(cache, "folder_of", None)  # a sweep's runs share their file's
-        self.base = folder_of(self.file) if folder_of else _folder_of(self.file)
+        self.base = cache.folder_of(self.file)  # a sweep's runs share their file's
         self.names = locations.block_names()  # once a check, not once a block
         self.origins = scenario.origins
         self.problems: list[Problem] = []
@@ -160,7 +159,7 @@ class _Checker:
             return None
         if exists:
             return path
-        names = self.names  # only to say what is wrong
+        names = self.names
         if b.fmu not in names and not looks_like_path(b.fmu):
             import difflib
 

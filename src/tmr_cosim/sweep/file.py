@@ -330,7 +330,7 @@ class _Loader:
                                        experiment, fixed)))
         if self.prepare is not None:
             self.prepare([sc for _, sc in made])
-        hashes = FileHashes(self.fmu_dir)
+        hashes = FileHashes(self.fmu_dir, self.cache)
         return [Run(index, values, sc, run_key(sc, metrics, threshold, hashes.of(sc)))
                 for index, (values, sc) in enumerate(made)]
 

@@ -138,13 +138,13 @@ class FileHashes:
     names the same few FMUs); a file that cannot be read hashes as its error, and the run's
     check says what is wrong with it."""
 
-    def __init__(self, fmu_dir):
-        self.fmu_dir, self.by_block, self.by_path, self.folders = fmu_dir, {}, {}, {}
+    def __init__(self, fmu_dir, cache):
+        """``cache``: the FMUCache the runs are checked with (its folder_of: the folder each
+        scenario file's relative paths start from, the same the checks use)."""
+        self.fmu_dir, self.cache, self.by_block, self.by_path = fmu_dir, cache, {}, {}
 
     def of(self, scenario: Scenario) -> tuple:
-        base = self.folders.get(scenario.file)
-        if base is None:
-            base = self.folders[scenario.file] = Path(scenario.file).resolve().parent
+        base = self.cache.folder_of(scenario.file)
         return tuple((b.name, self._block(b, base)) for b in scenario.blocks)
 
     def _block(self, block, base) -> str:

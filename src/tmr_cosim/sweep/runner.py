@@ -393,26 +393,15 @@ def _last_words(fut) -> str | None:
 def close_cluster(cluster) -> None:
     """Close a local cluster, then end any of its worker processes still there: a worker
     stopped by SIGSTOP (or stuck) ignores the polite way and was left behind, stopped."""
-    pids = []
-    for nanny in getattr(cluster, "workers", {}).values():
-        try:
-            pids.append(nanny.process.process.pid)
-        except AttributeError:
-            pass
     try:
         cluster.close(timeout=10)
     finally:
-        for pid in pids:
-            if _child_alive(pid):
-                try:
-                    os.kill(pid, signal.SIGKILL)  # also ends a stopped process
-                except (ProcessLookupError, PermissionError):
-                    pass
-        _end_leftover_workers()  # and any no longer in the cluster's list
+        _end_leftover_workers()
 
 
 def _end_leftover_workers() -> None:
-    """SIGKILL to any Dask worker process of this process's still alive (one stopped while
+    """SIGKILL (which also ends a stopped process) to any Dask worker process of this
+    process's still alive: after a cluster's close, or a start that failed (one stopped while
     the cluster started is in no cluster to close, and multiprocessing's exit joins it:
     SIGTERM does not reach a stopped process, so the command never ended)."""
     import multiprocessing
@@ -421,17 +410,6 @@ def _end_leftover_workers() -> None:
         if proc.name.startswith("Dask Worker process"):
             proc.kill()
             proc.join(5)
-
-
-def _child_alive(pid) -> bool:
-    """Whether ``pid`` is still a running child of this process (not a zombie, not a
-    process that took over the number)."""
-    try:
-        with open(f"/proc/{int(pid)}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except (OSError, ValueError, TypeError, IndexError):
-        return False
-    return fields[0] != "Z" and int(fields[1]) == os.getpid()
 
 
 def _lost(exc, last_words=None) -> dict:
