@@ -263,10 +263,14 @@ def test_a_zip_bomb_is_refused_before_it_is_unpacked(tmp_path, monkeypatch):
     system = '<ssd:Elements><ssd:Component name="robot" source="resources/x.fmu"/></ssd:Elements>'
     bomb = _package(tmp_path, system, extra=[("resources/x.fmu", bytes(20 << 20))])
     assert bomb.stat().st_size < 100_000  # 20 MB of zeros, packed
-    before = set(Path(tempfile.gettempdir()).iterdir())
+    # a temporary folder of this test's own: the machine's /tmp gets other processes' files
+    # meanwhile (a compiler's /tmp/cc*.s from the other test worker failed it once)
+    private = tmp_path / "tmp"
+    private.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(private))
     text = _ssp_problem(bomb)
     assert "is 20971520 bytes unpacked, more than the 1048576 allowed" in text
-    assert set(Path(tempfile.gettempdir()).iterdir()) == before  # nothing extracted
+    assert list(private.iterdir()) == []  # nothing extracted
 
 
 @pytest.mark.slow
