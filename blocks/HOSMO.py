@@ -26,46 +26,16 @@ rad/s^3) was fixed before any run of the loop; measured, ``|d(rho3/m)/dt|`` stay
 m/s^3 after the first 0.1 s, but the skid term takes it to 160 m/s^3 at the start, above L for
 the first 2.4 ms (docs/own_block/hosmo_checks.py).  The velocity injections ``iota_v = A2(psi -
 psi_hat)``, ``iota_omega = A2(theta - theta_hat)`` are output for the FXZNN as the other
-observers' are.
+observers' are.  The equations are :mod:`tmr_core.hosmo`'s (compiled with the rest of the
+core); this script is the FMU's ports and their glue.
 """
-import math
-
-from tmr_core.mathfn import ramped, rk4, substeps
+from tmr_core.hosmo import (STATE_NAMES, HosmoParams, hosmo_iotas, hosmo_step,
+                           hosmo_step_sampled, initial_state)
+from tmr_core.mathfn import substeps
 from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
 
 _MEAS = ("x", "y", "theta")
 _INPUTS = _MEAS + ("tau_l", "tau_r")
-
-
-def _sig(e, a):
-    return math.copysign(abs(e) ** a, e) if e else 0.0
-
-
-def _sign(e):
-    return (e > 0.0) - (e < 0.0)
-
-
-def _injections(e, L, p):
-    """``(A1, A2, z3')`` of one channel for the innovation ``e`` and the bound ``L``."""
-    return (p[0] * L ** (1.0 / 3.0) * _sig(e, 2.0 / 3.0),
-            p[1] * L ** (2.0 / 3.0) * _sig(e, 1.0 / 3.0),
-            p[2] * L * _sign(e))
-
-
-def _rhs(state, x, y, theta, tau_l, tau_r, k):
-    """The observer's state derivative (state order as the other observers':
-    theta_hat, omega_hat, rho4_hat, psi_hat, v_hat, rho3_hat)."""
-    m, inertia, b, r, l_theta, l_psi, lam = k
-    th_h, w_h, r4_h, psi_h, v_h, r3_h = state
-    c, s = math.cos(theta), math.sin(theta)
-    a1, a2, a3 = _injections(theta - th_h, l_theta, lam)
-    b1, b2, b3 = _injections(x * c + y * s - psi_h, l_psi, lam)
-    return (w_h + a1,
-            b / (inertia * r) * (tau_l - tau_r) + r4_h / inertia + a2,
-            inertia * a3,
-            v_h + w_h * (-x * s + y * c) + b1,
-            (tau_l + tau_r) / (m * r) + r3_h / m + b2,
-            m * b3)
 
 
 class HOSMO(Fmi2Slave):
@@ -103,25 +73,31 @@ class HOSMO(Fmi2Slave):
             init_depends=_MEAS),
         out("theta_hat", "rad", "Estimated heading", init_depends=("theta",)),
     )
-    STATE_NAMES = ("theta_hat", "omega_hat", "rho4_hat", "psi_hat", "v_hat", "rho3_hat")
+    STATE_NAMES = STATE_NAMES
     INTERPOLATES = True  # advance() follows the input ramps a master sets
+    ASKED_INPUTS = _INPUTS  # and, under FMI 3.0, asks for the inputs at its RK4 stages
 
     def reset_state(self):
-        self.k = (self.m, self.I, self.b, self.r, self.L_theta, self.L_psi,
-                  (self.lambda1, self.lambda2, self.lambda3))
-        psi = self.x * math.cos(self.theta) + self.y * math.sin(self.theta)
-        self.state = (self.theta, 0.0, 0.0, psi, 0.0, 0.0)
+        self.params = HosmoParams(self.m, self.I, self.b, self.r, self.L_theta, self.L_psi,
+                                  self.lambda1, self.lambda2, self.lambda3)
+        self.state = initial_state(self.x, self.y, self.theta)
+        self._substeps = (None, 0)  # (h, RK4 sub-steps of h), for advance
 
     def advance(self, t, h):
         u = (self.x, self.y, self.theta, self.tau_l, self.tau_r)
-        f = ramped(_rhs, u, self.slopes(_INPUTS), t, self.k)
-        self.state = rk4(f, t, self.state, h, substeps(h, self.max_step))
+        if h != self._substeps[0]:  # the sub-steps of this h (a master keeps h)
+            self._substeps = (h, substeps(h, self.max_step))
+        asked = self.stage_inputs(_INPUTS, t, h, self._substeps[1])
+        if asked is not None:  # an FMI 3.0 host's values at every stage
+            self.state = hosmo_step_sampled(self.state, asked, h, self._substeps[1],
+                                            self.params)
+            return
+        self.state = hosmo_step(self.state, u, self.slopes(_INPUTS), t, h, self._substeps[1],
+                                self.params)
 
     def compute_outputs(self):
         th_h, w_h, r4_h, psi_h, v_h, r3_h = self.state
         self.theta_hat, self.omega_hat, self.rho4_hat = th_h, w_h, r4_h
         self.psi_hat, self.v_hat, self.rho3_hat = psi_h, v_h, r3_h
-        psi = self.x * math.cos(self.theta) + self.y * math.sin(self.theta)
-        lam = self.k[6]
-        self.iota_v = _injections(psi - psi_h, self.L_psi, lam)[1]
-        self.iota_omega = _injections(self.theta - th_h, self.L_theta, lam)[1]
+        self.iota_v, self.iota_omega = hosmo_iotas(self.state, self.x, self.y, self.theta,
+                                                   self.params)

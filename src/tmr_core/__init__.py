@@ -11,6 +11,7 @@ Modules
 mathfn      ``sig``, RK4 sub-stepping helpers
 plant       the tracked robot (TrackedRobot)
 observers   FTESO, LESO and FESO injections and the observer dynamics
+hosmo       HOSMO, the fourth observer (Levant's differentiator as injections)
 reference   the figure-eight reference (FigureEight)
 controllers the kinematic controller and the FXZNN torque law
 sources     disturbance and noise signals
@@ -23,14 +24,15 @@ modules that give the same bits; :func:`core` says which runs, and ``TMR_PURE_PY
 the Python source.
 """
 
-__all__ = ["mathfn", "plant", "observers", "reference", "controllers", "sources", "params",
-           "core", "COMPILED"]
+__all__ = ["mathfn", "plant", "observers", "hosmo", "reference", "controllers", "sources",
+           "params", "core", "COMPILED"]
 
 import os as _os
 import sys as _sys
 
 #: the modules that may run compiled (tmr_cosim.core_build compiles them from these files)
-COMPILED = ("mathfn", "plant", "observers", "controllers", "reference", "sources", "actuators")
+COMPILED = ("mathfn", "plant", "observers", "hosmo", "controllers", "reference", "sources",
+            "actuators")
 
 
 def core() -> str:

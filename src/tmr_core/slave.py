@@ -52,14 +52,14 @@ from __future__ import annotations
 import math
 import sys
 from types import MethodType
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element
 
 from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
 from pythonfmu.enums import Fmi2Status
 
 from .accessors import accessor as _accessor, ramp_setter as _ramp_setter
 from .mathfn import StepTooLong, first_non_finite
-from .params import CHECKS, RELATIONS, check_value, relation_problems
+from .params import RELATIONS, check_value, relation_problems
 from .variables import INPUT, OUTPUT, PARAMETER, UNITS, Var, inp, out, param  # noqa: F401
 
 #: References that offset a reference-count bug of PythonFMU 0.7.0's stock binary (the fallback
@@ -112,6 +112,11 @@ class BlockSlave(Fmi2Slave):
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
+        if cls.INTERPOLATES and not cls.ASKED_INPUTS:  # FMI 3.0 follows the same lines: a
+            #   block that interpolates asks for every Real input by intermediate update
+            #   (:meth:`slopes` serves it where advance() does not call stage_inputs)
+            cls.ASKED_INPUTS = tuple(v.name for v in cls.VARIABLES
+                                     if v.causality == INPUT and v.type == "Real")
         module = sys.modules.get(cls.__module__)
         if module is not None:
             pin_module_globals(vars(module))
@@ -136,6 +141,7 @@ class BlockSlave(Fmi2Slave):
         self._setters = {}
         self._last_get = self._last_set = (None, None)
         self._core_said = False
+        self._step = None  # (t, h) of the step under way
         for var in self.VARIABLES:
             setattr(self, var.name, int(var.start) if var.type == "Integer" else float(var.start))
             cls = Integer if var.type == "Integer" else Real
@@ -276,10 +282,15 @@ class BlockSlave(Fmi2Slave):
 
     def slopes(self, names):
         """The derivatives of the inputs ``names`` set for this step (0 where none was set),
-        or ``None`` when every input is held: for :meth:`advance`."""
+        or ``None`` when every input is held: for :meth:`advance`.  Under an FMI 3.0 host
+        that answers intermediate updates (and sets no derivatives: FMI 3.0 has none), the
+        slopes of the lines to the inputs it gives for the end of the step
+        (:meth:`_asked_slopes`): a block that ramps its inputs interpolates under both."""
         slopes = self._slopes
         if not slopes:
-            return None
+            if self._tmr_intermediate is None or self._step is None:
+                return None
+            slopes = self._asked_slopes(names)
         ramp = self._ramp
         if ramp is not None and ramp[0] == names:  # set in one call, in this order
             return ramp[1]
@@ -287,6 +298,23 @@ class BlockSlave(Fmi2Slave):
             return tuple(map(slopes.__getitem__, names))
         except KeyError:
             return tuple(slopes.get(n, 0.0) for n in names)
+
+    def _asked_slopes(self, names):
+        """The slopes ``(u(t + h) - u(t)) / h`` of the inputs ``names`` over this step, ``u(t
+        + h)`` asked of the FMI 3.0 host by intermediate update; the inputs keep their values
+        at ``t`` for :meth:`advance`, and end the step at the end of their lines, as with
+        input derivatives.  ``None`` where the host changed none of them."""
+        t, h = self._step
+        start = tuple(getattr(self, name) for name in names)
+        self._tmr_intermediate[0](t + h)
+        end = tuple(getattr(self, name) for name in names)
+        if end == start:
+            return None
+        for name, value in zip(names, start):
+            setattr(self, name, value)
+        self._slopes = dict(zip(names, ((b - a) / h for a, b in zip(start, end))))
+        self._ramp = None
+        return tuple(self._slopes[name] for name in names)
 
     def stage_inputs(self, names, t, h, n):
         """The inputs ``names`` at every RK4 stage of the step from ``t`` (``n`` sub-steps of
@@ -358,8 +386,10 @@ class BlockSlave(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         slopes = self._slopes
+        self._step = (current_time, step_size)
         try:
             self.advance(current_time, step_size)
+            slopes = slopes or self._slopes  # asked under FMI 3.0 (_asked_slopes)
             if slopes:  # the inputs end the step at the end of their ramps
                 ramp = self._ramp
                 if ramp is not None:
@@ -375,7 +405,7 @@ class BlockSlave(Fmi2Slave):
                        hint=not isinstance(exc, StepTooLong))
             return False
         finally:
-            if slopes:
+            if self._slopes:
                 self._slopes = {}
                 self._ramp = None
         self.time = current_time + step_size
@@ -413,61 +443,7 @@ class BlockSlave(Fmi2Slave):
 
     # ------------------------------------------------------ model description
     def to_xml(self, model_options=dict()) -> Element:  # noqa: B006 (PythonFMU's signature)
-        """PythonFMU's model description with units, the real ``ModelStructure`` and the
-        capabilities the block has under tmr-fmi2.  The build (:mod:`tmr_cosim.build`) then
-        sets the GUID from the content and, where it falls back to PythonFMU's binary, takes
-        back what that binary cannot do."""
-        root = super().to_xml(model_options)
-        cs = root.find("CoSimulation")
-        cs.set("canInterpolateInputs", "true" if self.INTERPOLATES else "false")
-        cs.set("maxOutputDerivativeOrder", "0")
-        cs.set("canGetAndSetFMUstate", "true")
-        index = {var.name: i + 1 for i, var in enumerate(self.VARIABLES)}
-        by_name = {var.name: var for var in self.VARIABLES}
+        """PythonFMU's model description completed (:mod:`tmr_core.description`)."""
+        from .description import describe
 
-        used_units = []
-        for sv in root.find("ModelVariables"):
-            var = by_name[sv.get("name")]
-            if var.causality == OUTPUT:
-                sv.set("initial", "calculated")
-            if var.unit:
-                sv.find(var.type).set("unit", var.unit)
-                if var.unit not in used_units:
-                    used_units.append(var.unit)
-
-        if used_units:
-            units = Element("UnitDefinitions")
-            for name in used_units:
-                SubElement(SubElement(units, "Unit", name=name), "BaseUnit",
-                           {k: str(v) for k, v in UNITS[name].items()})
-            position = list(root).index(cs) + 1
-            root.insert(position, units)
-
-        # the parameter checks, for hosts that check before instantiating (tmr-cosim's master)
-        vendor = Element("VendorAnnotations")
-        checks = SubElement(SubElement(vendor, "Tool", name="tmr-cosim"), "Checks")
-        for var in self.VARIABLES:
-            if var.causality == PARAMETER:
-                SubElement(checks, "Parameter", name=var.name, check=var.check,
-                           allowed=CHECKS[var.check][1])
-        for name in self.RELATIONS:
-            SubElement(checks, "Relation", name=name, parameters=" ".join(RELATIONS[name][0]))
-        if self.ASKED_INPUTS:  # what the FMI 3.0 FMU asks for by intermediate update (a
-            #                    Tool of its own: FMI 2.0 allows one element in a Tool)
-            SubElement(SubElement(vendor, "Tool", name="tmr-cosim-fmi3"), "IntermediateUpdate",
-                       inputs=" ".join(self.ASKED_INPUTS))
-        root.insert(list(root).index(root.find("ModelVariables")), vendor)
-
-        root.remove(root.find("ModelStructure"))
-        structure = SubElement(root, "ModelStructure")
-        outputs = [var for var in self.VARIABLES if var.causality == OUTPUT]
-        if outputs:
-            out_node = SubElement(structure, "Outputs")
-            init_node = SubElement(structure, "InitialUnknowns")
-            for var in outputs:
-                deps = " ".join(str(index[n]) for n in var.depends)
-                SubElement(out_node, "Unknown", index=str(index[var.name]), dependencies=deps)
-                init = sorted({index[n] for n in var.depends + var.init_depends})
-                SubElement(init_node, "Unknown", index=str(index[var.name]),
-                           dependencies=" ".join(map(str, init)))
-        return root
+        return describe(self, super().to_xml(model_options))

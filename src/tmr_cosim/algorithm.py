@@ -69,6 +69,18 @@ def coupling(checked) -> dict:
     return kinds
 
 
+def coupling_record(checked) -> dict:
+    """What run.json records of the coupling each block got: ``{block: {input: kind}}``
+    (:func:`coupling`'s kinds), in the stepping order."""
+    kinds = coupling(checked)
+    out = {}
+    for name in checked.order:
+        got = {c.dst_port: kinds[c] for c in checked.scenario.connections if c.dst == name}
+        if got:
+            out[name] = got
+    return out
+
+
 def ramps(checked, c) -> bool:
     """Whether connection ``c``'s input can follow a line over a step: its FMU declares
     ``canInterpolateInputs`` (FMI 2.0: the master sets the input's derivative) or, FMI 3.0,

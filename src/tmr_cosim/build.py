@@ -288,9 +288,12 @@ def build_script(script: Path, dest: Path, plan: rt.Plan, library: dict | None,
         if library is None:
             raise BuildError(f"{script.stem}: an FMI 3.0 FMU needs tmr-fmi3, which is built "
                              "with the project's runtime (a C compiler; not --runtime stock)")
+        try:
+            entries3 = fmi3_export.entries(entries, library["shim3"], rt.NAME, rt.NAME3)
+        except fmi3_export.ExportError as exc:
+            raise BuildError(f"{script}: {exc}") from None
         (Path(dest) / FMI3_DIR).mkdir(exist_ok=True)
-        targets.append(_write(Path(dest) / FMI3_DIR / fmu.name, fmi3_export.entries(
-            entries, library["shim3"], rt.NAME, rt.NAME3)))
+        targets.append(_write(Path(dest) / FMI3_DIR / fmu.name, entries3))
     return targets
 
 

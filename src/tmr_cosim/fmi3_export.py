@@ -9,7 +9,9 @@ runtime's core library.  What changes:
   the ModelStructure names value references where FMI 2.0 names indices, with the same
   dependencies; a block that asks for its inputs at its RK4 stages (``ASKED_INPUTS``, in the
   FMI 2.0 description's annotation ``IntermediateUpdate``) declares
-  ``providesIntermediateUpdate`` and those inputs ``intermediateUpdate``;
+  ``providesIntermediateUpdate`` and those inputs ``intermediateUpdate``; a block that
+  interpolates under FMI 2.0 must ask for every Real input (else :class:`ExportError`), and
+  its FMI 3.0 description names them (the annotation ``tmr-cosim-interpolation``);
 - ``binaries/x86_64-linux/`` holds tmr-fmi3's shim as ``<modelIdentifier>.so`` (the FMI 3.0
   functions over the same core, ``tmr_fmi3_shim.c``) beside the core and the Python record;
 - ``resources/tmr_runtime.txt`` names tmr-fmi3.
@@ -28,6 +30,9 @@ _VARIABLE = ("name", "valueReference", "description", "causality", "variability"
 _TYPE_ATTRS = ("declaredType", "quantity", "unit", "displayUnit", "relativeQuantity", "min",
                "max", "nominal", "unbounded", "start")
 PLATFORM2, PLATFORM3 = "binaries/linux64/", "binaries/x86_64-linux/"
+#: the Annotation naming the inputs a block follows on lines over a step (FMI 2.0's
+#: canInterpolateInputs), which the master checks it answers by intermediate update
+INTERPOLATION = "tmr-cosim-interpolation"
 
 
 def _cosimulation(cs2: ET.Element, intermediate: bool) -> ET.Element:
@@ -100,6 +105,45 @@ def _structure(ms2: ET.Element | None, vr_of: dict) -> ET.Element:
     return ms
 
 
+class ExportError(ValueError):
+    """A block whose FMI 3.0 FMU would not do what its FMI 2.0 one does."""
+
+
+def _interpolated_inputs(root2: ET.Element, intermediate: set) -> list:
+    """The Real inputs a block follows on lines over a step (FMI 2.0's
+    ``canInterpolateInputs``), each of which its FMI 3.0 FMU must ask for by intermediate
+    update: else it would hold them, silently, where its FMI 2.0 FMU interpolates
+    (:class:`ExportError` naming them)."""
+    cs2 = root2.find("CoSimulation")
+    if cs2 is None or cs2.get("canInterpolateInputs") != "true":
+        return []
+    inputs = [sv.get("name") for sv in root2.iterfind("ModelVariables/ScalarVariable")
+              if sv.get("causality") == "input" and sv.find("Real") is not None]
+    missing = [n for n in inputs if n not in intermediate]
+    if missing:
+        raise ExportError(
+            f"{root2.get('modelName')}: interpolates its inputs under FMI 2.0 "
+            "(canInterpolateInputs) but would hold " + ", ".join(missing) + " under FMI 3.0: "
+            "its slave's ASKED_INPUTS must name every Real input it interpolates")
+    return inputs
+
+
+def _annotations(root: ET.Element, root2: ET.Element, follows: list) -> None:
+    """FMI 3.0's Annotations, last: one Annotation per tool of FMI 2.0's VendorAnnotations,
+    the same content, and the inputs the block follows on lines (which the master checks it
+    can give, tmr_cosim.fmu.interface)."""
+    tools = list(root2.iterfind("VendorAnnotations/Tool"))
+    if not tools and not follows:
+        return
+    annotations = ET.SubElement(root, "Annotations")
+    for tool in tools:
+        note = ET.SubElement(annotations, "Annotation", type=tool.get("name", ""))
+        note.extend(list(tool))
+    if follows:
+        note = ET.SubElement(annotations, "Annotation", type=INTERPOLATION)
+        ET.SubElement(note, "Interpolates", inputs=" ".join(follows))
+
+
 def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
     """The FMI 3.0 model description of the block whose FMI 2.0 one is ``xml2``;
     ``runtime2``/``runtime3`` (tmr-fmi2's and tmr-fmi3's names) rename the runtime in
@@ -116,6 +160,7 @@ def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
     cs2 = root2.find("CoSimulation")
     asked = root2.find("VendorAnnotations/Tool[@name='tmr-cosim-fmi3']/IntermediateUpdate")
     intermediate = set(asked.get("inputs", "").split()) if asked is not None else set()
+    follows = _interpolated_inputs(root2, intermediate)
     if cs2 is not None:
         root.append(_cosimulation(cs2, bool(intermediate)))
     units = root2.find("UnitDefinitions")
@@ -149,12 +194,7 @@ def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
                   causality="independent", variability="continuous",
                   description="Simulation time", unit="s")
     root.append(_structure(root2.find("ModelStructure"), vr_of))
-    tools = list(root2.iterfind("VendorAnnotations/Tool"))
-    if tools:  # FMI 3.0's Annotations, last: one Annotation per tool, the same content
-        annotations = ET.SubElement(root, "Annotations")
-        for tool in tools:
-            note = ET.SubElement(annotations, "Annotation", type=tool.get("name", ""))
-            note.extend(list(tool))
+    _annotations(root, root2, follows)
     ET.indent(root, "  ")
     return b"<?xml version='1.0' encoding='UTF-8'?>\n" + ET.tostring(root, encoding="utf-8")
 

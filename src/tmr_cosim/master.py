@@ -36,7 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .algorithm import (EXTRAPOLATED, HELD, HELD_NEXT, INTERPOLATED, Algorithm,  # noqa: F401
-                        FixedStep, asked_inputs, coupling, describe_order)
+                        FixedStep, asked_inputs, coupling, coupling_record,
+                        describe_order)
 from .fmu import FMUCache, FMUCallError
 from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, SignalWatch,
                         TimeLimit, TimeLimitWatch)
@@ -447,6 +448,7 @@ class Execution:
         meta = dict(status, scenario=self.checked.scenario.name,
                     pid=os.getpid(), host=socket.gethostname(),
                     algorithm=exp.algorithm, input_interpolation=exp.input_interpolation,
+                    coupling=coupling_record(self.checked),
                     order=list(self.checked.order), steps_done=steps, rows=rows,
                     wall_time_s=round(wall, 3), stepper=self.algorithm.stepper,
                     **self.algorithm.summary())

@@ -92,6 +92,10 @@ class FMUInterface:
     #: inputs it may ask for there (intermediateUpdate="true"): the ones a master can ramp
     provides_intermediate_update: bool = False
     intermediate_inputs: frozenset = frozenset()
+    #: FMI 3.0: the inputs one of this project's blocks follows on lines over a step where its
+    #: FMI 2.0 FMU interpolates (the annotation tmr-cosim-interpolation): what
+    #: :attr:`interpolated_inputs` says for FMI 3.0
+    declared_interpolated: frozenset = frozenset()
 
     @classmethod
     def read(cls, path) -> "FMUInterface":
@@ -104,6 +108,21 @@ class FMUInterface:
     @property
     def fmi3(self) -> bool:
         return self.fmi_version.startswith("3")
+
+    @property
+    def interpolated_inputs(self) -> frozenset:
+        """The inputs the FMU asks to follow on lines over a step: FMI 2.0, every Real input
+        where it declares ``canInterpolateInputs``; FMI 3.0, those its annotation names (this
+        project's blocks) and those it declares ``intermediateUpdate``.  A run with input
+        interpolation refuses an FMI 3.0 FMU that names one it does not ask for
+        (scenario.checks)."""
+        if self.fmi3:
+            return self.declared_interpolated | self.intermediate_inputs
+        if not self.can_interpolate_inputs:
+            return frozenset()
+        return frozenset(n for n, v in self.variables.items()
+                         if v.causality == "input" and v.vtype is not None
+                         and v.vtype.canonical == "Float64")
 
     def names(self, causality: str) -> list[str]:
         return [n for n, v in self.variables.items() if v.causality == causality]
@@ -145,21 +164,40 @@ def read(path) -> FMUInterface:
         cs.modelIdentifier, bool(cs.canHandleVariableCommunicationStepSize),
         bool(getattr(cs, "providesIntermediateUpdate", False)) and version.startswith("3"),
         _intermediate_inputs(path) if getattr(cs, "providesIntermediateUpdate", False) and
-        version.startswith("3") else frozenset())
+        version.startswith("3") else frozenset(),
+        _declared_interpolated(path) if version.startswith("3") else frozenset())
+
+
+def _raw_description(path: Path):
+    """The model description's XML root, for the attributes and annotations fmpy does not
+    read; None where it cannot be read (fmpy's reader has said why by then)."""
+    from xml.etree import ElementTree as ET
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            return ET.fromstring(zf.read("modelDescription.xml"))
+    except (KeyError, OSError, zipfile.BadZipFile, ET.ParseError):
+        return None
 
 
 def _intermediate_inputs(path: Path) -> frozenset:
     """The Float64 inputs an FMI 3.0 FMU declares intermediateUpdate="true" (fmpy does not
     read the attribute)."""
-    from xml.etree import ElementTree as ET
-
-    try:
-        with zipfile.ZipFile(path) as zf:
-            root = ET.fromstring(zf.read("modelDescription.xml"))
-    except (KeyError, OSError, zipfile.BadZipFile, ET.ParseError):
+    root = _raw_description(path)
+    if root is None:
         return frozenset()
     return frozenset(v.get("name") for v in root.iterfind("ModelVariables/Float64")
                      if v.get("intermediateUpdate") == "true" and v.get("causality") == "input")
+
+
+def _declared_interpolated(path: Path) -> frozenset:
+    """The inputs an FMI 3.0 FMU of this project's follows on lines (its annotation
+    ``tmr-cosim-interpolation``, tmr_cosim.fmi3_export); empty for other FMUs."""
+    root = _raw_description(path)
+    if root is None:
+        return frozenset()
+    node = root.find("Annotations/Annotation[@type='tmr-cosim-interpolation']/Interpolates")
+    return frozenset((node.get("inputs") or "").split()) if node is not None else frozenset()
 
 
 def _co_simulation(path: Path, md, version: str):
@@ -220,14 +258,10 @@ def _declared_checks(path: Path):
     """The parameter checks in the model description's VendorAnnotations (tool "tmr-cosim"):
     ``({parameter: check key}, ((relation, (parameters...)), ...))``; empty for other FMUs
     and for keys this version does not know."""
-    from xml.etree import ElementTree as ET
-
     from tmr_core.params import CHECKS, RELATIONS
 
-    try:
-        with zipfile.ZipFile(path) as zf:
-            root = ET.fromstring(zf.read("modelDescription.xml"))
-    except (KeyError, OSError, zipfile.BadZipFile, ET.ParseError):
+    root = _raw_description(path)
+    if root is None:
         return {}, ()
     node = root.find("VendorAnnotations/Tool[@name='tmr-cosim']/Checks")
     if node is None:  # FMI 3.0

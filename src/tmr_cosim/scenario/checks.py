@@ -48,6 +48,7 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
         if b.name in c.interfaces:
             c.max_step(b, c.interfaces[b.name])
     c.connections()
+    c.interpolation()
     c.unconnected()
     record = c.record()
     c.step_control()
@@ -303,6 +304,30 @@ class _Checker:
                        f"{self.interfaces[b].model_name} (block {b}) "
                        f"{'have' if k > 1 else 'has'} a unit on one side only: not compared"
                        for b, k in unitless.items()]
+
+    def interpolation(self):
+        """With input interpolation, every input a block asks to follow on a line gets one:
+        an FMI 3.0 FMU of this project's whose FMI 2.0 twin interpolates an input but which
+        does not ask for it by intermediate update would hold it over each step, silently,
+        beside ramped ones (a build from before the check of tmr_cosim.fmi3_export): refused,
+        by name."""
+        if self.scenario.experiment.input_interpolation != "linear":
+            return
+        held = {}
+        for c in self.fed.values():
+            iface = self.interfaces[c.dst]
+            src = self.interfaces[c.src].variables.get(c.src_port)
+            if iface.fmi3 and c.dst_port in iface.interpolated_inputs and \
+                    c.dst_port not in iface.intermediate_inputs and src is not None and \
+                    src.vtype is not None and src.vtype.canonical == "Float64":
+                held.setdefault(c.dst, []).append(c.dst_port)
+        for name, ports in held.items():
+            them, they = ("them", "they") if len(ports) > 1 else ("it", "it")
+            self.err(name, f"{self.interfaces[name].label} follows {', '.join(ports)} on "
+                     f"lines under FMI 2.0, but this FMI 3.0 FMU does not ask for {them} by "
+                     f"intermediate update: {they} would be held over each step while the "
+                     "other blocks' inputs are interpolated; rebuild it (tmr-cosim build "
+                     "--fmi-version 3)")
 
     def _ends_exist(self, c, missing) -> bool:
         ok = True

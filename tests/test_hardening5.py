@@ -1,0 +1,116 @@
+"""Hardening, round four (issue 35): no silently wrong coupling, no lost data."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cli(*args, timeout=600, env=None, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "tmr_cosim.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout, env=env)
+
+
+def _one_line_error(r, needle):
+    assert r.returncode != 0, (r.returncode, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("error")]
+    assert len(lines) == 1 and needle in lines[0], r.stderr
+
+
+# ------------------------------------------------------- item 1: FMI 3.0 interpolates alike
+#: runs that together hold every built-in block (the test checks that they do)
+_RUNS = (("paper", {}), ("paper", {"observer": "LESO"}), ("paper", {"observer": "FESO"}),
+         ("paper", {"observer": "HOSMO"}), ("paper_noisy", {}), ("paper_motors", {}))
+
+
+def test_every_built_in_block_runs_under_fmi3_as_under_fmi2_interpolated(fmu_dir):
+    """Each built-in block, its inputs interpolated, gives under FMI 3.0 (intermediate
+    updates at its RK4 stages) what it gives under FMI 2.0 (input derivatives), to round-off:
+    the two lines are the same, only the inputs' end-of-step values are rounded differently.
+    HOSMO's FMI 3.0 FMU held its inputs (rho3_hat 0.011 against 0.00275 at 0.1 ms)."""
+    import tmr_cosim
+    from tmr_cosim.locations import block_names
+
+    covered = set()
+    for scenario, swap in _RUNS:
+        runs = {v: tmr_cosim.simulate(scenario, swap=swap, stop_time=0.02, output_interval=1e-4,
+                                      fmi_version=v, fmu_dir=fmu_dir) for v in (2, 3)}
+        for v, run in runs.items():
+            models = {f["model"] for f in run.record["provenance"]["fmus"].values()}
+            covered |= models
+            coupling = run.record["coupling"]
+            assert coupling["observer"]["x"] == "interpolated", (v, coupling)
+            assert coupling["robot"]["tau_l"] in ("interpolated", "extrapolated"), coupling
+        a, b = runs[2].data, runs[3].data
+        assert a.dtype.names == b.dtype.names and len(a) == len(b) == 201
+        for name in a.dtype.names:
+            scale = max(1.0, float(np.max(np.abs(a[name]))))
+            diff = float(np.max(np.abs(a[name] - b[name])))
+            assert diff <= 1e-12 * scale, (scenario, swap, name, diff, scale)
+    assert covered == set(block_names()), sorted(set(block_names()) - covered)
+
+
+def test_run_json_records_how_each_input_moved(fmu_dir, tmp_path):
+    import json
+
+    r = cli("run", "paper", "--stop-time", "0.001", "--no-plots", "--out", tmp_path / "o",
+            "--input-interpolation", "none")
+    assert r.returncode == 0, r.stderr
+    coupling = json.loads((tmp_path / "o" / "run.json").read_text())["coupling"]
+    assert coupling["observer"] == {"x": "held-next", "y": "held-next", "theta": "held-next",
+                                    "tau_l": "held", "tau_r": "held"}
+
+
+def test_a_block_that_interpolates_must_ask_for_every_input_under_fmi3(tmp_path):
+    """The build refuses an FMI 3.0 FMU that would hold an input its FMI 2.0 twin interpolates
+    (what HOSMO's did: INTERPOLATES without ASKED_INPUTS)."""
+    src = (ROOT / "blocks" / "HOSMO.py").read_text()
+    script = tmp_path / "HalfAsked.py"
+    script.write_text(src.replace("class HOSMO(", "class HalfAsked(")
+                      .replace("ASKED_INPUTS = _INPUTS", "ASKED_INPUTS = ('x', 'y')"))
+    code = ("import sys; from pathlib import Path; from tmr_cosim import build; "
+            "plan, lib = build.prepare_runtime(); "
+            "build.build_script(Path(sys.argv[1]), Path(sys.argv[2]), plan, lib, "
+            "'HalfAsked', versions=('2', '3'))")
+    r = subprocess.run([sys.executable, "-c", code, str(script), str(tmp_path)],
+                       capture_output=True, text=True)
+    assert r.returncode != 0
+    assert "would hold theta, tau_l, tau_r under FMI 3.0" in r.stderr, r.stderr
+    assert not (tmp_path / "fmi3" / "HalfAsked.fmu").exists()
+
+
+def _without_intermediate(fmu: Path, dest: Path, names) -> Path:
+    """``fmu`` (FMI 3.0, ours) with ``names`` no longer intermediateUpdate, its checksums
+    written again (as a build from before the check would have made it)."""
+    from tmr_cosim.build import _write
+
+    with zipfile.ZipFile(fmu) as zf:
+        entries = {i.filename: zf.read(i) for i in zf.infolist()
+                   if i.filename != "resources/tmr_checksums.txt"}
+    xml = entries["modelDescription.xml"].decode()
+    for name in names:
+        head = f'name="{name}"'
+        i = xml.index(head)
+        j = xml.index(">", i)
+        xml = xml[:i] + xml[i:j].replace(' intermediateUpdate="true"', "") + xml[j:]
+    entries["modelDescription.xml"] = xml.encode()
+    return _write(dest / fmu.name, entries)
+
+
+def test_an_fmi3_fmu_that_would_hold_what_it_interpolates_is_refused(fmu_dir, tmp_path):
+    stale = _without_intermediate(fmu_dir / "fmi3" / "HOSMO.fmu", tmp_path, ["x", "y", "theta"])
+    r = cli("validate", "paper", "--fmi-version", "3", "--swap", f"observer={stale}")
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+    assert "observer: error: HOSMO follows x, y, theta on lines under FMI 2.0" in r.stderr
+    assert "they would be held" in r.stderr and "rebuild it" in r.stderr, r.stderr
+    r = cli("validate", "paper", "--fmi-version", "3", "--swap", f"observer={stale}",
+            "--input-interpolation", "none")
+    assert r.returncode == 0, r.stderr
