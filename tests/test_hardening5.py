@@ -114,3 +114,33 @@ def test_an_fmi3_fmu_that_would_hold_what_it_interpolates_is_refused(fmu_dir, tm
     r = cli("validate", "paper", "--fmi-version", "3", "--swap", f"observer={stale}",
             "--input-interpolation", "none")
     assert r.returncode == 0, r.stderr
+
+
+def test_a_block_that_only_ramps_interpolates_under_fmi3_too(tmp_path):
+    """A block whose advance() reads slopes() and never asks for stage inputs (as a new
+    block may) follows under FMI 3.0 the line to the inputs the host gives for the step's end:
+    to round-off what it does under FMI 2.0's input derivatives (held before: no ramps)."""
+    import tmr_cosim
+
+    src = (ROOT / "blocks" / "HOSMO.py").read_text()
+    script = tmp_path / "RampOnly.py"
+    script.write_text(src.replace("class HOSMO(", "class RampOnly(")
+                      .replace("asked = self.stage_inputs(_INPUTS, t, h, self._substeps[1])",
+                               "asked = None"))
+    code = ("import sys; from pathlib import Path; from tmr_cosim import build; "
+            "plan, lib = build.prepare_runtime(); "
+            "build.build_script(Path(sys.argv[1]), Path(sys.argv[2]), plan, lib, "
+            "'RampOnly', versions=('2', '3'))")
+    subprocess.run([sys.executable, "-c", code, str(script), str(tmp_path)], check=True,
+                   capture_output=True)
+    runs = {v: tmr_cosim.simulate("paper", swap={"observer": str(path)}, stop_time=0.01,
+                                  output_interval=1e-4, fmi_version=v).data
+            for v, path in ((2, tmp_path / "RampOnly.fmu"),
+                            (3, tmp_path / "fmi3" / "RampOnly.fmu"))}
+    held = tmr_cosim.simulate("paper", swap={"observer": str(tmp_path / "RampOnly.fmu")},
+                              stop_time=0.01, output_interval=1e-4,
+                              input_interpolation="none").data
+    for name in runs[2].dtype.names:
+        scale = max(1.0, float(np.max(np.abs(runs[2][name]))))
+        assert float(np.max(np.abs(runs[2][name] - runs[3][name]))) <= 1e-12 * scale, name
+    assert float(np.max(np.abs(runs[3]["observer.rho3_hat"] - held["observer.rho3_hat"]))) > 1e-6

@@ -290,7 +290,7 @@ class BlockSlave(Fmi2Slave):
         if not slopes:
             if self._tmr_intermediate is None or self._step is None:
                 return None
-            slopes = self._asked_slopes(names)
+            return self._asked_slopes(names)
         ramp = self._ramp
         if ramp is not None and ramp[0] == names:  # set in one call, in this order
             return ramp[1]
