@@ -144,3 +144,62 @@ def test_a_block_that_only_ramps_interpolates_under_fmi3_too(tmp_path):
         scale = max(1.0, float(np.max(np.abs(runs[2][name]))))
         assert float(np.max(np.abs(runs[2][name] - runs[3][name]))) <= 1e-12 * scale, name
     assert float(np.max(np.abs(runs[3]["observer.rho3_hat"] - held["observer.rho3_hat"]))) > 1e-6
+
+
+# ----------------------------------------------- item 2: the FMU's own standard is checked
+def _fmu_copy(fmu_dir, dest):
+    import shutil
+
+    shutil.copytree(fmu_dir, dest, ignore=shutil.ignore_patterns(".built"))
+    return dest
+
+
+def _strip_build_record(fmu: Path, dest: Path) -> Path:
+    """``fmu`` as another tool's: without this project's build record and checksums."""
+    with zipfile.ZipFile(fmu) as zf, zipfile.ZipFile(dest, "w") as out:
+        for info in zf.infolist():
+            if info.filename not in ("resources/tmr_source_hash.txt",
+                                     "resources/tmr_checksums.txt"):
+                out.writestr(info, zf.read(info))
+    return dest
+
+
+def test_an_fmi2_fmu_in_the_fmi3_folder_is_rebuilt_or_refused(fmu_dir, tmp_path):
+    """An FMI 2.0 FTESO.fmu in fmus/fmi3/ ran as the FMI 3.0 block (run.json: tmr-fmi2).
+    Ours is rebuilt; with build=False, or another tool's, refused in one line."""
+    import json
+    import shutil
+
+    import tmr_cosim
+    from tmr_cosim.scenario import ScenarioError
+
+    fmus = _fmu_copy(fmu_dir, tmp_path / "fmus")
+    shutil.copy(fmus / "FTESO.fmu", fmus / "fmi3" / "FTESO.fmu")
+    with pytest.raises(ScenarioError, match=r"arguments: fmi_version=3 \(observer\): "
+                       r"error: fmi_version = 3, but .*FTESO.fmu is an FMI 2.0 FMU; rebuild it"):
+        tmr_cosim.validate("paper", fmi_version=3, fmu_dir=fmus, build=False)
+    env = dict(os.environ, TMR_FMU_DIR=str(fmus))
+    r = cli("run", "paper", "--fmi-version", "3", "--stop-time", "0.001", "--no-plots",
+            "--out", tmp_path / "o", env=env)
+    assert r.returncode == 0, r.stderr
+    record = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert record["provenance"]["fmus"]["observer"]["runtime"].startswith("tmr-fmi3"), record
+    foreign = _strip_build_record(fmus / "FTESO.fmu", tmp_path / "FTESO.fmu")
+    shutil.copy(foreign, fmus / "fmi3" / "FTESO.fmu")
+    r = cli("run", "paper", "--fmi-version", "3", "--stop-time", "0.001", "--no-plots",
+            "--out", tmp_path / "o2", env=env)
+    _one_line_error(r, "is not an FMU this project built")
+    assert foreign.read_bytes() == (fmus / "fmi3" / "FTESO.fmu").read_bytes()  # not replaced
+    assert not (tmp_path / "o2" / "results.csv").exists()
+
+
+def test_the_api_blames_its_own_argument_for_a_bad_fmi_version():
+    """Item 16: a Python caller was told 'command line: --fmi-version 4'."""
+    import tmr_cosim
+    from tmr_cosim.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"arguments: fmi_version=4: error: must be 2 or 3") as e:
+        tmr_cosim.simulate("paper", fmi_version=4, stop_time=0.001)
+    assert "command line" not in str(e.value)
+    r = cli("validate", "paper", "--fmi-version", "4")
+    assert r.returncode != 0 and "--fmi-version" in r.stderr, r.stderr

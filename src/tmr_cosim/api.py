@@ -166,7 +166,8 @@ def load_scenario(scenario, *, swap=None, set=None, no_feedthrough=None, fmi_ver
         raise TypeError("the scenario is a built-in name ('paper'), a path to a .toml or .ssp "
                         f"file, or a Scenario, not {type(scenario).__name__} {scenario!r}")
     sc = scenario if isinstance(scenario, Scenario) else read(scenario)
-    sc = sc.with_fmi_version(fmi_version)  # the built-in blocks as FMI 2.0 or 3.0 FMUs
+    sc = sc.with_fmi_version(fmi_version, said(f"fmi_version={fmi_version!r}",
+                                               f"--fmi-version {fmi_version}"))
     overrides = _overrides(swap, set, settings, no_feedthrough)
     bad = [o for o in overrides if o.kind == "set" and not o.name]
     if bad:

@@ -123,17 +123,37 @@ def stale(name: str, dest: Path | None = None, plan: rt.Plan | None = None,
           version: str = "2") -> bool:
     """True if ``dest/<name>.fmu`` (FMI 3.0: ``dest/fmi3/<name>.fmu``) is missing or was built
     from other sources or runtime."""
-    fmu = Path(dest or locations.fmu_dir()) / (FMI3_DIR if version == "3" else "") / \
-        f"{name}.fmu"
+    fmu = target(name, dest, version)
     if not fmu.is_file():
         return True
-    try:
-        with zipfile.ZipFile(fmu) as zf:
-            built = zf.read(HASH_ENTRY).decode().strip()
-    except (KeyError, zipfile.BadZipFile, OSError):
-        return True
+    built, fmi_version = build_record(fmu)
+    if built is None or not fmi_version.startswith(version):  # damaged, foreign, or of the
+        return True                                          # other standard: rebuilt
     source = locations.block_sources().get(name)
     return source is None or built != source_hash(source, plan or rt.plan(runtime_choice()))
+
+
+def target(name: str, dest: Path | None = None, version: str = "2") -> Path:
+    """Where block ``name``'s FMU of FMI ``version`` is built: ``dest/<name>.fmu`` or
+    ``dest/fmi3/<name>.fmu``."""
+    return Path(dest or locations.fmu_dir()) / (FMI3_DIR if version == "3" else "") / \
+        f"{name}.fmu"
+
+
+def build_record(fmu: Path):
+    """``(source hash, fmiVersion)`` of an FMU this project built; ``(None, "")`` for one
+    that cannot be read, ``("", version)`` for another tool's (no build record)."""
+    import re
+
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            head = zf.read("modelDescription.xml")[:4096].decode("utf-8", "replace")
+            names = set(zf.namelist())
+            built = zf.read(HASH_ENTRY).decode().strip() if HASH_ENTRY in names else ""
+    except (KeyError, zipfile.BadZipFile, OSError, UnicodeDecodeError, EOFError):
+        return None, ""
+    found = re.search(r"<fmiModelDescription\b[^>]*\bfmiVersion\s*=\s*[\"']([^\"']*)", head)
+    return (built or ""), (found.group(1) if found else "")
 
 
 class DamagedFMU(ValueError):
@@ -382,6 +402,14 @@ def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
     versions = FMI_VERSIONS.get(fmi_version, ("2",))
     todo = [n for n in (names or known)
             if n in known and any(stale(n, dest, plan, v) for v in versions)]
+    for n in todo:
+        for v in versions:
+            fmu = target(n, dest, v)
+            if fmu.is_file() and build_record(fmu)[0] == "":
+                raise BuildError(f"{fmu} is not an FMU this project built (another tool's "
+                                 f"{build_record(fmu)[1] or '?'} FMU, no build record): not "
+                                 f"replaced by the build of block {n}; move it away, or give "
+                                 "it to the scenario by its path")
     if todo:
         cmd = [sys.executable, "-m", "tmr_cosim.build", "--dest", str(dest),
                "--runtime", runtime_choice(runtime), "--fmi-version", fmi_version]

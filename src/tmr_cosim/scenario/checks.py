@@ -127,6 +127,13 @@ class _Checker:
             except Exception as exc:  # fmpy raises many kinds on a broken FMU
                 self.err(b.name, f"cannot read the FMU {path}: {exc}", origin=swapped)
                 continue
+            if b.fmi_version and not iface.fmi_version.startswith(b.fmi_version):
+                self.err(b.name, f"fmi_version = {b.fmi_version}, but {path} is an FMI "
+                         f"{iface.fmi_version} FMU" + (
+                             "; rebuild it (tmr-cosim build --fmi-version "
+                             f"{b.fmi_version} {b.fmu})" if iface.has_tmr_runtime else ""),
+                         origin=self.origins.get((b.name, "fmi_version")) or swapped)
+                continue
             if b.no_feedthrough:
                 iface, problem, note = without_feedthrough(iface, b.no_feedthrough,
                                                            b.no_feedthrough_lenient)

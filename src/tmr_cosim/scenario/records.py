@@ -150,19 +150,24 @@ class Scenario:
                        experiment=replace(self.experiment, **experiment),
                        description=description, origins=origins, given=given)
 
-    def with_fmi_version(self, version) -> "Scenario":
+    def with_fmi_version(self, version, origin=None) -> "Scenario":
         """A copy whose built-in blocks without a ``fmi_version`` of their own run the FMUs
-        of FMI ``version`` (2 or 3: ``run --fmi-version``); None: unchanged."""
+        of FMI ``version`` (2 or 3: ``run --fmi-version``); None: unchanged.  ``origin``: where
+        the version was said (default: the command line's ``--fmi-version``)."""
         if version is None:
             return self
+        origin = origin or (COMMAND_LINE, f"--fmi-version {version}")
+        if str(version) not in ("2", "3") or isinstance(version, bool):
+            raise ScenarioError([Problem(*origin, "must be 2 or 3")])
         version = str(version)
-        if version not in ("2", "3"):
-            raise ScenarioError([Problem(COMMAND_LINE, f"--fmi-version {version}",
-                                         "must be 2 or 3")])
         names = locations.block_names()
-        return replace(self, blocks=tuple(
-            replace(b, fmi_version=version) if b.fmu in names and not b.fmi_version else b
-            for b in self.blocks))
+        blocks = tuple(replace(b, fmi_version=version) if b.fmu in names and not b.fmi_version
+                       else b for b in self.blocks)
+        origins = dict(self.origins)
+        for old, new in zip(self.blocks, blocks):
+            if old is not new:
+                origins[(new.name, "fmi_version")] = origin
+        return replace(self, blocks=blocks, origins=origins)
 
     def with_overrides(self, swap=(), set_=(), stop=None, step=None, algorithm=None,
                        output_interval=None, input_interpolation=None,
