@@ -203,3 +203,45 @@ def test_the_api_blames_its_own_argument_for_a_bad_fmi_version():
     assert "command line" not in str(e.value)
     r = cli("validate", "paper", "--fmi-version", "4")
     assert r.returncode != 0 and "--fmi-version" in r.stderr, r.stderr
+
+
+# ------------------------------------------- item 3: every floating type is checked finite
+def _chain_scenario(tmp_path, fmu, stop=0.5, extra=""):
+    path = tmp_path / "chain.toml"
+    path.write_text(f'name = "chain"\nconnections = []\n[experiment]\nstop = {stop}\n'
+                    f'step = 0.1\n[blocks.c]\nfmu = "{fmu}"\n{extra}')
+    return path
+
+
+def test_a_non_finite_float32_output_stops_the_run_as_a_float64_one(tmp_path):
+    """TypedChain's Float32 output f32 = (float) y overflows to inf for u = 1e300 (y itself,
+    Float64, is finite): the run stops at t = 0 naming c.f32 (it ran to the end, inf in
+    every row), as an inf in a Float64 output does."""
+    import cfmus
+
+    if cfmus.compiler() is None:
+        pytest.skip("no C compiler")
+    fmu = cfmus.typed_chain(tmp_path / "f", 3)
+    sc = _chain_scenario(tmp_path, fmu)
+    r = cli("run", sc, "--set", "c.u=1e300", "--no-plots", "--out", tmp_path / "o")
+    _one_line_error(r, "run stopped at t = 0 s: c.f32 = inf")
+    r = cli("run", sc, "--set", "c.u=1e300", "--set", "c.gain=1", "--no-plots", "--out",
+            tmp_path / "o2")
+    _one_line_error(r, "c.f32 = inf")
+    r = cli("run", sc, "--set", "c.u=inf", "--no-plots", "--out", tmp_path / "o3")
+    _one_line_error(r, "c.y = inf")
+
+
+@pytest.mark.parametrize("value", ["nan", "-nan"])
+def test_a_nan_for_any_floating_variable_is_refused_before_the_run(tmp_path, value):
+    """A NaN given to a Float64 or Float32 input or parameter is refused by the check, named
+    (a NaN into a Float32 input ran to the end, NaN in every row)."""
+    import cfmus
+
+    if cfmus.compiler() is None:
+        pytest.skip("no C compiler")
+    fmu = cfmus.typed_chain(tmp_path / "f", 3)
+    sc = _chain_scenario(tmp_path, fmu)
+    for name in ("u", "t_end"):
+        r = cli("validate", sc, "--set", f"c.{name}={value}")
+        assert r.returncode == 1 and f"c.{name}" in r.stderr and "is NaN" in r.stderr, r.stderr

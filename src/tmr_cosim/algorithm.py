@@ -241,9 +241,9 @@ class Algorithm:
         for p in blocks:
             if p.link_buf:
                 p.inst.get(p.link_buf)
-                p.check_links(start, 0.0)
             if p.typed_out:
                 p.get_typed()
+            p.check_links(start, 0.0)
 
     def finished(self, k: int, t: float) -> bool:
         raise NotImplementedError

@@ -80,8 +80,10 @@ class Recorder(Observer):
         :meth:`tmr_cosim.master.Execution._record`, calls this)."""
         row = [t]
         for p in self.blocks:
+            got = None
             if p.rec_typed:
-                row += p.recorded()
+                got = p.recorded()
+                row += got
                 values = p.rec_buf.view if p.rec_buf else ()
             elif p.rec_buf:
                 values = p.inst.get(p.rec_buf)
@@ -93,6 +95,9 @@ class Recorder(Observer):
                 if bad:
                     port, value = bad
                     raise NonFiniteError(p.name, port, t, value, self.step)
+            bad = got and p.typed_non_finite(p.rec_columns, got)  # Float32 and the like
+            if bad:
+                raise NonFiniteError(p.name, bad[0], t, bad[1], self.step)
         writer.row(t, row)
         self.rows += 1
         self.last_t = t

@@ -188,11 +188,28 @@ class BlockPlan:
         return runs
 
     def check_links(self, t, step):
+        """A :class:`NonFiniteError` naming the first output read after the step (Float64,
+        or of another floating type) that is not finite."""
         values = self.links
         if values is not None and not math.isfinite(sum(values)):
             # no non-finite value among finite ones: the sum overflowed
             port, value = first_non_finite(self.link_names, values) or ("outputs", float("inf"))
             raise NonFiniteError(self.name, port, t, value, step)
+        bad = self.typed_non_finite()
+        if bad:
+            raise NonFiniteError(self.name, bad[0], t, bad[1], step)
+
+    def typed_non_finite(self, columns=None, values=None):
+        """``(port, value)`` of the first floating value of another type than Float64 that
+        is not finite: of the typed outputs read after a step, or of ``values`` of the
+        ``columns`` given; None where all are."""
+        if columns is None:
+            columns, values = self.typed_out, self.typed_vals
+        for (port, vtype), value in zip(columns, values):
+            if vtype.kind == "float" and vtype.canonical != "Float64" and \
+                    not math.isfinite(value):
+                return port, value
+        return None
 
 
 class StepPlan:
@@ -327,6 +344,8 @@ def _python_step(plan: StepPlan, t: float, h: float):
             return failed
         if typed and plan.blocks[i].typed_out:
             plan.blocks[i].get_typed()
+            if plan.blocks[i].typed_non_finite():
+                return i, NON_FINITE, 0
         if plan.ended is not None:
             return plan.ended
     return None

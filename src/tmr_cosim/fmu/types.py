@@ -91,6 +91,8 @@ def value_problem(t: VarType, value) -> str | None:
         number = float(value)
     except OverflowError:
         return f"is too large for a double {what}"
+    if number != number:  # a NaN would make every value computed from it one
+        return f"is NaN, not a number {what}"
     if t.canonical == "Float32" and math.isfinite(number) and abs(number) > t.limits[0]:
         return f"is too large for a Float32 {what}"
     return None
