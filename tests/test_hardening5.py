@@ -245,3 +245,71 @@ def test_a_nan_for_any_floating_variable_is_refused_before_the_run(tmp_path, val
     for name in ("u", "t_end"):
         r = cli("validate", sc, "--set", f"c.{name}={value}")
         assert r.returncode == 1 and f"c.{name}" in r.stderr and "is NaN" in r.stderr, r.stderr
+
+
+# ------------------------------------ item 4: a variant that ended early is not scored
+@pytest.fixture(scope="module")
+def c_observers(tmp_path_factory):
+    """CObserver ending the simulation at its first step and after 50, and failing after 50."""
+    import cfmus
+
+    if cfmus.compiler() is None:
+        pytest.skip("no C compiler")
+    out = {}
+    for key, define in (("end0", "END_AFTER=0"), ("end50", "END_AFTER=50"),
+                        ("fail50", "FAIL_AFTER=50")):
+        base = tmp_path_factory.mktemp(key)
+        out[key] = cfmus.c_observer(base, [define])
+    return out
+
+
+def _index_lines(stdout):
+    return [ln for ln in stdout.splitlines() if ln.startswith(("znn", "estimation"))]
+
+
+def test_compare_does_not_score_a_variant_that_ended_at_the_start(c_observers, tmp_path):
+    r = cli("compare", "paper", "--swap", f"observer={c_observers['end0']}", "--stop-time",
+            "0.05", "--no-plots", "--out", tmp_path / "c")
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    assert "CObserver: not scored: observer ended the simulation at t = 0 s (fmi2Terminated)" \
+        in r.stdout, r.stdout
+    assert _index_lines(r.stdout) == [], r.stdout  # no zeros scored as the best
+    assert "1 of 1 variants not scored" in r.stderr and "internal error" not in r.stderr
+
+
+@pytest.mark.parametrize("which, why", [
+    ("end0", "not scored: observer ended the simulation at t = 0 s"),
+    ("end50", "not scored: observer ended the simulation at t = 0.005 s"),
+    ("fail50", "failed: run stopped at t = 0.005 s: observer: fmi2DoStep failed")])
+def test_compare_gives_the_table_of_the_variants_that_finished(c_observers, tmp_path, which,
+                                                              why):
+    """FTESO first, then a variant that ends or fails: FTESO's table, the other marked with
+    its reason, exit 1 (an IndexError after an ended variant; no table at all after a failed
+    one, issue 38 item 7)."""
+    r = cli("compare", "paper", "--swap", f"observer=FTESO,{c_observers[which]}",
+            "--stop-time", "0.05", "--out", tmp_path / "c")
+    assert r.returncode == 1 and "internal error" not in r.stderr, (r.stdout, r.stderr)
+    assert f"CObserver: {why}" in r.stdout, r.stdout
+    lines = _index_lines(r.stdout)
+    assert len(lines) == 8 and all(len(ln.split()) >= 4 for ln in lines), r.stdout
+    znn, estimation = lines[0].split(), lines[4].split()
+    assert len(znn) == 6 and len(estimation) == 5, lines  # the paper's values: znn rows only
+    assert (tmp_path / "c" / "compare_errors.png").is_file()
+
+
+def test_a_sweep_row_of_a_run_an_fmu_ended_says_so(c_observers, tmp_path, fmu_dir):
+    from tmr_cosim.fmu import FMUCache
+    from tmr_cosim.load import read
+    from tmr_cosim.scenario import check
+    from tmr_cosim.sweep.runner import _execute
+
+    sc = read("paper").with_overrides(swap=[f"observer={c_observers['end50']}"], stop=0.05)
+    cache = FMUCache()
+    try:
+        checked = check(sc, cache, fmu_dir)
+        row = {"status": "done", "error": "", "diverged_at": None, "metrics": {}, "files": {}}
+        _execute(row, checked, tmp_path / "run", cache, ["iae_znn_v"], 1e-5, None, False)
+    finally:
+        cache.cleanup()
+    assert row["status"] == "ended", row
+    assert "observer ended the simulation at t = 0.005 s" in row["error"], row

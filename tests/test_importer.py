@@ -133,7 +133,7 @@ def test_an_fmu_that_ends_the_simulation_ends_the_run_cleanly(tmp_path, chain, v
     assert [ln for ln in r.stderr.splitlines() if ln.startswith("note:")] == [
         f"note: m ended the simulation at t = 0.5 s ({how}); the run ends there"]
     rec = json.loads((out / "run.json").read_text())
-    assert (rec["status"], rec["by"], rec["t"]) == ("terminated", "m", 0.5)
+    assert (rec["status"], rec["by"], rec["t"]) == ("ended", "m", 0.5)
     from tmr_cosim.results import read_results
 
     d = read_results(out / "results.csv")

@@ -76,8 +76,8 @@ class Result:
     @property
     def terminated(self):
         """Where an FMU ended the simulation (``.block``, ``.time``), or ``None``: the run then
-        ended there, cleanly, with the rows up to it (``record["status"]`` is
-        ``"terminated"``)."""
+        ended there, cleanly, with the rows up to it (``record["status"]`` is ``"ended"``;
+        ``"terminated"`` is a SIGTERM's)."""
         return self.run.terminated
 
     def __getitem__(self, name):
@@ -112,6 +112,10 @@ class Comparison:
     notes: list = field(default_factory=list)
     #: the blocks built first (missing or stale)
     built: list = field(default_factory=list)
+    #: the variants not in the table, each with why: ``{label: "failed: ..."}`` (the run
+    #: stopped; its rows so far are in its folder) or ``"not scored: ..."`` (an FMU ended the
+    #: simulation early); the CLI then exits with status 1
+    failed: dict = field(default_factory=dict)
 
 
 def scenarios() -> list[str]:
@@ -273,6 +277,7 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
     communication step) in a :class:`Comparison`.  ``options``: those of :func:`simulate`.  With ``out``,
     each run goes to ``out/<variant>`` and the table to ``out/indices.txt`` (an earlier
     comparison there is refused unless ``force``)."""
+    from .master import RunError
     from .outdir import RunFolder, write_text
     from .paper_model import (PAPER_TABLE4, format_indices_table, indices_from_integrals,
                               table4_integrals)
@@ -297,20 +302,29 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
     labels = variant_labels(block, variants)
 
     def run_all():
-        indices, runs = {}, {}
+        indices, runs, failed = {}, {}, {}
         for fmu, label in zip(variants, labels):
             say(f"running with {block} = {fmu} ...")
-            run = simulate(base, swap={block: fmu}, set=set_, integrals=table4_integrals(block),
-                           out=Path(out) / label if out is not None else None, force=force,
-                           progress=progress, **options)
-            indices[label] = indices_from_integrals(run.integrals)
+            try:
+                run = simulate(base, swap={block: fmu}, set=set_,
+                               integrals=table4_integrals(block),
+                               out=Path(out) / label if out is not None else None,
+                               force=force, progress=progress, **options)
+            except RunError as exc:  # the others still run, and are scored
+                failed[label] = "failed: " + exc.message.splitlines()[0]
+                continue
             runs[label] = run
+            if run.run.terminated is not None:  # not scored over a span the others passed
+                failed[label] = f"not scored: {run.run.terminated}"
+                continue
+            indices[label] = indices_from_integrals(run.integrals)
         table = format_indices_table(indices, {k: v for k, v in PAPER_TABLE4.items()
-                                               if k in indices})
+                                               if k in indices}, failed)
         if out is not None:
-            write_text(Path(out) / "indices.txt", format_indices_table(indices) + "\n")
+            write_text(Path(out) / "indices.txt", format_indices_table(indices, None, failed)
+                       + "\n")
         return Comparison(block, indices, runs, table, Path(out) if out is not None else None,
-                          notes, built)
+                          notes, built, failed)
 
     if out is None:
         return run_all()

@@ -109,11 +109,16 @@ def cmd_compare(args):
     _say(args, f"\nobserver indices over {base.experiment.start:g}..{base.experiment.stop:g} s "
                "(znn: e = z_c - z_hat; estimation: e = z - z_hat); paper: over 0..120 s",
          result.table)
-    if not args.no_plots:
+    scored = {label: run for label, run in result.runs.items() if label in result.indices}
+    if not args.no_plots and scored:
         runs = {label: read_results(run.results, compare_columns(inst), max_rows=PLOT_ROWS)
-                for label, run in result.runs.items()}
+                for label, run in scored.items()}
         files = plot_overlay(runs, out, _formats(args))
         _say(args, f"plots: {', '.join(f.name for f in files)} in {out}")
+    if result.failed:
+        print(f"error: {len(result.failed)} of {len(result.failed) + len(scored)} variants "
+              f"not scored: {', '.join(result.failed)} (why: above)", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -259,7 +264,8 @@ def cmd_sweep(args):
                        plots=not args.no_plots, fmi_version=args.fmi_version)
     s = result.summary
     _say(args, f"wrote {result.table}: {_count(len(result), 'row')} (ran {s['ran']} in "
-               f"{s['wall_time_s']:.1f} s, {s['skipped']} done before, {s['failed']} failed)"
+               f"{s['wall_time_s']:.1f} s, {s['skipped']} done before, {s['failed']} failed"
+               + (f", {s['ended']} ended early by an FMU" if s.get("ended") else "") + ")"
                + (f"; plot {result.figures[0]}" if result.figures else ""))
     return 0
 

@@ -357,7 +357,7 @@ class Execution:
             pass  # the FMU refuses to be read now: the rows up to the last step stand
         self.recorder.keep()
         self.terminated = exc
-        return {"status": "terminated", "by": exc.block, "t": exc.time, "how": exc.how,
+        return {"status": "ended", "by": exc.block, "t": exc.time, "how": exc.how,
                 "message": str(exc), "step": self.k}
 
     def _finish(self, observers, status, wall0):

@@ -141,22 +141,28 @@ def indices_from_integrals(integrals: dict) -> dict:
             for reading in ("znn", "estimation")}
 
 
-def format_indices_table(rows: dict, reference: dict | None = None) -> str:
+def format_indices_table(rows: dict, reference: dict | None = None,
+                         failed: dict | None = None) -> str:
     """A text table of ``{label: indices}`` (as :func:`indices_from_integrals` gives them);
-    ``reference`` adds the paper's values (:data:`PAPER_TABLE4`)."""
+    ``reference`` adds the paper's values (:data:`PAPER_TABLE4`: of the ZNN error, so in the
+    ``znn`` rows only); ``failed`` (``{label: why}``) lists the variants left out, under it."""
     labels = list(rows)
-    head = f"{'reading':<11} {'index':<14}" + "".join(f"{lab:>13}" for lab in labels)
-    if reference:
-        head += "".join(f"{'paper ' + lab:>15}" for lab in labels if lab in reference)
-    out = [head, "-" * len(head)]
-    for reading in READINGS:
+    out = []
+    if labels:
+        head = f"{'reading':<11} {'index':<14}" + "".join(f"{lab:>13}" for lab in labels)
+        if reference:
+            head += "".join(f"{'paper ' + lab:>15}" for lab in labels if lab in reference)
+        out = [head, "-" * len(head)]
+    for reading in READINGS if labels else ():
         for key, name in INDICES.items():
             line = f"{reading:<11} {name:<14}" + "".join(
                 f"{rows[lab][reading][key]:>13.4g}" for lab in labels)
             if reference:
-                line += "".join(f"{reference[lab].get(key, float('nan')):>15.4g}"
+                line += "".join((f"{reference[lab].get(key, float('nan')):>15.4g}"
+                                 if reading == "znn" else f"{'':>15}")
                                 for lab in labels if lab in reference)
-            out.append(line)
+            out.append(line.rstrip())
+    out += [f"{label}: {why}" for label, why in (failed or {}).items()]
     return "\n".join(out)
 
 

@@ -3,7 +3,10 @@
  * estimate.  Value references: inputs x 0, y 1, theta 2, tau_l 3, tau_r 4; outputs v_hat 5,
  * omega_hat 6, rho3_hat 7, rho4_hat 8, iota_v 9, iota_omega 10.  Its model description declares
  * that no output depends on an input directly (dependencies=""), so it swaps into the paper's
- * loop under Gauss-Seidel with no declaration in the scenario. */
+ * loop under Gauss-Seidel with no declaration in the scenario.  -DSLEEP_AFTER=N: the step
+ * after N steps never returns; -DEND_AFTER=N: the step after N steps ends the simulation
+ * (fmi2Discard, fmi2Terminated true, fmi2LastSuccessfulTime its start); -DFAIL_AFTER=N: the
+ * step after N steps fails (fmi2Error). */
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -106,9 +109,31 @@ NO_FN(fmi2GetRealOutputDerivatives, const fmi2ValueReference vr[], size_t n,
       const fmi2Integer o[], fmi2Real v[])
 NO_FN(fmi2CancelStep)
 NO_FN(fmi2GetStatus, const fmi2StatusKind k, fmi2Status *v)
-NO_FN(fmi2GetRealStatus, const fmi2StatusKind k, fmi2Real *v)
 NO_FN(fmi2GetIntegerStatus, const fmi2StatusKind k, fmi2Integer *v)
+
+#ifdef END_AFTER  /* the step after END_AFTER steps ends the simulation (fmi2Terminated) */
+static double g_ended_at = -1.0;
+FMI2_EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k,
+                                            fmi2Boolean *v)
+{
+    (void)c;
+    if (k != fmi2Terminated || !v)
+        return fmi2Discard;
+    *v = g_ended_at >= 0.0;
+    return fmi2OK;
+}
+FMI2_EXPORT fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
+{
+    (void)c;
+    if (k != fmi2LastSuccessfulTime || !v || g_ended_at < 0.0)
+        return fmi2Discard;
+    *v = g_ended_at;
+    return fmi2OK;
+}
+#else
+NO_FN(fmi2GetRealStatus, const fmi2StatusKind k, fmi2Real *v)
 NO_FN(fmi2GetBooleanStatus, const fmi2StatusKind k, fmi2Boolean *v)
+#endif
 NO_FN(fmi2GetStringStatus, const fmi2StatusKind k, fmi2String *v)
 
 FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean ns)
@@ -122,6 +147,18 @@ FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2B
     if (++steps > SLEEP_AFTER)
         for (;;)
             sleep(1000);
+#endif
+#ifdef FAIL_AFTER
+    static long stepped;
+    if (stepped++ >= FAIL_AFTER)
+        return fmi2Error;
+#endif
+#ifdef END_AFTER
+    static long done;
+    if (done++ >= END_AFTER) {
+        g_ended_at = t;
+        return fmi2Discard;
+    }
 #endif
     if (o->have_prev) {
         o->v[5] = hypot(o->v[0] - o->prev[0], o->v[1] - o->prev[1]) / h;

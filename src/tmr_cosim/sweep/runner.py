@@ -93,6 +93,8 @@ def _execute(row, checked, out, cache, metrics, threshold, time_limit, keep):
         execution.last_words = _tell_the_sweep(out.parent)
         result = execution.run()
         row["metrics"] = result.metrics
+        if execution.terminated is not None:  # an FMU ended it: its metrics cover less
+            row["status"], row["error"] = "ended", str(execution.terminated)
     except RunError as exc:
         cause = exc.__cause__
         if isinstance(cause, NonFiniteError):
@@ -128,7 +130,7 @@ def run_sweep(sweep: Sweep, out_dir, workers: int | None = None, scheduler: str 
         say(f"sweep {sweep.name}: {len(sweep.runs)} runs, {len(kept)} already done, "
             f"{len(todo)} to run")
         summary = {"runs": len(sweep.runs), "skipped": len(kept), "ran": 0, "failed": 0,
-                   "wall_time_s": 0.0}
+                   "ended": 0, "wall_time_s": 0.0}
         if todo:
             blobs = fmu_blobs(sweep, fmu_dir or locations.fmu_dir())  # before any cluster
             t0 = time.perf_counter()
@@ -340,7 +342,8 @@ class _Batch:
             if self.keep_runs and result.get("files"):
                 self.keep(run, result["files"])
             self.summary["ran"] += 1
-            self.summary["failed"] += result["status"] != "done"
+            self.summary["failed"] += result["status"] not in ("done", "ended")
+            self.summary["ended"] += result["status"] == "ended"
             finished += 1
             progress.update(finished, finished)
 

@@ -36,7 +36,7 @@ class SweepTable:
                     f"{self.path} holds the results of another sweep (its columns differ: "
                     f"{', '.join(diff[:6])}{', ...' if len(diff) > 6 else ''}); nothing was "
                     f"run: {another_out()}, or {add_force()} to replace that file")
-            rows = [r for r in reader if r.get("status") == "done" and r.get("key")]
+            rows = [r for r in reader if r.get("status") in ("done", "ended") and r.get("key")]
         return {r["key"]: r for r in rows}
 
     def start(self, kept: list):
