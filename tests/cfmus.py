@@ -179,3 +179,25 @@ def c_observer(base: Path, defines=()) -> Path:
         zf.writestr("modelDescription.xml", md)
         zf.write(lib, "binaries/linux64/CObserver.so")
     return fmu
+
+
+def arrays3(dest: Path, scalar_too: bool = False) -> Path:
+    """An FMI 3.0 FMU (description only) whose output ``y`` is an array of 3, like the
+    Reference-FMUs' StateSpace; ``scalar_too``: with a scalar output ``s`` beside it."""
+    scalar = ('    <Float64 name="s" valueReference="3" causality="output" '
+              'variability="continuous"/>\n') if scalar_too else ""
+    outs = '<Output valueReference="2"/>' + ('<Output valueReference="3"/>' if scalar_too
+                                            else "")
+    return description_only(dest, "Arrays", (
+        '<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="3.0" '
+        'modelName="Arrays" instantiationToken="{1}">\n'
+        '  <CoSimulation modelIdentifier="Arrays"/>\n  <ModelVariables>\n'
+        '    <Float64 name="time" valueReference="0" causality="independent" '
+        'variability="continuous"/>\n'
+        '    <UInt64 name="n" valueReference="1" causality="structuralParameter" '
+        'variability="fixed" start="3"/>\n'
+        '    <Float64 name="y" valueReference="2" causality="output" variability="continuous">'
+        '<Dimension valueReference="1"/></Float64>\n' + scalar +
+        f'  </ModelVariables>\n  <ModelStructure>{outs}</ModelStructure>\n'
+        '</fmiModelDescription>\n'),
+        [("binaries/x86_64-linux/Arrays.so", b"not loaded")])

@@ -313,3 +313,20 @@ def test_a_sweep_row_of_a_run_an_fmu_ended_says_so(c_observers, tmp_path, fmu_di
         cache.cleanup()
     assert row["status"] == "ended", row
     assert "observer ended the simulation at t = 0.005 s" in row["error"], row
+
+
+# --------------------------------------------- item 5: FMI 3.0 arrays refused before a step
+def test_a_block_whose_outputs_are_all_arrays_is_refused_before_the_run(tmp_path):
+    """The Reference-FMUs' StateSpace ran to the end, then its own results.csv (a time column
+    only) was rejected; now the check refuses it in docs/other-tools.md's words."""
+    import cfmus
+
+    fmu = cfmus.arrays3(tmp_path / "a")
+    sc = _chain_scenario(tmp_path, fmu)
+    r = cli("run", sc, "--no-plots", "--out", tmp_path / "o")
+    assert r.returncode == 1, r.stderr
+    assert "c: error: its outputs are arrays (y): this master records scalars only" in r.stderr
+    assert not (tmp_path / "o").exists()
+    fmu = cfmus.arrays3(tmp_path / "b", scalar_too=True)
+    r = cli("validate", _chain_scenario(tmp_path, fmu))
+    assert r.returncode == 0 and "c: y not recorded (arrays" in r.stdout + r.stderr, r.stderr

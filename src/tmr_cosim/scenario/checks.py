@@ -425,8 +425,7 @@ class _Checker:
     def record(self) -> list:
         interfaces = self.interfaces
         if self.scenario.record is None:  # every output a column can hold
-            return [f"{n}.{p}" for n, i in interfaces.items() for p in i.names("output")
-                    if not i.variables[p].usable_problem()]
+            return self._every_output()
         record = []
         for item in self.scenario.record:
             inst, _, port = str(item).partition(".")
@@ -440,6 +439,23 @@ class _Checker:
                 self.err(f"record.{item}", interfaces[inst].variables[port].usable_problem())
             else:
                 record.append(item)
+        return record
+
+    def _every_output(self) -> list:
+        """Every output a column can hold; a block whose outputs are all arrays is refused
+        (there would be nothing of it to record), one with some arrays has a note."""
+        record = []
+        for name, iface in self.interfaces.items():
+            outputs = iface.names("output")
+            arrays = [p for p in outputs if iface.variables[p].dimensions]
+            record += [f"{name}.{p}" for p in outputs
+                       if not iface.variables[p].usable_problem()]
+            if arrays and len(arrays) == len(outputs):
+                self.err(name, f"its outputs are arrays ({', '.join(arrays)}): this master "
+                         "records scalars only")
+            elif arrays:
+                self.notes.append(f"{name}: {', '.join(arrays)} not recorded (arrays: this "
+                                  "master records scalars only)")
         return record
 
     def step_control(self):
