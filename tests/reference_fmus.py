@@ -96,15 +96,16 @@ def compare(version: int, model: str, fmu: Path, root: Path) -> Outcome:
     step = None if de is not None and de.stepSize else _published_step(theirs["time"])
     try:
         run = tmr_cosim.simulate(_scenario(fmu, step), build=False)
-    except (ScenarioError, tmr_cosim.RunError) as exc:
+    except ScenarioError as exc:  # refused by the check, before a step (arrays)
+        why = str(exc).splitlines()[-1].split("error: ", 1)[-1]
+        return Outcome(version, model, "refused" if "records scalars only" in why else
+                       "failed", note=why)
+    except tmr_cosim.RunError as exc:
         return Outcome(version, model, "failed", note=str(exc).splitlines()[-1])
     ours = run.data
     arrays = [v.name for v in iface.variables.values()
               if v.causality == "output" and v.dimensions]
     columns, largest, bad = _compare_columns(ours, theirs)
-    if not columns and arrays:
-        return Outcome(version, model, "refused", note="its outputs are arrays "
-                       f"({', '.join(arrays)}): this master records scalars only")
     note = f"array outputs not recorded: {', '.join(arrays)}" if arrays else ""
     if run.terminated is not None:
         note = f"ends the run at t = {run.terminated.time:g} s"
