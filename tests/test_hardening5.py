@@ -330,3 +330,63 @@ def test_a_block_whose_outputs_are_all_arrays_is_refused_before_the_run(tmp_path
     fmu = cfmus.arrays3(tmp_path / "b", scalar_too=True)
     r = cli("validate", _chain_scenario(tmp_path, fmu))
     assert r.returncode == 0 and "c: y not recorded (arrays" in r.stdout + r.stderr, r.stderr
+
+
+# ------------------------------------------ item 6: a stale lock is taken over by one run
+_CLAIM = """
+import sys, time
+from tmr_cosim.outdir import RunFolder, OutputError
+go = float(sys.argv[2])
+while time.time() < go:
+    pass
+try:
+    folder = RunFolder(sys.argv[1]).claim()
+except OutputError as exc:
+    print("refused", exc, flush=True)
+    sys.exit(1)
+print("won", flush=True)
+time.sleep(1.5)
+folder.release()
+"""
+
+
+def _dead_pid() -> int:
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_a_stale_lock_is_taken_over_by_one_of_several_runs_at_once(tmp_path):
+    """Four claims started together on a folder whose lock names a dead process: exactly one
+    wins, every time, and the others are refused as by a live run (3 of 15 tries let more
+    than one win: each read the dead pid, unlinked the lock and made its own)."""
+    import time
+
+    from tmr_cosim.outdir import LOCK
+
+    for attempt in range(10):
+        out = tmp_path / f"o{attempt}"
+        out.mkdir()
+        (out / LOCK).write_text(f"{_dead_pid()}\n")
+        go = time.time() + 1.0
+        procs = [subprocess.Popen([sys.executable, "-c", _CLAIM, str(out), str(go)],
+                                  stdout=subprocess.PIPE, text=True) for _ in range(4)]
+        said = [p.communicate(timeout=120)[0].split()[0] for p in procs]
+        assert sorted(said) == ["refused"] * 3 + ["won"], (attempt, said)
+        assert not (out / LOCK).exists()  # released by the winner
+
+
+def test_a_lock_is_released_with_its_process_even_when_killed(tmp_path):
+    import signal
+
+    from tmr_cosim.outdir import OutputError, RunFolder
+
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-c", _CLAIM, str(out), "0"], stdout=subprocess.PIPE,
+                         text=True)
+    assert p.stdout.readline().strip() == "won"
+    with pytest.raises(OutputError, match=rf"in use by another run \(process {p.pid}\)"):
+        RunFolder(out).claim()
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    RunFolder(out).claim().release()  # the dead run's lock is taken over

@@ -2,8 +2,8 @@
 in whole rows and atomic files.
 
 - :class:`RunFolder` claims a folder for one run: it refuses a path that is a file or cannot
-  be created, a folder another live run holds (a lock file with that run's process id; the lock
-  of a run that died is taken over), and a folder that holds an earlier run's results unless
+  be created, a folder another live run holds (a lock file ``flock``ed by that run and naming
+  its process id; the lock of a run that died is taken over, by one run only), and a folder that holds an earlier run's results unless
   ``force`` (then this tool's own files are removed first, so no stale figure is left beside new
   results; other files are kept).
 - :func:`write_bytes` (and :func:`write_text`, :func:`write_json`) write through a temporary
@@ -155,9 +155,7 @@ def add_force() -> str:
     return f"add {WORDS['force']}"
 
 
-#: the folders this process has claimed (a lock with this process's id is another thread's
-#: while its folder is here, else left by an earlier process that had the same id)
-_CLAIMED: set = set()
+#: one thread of this process claims or releases a folder at a time
 _CLAIMING = threading.Lock()
 
 
@@ -174,7 +172,7 @@ class RunFolder:
         self.force = force
         self.links = force if links is None else links
         self.markers = markers
-        self._lock = None
+        self._lock = self._lock_fd = None
 
     def claim(self) -> "RunFolder":
         path = self.path
@@ -203,41 +201,57 @@ class RunFolder:
             raise
         return self
 
-    def _key(self) -> str:
-        return os.path.realpath(self.path)
-
     def _take_lock(self):
-        with _CLAIMING:  # one thread of this process at a time (the lock file says pid only)
+        with _CLAIMING:  # one thread of this process at a time
             self._take_lock_file()
 
     def _take_lock_file(self):
+        """The folder's lock: the lock file ``flock``ed, held open while the run has the
+        folder.  The kernel gives an ``flock`` to one open file at a time and drops it when its
+        process dies, so taking over a dead run's lock is atomic: of several runs started
+        together on it, one wins and the others are refused as by a live run (a pid read and
+        then rewritten let two of four win).  The file names the holder's process id, for the
+        message; a lock file unlinked by a release between our open and our flock is not the
+        folder's lock any longer: then try again."""
+        import fcntl
+
         lock = self.path / LOCK
-        for _ in range(2):
+        for _ in range(3):
             try:
-                fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                try:
-                    pid = int(lock.read_text().split()[0])
-                except (OSError, ValueError, IndexError):
-                    pid = -1
-                if pid > 0 and pid != os.getpid() and _alive(pid):
-                    raise OutputError(f"{self.path} is in use by another run (process {pid}); "
-                                      f"wait for it, or {another_out()}") from None
-                if pid == os.getpid() and self._key() in _CLAIMED:
-                    raise OutputError(f"{self.path} is in use by another run of this process "
-                                      f"(another thread's); wait for it, or {another_out()}") \
-                        from None
-                lock.unlink(missing_ok=True)  # left by a run that died: take it over
-                continue
+                fd = os.open(lock, os.O_CREAT | os.O_RDWR, 0o644)
             except OSError as exc:
                 raise OutputError(f"cannot write into the output folder {self.path}: "
                                   f"{_reason(exc)}") from None
-            with os.fdopen(fd, "w") as f:
-                f.write(f"{os.getpid()}\n")
-            self._lock = lock
-            _CLAIMED.add(self._key())
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                os.close(fd)
+                self._in_use(lock)
+                continue  # the holder released it meanwhile
+            try:
+                same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+            except OSError:
+                same = False
+            if not same:  # released and unlinked after our open: not the lock any longer
+                os.close(fd)
+                continue
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            self._lock, self._lock_fd = lock, fd
             return
         raise OutputError(f"cannot take the lock {lock}")
+
+    def _in_use(self, lock):
+        """The refusal of a folder whose lock another open file holds."""
+        try:
+            pid = int(lock.read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            return  # released meanwhile (or not yet written): try again
+        if pid == os.getpid():
+            raise OutputError(f"{self.path} is in use by another run of this process "
+                              f"(another thread's); wait for it, or {another_out()}") from None
+        raise OutputError(f"{self.path} is in use by another run (process {pid}); wait for "
+                          f"it, or {another_out()}") from None
 
     def _no_links(self):
         """A symbolic link at a name this tool writes would send the results elsewhere:
@@ -274,9 +288,9 @@ class RunFolder:
     def release(self):
         if self._lock is not None:
             with _CLAIMING:
-                self._lock.unlink(missing_ok=True)
-                self._lock = None
-                _CLAIMED.discard(self._key())
+                self._lock.unlink(missing_ok=True)  # then closed: its flock goes with it
+                os.close(self._lock_fd)
+                self._lock = self._lock_fd = None
 
     def __enter__(self):
         return self.claim()
