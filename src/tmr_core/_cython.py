@@ -31,12 +31,16 @@ class _Cython:
     int = int
     bint = bool
     dataclasses = _Namespace()
-    cfunc = ccall = inline = cclass = final = staticmethod(_identity)
-    exceptval = locals = staticmethod(_identity)
+    cfunc = ccall = inline = cclass = final = nogil = staticmethod(_identity)
+    exceptval = locals = cdivision = staticmethod(_identity)
 
     @staticmethod
     def typedef(t):
         return t
+
+    @staticmethod
+    def pointer(t):  # a C array of records compiled; a tuple of them here
+        return tuple
 
 
 cython = _Cython()

@@ -13,17 +13,31 @@ Per track, over one step of length ``h`` with the command ``u`` held:
 ``tau_max = inf``, ``rate_max = inf``, ``T_m = 0`` and ``mu = inf`` switch each limit off;
 with all four off the applied torque is the command itself, bit for bit.
 """
-from __future__ import annotations
-
 import math
-from typing import NamedTuple
+
+try:
+    import cython
+except ImportError:  # no Cython here: its annotations and decorators do nothing
+    from ._cython import cython
+
+if cython.compiled:  # the C library's exp, which Python's math.exp calls too
+    from cython.cimports.libc.math import exp
+else:
+    from math import exp
+
+INF = math.inf
+if not cython.compiled:  # compiled: actuators.pxd declares it
+    #: motor_step's result: the motor torque, and whether a limit acted (a C struct compiled)
+    Step = cython.typedef(tuple[cython.double, cython.bint])
 
 
-class MotorParams(NamedTuple):
-    tau_max: float   # N m, torque limit of the motor at the sprocket
-    rate_max: float  # N m/s, largest rate of change of the motor torque
-    T_m: float       # s, time constant of the torque lag (0: none)
-    tau_trac: float  # N m, the most torque the ground takes per track
+@cython.dataclasses.dataclass(frozen=True)
+@cython.cclass
+class MotorParams:
+    tau_max: cython.double   # N m, torque limit of the motor at the sprocket
+    rate_max: cython.double  # N m/s, largest rate of change of the motor torque
+    T_m: cython.double       # s, time constant of the torque lag (0: none)
+    tau_trac: cython.double  # N m, the most torque the ground takes per track
 
 
 def traction_limit(mu: float, mass: float, g: float, r: float) -> float:
@@ -37,7 +51,10 @@ def instantaneous(p: MotorParams) -> bool:
     return p.T_m == 0.0 and p.rate_max == math.inf
 
 
-def clip(x: float, limit: float) -> float:
+@cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
+def clip(x: cython.double, limit: cython.double) -> cython.double:
     """``x`` limited to ``[-limit, limit]`` (``x`` itself, exactly, when ``|x| <= limit``)."""
     if x > limit:
         return limit
@@ -46,7 +63,10 @@ def clip(x: float, limit: float) -> float:
     return x
 
 
-def motor_step(m: float, u: float, h: float, p: MotorParams) -> tuple[float, bool]:
+@cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
+def motor_step(m: cython.double, u: cython.double, h: cython.double, p: MotorParams) -> Step:
     """The motor torque after ``h`` seconds from ``m`` with the command ``u`` held, and whether
     a limit (the torque clip or the rate limit) acted during the step.
 
@@ -55,10 +75,10 @@ def motor_step(m: float, u: float, h: float, p: MotorParams) -> tuple[float, boo
     ``s`` exponentially; both pieces are exact.
     """
     s = clip(u, p.tau_max)
-    clipped = s != u
+    clipped: cython.bint = s != u
     e = s - m
     if p.T_m == 0.0:
-        if p.rate_max == math.inf:
+        if p.rate_max == INF:
             return s, clipped
         d = p.rate_max * h
         if abs(e) <= d:
@@ -66,9 +86,9 @@ def motor_step(m: float, u: float, h: float, p: MotorParams) -> tuple[float, boo
         return (m + d if e > 0 else m - d), True
     band = p.rate_max * p.T_m  # |s - m| at which the lag's rate equals rate_max
     if abs(e) <= band:
-        return s - e * math.exp(-h / p.T_m), clipped
+        return s - e * exp(-h / p.T_m), clipped
     t_ramp = (abs(e) - band) / p.rate_max  # time spent on the ramp
     sign = 1.0 if e > 0 else -1.0
     if h <= t_ramp:
         return m + sign * p.rate_max * h, True
-    return s - sign * band * math.exp(-(h - t_ramp) / p.T_m), True
+    return s - sign * band * exp(-(h - t_ramp) / p.T_m), True

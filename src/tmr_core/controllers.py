@@ -26,28 +26,21 @@ torques (eq. 25, **fix** of the printed sign of gamma phi)::
     tau_omega = (I r / b)(omega_c' + gamma phi(e_omega) - n_omega - rho4_hat / I - iota_omega)
     tau_l = (tau_v + tau_omega) / 2,  tau_r = (tau_v - tau_omega) / 2
 """
-from __future__ import annotations
-
 try:
     import cython
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
 
-if cython.compiled:  # the C library's functions, which Python's math calls too
+if cython.compiled:  # the C library's functions, which Python's math calls too; sig as a
+    #                  C function, the records as C structs (mathfn.pxd)
     from cython.cimports.libc.math import cos, sin
+    from cython.cimports.tmr_core.mathfn import sig
 else:
     from math import cos, sin
 
-if cython.compiled:  # sig as a C function (mathfn.pxd)
-    from cython.cimports.tmr_core.mathfn import sig
-else:
-    from .mathfn import sig
+    from .mathfn import State6, State7, sig  # noqa: F401
 
-#: the kinematic controller's outputs, and the FXZNN's
-Kinematic = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                                 cython.double, cython.double, cython.double])
-Torques = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                               cython.double, cython.double])
+#: the kinematic controller's outputs are a State7, the FXZNN's a State6 (mathfn.pxd)
 
 
 @cython.dataclasses.dataclass(frozen=True)
@@ -82,8 +75,20 @@ def kinematic_control(x: cython.double, y: cython.double, theta: cython.double,
                       x_d: cython.double, y_d: cython.double, theta_d: cython.double,
                       v_d: cython.double, omega_d: cython.double, dv_d: cython.double,
                       domega_d: cython.double, v_hat: cython.double, omega_hat: cython.double,
-                      p: KinematicParams = _KINEMATIC) -> Kinematic:
+                      p: KinematicParams = _KINEMATIC) -> State7:
     """``(v_c, omega_c, dv_c, domega_c, x_e, y_e, theta_e)``, docs/model.md "KinematicController"."""
+    return kinematic_c(x, y, theta, x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d, v_hat,
+                       omega_hat, p)
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def kinematic_c(x: cython.double, y: cython.double, theta: cython.double, x_d: cython.double,
+                y_d: cython.double, theta_d: cython.double, v_d: cython.double,
+                omega_d: cython.double, dv_d: cython.double, domega_d: cython.double,
+                v_hat: cython.double, omega_hat: cython.double, p: KinematicParams) -> State7:
+    """:func:`kinematic_control` (no GIL needed: the blocks' C kernels call it)."""
     c, s = cos(theta), sin(theta)
     dx, dy = x_d - x, y_d - y
     x_e = c * dx + s * dy
@@ -104,6 +109,14 @@ def kinematic_control(x: cython.double, y: cython.double, theta: cython.double,
 @cython.ccall
 def phi(e: cython.double, p: FXZNNParams = _FXZNN) -> cython.double:
     """The FXZNN activation ``phi(e)`` (odd, strictly increasing for admissible exponents)."""
+    return phi_c(e, p)
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def phi_c(e: cython.double, p: FXZNNParams) -> cython.double:
+    """:func:`phi` (no GIL needed)."""
     inner = p.g1 * sig(e, p.l1) + p.g2 * sig(e, 1.0 - 1.0 / p.l1)
     return sig(inner, p.l2) + p.g3 * e
 
@@ -119,11 +132,24 @@ def fxznn_control(v_c: cython.double, omega_c: cython.double, dv_c: cython.doubl
                   domega_c: cython.double, v_hat: cython.double, omega_hat: cython.double,
                   rho3_hat: cython.double, rho4_hat: cython.double, iota_v: cython.double,
                   iota_omega: cython.double, n_v: cython.double, n_omega: cython.double,
-                  p: FXZNNParams = _FXZNN) -> Torques:
+                  p: FXZNNParams = _FXZNN) -> State6:
     """``(tau_l, tau_r, tau_v, tau_omega, e_v, e_omega)``, docs/model.md "FXZNN controller"."""
+    return fxznn_c(v_c, omega_c, dv_c, domega_c, v_hat, omega_hat, rho3_hat, rho4_hat, iota_v,
+                   iota_omega, n_v, n_omega, p)
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def fxznn_c(v_c: cython.double, omega_c: cython.double, dv_c: cython.double,
+            domega_c: cython.double, v_hat: cython.double, omega_hat: cython.double,
+            rho3_hat: cython.double, rho4_hat: cython.double, iota_v: cython.double,
+            iota_omega: cython.double, n_v: cython.double, n_omega: cython.double,
+            p: FXZNNParams) -> State6:
+    """:func:`fxznn_control` (no GIL needed: the blocks' C kernels call it)."""
     e_v = v_c - v_hat
     e_w = omega_c - omega_hat
-    tau_v = p.m * p.r * (dv_c + p.gamma * phi(e_v, p) - n_v - rho3_hat / p.m - iota_v)
-    tau_w = p.I * p.r / p.b * (domega_c + p.gamma * phi(e_w, p) - n_omega - rho4_hat / p.I
+    tau_v = p.m * p.r * (dv_c + p.gamma * phi_c(e_v, p) - n_v - rho3_hat / p.m - iota_v)
+    tau_w = p.I * p.r / p.b * (domega_c + p.gamma * phi_c(e_w, p) - n_omega - rho4_hat / p.I
                                - iota_omega)
     return 0.5 * (tau_v + tau_w), 0.5 * (tau_v - tau_w), tau_v, tau_w, e_v, e_w

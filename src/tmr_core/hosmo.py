@@ -20,30 +20,20 @@ Int. J. Control 76 (2003) 924-941.  The gains and their reading are blocks/HOSMO
 Stepped like the others: classical RK4 written out for the six states, the measurement and the
 torques held, on their ramps, or given at every stage (an FMI 3.0 host's intermediate updates).
 """
-from __future__ import annotations
-
 try:
     import cython
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
 
-if cython.compiled:  # the C library's functions, which Python's math calls too
+if cython.compiled:  # the C library's functions, which Python's math calls too; sig as a
+    #                  C function, the records as C structs (mathfn.pxd)
     from cython.cimports.libc.math import cos, sin
+    from cython.cimports.libc.stdlib import free, malloc
+    from cython.cimports.tmr_core.mathfn import sig
 else:
     from math import cos, sin
 
-if cython.compiled:  # sig as a C function (mathfn.pxd)
-    from cython.cimports.tmr_core.mathfn import sig
-else:
-    from .mathfn import sig
-
-from .observers import initial_state  # noqa: F401 (the same start as the other observers)
-
-State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
-State5 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                              cython.double])
-State6 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                              cython.double, cython.double])
+    from .mathfn import State2, State3, State5, State6, sig  # noqa: F401
 
 STATE_NAMES = ("theta_hat", "omega_hat", "rho4_hat", "psi_hat", "v_hat", "rho3_hat")
 
@@ -64,8 +54,16 @@ class HosmoParams:
     lambda3: cython.double = 1.1
 
 
+def initial_state(x: float, y: float, theta: float) -> tuple[float, ...]:
+    """Estimates at start: ``theta_hat, psi_hat`` on the first measurement, the rest zero (as
+    the other observers', tmr_core.observers.initial_state)."""
+    return (theta, 0.0, 0.0, x * cos(theta) + y * sin(theta), 0.0, 0.0)
+
+
 @cython.cfunc
 @cython.inline
+@cython.nogil
+@cython.exceptval(check=False)
 def _sign(e: cython.double) -> cython.double:
     """``sign(e)``: 1, -1, or 0 at 0."""
     if e > 0.0:
@@ -76,6 +74,8 @@ def _sign(e: cython.double) -> cython.double:
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def hosmo_injections(e: cython.double, L: cython.double, p: HosmoParams) -> State3:
     """``(A1(e), A2(e), z3'(e))`` of one channel for the innovation ``e`` and the bound ``L``."""
     return (p.lambda1 * L ** (1.0 / 3.0) * sig(e, 2.0 / 3.0),
@@ -84,6 +84,8 @@ def hosmo_injections(e: cython.double, L: cython.double, p: HosmoParams) -> Stat
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def hosmo_velocity_injection(e: cython.double, L: cython.double,
                              p: HosmoParams) -> cython.double:
     """``A2(e)`` alone: the velocity injection ``iota`` the FXZNN law cancels."""
@@ -91,6 +93,8 @@ def hosmo_velocity_injection(e: cython.double, L: cython.double,
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def hosmo_rhs(state: State6, x: cython.double, y: cython.double, theta: cython.double,
               tau_l: cython.double, tau_r: cython.double, p: HosmoParams) -> State6:
     """Time derivative of the observer state for a held measurement and held torques."""
@@ -102,8 +106,8 @@ def hosmo_rhs(state: State6, x: cython.double, y: cython.double, theta: cython.d
     r3_h: cython.double = state[5]
     c = cos(theta)
     s = sin(theta)
-    a = hosmo_injections(theta - th_h, p.L_theta, p)
-    b = hosmo_injections(x * c + y * s - psi_h, p.L_psi, p)
+    a: State3 = hosmo_injections(theta - th_h, p.L_theta, p)
+    b: State3 = hosmo_injections(x * c + y * s - psi_h, p.L_psi, p)
     return (w_h + a[0],
             p.b / (p.I * p.r) * (tau_l - tau_r) + r4_h / p.I + a[1],
             p.I * a[2],
@@ -113,6 +117,8 @@ def hosmo_rhs(state: State6, x: cython.double, y: cython.double, theta: cython.d
 
 
 @cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
 def _rhs_at(ti: cython.double, s: State6, u: State5, du: State5, ramped: cython.bint,
             t: cython.double, p: HosmoParams) -> State6:
     """:func:`hosmo_rhs` with ``u = (x, y, theta, tau_l, tau_r)`` held, or on their ramps
@@ -129,6 +135,8 @@ _HELD: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 @cython.cfunc
 @cython.inline
+@cython.nogil
+@cython.exceptval(check=False)
 def _axpy(x: State6, c: cython.double, k: State6) -> State6:
     """``x + c k``, component by component (RK4's stages)."""
     return (x[0] + c * k[0], x[1] + c * k[1], x[2] + c * k[2], x[3] + c * k[3],
@@ -137,6 +145,8 @@ def _axpy(x: State6, c: cython.double, k: State6) -> State6:
 
 @cython.cfunc
 @cython.inline
+@cython.nogil
+@cython.exceptval(check=False)
 def _rk4_sum(x: State6, w: cython.double, k1: State6, k2: State6, k3: State6,
              k4: State6) -> State6:
     """``x + w (k1 + 2 k2 + 2 k3 + k4)``, component by component (RK4's update)."""
@@ -156,15 +166,24 @@ def hosmo_step(x: State6, u: State5, du, t: cython.double, h: cython.double,
     ramps ``u + du (t' - t)``."""
     ramped: cython.bint = du is not None
     slopes: State5 = du if ramped else _HELD
+    return hosmo_advance(x, u, slopes, ramped, t, h, n, p)
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def hosmo_advance(x: State6, u: State5, du: State5, ramped: cython.bint, t: cython.double,
+                  h: cython.double, n: cython.int, p: HosmoParams) -> State6:
+    """:func:`hosmo_step` with the slopes ``du`` used where ``ramped`` (no GIL needed)."""
     dt = h / n
     c = 0.5 * dt
     i: cython.int
     for i in range(n):
         ti = t + i * dt
-        k1 = _rhs_at(ti, x, u, slopes, ramped, t, p)
-        k2 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k1), u, slopes, ramped, t, p)
-        k3 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k2), u, slopes, ramped, t, p)
-        k4 = _rhs_at(ti + dt, _axpy(x, dt, k3), u, slopes, ramped, t, p)
+        k1: State6 = _rhs_at(ti, x, u, du, ramped, t, p)
+        k2: State6 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k1), u, du, ramped, t, p)
+        k3: State6 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k2), u, du, ramped, t, p)
+        k4: State6 = _rhs_at(ti + dt, _axpy(x, dt, k3), u, du, ramped, t, p)
         x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
     return x
 
@@ -174,6 +193,23 @@ def hosmo_step_sampled(x: State6, samples: tuple, h: cython.double, n: cython.in
                        p: HosmoParams) -> State6:
     """:func:`hosmo_step` with the inputs given at every RK4 stage (the layout of
     :func:`tmr_core.plant.robot_step_sampled`); samples on the ramps give its bits."""
+    if cython.compiled:  # the samples as a C array of records
+        k: cython.Py_ssize_t
+        buf = cython.cast(cython.pointer(State5), malloc(len(samples) * cython.sizeof(State5)))
+        for k in range(len(samples)):
+            buf[k] = samples[k]
+        x = hosmo_advance_sampled(x, buf, h, n, p)
+        free(buf)
+        return x
+    return hosmo_advance_sampled(x, samples, h, n, p)
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def hosmo_advance_sampled(x: State6, samples: cython.pointer(State5), h: cython.double,
+                          n: cython.int, p: HosmoParams) -> State6:
+    """:func:`hosmo_step_sampled` over a C array of samples (a tuple in Python)."""
     dt = h / n
     c = 0.5 * dt
     i: cython.int
@@ -181,17 +217,19 @@ def hosmo_step_sampled(x: State6, samples: tuple, h: cython.double, n: cython.in
         a: State5 = samples[3 * i]
         m: State5 = samples[3 * i + 1]
         e: State5 = samples[3 * i + 2]
-        k1 = hosmo_rhs(x, a[0], a[1], a[2], a[3], a[4], p)
-        k2 = hosmo_rhs(_axpy(x, c, k1), m[0], m[1], m[2], m[3], m[4], p)
-        k3 = hosmo_rhs(_axpy(x, c, k2), m[0], m[1], m[2], m[3], m[4], p)
-        k4 = hosmo_rhs(_axpy(x, dt, k3), e[0], e[1], e[2], e[3], e[4], p)
+        k1: State6 = hosmo_rhs(x, a[0], a[1], a[2], a[3], a[4], p)
+        k2: State6 = hosmo_rhs(_axpy(x, c, k1), m[0], m[1], m[2], m[3], m[4], p)
+        k3: State6 = hosmo_rhs(_axpy(x, c, k2), m[0], m[1], m[2], m[3], m[4], p)
+        k4: State6 = hosmo_rhs(_axpy(x, dt, k3), e[0], e[1], e[2], e[3], e[4], p)
         x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
     return x
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def hosmo_iotas(state: State6, x: cython.double, y: cython.double, theta: cython.double,
-                p: HosmoParams) -> tuple[cython.double, cython.double]:
+                p: HosmoParams) -> State2:
     """``(iota_v, iota_omega) = (A2(psi - psi_hat), A2(theta - theta_hat))`` for this
     measurement."""
     psi = x * cos(theta) + y * sin(theta)

@@ -20,8 +20,20 @@ except ImportError:  # no Cython here: its annotations and decorators do nothing
 State = Tuple[float, ...]
 
 
+if not cython.compiled:  # compiled: mathfn.pxd declares them, for every module
+    State2 = cython.typedef(tuple[cython.double, cython.double])
+    State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
+    State5 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                                  cython.double])
+    State6 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                                  cython.double, cython.double])
+    State7 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
+                                  cython.double, cython.double, cython.double])
+
+
 @cython.ccall
-@cython.exceptval(check=False)  # cannot raise (noexcept in mathfn.pxd)
+@cython.nogil
+@cython.exceptval(check=False)  # cannot raise (noexcept nogil in mathfn.pxd)
 def sig(x: cython.double, a: cython.double) -> cython.double:
     """Signed power ``sig^a(x) = sign(x) |x|^a`` (0 at x = 0 for every a > 0)."""
     if x > 0.0:

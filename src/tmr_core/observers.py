@@ -25,30 +25,20 @@ Injections (what tells the observers apart):
 - LESO (**choice**, ref. [41] with the same gains): ``A_i = mu_i e``.
 - FESO (**choice**, ref. [26] with the same gains): ``A_i = mu_i sig^alpha_i(e)``.
 """
-from __future__ import annotations
-
 try:
     import cython
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
 
-if cython.compiled:  # the C library's functions, which Python's math calls too
+if cython.compiled:  # the C library's functions, which Python's math calls too; sig as a
+    #                  C function, the records as C structs (mathfn.pxd)
     from cython.cimports.libc.math import cos, sin, tanh
+    from cython.cimports.libc.stdlib import free, malloc
+    from cython.cimports.tmr_core.mathfn import sig
 else:
     from math import cos, sin, tanh
 
-if cython.compiled:  # sig as a C function (mathfn.pxd)
-    from cython.cimports.tmr_core.mathfn import sig
-else:
-    from .mathfn import sig
-
-#: fixed-size records: tuples in Python, C structs of doubles compiled
-State2 = cython.typedef(tuple[cython.double, cython.double])
-State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
-State5 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                              cython.double])
-State6 = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                              cython.double, cython.double])
+    from .mathfn import State2, State3, State5, State6, sig  # noqa: F401
 
 STATE_NAMES = ("theta_hat", "omega_hat", "rho4_hat", "psi_hat", "v_hat", "rho3_hat")
 KINDS = ("FTESO", "LESO", "FESO")
@@ -77,35 +67,48 @@ class ObserverParams:
     beta2: cython.double = 1.4
     beta3: cython.double = 1.6
     Y: cython.double = 0.1
+    #: ``kind`` as its index in KINDS, for the equations (which run without the GIL)
+    code: cython.int = cython.dataclasses.field(init=False, default=0, repr=False,
+                                                compare=False)
 
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"observer kind {self.kind!r} is not one of {', '.join(KINDS)}")
+        if cython.compiled:
+            self.code = KINDS.index(self.kind)
+        else:
+            object.__setattr__(self, "code", KINDS.index(self.kind))
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def injections(e: cython.double, p: ObserverParams) -> State3:
     """``(A1(e), A2(e), A3(e))`` of the observer kind ``p.kind``."""
-    if p.kind == "FTESO":
+    if p.code == 0:  # FTESO
         return (p.mu1 * sig(e, p.alpha1) + p.eps1 * sig(e, p.beta1),
                 p.mu2 * sig(e, p.alpha2) + p.eps2 * sig(e, p.beta2),
                 p.mu3 * sig(e, p.alpha3) + p.eps3 * sig(e, p.beta3) + p.Y * tanh(e))
-    if p.kind == "LESO":
+    if p.code == 1:  # LESO
         return p.mu1 * e, p.mu2 * e, p.mu3 * e
     return p.mu1 * sig(e, p.alpha1), p.mu2 * sig(e, p.alpha2), p.mu3 * sig(e, p.alpha3)
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def velocity_injection(e: cython.double, p: ObserverParams) -> cython.double:
     """``A2(e)`` alone: the velocity injection ``iota`` that the FXZNN law cancels (eq. 24-25)."""
-    if p.kind == "FTESO":
+    if p.code == 0:  # FTESO
         return p.mu2 * sig(e, p.alpha2) + p.eps2 * sig(e, p.beta2)
-    if p.kind == "LESO":
+    if p.code == 1:  # LESO
         return p.mu2 * e
     return p.mu2 * sig(e, p.alpha2)
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def psi_of(x: cython.double, y: cython.double, theta: cython.double) -> cython.double:
     """Auxiliary output ``psi = x cos(theta) + y sin(theta)``, m."""
     return x * cos(theta) + y * sin(theta)
@@ -117,6 +120,8 @@ def initial_state(x: float, y: float, theta: float) -> tuple[float, ...]:
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def observer_rhs(state: State6, x: cython.double, y: cython.double, theta: cython.double,
                  tau_l: cython.double, tau_r: cython.double, p: ObserverParams) -> State6:
     """Time derivative of the observer state for a held measurement and held torques."""
@@ -128,8 +133,8 @@ def observer_rhs(state: State6, x: cython.double, y: cython.double, theta: cytho
     r3_h: cython.double = state[5]
     c = cos(theta)
     s = sin(theta)
-    a = injections(theta - th_h, p)
-    b = injections(x * c + y * s - psi_h, p)
+    a: State3 = injections(theta - th_h, p)
+    b: State3 = injections(x * c + y * s - psi_h, p)
     tau_v = tau_l + tau_r
     tau_w = tau_l - tau_r
     return (w_h + a[0],
@@ -141,6 +146,8 @@ def observer_rhs(state: State6, x: cython.double, y: cython.double, theta: cytho
 
 
 @cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
 def _rhs_at(ti: cython.double, s: State6, u: State5, du: State5, ramped: cython.bint,
             t: cython.double, p: ObserverParams) -> State6:
     """:func:`observer_rhs` with the measurement and the torques ``u = (x, y, theta, tau_l,
@@ -157,6 +164,8 @@ _HELD: State5 = (0.0, 0.0, 0.0, 0.0, 0.0)
 
 @cython.cfunc
 @cython.inline
+@cython.nogil
+@cython.exceptval(check=False)
 def _axpy(x: State6, c: cython.double, k: State6) -> State6:
     """``x + c k``, component by component (RK4's stages)."""
     return (x[0] + c * k[0], x[1] + c * k[1], x[2] + c * k[2], x[3] + c * k[3],
@@ -165,6 +174,8 @@ def _axpy(x: State6, c: cython.double, k: State6) -> State6:
 
 @cython.cfunc
 @cython.inline
+@cython.nogil
+@cython.exceptval(check=False)
 def _rk4_sum(x: State6, w: cython.double, k1: State6, k2: State6, k3: State6,
              k4: State6) -> State6:
     """``x + w (k1 + 2 k2 + 2 k3 + k4)``, component by component (RK4's update)."""
@@ -184,15 +195,25 @@ def observer_step(x: State6, u: State5, du, t: cython.double, h: cython.double,
     tau_l, tau_r)`` held (``du`` None) or on their ramps ``u + du (t' - t)``."""
     ramped: cython.bint = du is not None
     slopes: State5 = du if ramped else _HELD
+    return observer_advance(x, u, slopes, ramped, t, h, n, p)
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def observer_advance(x: State6, u: State5, du: State5, ramped: cython.bint, t: cython.double,
+                     h: cython.double, n: cython.int, p: ObserverParams) -> State6:
+    """:func:`observer_step` with the slopes ``du`` used where ``ramped`` (no GIL needed: the
+    blocks' C kernels call it, tmr_core.kernels)."""
     dt = h / n
     c = 0.5 * dt
     i: cython.int
     for i in range(n):
         ti = t + i * dt
-        k1 = _rhs_at(ti, x, u, slopes, ramped, t, p)
-        k2 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k1), u, slopes, ramped, t, p)
-        k3 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k2), u, slopes, ramped, t, p)
-        k4 = _rhs_at(ti + dt, _axpy(x, dt, k3), u, slopes, ramped, t, p)
+        k1: State6 = _rhs_at(ti, x, u, du, ramped, t, p)
+        k2: State6 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k1), u, du, ramped, t, p)
+        k3: State6 = _rhs_at(ti + 0.5 * dt, _axpy(x, c, k2), u, du, ramped, t, p)
+        k4: State6 = _rhs_at(ti + dt, _axpy(x, dt, k3), u, du, ramped, t, p)
         x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
     return x
 
@@ -204,6 +225,23 @@ def observer_step_sampled(x: State6, samples: tuple, h: cython.double, n: cython
     (an FMI 3.0 host's intermediate updates; the layout of
     :func:`tmr_core.plant.robot_step_sampled`).  Samples that equal ``u + du (t' - t)`` give
     :func:`observer_step`'s bits."""
+    if cython.compiled:  # the samples as a C array of records
+        k: cython.Py_ssize_t
+        buf = cython.cast(cython.pointer(State5), malloc(len(samples) * cython.sizeof(State5)))
+        for k in range(len(samples)):
+            buf[k] = samples[k]
+        x = observer_advance_sampled(x, buf, h, n, p)
+        free(buf)
+        return x
+    return observer_advance_sampled(x, samples, h, n, p)
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def observer_advance_sampled(x: State6, samples: cython.pointer(State5), h: cython.double,
+                             n: cython.int, p: ObserverParams) -> State6:
+    """:func:`observer_step_sampled` over a C array of samples (a tuple in Python)."""
     dt = h / n
     c = 0.5 * dt
     i: cython.int
@@ -211,15 +249,17 @@ def observer_step_sampled(x: State6, samples: tuple, h: cython.double, n: cython
         a: State5 = samples[3 * i]
         m: State5 = samples[3 * i + 1]
         e: State5 = samples[3 * i + 2]
-        k1 = observer_rhs(x, a[0], a[1], a[2], a[3], a[4], p)
-        k2 = observer_rhs(_axpy(x, c, k1), m[0], m[1], m[2], m[3], m[4], p)
-        k3 = observer_rhs(_axpy(x, c, k2), m[0], m[1], m[2], m[3], m[4], p)
-        k4 = observer_rhs(_axpy(x, dt, k3), e[0], e[1], e[2], e[3], e[4], p)
+        k1: State6 = observer_rhs(x, a[0], a[1], a[2], a[3], a[4], p)
+        k2: State6 = observer_rhs(_axpy(x, c, k1), m[0], m[1], m[2], m[3], m[4], p)
+        k3: State6 = observer_rhs(_axpy(x, c, k2), m[0], m[1], m[2], m[3], m[4], p)
+        k4: State6 = observer_rhs(_axpy(x, dt, k3), e[0], e[1], e[2], e[3], e[4], p)
         x = _rk4_sum(x, dt / 6.0, k1, k2, k3, k4)
     return x
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def iotas(state: State6, x: cython.double, y: cython.double, theta: cython.double,
           p: ObserverParams) -> State2:
     """``(iota_v, iota_omega) = (A2(psi - psi_hat), A2(theta - theta_hat))`` for this measurement."""

@@ -14,8 +14,6 @@ and the heading are those of the figure eight at ``s``; ``v_d = s' V(s)``,
 with ``V, W, V', W'`` the figure eight's own speed, turn rate and their derivatives.
 ``t_ramp = 0`` is the paper's reference, bit for bit.
 """
-from __future__ import annotations
-
 import math
 
 try:
@@ -23,17 +21,17 @@ try:
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
 
-if cython.compiled:  # the C library's functions, which Python's math calls too
-    from cython.cimports.libc.math import atan2, cos, sin, sqrt
+if cython.compiled:  # the C library's functions, which Python's math calls too; the
+    #                  records as C structs (mathfn.pxd)
+    from cython.cimports.libc.math import atan2, cos, rint, sin, sqrt
 else:
     from math import atan2, cos, sin, sqrt
 
-State3 = cython.typedef(tuple[cython.double, cython.double, cython.double])
+    from .mathfn import State3, State7  # noqa: F401
 
 TWO_PI = 2.0 * math.pi
-#: ``(x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d)``
-Reference = cython.typedef(tuple[cython.double, cython.double, cython.double, cython.double,
-                                 cython.double, cython.double, cython.double])
+#: the reference is a State7 (mathfn.pxd): ``(x_d, y_d, theta_d, v_d, omega_d, dv_d,
+#: domega_d)``
 
 
 @cython.dataclasses.dataclass(frozen=True)
@@ -50,6 +48,8 @@ _PAPER = FigureEightParams()
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def smooth_clock(t: cython.double, t_ramp: cython.double) -> State3:
     """``(s, s', s'')`` of the smooth start's clock (``(t, 1, 0)`` once ``t >= t_ramp``)."""
     if t >= t_ramp:
@@ -59,23 +59,33 @@ def smooth_clock(t: cython.double, t_ramp: cython.double) -> State3:
 
 
 @cython.ccall
-def figure_eight(t: cython.double, p: FigureEightParams = _PAPER) -> Reference:
+def figure_eight(t: cython.double, p: FigureEightParams = _PAPER) -> State7:
     """``(x_d, y_d, theta_d, v_d, omega_d, dv_d, domega_d)`` at time ``t``.
 
     ``theta_d`` is ``atan2(y_d', x_d')`` in (-pi, pi]; use :func:`unwrap_near` for a continuous one.
     With ``p.t_ramp > 0``, the smooth start (module docstring).
     """
+    return figure_eight_c(t, p)
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def figure_eight_c(t: cython.double, p: FigureEightParams) -> State7:
+    """:func:`figure_eight` (no GIL needed: the blocks' C kernels call it)."""
     if p.t_ramp > 0.0:
-        clock = smooth_clock(t, p.t_ramp)
+        clock: State3 = smooth_clock(t, p.t_ramp)
         ds, dds = clock[1], clock[2]
-        f = _figure_eight(clock[0], p)
+        f: State7 = _figure_eight(clock[0], p)
         return (f[0], f[1], f[2], ds * f[3], ds * f[4], dds * f[3] + ds * ds * f[5],
                 dds * f[4] + ds * ds * f[6])
     return _figure_eight(t, p)
 
 
 @cython.cfunc
-def _figure_eight(t: cython.double, p: FigureEightParams) -> Reference:
+@cython.nogil
+@cython.exceptval(check=False)
+def _figure_eight(t: cython.double, p: FigureEightParams) -> State7:
     sx, cx = sin(t / p.T_x), cos(t / p.T_x)
     sy, cy = sin(t / p.T_y), cos(t / p.T_y)
     x1, y1 = p.A_x / p.T_x * cx, p.A_y / p.T_y * cy              # first derivatives
@@ -93,6 +103,11 @@ def _figure_eight(t: cython.double, p: FigureEightParams) -> Reference:
 
 
 @cython.ccall
+@cython.nogil
+@cython.exceptval(check=False)
 def unwrap_near(angle: cython.double, previous: cython.double) -> cython.double:
-    """``angle + 2 pi k`` closest to ``previous`` (a continuous heading from a wrapped one)."""
+    """``angle + 2 pi k`` closest to ``previous`` (a continuous heading from a wrapped one):
+    ``k`` rounded half to even, as Python's ``round`` (C's ``rint`` compiled)."""
+    if cython.compiled:
+        return angle + TWO_PI * rint((previous - angle) / TWO_PI)
     return angle + TWO_PI * round((previous - angle) / TWO_PI)

@@ -37,8 +37,12 @@ FLAGS = ("-O2", "-fPIC", "-shared", "-fwrapv", "-fno-strict-aliasing", "-ffp-con
          "-fno-fast-math", "-DNDEBUG")
 #: Cython's directives: ``cpow`` keeps ``x ** a`` of doubles a C ``pow`` (the core raises
 #: only positive bases to fractional powers: ``sig``), which is what Python's float power
-#: calls; the rest are Cython's defaults, Python's semantics (division by zero raises)
-DIRECTIVES = {"language_level": 3, "cpow": True}
+#: calls; ``cdivision``: a division is C's (the equations run without the GIL, in the blocks'
+#: C kernels, where no exception can be raised; a division by zero, which only parameters the
+#: checks refuse can cause, gives inf or NaN, which the blocks' non-finite checks catch, where
+#: the pure core raises ZeroDivisionError; the core divides no integers); the rest are
+#: Cython's defaults
+DIRECTIVES = {"language_level": 3, "cpow": True, "cdivision": True}
 PYTHON_MIN = (3, 10)
 MANIFEST = "sha256.txt"
 
