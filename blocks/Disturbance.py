@@ -11,6 +11,8 @@ from tmr_core.sources import disturbance
 class Disturbance(Fmi2Slave):
     """The paper's disturbance d(t) = scale [2 + cos(t/10) + cos(t/3), 1 + 2 sin(t/5) + cos t, 1]."""
 
+    KERNEL = "DisturbanceKernel"  # its step in C where the core is compiled (tmr_core.kernels)
+
     VARIABLES = (
         param("scale", 1.0, "", "Factor on the paper's disturbance (0 turns it off)"),
         out("d_x", "N", "External force along the global x axis", init_depends=("scale",)),

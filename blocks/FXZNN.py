@@ -16,6 +16,8 @@ _W = ("omega_c", "domega_c", "omega_hat", "rho4_hat", "iota_omega", "n_omega")
 class FXZNN(Fmi2Slave):
     """Fixed-time ZNN velocity controller: torques from commands, estimates and injections."""
 
+    KERNEL = "FXZNNKernel"  # its step in C where the core is compiled (tmr_core.kernels)
+
     RELATIONS = ("fxznn_exponents",)
     VARIABLES = (
         param("m", 150.0, "kg", "Model mass", "positive"),

@@ -16,6 +16,8 @@ _ALL = ("A_x", "A_y", "T_x", "T_y", "t_ramp")
 class FigureEight(Fmi2Slave):
     """Figure-eight reference x_d = A_x sin(t/T_x), y_d = A_y sin(t/T_y) and its derivatives."""
 
+    KERNEL = "FigureEightKernel"  # its step in C where the core is compiled (tmr_core.kernels)
+
     VARIABLES = (
         param("A_x", 10.0, "m", "Amplitude of x_d", "positive"),
         param("A_y", 10.0, "m", "Amplitude of y_d", "positive"),

@@ -76,6 +76,7 @@ class HOSMO(Fmi2Slave):
     STATE_NAMES = STATE_NAMES
     INTERPOLATES = True  # advance() follows the input ramps a master sets
     ASKED_INPUTS = _INPUTS  # and, under FMI 3.0, asks for the inputs at its RK4 stages
+    KERNEL = "HosmoKernel"  # its step in C where the core is compiled (tmr_core.kernels)
 
     def reset_state(self):
         self.params = HosmoParams(self.m, self.I, self.b, self.r, self.L_theta, self.L_psi,

@@ -16,6 +16,8 @@ _WC = _VC + ("omega_d",)
 class KinematicController(Fmi2Slave):
     """Kinematic tracking controller v_c, omega_c (Kanayama) with their time derivatives."""
 
+    KERNEL = "KinematicKernel"  # its step in C where the core is compiled (tmr_core.kernels)
+
     VARIABLES = (
         param("k1", 2.0, "1/s", "Gain on the longitudinal error x_e", "positive"),
         param("k2", 4.0, "1/m2", "Gain on the lateral error y_e", "positive"),

@@ -12,6 +12,8 @@ from tmr_core.sources import noise
 class Noise(Fmi2Slave):
     """Additive noise n(t) of the FXZNN design formula: none, the paper's, or a Table 2 kind."""
 
+    KERNEL = "NoiseKernel"  # its step in C where the core is compiled (tmr_core.kernels)
+
     RELATIONS = ("noise_kind",)
     VARIABLES = (
         param("kind", 1, "", "Noise kind: 0 none, 1 paper (0.5 cos(2 pi t) + 0.5, "

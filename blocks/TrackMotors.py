@@ -25,6 +25,8 @@ _LIMITS = ("tau_max", "rate_max", "T_m", "mu", "m", "g", "r")
 class TrackMotors(Fmi2Slave):
     """Two track motors: torque limit, rate limit, first-order lag and traction limit."""
 
+    KERNEL = "MotorsKernel"  # its step in C where the core is compiled (tmr_core.kernels)
+
     STATE_NAMES = ("m_l", "m_r")
     VARIABLES = (
         param("tau_max", 50.0, "N.m", "Torque limit at the sprocket (inf: none)", "limit"),

@@ -25,6 +25,7 @@ class TrackedRobot(Fmi2Slave):
     STATE_NAMES = STATE_NAMES
     INTERPOLATES = True
     ASKED_INPUTS = _INPUTS
+    KERNEL = "RobotKernel"  # its step in C where the core is compiled (tmr_core.kernels)
     VARIABLES = (
         param("m", 150.0, "kg", "Mass", "positive"),
         param("I", 35.0, "kg.m2", "Yaw moment of inertia", "positive"),

@@ -32,7 +32,7 @@ import sys as _sys
 
 #: the modules that may run compiled (tmr_cosim.core_build compiles them from these files)
 COMPILED = ("mathfn", "plant", "observers", "hosmo", "controllers", "reference", "sources",
-            "actuators")
+            "actuators", "kernels")
 
 
 def core() -> str:

@@ -39,6 +39,14 @@ class _Cython:
         return t
 
     @staticmethod
+    def cast(t, value):
+        return t(value)
+
+    @staticmethod
+    def declare(t, value=None):  # a C variable compiled; the value itself here
+        return value
+
+    @staticmethod
     def pointer(t):  # a C array of records compiled; a tuple of them here
         return tuple
 

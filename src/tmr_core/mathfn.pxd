@@ -9,3 +9,4 @@ ctypedef (double, double, double, double, double, double) State6
 ctypedef (double, double, double, double, double, double, double) State7
 
 cpdef double sig(double x, double a) noexcept nogil
+cdef int substeps_c(double h, double max_step) noexcept nogil

@@ -17,6 +17,11 @@ try:
 except ImportError:  # no Cython here: its annotations and decorators do nothing
     from ._cython import cython
 
+if cython.compiled:
+    from cython.cimports.libc.math import ceil
+else:
+    from math import ceil
+
 State = Tuple[float, ...]
 
 
@@ -46,6 +51,8 @@ def sig(x: cython.double, a: cython.double) -> cython.double:
 #: the most RK4 sub-steps one communication step may take (about a second of a block's time):
 #: a longer step is refused, so that no single fmi2DoStep runs for ever
 MAX_SUBSTEPS = 100_000
+#: the same bound as a C constant compiled (for substeps_c, which runs without the GIL)
+_MAX_SUBSTEPS = cython.declare(cython.double, MAX_SUBSTEPS)
 
 
 class StepTooLong(ValueError):
@@ -67,6 +74,19 @@ def substeps(h: float, max_step: float) -> int:
                          "communication step may take; use a shorter communication step or a "
                          "larger max_step")
     return max(1, math.ceil(n))
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def substeps_c(h: cython.double, max_step: cython.double) -> cython.int:
+    """:func:`substeps`, -1 where it raises (for the blocks' C kernels, which cannot)."""
+    if h <= 0.0:
+        return 0
+    n = h / max_step - 1e-9
+    if not n <= _MAX_SUBSTEPS:
+        return -1
+    return max(1, cython.cast(cython.int, ceil(n)))
 
 
 def ramp(u: Sequence[float], du: Sequence[float], dt: float) -> State:

@@ -73,6 +73,7 @@ class ObserverSlave(BlockSlave):
     STATE_NAMES = STATE_NAMES
     INTERPOLATES = True
     ASKED_INPUTS = _INPUTS
+    KERNEL = "ObserverKernel"  # the step in C where the core is compiled (tmr_core.kernels)
 
     def reset_state(self):
         gains = {n: getattr(self, n) for n in GAINS_OF[self.KIND]}

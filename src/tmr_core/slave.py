@@ -58,7 +58,7 @@ from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variabili
 from pythonfmu.enums import Fmi2Status
 
 from .accessors import accessor as _accessor, ramp_setter as _ramp_setter
-from .mathfn import StepTooLong, first_non_finite
+from .mathfn import StepTooLong, first_non_finite, substeps
 from .params import RELATIONS, check_value, relation_problems
 from .variables import INPUT, OUTPUT, PARAMETER, UNITS, Var, inp, out, param  # noqa: F401
 
@@ -105,6 +105,9 @@ class BlockSlave(Fmi2Slave):
     _tmr_intermediate = None
     #: checks over several parameters: keys of tmr_core.params.RELATIONS
     RELATIONS: tuple = ()
+    #: the block's C kernel, a class of tmr_core.kernels that steps it where the core is
+    #: compiled (None: its Python hooks step it; tmr_core.kernel_use.kernel_for says which)
+    KERNEL: str | None = None
     author = "tmr-cosim"
     license = "MIT"
     version = "0.1.0"
@@ -142,6 +145,9 @@ class BlockSlave(Fmi2Slave):
         self._last_get = self._last_set = (None, None)
         self._core_said = False
         self._step = None  # (t, h) of the step under way
+        #: the C kernel that steps the block after initialization (None: the Python path),
+        #: and which path that is, in words
+        self._kernel, self.step_path = None, ""
         for var in self.VARIABLES:
             setattr(self, var.name, int(var.start) if var.type == "Integer" else float(var.start))
             cls = Integer if var.type == "Integer" else Real
@@ -383,6 +389,29 @@ class BlockSlave(Fmi2Slave):
         self.compute_outputs()
         self._init_mode = False
         self._dirty = False
+        from .kernel_use import kernel_for
+
+        self._kernel, self.step_path = kernel_for(self)
+        self.log(f"step: {self.step_path}", Fmi2Status.ok, category="logStatusOK")
+
+    # ------------------------------------------------------------ the C kernel
+    def _tmr_kernel(self):
+        """What tmr-fmi2 steps after initialization: ``(capsule, kernel)`` of the C kernel
+        (tmr_cosim/runtime/tmr_kernel.h), or None (the Python path)."""
+        return self._kernel.capsule() if self._kernel is not None else None
+
+    def _tmr_kernel_failed(self, code: int, t: float, h: float) -> None:
+        """The C kernel's step from ``t`` failed (``code``: tmr_kernel.h's TMR_KS_*): the
+        slave takes the kernel's values and logs what went wrong, in the Python path's
+        words."""
+        self._kernel.store(self)
+        if code == 2:  # too many RK4 sub-steps: the message substeps raises
+            try:
+                substeps(h, self.max_step)
+            except StepTooLong as exc:
+                self._fail(f"the computation failed {_where(t, h)}: {exc}", hint=False)
+            return
+        self._state_failed(t, h)
 
     def do_step(self, current_time, step_size):
         slopes = self._slopes
@@ -411,11 +440,14 @@ class BlockSlave(Fmi2Slave):
         self.time = current_time + step_size
         state = self.state
         if state and not math.isfinite(sum(state)):  # one test in the common case
-            bad = first_non_finite(self.STATE_NAMES, state)
-            what = f"state {bad[0]} became {bad[1]}" if bad else "the state overflowed"
-            self._fail(f"{what} {_where(current_time, step_size)}")
+            self._state_failed(current_time, step_size)
             return False
         return True
+
+    def _state_failed(self, t, h):
+        bad = first_non_finite(self.STATE_NAMES, self.state)
+        what = f"state {bad[0]} became {bad[1]}" if bad else "the state overflowed"
+        self._fail(f"{what} {_where(t, h)}")
 
     def _fail(self, what: str, hint: bool = True):
         bad_inputs = [f"{v.name} = {getattr(self, v.name)}" for v in self.VARIABLES
@@ -427,12 +459,15 @@ class BlockSlave(Fmi2Slave):
     # ----------------------------------------------------------- FMU states
     #: attributes that are caches or bindings, not state: kept as they are by _set_fmu_state
     _NOT_STATE = frozenset({"vars", "log_queue", "_getters", "_setters", "_last_get",
-                            "_last_set", "_derivative_names", "_ramp_setters"})
+                            "_last_set", "_derivative_names", "_ramp_setters", "_kernel"})
 
     def _get_fmu_state(self):
         """A snapshot of everything the block holds (``fmi2GetFMUstate``).  The blocks keep
         only immutable values (floats, tuples, frozen parameter records) in their attributes,
-        so a shallow copy is a complete one; the pending input derivatives are copied."""
+        so a shallow copy is a complete one; the pending input derivatives are copied.  A block
+        stepped by its C kernel takes the kernel's values first."""
+        if self._kernel is not None:
+            self._kernel.store(self)
         snapshot = {k: v for k, v in self.__dict__.items() if k not in self._NOT_STATE}
         snapshot["_slopes"] = dict(self._slopes)
         return snapshot
@@ -440,6 +475,8 @@ class BlockSlave(Fmi2Slave):
     def _set_fmu_state(self, snapshot):
         self.__dict__.update(snapshot)
         self._slopes = dict(snapshot["_slopes"])
+        if self._kernel is not None:  # and the kernel the slave's
+            self._kernel.load(self)
 
     # ------------------------------------------------------ model description
     def to_xml(self, model_options=dict()) -> Element:  # noqa: B006 (PythonFMU's signature)

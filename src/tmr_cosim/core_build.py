@@ -108,12 +108,22 @@ def pythons() -> list[Python]:
     return [out[v] for v in sorted(out)]
 
 
+#: the header of the contract between the blocks' C kernels and the runtime (kernels.py
+#: includes it through kernel_abi.pxd), in tmr_cosim/runtime/
+KERNEL_HEADER = "tmr_kernel.h"
+
+
 def _sources() -> dict:
-    """``{file name: bytes}`` of what the compiled core is made from: the modules and the
-    ``.pxd`` files that tell Cython what one module calls of another."""
+    """``{file name: bytes}`` of what the compiled core is made from: the modules, the
+    ``.pxd`` files that tell Cython what one module calls of another, and the kernels'
+    header."""
+    from .runtime import HERE
+
     core = locations.core_dir()
     names = [f"{m}.py" for m in MODULES] + sorted(p.name for p in core.glob("*.pxd"))
-    return {name: (core / name).read_bytes() for name in names}
+    out = {name: (core / name).read_bytes() for name in names}
+    out[KERNEL_HEADER] = (HERE / KERNEL_HEADER).read_bytes()
+    return out
 
 
 def _compiler() -> list[str]:
@@ -161,7 +171,7 @@ def _cythonize(folder: Path) -> dict:
     package.mkdir(parents=True, exist_ok=True)
     (package / "__init__.py").write_text("")
     for name, data in _sources().items():
-        (package / name).write_bytes(data)
+        (c_dir / name if name == KERNEL_HEADER else package / name).write_bytes(data)
     out = {}
     for name in MODULES:
         target = c_dir / f"{name}.c"
@@ -196,8 +206,8 @@ def _compile(c_files: dict, py: Python, dest: Path, cc: list[str]) -> None:
         name, c = item
         target = dest / f"{name}{py.suffix}"
         tmp = target.with_suffix(".tmp")
-        r = subprocess.run(cc + _flags() + [f"-I{py.include}", "-o", str(tmp),
-                                                       str(c), "-lm"],
+        r = subprocess.run(cc + _flags() + [f"-I{py.include}", f"-I{c.parent}", "-o",
+                                             str(tmp), str(c), "-lm"],
                            capture_output=True, text=True)
         if r.returncode != 0:
             first = next((ln for ln in r.stderr.splitlines() if "error" in ln), r.stderr[:200])

@@ -248,8 +248,14 @@ class _ExtensionLoader(importlib.machinery.ExtensionFileLoader):
         if _extensions.get(self.digest) is module:
             return
         leaf = self.name.rpartition(".")[2]
-        if leaf != "mathfn":  # the one module the others call at C level (mathfn.pxd)
-            importlib.import_module(self.package + ".mathfn")
+        # what a module calls at C level starts first: mathfn for every module (mathfn.pxd),
+        # and every module for the blocks' kernels (kernels.py cimports them all)
+        needs = [] if leaf == "mathfn" else ["mathfn"]
+        if leaf == "kernels":  # the package's own list of its compiled modules
+            needs += [n for n in getattr(sys.modules[self.package], "COMPILED", ())
+                      if n not in ("mathfn", "kernels")]
+        for name in needs:
+            importlib.import_module(self.package + "." + name)
         saved = {n: sys.modules[n] for n in list(sys.modules)
                  if n == "tmr_core" or n.startswith("tmr_core.")}
         prefix = self.package + "."

@@ -59,6 +59,7 @@
 
 #include "loader_source.h" /* TMR_LOADER_SOURCE, TMR_LOADER_DIGEST: made by the build */
 #include "tmr_core_api.h"
+#include "tmr_kernel.h"
 #include "tmr_text.h"
 
 #ifndef TMR_RUNTIME_VERSION
@@ -199,7 +200,7 @@ typedef enum {
     M_terminate, M_get_real, M_set_real, M_get_integer, M_set_integer, M_get_boolean,
     M_set_boolean, M_get_string, M_set_string, M_get_fmu_state, M_set_fmu_state,
     M_set_real_input_derivatives, M_get_real_output_derivatives, M_tmr_real_getter,
-    M_tmr_real_setter, M_tmr_derivative_setter, M_COUNT
+    M_tmr_real_setter, M_tmr_derivative_setter, M_tmr_kernel, M_tmr_kernel_failed, M_COUNT
 } Method;
 
 static const struct {
@@ -226,6 +227,8 @@ static const struct {
     [M_tmr_real_getter] = {"_tmr_real_getter", 0},
     [M_tmr_real_setter] = {"_tmr_real_setter", 0},
     [M_tmr_derivative_setter] = {"_tmr_derivative_setter", 0},
+    [M_tmr_kernel] = {"_tmr_kernel", 0},
+    [M_tmr_kernel_failed] = {"_tmr_kernel_failed", 0},
 };
 
 /* ------------------------------------------------------------------ the instance */
@@ -293,6 +296,11 @@ typedef struct {
     unsigned next_entry;
     PyObject *strings; /* the str objects behind the last fmi2GetString's pointers */
     Snapshot *snapshots; /* the FMU states made from this instance and not freed */
+    /* the slave's C kernel after initialization (tmr_kernel.h; NULL: its Python steps it),
+     * the Python object that keeps it, and where an intermediate update it asked failed */
+    tmr_kernel *kernel;
+    PyObject *kernel_ref;
+    double ask_failed_at;
     /* messages waiting for the GIL to be released (see Logging at the top); in_python counts
      * nested entries (an fmi3SetFloat64 inside an intermediate update inside fmi3DoStep) */
     int in_python;
@@ -644,6 +652,8 @@ static fmi2Status unsupported(Instance *s, Fn fn, const char *why)
     return fmi2Error;
 }
 
+#include "tmr_fmi2_kernel.c" /* a block's step in C: attach_kernel, kernel_get, ... */
+
 /* ------------------------------------------------------------------ loader and slave */
 /* The loader's functions, from the process-wide loader module of this loader version. */
 static int load_loader(void)
@@ -728,6 +738,7 @@ static void clear_frozen(Instance *s)
 /* Releases the slave and everything bound to it. */
 static void detach(Instance *s)
 {
+    detach_kernel(s);
     if (s->ask_cell) { /* the slave's _tmr_intermediate no longer reaches this instance, */
         *s->ask_cell = NULL;
         s->ask_cell = NULL;
@@ -1299,8 +1310,13 @@ static fmi2Status ExitInitializationMode(fmi2Component c)
     Instance *s = c;
     if (!allowed(s, F_ExitInitializationMode))
         return fmi2Error;
-    return call_method(s, F_ExitInitializationMode, M_exit_initialization_mode,
-                       S_STEP_COMPLETE);
+    PyGILState_STATE g = py_enter(s);
+    fmi2Status status = invoke(s, F_ExitInitializationMode, M_exit_initialization_mode, NULL,
+                               S_STEP_COMPLETE);
+    if (status == fmi2OK) /* from now on the slave's C kernel steps it, where it has one */
+        attach_kernel(s);
+    py_leave(s, g);
+    return status;
 }
 
 static fmi2Status Terminate(fmi2Component c)
@@ -1331,6 +1347,21 @@ static fmi2Status Reset(fmi2Component c)
 }
 
 /* ------------------------------------------------------------------ FMI: values */
+/* The Real values of a block stepped by its C kernel (after initialization; a set only of
+ * inputs, in StepComplete): 1 where it served them (tmr_fmi2_kernel.c).  The eight functions
+ * below pass their `value` of any type: these are called for Real values only. */
+static int kernel_values_get(Instance *s, const fmi2ValueReference vr[], size_t nvr,
+                             void *value)
+{
+    return kernel_get(s->kernel, vr, nvr, value);
+}
+
+static int kernel_values_set(Instance *s, const fmi2ValueReference vr[], size_t nvr,
+                             const void *value)
+{
+    return s->state == S_STEP_COMPLETE && kernel_set(s->kernel, vr, nvr, value);
+}
+
 /* The eight get/set functions: a shell (state, nvr, pointers), then get_values or set_values
  * with the GIL held. */
 #define VALUE_FUNCTION(name, fn, kind, ctype, direction)                                     \
@@ -1345,6 +1376,8 @@ static fmi2Status Reset(fmi2Component c)
         if (!nvr_ok(s, fn, nvr) || !nonnull(s, fn, vr, "vr[]") ||                          \
             !nonnull(s, fn, value, "value[]"))                                             \
             return fmi2Error;                                                              \
+        if (kind == K_REAL && s->kernel && kernel_values_##direction(s, vr, nvr, value))   \
+            return fmi2OK; /* served by the C kernel, with no Python */                    \
         PyGILState_STATE g = py_enter(s);                                                  \
         fmi2Status status = direction##_values(s, fn, kind, vr, nvr, value);               \
         py_leave(s, g);                                                                    \
@@ -1520,6 +1553,9 @@ static fmi2Status SetRealInputDerivatives(fmi2Component c, const fmi2ValueRefere
         !nonnull(s, F_SetRealInputDerivatives, order, "order[]") ||
         !nonnull(s, F_SetRealInputDerivatives, value, "value[]"))
         return fmi2Error;
+    if (s->kernel && s->state == S_STEP_COMPLETE &&
+        kernel_set_slopes(s->kernel, vr, nvr, order, value))
+        return fmi2OK; /* served by the C kernel, with no Python */
     PyGILState_STATE g = py_enter(s);
     fmi2Status status;
     VrEntry *e = vr_entry(s, vr, nvr);
@@ -1634,6 +1670,8 @@ static fmi2Status DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
               "section 4.2.2)", currentCommunicationPoint, communicationStepSize);
         return fmi2Error;
     }
+    if (s->kernel) /* the step in C, with no Python */
+        return kernel_step(s, currentCommunicationPoint, communicationStepSize);
     PyGILState_STATE g = py_enter(s);
     fmi2Status status;
     /* the arguments' tuple made directly: Py_BuildValue parses its format at every step */

@@ -1,0 +1,581 @@
+"""The blocks' C kernels: each block's step with no Python in it (docs/runtime.md, "The step
+in C"; the contract with the runtime is tmr_cosim/runtime/tmr_kernel.h).
+
+A kernel holds a block's variables (by value reference), its state, its input slopes and its
+scratch in C memory, and steps them with the core's own equations (the nogil functions of
+:mod:`tmr_core.plant`, :mod:`~tmr_core.observers`, ...), in the order the block's Python hooks
+(``advance``, then the inputs to the ends of their ramps, ``compute_outputs``) use them, so
+that a step gives the Python path's bits (tests/test_kernels.py compares every value of whole
+runs).  :class:`tmr_core.slave.BlockSlave` makes one after initialization where the core is
+compiled (this module is compiled only: it needs C memory); the runtime then serves the step
+and the Real getters and setters from it, and the slave's Python only for the rest
+(``load``/``store`` move the values between the kernel and the slave's attributes).
+
+Each kind declares the value references of its inputs and outputs in the order its equations
+take them (``io``), its parameter record, its state, and two methods: ``advance(t, h)`` (the
+state over the step) and ``outputs()``.
+"""
+import cython
+
+if not cython.compiled:  # Python serves the pure core through the blocks' hooks
+    raise ImportError("tmr_core.kernels runs compiled only")
+
+from cython.cimports.cpython.pycapsule import PyCapsule_New  # noqa: E402
+from cython.cimports.libc.math import isfinite  # noqa: E402
+from cython.cimports.libc.stdlib import calloc, free, realloc  # noqa: E402
+from cython.cimports.libc.string import memset  # noqa: E402
+from cython.cimports.tmr_core.actuators import MotorParams, Step, clip, motor_step  # noqa
+from cython.cimports.tmr_core.controllers import (FXZNNParams, KinematicParams,  # noqa: E402
+                                                  fxznn_c, kinematic_c)
+from cython.cimports.tmr_core.hosmo import (HosmoParams, hosmo_advance,  # noqa: E402
+                                            hosmo_advance_sampled, hosmo_iotas)
+from cython.cimports.tmr_core.kernel_abi import (TMR_KERNEL_ABI, TMR_KERNEL_CAPSULE,  # noqa
+                                                 TMR_KS_ASK_FAILED, TMR_KS_NON_FINITE,
+                                                 TMR_KS_OK, TMR_KS_TOO_LONG, TMR_KV_INPUT,
+                                                 TMR_KV_NONE, TMR_KV_OUTPUT, TMR_KV_PARAMETER,
+                                                 TMR_KV_TIME, tmr_kernel)
+from cython.cimports.tmr_core.mathfn import (State2, State3, State5, State6,  # noqa: E402
+                                             State7, substeps_c)
+from cython.cimports.tmr_core.observers import (ObserverParams, iotas,  # noqa: E402
+                                                observer_advance, observer_advance_sampled)
+from cython.cimports.tmr_core.plant import (RobotParams, lumped_disturbances,  # noqa: E402
+                                            robot_advance, robot_advance_sampled)
+from cython.cimports.tmr_core.reference import (FigureEightParams,  # noqa: E402
+                                                figure_eight_c, unwrap_near)
+from cython.cimports.tmr_core.sources import disturbance, noise_c  # noqa: E402
+
+_KIND = {"parameter": TMR_KV_PARAMETER, "input": TMR_KV_INPUT, "output": TMR_KV_OUTPUT}
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def _step_entry(k: cython.pointer(tmr_kernel), t: cython.double,
+                h: cython.double) -> cython.int:
+    """What the runtime calls: the kernel object's step (a borrowed reference: the object
+    owns the record)."""
+    return cython.cast(Kernel, k.owner).step(t, h)
+
+
+@cython.cclass
+class Kernel:
+    """What every kind shares: the C record, the memory, loading and storing, the step's frame
+    (see the module docstring); a kind defines ``setup``, ``advance`` and ``outputs``, and
+    ``load_state``/``store_state`` where it has a state."""
+
+    c: tmr_kernel
+    io: cython.int[20]
+    n_state: cython.int
+    state: cython.double[6]
+    samples: cython.pointer(State5)
+    n_samples: cython.int
+    sub_h: cython.double
+    sub_n: cython.int
+    max_step: cython.double
+    names: list
+    vr: dict
+
+    def __cinit__(self):
+        memset(cython.address(self.c), 0, cython.sizeof(tmr_kernel))
+        self.samples = cython.NULL
+        self.n_samples = 0
+        self.n_state = 0
+        self.sub_h = -1.0
+        self.sub_n = 0
+
+    def __dealloc__(self):
+        free(self.c.values)
+        free(self.c.slopes)
+        free(self.c.sloped)
+        free(self.c.kind)
+        free(self.samples)
+
+    def __init__(self, slave):
+        variables = slave.VARIABLES
+        n: cython.uint = len(variables) + 1  # the last: the time (FMI 3.0's independent one)
+        self.c.values = cython.cast(cython.p_double, calloc(n, cython.sizeof(cython.double)))
+        self.c.slopes = cython.cast(cython.p_double, calloc(n, cython.sizeof(cython.double)))
+        self.c.sloped = cython.cast(cython.pointer(cython.uchar), calloc(n, 1))
+        self.c.kind = cython.cast(cython.pointer(cython.uchar), calloc(n, 1))
+        if not (self.c.values and self.c.slopes and self.c.sloped and self.c.kind):
+            raise MemoryError("the kernel's memory")
+        self.c.abi = TMR_KERNEL_ABI
+        self.c.n_vr = n
+        self.c.time_vr = n - 1
+        self.names = [v.name for v in variables]
+        self.vr = {v.name: i for i, v in enumerate(variables)}
+        i: cython.uint
+        i: cython.int
+        for i in range(n - 1):
+            var = variables[i]
+            self.c.kind[i] = _KIND[var.causality] if var.type == "Real" else TMR_KV_NONE
+        self.c.kind[n - 1] = TMR_KV_TIME
+        self.c.step = _step_entry
+        self.c.owner = cython.cast(cython.p_void, self)
+        self.setup(slave)
+        self.load(slave)
+
+    def _ports(self, names):
+        """The value references of ``names``, in this order, as ``io``."""
+        for i, name in enumerate(names):
+            self.io[i] = self.vr[name]
+
+    def setup(self, slave):
+        raise NotImplementedError
+
+    # ---------------------------------------------------------------- Python's side
+    def load(self, slave):
+        """The slave's values, state and pending slopes into the kernel's memory."""
+        c = cython.address(self.c)
+        vr: cython.uint
+        for vr in range(c.n_vr - 1):
+            if c.kind[vr] != TMR_KV_NONE:
+                c.values[vr] = getattr(slave, self.names[vr])
+            c.slopes[vr] = 0.0
+            c.sloped[vr] = 0
+        c.values[c.time_vr] = slave.time
+        c.ramped = 0
+        for name, slope in slave._slopes.items():
+            vr = self.vr[name]
+            c.slopes[vr] = slope
+            c.sloped[vr] = 1
+            c.ramped = 1
+        state = slave.state
+        self.n_state = len(state)
+        for i in range(self.n_state):
+            self.state[i] = state[i]
+        self.load_extra(slave)
+
+    def store(self, slave):
+        """The kernel's values, state and pending slopes into the slave's attributes."""
+        c = cython.address(self.c)
+        vr: cython.uint
+        for vr in range(c.n_vr - 1):
+            if c.kind[vr] != TMR_KV_NONE:
+                setattr(slave, self.names[vr], c.values[vr])
+        slave.time = c.values[c.time_vr]
+        slave._slopes = {self.names[vr]: c.slopes[vr] for vr in range(c.n_vr - 1)
+                         if c.sloped[vr]}
+        slave._ramp = None
+        slave.state = tuple(self.state[i] for i in range(self.n_state))
+        self.store_extra(slave)
+
+    def load_extra(self, slave):
+        pass
+
+    def store_extra(self, slave):
+        pass
+
+    def capsule(self):
+        """``(capsule of the C record, self)``: what the runtime keeps while it steps."""
+        return PyCapsule_New(cython.address(self.c), TMR_KERNEL_CAPSULE, cython.NULL), self
+
+    # ---------------------------------------------------------------- the step, in C
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def step(self, t: cython.double, h: cython.double) -> cython.int:
+        """tmr_core.slave.BlockSlave.do_step, in C: advance, the inputs to the ends of their
+        ramps, the outputs, the time, the state checked."""
+        c = cython.address(self.c)
+        rc = self.advance(t, h)
+        vr: cython.uint
+        if rc == TMR_KS_OK:
+            if c.ramped:
+                for vr in range(c.n_vr):
+                    if c.sloped[vr]:
+                        c.values[vr] = c.values[vr] + c.slopes[vr] * h
+            self.outputs()
+        if c.ramped:  # a derivative applies to the one step that follows it
+            for vr in range(c.n_vr):
+                c.slopes[vr] = 0.0
+                c.sloped[vr] = 0
+            c.ramped = 0
+        if rc != TMR_KS_OK:
+            return rc
+        c.values[c.time_vr] = t + h
+        total = 0.0
+        i: cython.int
+        for i in range(self.n_state):  # one test in the common case, as the Python path's
+            total += self.state[i]
+        if self.n_state and not isfinite(total):
+            return TMR_KS_NON_FINITE
+        return TMR_KS_OK
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+        return TMR_KS_OK
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        pass
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def substeps(self, h: cython.double) -> cython.int:
+        """The RK4 sub-steps of ``h`` (cached: a master keeps h), -1 for too many."""
+        if h != self.sub_h:
+            n = substeps_c(h, self.max_step)
+            if n < 0:
+                return -1
+            self.sub_h, self.sub_n = h, n
+        return self.sub_n
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def inputs5(self, first: cython.int) -> State5:
+        """The five inputs ``io[first ..]`` now."""
+        v = self.c.values
+        io = self.io
+        return (v[io[first]], v[io[first + 1]], v[io[first + 2]], v[io[first + 3]],
+                v[io[first + 4]])
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def slopes5(self, first: cython.int) -> State5:
+        s = self.c.slopes
+        io = self.io
+        return (s[io[first]], s[io[first + 1]], s[io[first + 2]], s[io[first + 3]],
+                s[io[first + 4]])
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def asks(self) -> cython.bint:
+        """Whether this step asks the host for its inputs at the RK4 stages (an FMI 3.0 host
+        that answers intermediate updates, and no slopes set: BlockSlave.stage_inputs)."""
+        return self.c.ask != cython.NULL and not self.c.ramped
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def ask_stages(self, first: cython.int, t: cython.double, h: cython.double,
+                   n: cython.int) -> cython.int:
+        """The inputs ``io[first ..]`` at every RK4 stage time into ``samples`` (the layout of
+        tmr_core.plant.robot_step_sampled), asked of the host one time after the other, as
+        BlockSlave.stage_inputs asks; 0, or -1 where the host's answer failed."""
+        if 3 * n > self.n_samples:
+            grown = cython.cast(cython.pointer(State5),
+                                realloc(self.samples, 3 * n * cython.sizeof(State5)))
+            if grown == cython.NULL:
+                return -1
+            self.samples, self.n_samples = grown, 3 * n
+        dt = h / n
+        self.samples[0] = self.inputs5(first)
+        k: cython.int = 1
+        i: cython.int
+        for i in range(n):
+            ti = t + i * dt
+            if i > 0:
+                if self.c.ask(self.c.ask_ctx, ti) != 0:
+                    return -1
+                self.samples[k] = self.inputs5(first)
+                k += 1
+            if self.c.ask(self.c.ask_ctx, ti + 0.5 * dt) != 0:
+                return -1
+            self.samples[k] = self.inputs5(first)
+            if self.c.ask(self.c.ask_ctx, ti + dt) != 0:
+                return -1
+            self.samples[k + 1] = self.inputs5(first)
+            k += 2
+        return 0
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def put(self, i: cython.int, value: cython.double) -> cython.void:
+        """Output ``io[i]`` = value."""
+        self.c.values[self.io[i]] = value
+
+
+@cython.cclass
+class RobotKernel(Kernel):
+    """TrackedRobot: inputs (tau_l, tau_r, d_x, d_y, d_theta), state (x, y, theta, v, omega)."""
+
+    p: RobotParams
+
+    def setup(self, slave):
+        self._ports(("tau_l", "tau_r", "d_x", "d_y", "d_theta", "x", "y", "theta", "v",
+                     "omega", "rho3", "rho4"))
+        self.p = slave.params
+        self.max_step = slave.max_step
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+        n = self.substeps(h)
+        if n < 0:
+            return TMR_KS_TOO_LONG
+        s = self.state
+        x: State5 = (s[0], s[1], s[2], s[3], s[4])
+        if self.asks():
+            if self.ask_stages(0, t, h, n) != 0:
+                return TMR_KS_ASK_FAILED
+            x = robot_advance_sampled(x, self.samples, h, n, self.p)
+        else:
+            x = robot_advance(x, self.inputs5(0), self.slopes5(0), self.c.ramped, t, h, n,
+                              self.p)
+        s[0], s[1], s[2], s[3], s[4] = x[0], x[1], x[2], x[3], x[4]
+        return TMR_KS_OK
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        s = self.state
+        i: cython.int
+        for i in range(5):
+            self.put(5 + i, s[i])
+        u: State5 = self.inputs5(0)
+        rho: State2 = lumped_disturbances(s[2], s[4], u[2], u[3], u[4], self.p)
+        self.put(10, rho[0])
+        self.put(11, rho[1])
+
+
+@cython.cclass
+class ObserverKernel(Kernel):
+    """FTESO, LESO, FESO (and HOSMO, :class:`HosmoKernel`): inputs (x, y, theta, tau_l,
+    tau_r), state (theta_hat, omega_hat, rho4_hat, psi_hat, v_hat, rho3_hat)."""
+
+    p: ObserverParams
+    hp: HosmoParams
+    hosmo: cython.bint
+
+    def setup(self, slave):
+        self._ports(("x", "y", "theta", "tau_l", "tau_r", "theta_hat", "omega_hat", "rho4_hat",
+                     "psi_hat", "v_hat", "rho3_hat", "iota_v", "iota_omega"))
+        self.hosmo = isinstance(slave.params, HosmoParams)
+        if self.hosmo:
+            self.hp = slave.params
+        else:
+            self.p = slave.params
+        self.max_step = slave.max_step
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+        n = self.substeps(h)
+        if n < 0:
+            return TMR_KS_TOO_LONG
+        s = self.state
+        x: State6 = (s[0], s[1], s[2], s[3], s[4], s[5])
+        if self.asks():
+            if self.ask_stages(0, t, h, n) != 0:
+                return TMR_KS_ASK_FAILED
+            if self.hosmo:
+                x = hosmo_advance_sampled(x, self.samples, h, n, self.hp)
+            else:
+                x = observer_advance_sampled(x, self.samples, h, n, self.p)
+        elif self.hosmo:
+            x = hosmo_advance(x, self.inputs5(0), self.slopes5(0), self.c.ramped, t, h, n,
+                              self.hp)
+        else:
+            x = observer_advance(x, self.inputs5(0), self.slopes5(0), self.c.ramped, t, h, n,
+                                 self.p)
+        s[0], s[1], s[2], s[3], s[4], s[5] = x[0], x[1], x[2], x[3], x[4], x[5]
+        return TMR_KS_OK
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        s = self.state
+        i: cython.int
+        for i in range(6):
+            self.put(5 + i, s[i])
+        x: State6 = (s[0], s[1], s[2], s[3], s[4], s[5])
+        u: State5 = self.inputs5(0)
+        if self.hosmo:
+            io: State2 = hosmo_iotas(x, u[0], u[1], u[2], self.hp)
+        else:
+            io = iotas(x, u[0], u[1], u[2], self.p)
+        self.put(11, io[0])
+        self.put(12, io[1])
+
+
+@cython.cclass
+class HosmoKernel(ObserverKernel):
+    """HOSMO: an observer kernel on HOSMO's equations (tmr_core.hosmo)."""
+
+
+@cython.cclass
+class KinematicKernel(Kernel):
+    """KinematicController: algebraic, the outputs from the inputs set before the step."""
+
+    p: KinematicParams
+
+    def setup(self, slave):
+        self._ports(("x", "y", "theta", "x_d", "y_d", "theta_d", "v_d", "omega_d", "dv_d",
+                     "domega_d", "v_hat", "omega_hat", "v_c", "omega_c", "dv_c", "domega_c",
+                     "x_e", "y_e", "theta_e"))
+        self.p = slave.params
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        v = self.c.values
+        io = self.io
+        r: State7 = kinematic_c(v[io[0]], v[io[1]], v[io[2]], v[io[3]], v[io[4]], v[io[5]],
+                                v[io[6]], v[io[7]], v[io[8]], v[io[9]], v[io[10]], v[io[11]],
+                                self.p)
+        self.put(12, r[0])
+        self.put(13, r[1])
+        self.put(14, r[2])
+        self.put(15, r[3])
+        self.put(16, r[4])
+        self.put(17, r[5])
+        self.put(18, r[6])
+
+
+@cython.cclass
+class FXZNNKernel(Kernel):
+    """FXZNN: algebraic, the torques from the inputs set before the step."""
+
+    p: FXZNNParams
+
+    def setup(self, slave):
+        self._ports(("v_c", "omega_c", "dv_c", "domega_c", "v_hat", "omega_hat", "rho3_hat",
+                     "rho4_hat", "iota_v", "iota_omega", "n_v", "n_omega", "tau_l", "tau_r",
+                     "tau_v", "tau_omega", "e_v", "e_omega"))
+        self.p = slave.params
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        v = self.c.values
+        io = self.io
+        r: State6 = fxznn_c(v[io[0]], v[io[1]], v[io[2]], v[io[3]], v[io[4]], v[io[5]],
+                            v[io[6]], v[io[7]], v[io[8]], v[io[9]], v[io[10]], v[io[11]],
+                            self.p)
+        self.put(12, r[0])
+        self.put(13, r[1])
+        self.put(14, r[2])
+        self.put(15, r[3])
+        self.put(16, r[4])
+        self.put(17, r[5])
+
+
+@cython.cclass
+class SourceKernel(Kernel):
+    """The sources: after the step, the signal at its end (tmr_core.source_block)."""
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+        self.c.values[self.c.time_vr] = t + h
+        return TMR_KS_OK
+
+
+@cython.cclass
+class FigureEightKernel(SourceKernel):
+    p: FigureEightParams
+
+    def setup(self, slave):
+        self._ports(("x_d", "y_d", "theta_d", "v_d", "omega_d", "dv_d", "domega_d"))
+        self.p = slave.params
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        f: State7 = figure_eight_c(self.c.values[self.c.time_vr], self.p)
+        self.put(0, f[0])
+        self.put(1, f[1])
+        self.put(2, unwrap_near(f[2], self.c.values[self.io[2]]))
+        self.put(3, f[3])
+        self.put(4, f[4])
+        self.put(5, f[5])
+        self.put(6, f[6])
+
+
+@cython.cclass
+class DisturbanceKernel(SourceKernel):
+    scale: cython.double
+
+    def setup(self, slave):
+        self._ports(("d_x", "d_y", "d_theta"))
+        self.scale = slave.scale
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        d: State3 = disturbance(self.c.values[self.c.time_vr], self.scale)
+        self.put(0, d[0])
+        self.put(1, d[1])
+        self.put(2, d[2])
+
+
+@cython.cclass
+class NoiseKernel(SourceKernel):
+    kind: cython.int
+
+    def setup(self, slave):
+        self._ports(("n_v", "n_omega"))
+        self.kind = slave.kind
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        n: State2 = noise_c(self.c.values[self.c.time_vr], self.kind)
+        self.put(0, n[0])
+        self.put(1, n[1])
+
+
+@cython.cclass
+class MotorsKernel(Kernel):
+    """TrackMotors: inputs (tau_l_cmd, tau_r_cmd), state (m_l, m_r), and whether a limit held
+    each back during the last step."""
+
+    p: MotorParams
+    limited: cython.bint[2]
+
+    def setup(self, slave):
+        self._ports(("tau_l_cmd", "tau_r_cmd", "tau_l", "tau_r", "sat_l", "sat_r", "saturated"))
+        self.p = slave.params
+
+    def load_extra(self, slave):
+        self.limited[0], self.limited[1] = slave._limited
+
+    def store_extra(self, slave):
+        slave._limited = (bool(self.limited[0]), bool(self.limited[1]))
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+        v = self.c.values
+        left: Step = motor_step(self.state[0], v[self.io[0]], h, self.p)
+        right: Step = motor_step(self.state[1], v[self.io[1]], h, self.p)
+        self.state[0], self.state[1] = left[0], right[0]
+        self.limited[0], self.limited[1] = left[1], right[1]
+        return TMR_KS_OK
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def outputs(self) -> cython.void:
+        trac = self.p.tau_trac
+        m_l, m_r = self.state[0], self.state[1]
+        tau_l = clip(m_l, trac)
+        tau_r = clip(m_r, trac)
+        sat_l = 1.0 if self.limited[0] or tau_l != m_l else 0.0
+        sat_r = 1.0 if self.limited[1] or tau_r != m_r else 0.0
+        self.put(2, tau_l)
+        self.put(3, tau_r)
+        self.put(4, sat_l)
+        self.put(5, sat_r)
+        self.put(6, sat_l if sat_l >= sat_r else sat_r)
