@@ -141,6 +141,8 @@ class Algorithm:
     #: the stepping path, for run.json ("C kernel" or "Python loop (why)")
     stepper = None
     _step = _kernel = None
+    #: whether run_to takes many steps in one call (FixedStep on the C kernel)
+    runs = False
 
     def __init__(self, checked):
         self.checked = checked
@@ -312,3 +314,18 @@ class FixedStep(Algorithm):
         if failed is not None:
             self.raise_failure(failed, t, t_next, self.h)
         return t_next
+
+    @property
+    def runs(self) -> bool:
+        """Whether :meth:`run_to` can take many steps in one call (the C kernel steps)."""
+        return self._kernel is not None
+
+    def run_to(self, k: int, t: float, k_end: int, seconds: float):
+        """The steps ``k`` .. ``k_end - 1`` from ``t`` in one call of the C kernel, which also
+        adds the metrics after each (the plan's records), for at most about ``seconds`` of
+        wall time: ``(steps done, their time, None)``, or, where a step failed, ``(steps
+        done, their time, the failure)`` for :meth:`raise_failure`.  The same times as
+        :meth:`do_step`'s, the same bits."""
+        done, failed = self._kernel.run(t, self.t0, self.h, k, k_end, seconds)
+        t_done = t if done == k else self.t0 + done * self.h
+        return done, t_done, failed

@@ -47,6 +47,10 @@ from .scenario import Checked
 from .step_control import StepControl
 from .watchdog import Watchdog
 
+#: the longest the C kernel steps before the master looks at signals, the time limit and the
+#: progress line (tmr_cosim.algorithm.FixedStep.run_to)
+CHUNK_SECONDS = 0.2
+
 __all__ = ["Execution", "RunError", "Interrupted", "NonFiniteError", "TimeLimit", "RunResult",
            "Progress", "coupling", "describe_order"]
 
@@ -328,6 +332,14 @@ class Execution:
         due = [(o.every, o) for o in observers
                if type(o).step_complete is not Observer.step_complete]
         loop0 = _time.perf_counter()
+        if self.algorithm.runs and all(o.batched or o.in_kernel or o.every > 1
+                                       for _, o in due):
+            try:
+                self._run_in_chunks([(e, o) for e, o in due if not o.in_kernel])
+            finally:
+                self.loop_time = _time.perf_counter() - loop0
+            self.recorder.writer.flush()
+            return
         finished, do_step = self.algorithm.finished, self.algorithm.do_step
         k, t = self.k, self.t
         try:
@@ -400,6 +412,27 @@ class Execution:
         self.instances.clear()
         if self._own_cache:
             self.cache.cleanup()
+
+    def _run_in_chunks(self, due):
+        """The steps in the C kernel, in runs up to the next step an observer is due at (the
+        recorder's rows, the end), or :data:`CHUNK_SECONDS` of wall time; the observers that
+        take no fixed step (``batched``: the signals, the progress line, the time limit) are
+        told at the end of every run."""
+        alg = self.algorithm
+        strides = [every for every, obs in due if not obs.batched]
+        k, t = self.k, self.t
+        try:
+            while not alg.finished(k, t):
+                k_end = min([alg.n] + [(k // every + 1) * every for every in strides])
+                k, t, failed = alg.run_to(k, t, k_end, CHUNK_SECONDS)
+                if failed is not None:
+                    alg.raise_failure(failed, t, alg.t0 + (k + 1) * alg.h, alg.h)
+                last = alg.finished(k, t)
+                for every, obs in due:
+                    if obs.batched or last or not k % every:
+                        obs.step_complete(self, k, t)
+        finally:
+            self.k, self.t = k, t
 
     # ------------------------------------------------------------ results
     def _record(self, writer, t) -> int:

@@ -28,6 +28,11 @@ from .plan import NonFiniteError
 class Observer:
     #: ``step_complete`` is called after every ``every``-th step and after the last one
     every = 1
+    #: it may be told only now and then (at most every tmr_cosim.master.CHUNK_SECONDS of
+    #: wall time), with the steps done: it looks at the clock or a flag, not at each step
+    batched = False
+    #: what it does after each step the C kernel does itself, where it runs the steps
+    in_kernel = False
 
     def started(self, execution) -> None:
         pass
@@ -133,16 +138,21 @@ class Recorder(Observer):
 
 
 class _Integral:
-    """Trapezoidal IAE/ITAE of ``a - b`` (or ``a``) over the communication grid."""
+    """Trapezoidal IAE/ITAE of ``a - b`` (or ``a``) over the communication grid, and the last
+    time ``|a - b|`` was at or above the threshold.  The sums live in the plan's record
+    (``tmr_integral``, runtime/tmr_plan.h): the C kernel's run adds to them after each step
+    with the same operations as :meth:`add`."""
 
-    def __init__(self, name, a, b):
-        """``a``, ``b``: ``(block plan, index into its outputs read)``; ``b`` may be None."""
-        self.name = name
+    def __init__(self, name, a, b, c):
+        """``a``, ``b``: ``(block plan, index into its outputs read)``; ``b`` may be None;
+        ``c``: the record's ``tmr_integral``."""
+        self.name, self.c = name, c
         self.a_src, self.a_i = a[0].links, a[1]
         self.b_src, self.b_i = (b[0].links, b[1]) if b else (None, 0)
-        self.iae = self.itae = 0.0
-        self.prev = self.t_prev = 0.0
-        self.last_above = None
+        c.a_block, c.a_off = a[0].index, a[1]
+        c.b_block, c.b_off = (b[0].index, b[1]) if b else (-1, 0)
+        c.iae = c.itae = c.prev = c.t_prev = 0.0
+        c.above = 0
 
     def value(self):
         e = self.a_src[self.a_i]
@@ -151,50 +161,69 @@ class _Integral:
         return abs(e)
 
     def start(self, t, threshold):
-        self.t_prev, self.prev = t, self.value()
-        if self.prev >= threshold:
-            self.last_above = t
+        c = self.c
+        c.t_prev, c.prev = t, self.value()
+        if c.prev >= threshold:
+            c.last_above, c.above = t, 1
 
     def add(self, t, threshold):
+        c = self.c
         e = self.value()
-        dt = t - self.t_prev
-        self.iae += 0.5 * dt * (self.prev + e)
-        self.itae += 0.5 * dt * (self.t_prev * self.prev + t * e)
+        dt = t - c.t_prev
+        c.iae += 0.5 * dt * (c.prev + e)
+        c.itae += 0.5 * dt * (c.t_prev * c.prev + t * e)
         if e >= threshold:
-            self.last_above = t
-        self.t_prev, self.prev = t, e
+            c.last_above, c.above = t, 1
+        c.t_prev, c.prev = t, e
+
+    def values(self) -> dict:
+        c = self.c
+        return {"IAE": c.iae, "ITAE": c.itae, "last_above": c.last_above if c.above else None,
+                "final": c.prev}
 
 
 class _Peak:
-    """The largest and the final value of ``|a|`` or ``hypot(a - b, c - d)`` over the
-    communication grid (every step, as the integrals)."""
+    """The largest and the final value of ``|a|`` or of the distance ``sqrt((a - b)^2 + (c -
+    d)^2)`` over the communication grid (every step, as the integrals; in the plan's
+    ``tmr_peak``, which the C kernel's run updates with the same operations)."""
 
-    def __init__(self, name, kind, terms):
-        self.name, self.kind = name, kind
+    def __init__(self, name, kind, terms, c):
+        self.name, self.kind, self.c = name, kind, c
         self.terms = [(p.links, i) for p, i in terms]
-        self.max = self.final = 0.0
-        self.t_max = None
+        c.hypot = int(kind == "hypot")
+        for j, (p, i) in enumerate(terms):
+            c.block[j], c.off[j] = p.index, i
 
     def value(self):
         v = [src[i] for src, i in self.terms]
         if self.kind == "hypot":
-            return math.hypot(v[0] - v[1], v[2] - v[3])
+            dx, dy = v[0] - v[1], v[2] - v[3]
+            return math.sqrt(dx * dx + dy * dy)
         return abs(v[0])
 
     def start(self, t):
-        self.max = self.final = self.value()
-        self.t_max = t
+        c = self.c
+        c.max = c.final = self.value()
+        c.t_max = t
 
     def add(self, t):
-        v = self.final = self.value()
-        if v > self.max:
-            self.max, self.t_max = v, t
+        c = self.c
+        v = c.final = self.value()
+        if v > c.max:
+            c.max, c.t_max = v, t
+
+    def values(self) -> dict:
+        return {"max": self.c.max, "t_max": self.c.t_max, "final": self.c.final}
 
 
 class Metrics(Observer):
     """The integrals (IAE, ITAE, the last time at or above ``threshold``) and the peaks, at
     every step, from the outputs the plan reads (``terms``: ``{"block.port": (block plan,
-    index)}``)."""
+    index)}``), kept in the plan's record (its ``integrals`` and ``peaks``).  Where the C
+    kernel runs the steps (:meth:`tmr_cosim.algorithm.FixedStep.run_to`) it adds them itself:
+    :attr:`in_kernel`."""
+
+    in_kernel = True
 
     def __init__(self, integral_spec: dict, peak_spec: dict, threshold: float):
         self.integral_spec, self.peak_spec, self.threshold = integral_spec, peak_spec, threshold
@@ -207,10 +236,12 @@ class Metrics(Observer):
 
     def initialized(self, execution, t):
         terms = execution.algorithm.terms
-        self.integrals = [_Integral(name, *(terms.get(i) if i else None for i in pair))
-                          for name, pair in self.integral_spec.items()]
-        self.peaks = [_Peak(name, kind, [terms[i] for i in items])
-                      for name, (kind, items) in self.peak_spec.items()]
+        ints, peaks = execution.algorithm.plan.metrics(len(self.integral_spec),
+                                                       len(self.peak_spec), self.threshold)
+        self.integrals = [_Integral(name, *(terms.get(i) if i else None for i in pair), c)
+                          for (name, pair), c in zip(self.integral_spec.items(), ints)]
+        self.peaks = [_Peak(name, kind, [terms[i] for i in items], c)
+                      for (name, (kind, items)), c in zip(self.peak_spec.items(), peaks)]
         for acc in self.integrals:
             acc.start(t, self.threshold)
         for acc in self.peaks:
@@ -224,15 +255,15 @@ class Metrics(Observer):
             acc.add(t)
 
     def values(self) -> dict:
-        values = {a.name: {"IAE": a.iae, "ITAE": a.itae, "last_above": a.last_above,
-                           "final": a.prev} for a in self.integrals}
-        values.update({p.name: {"max": p.max, "t_max": p.t_max, "final": p.final}
-                       for p in self.peaks})
+        values = {a.name: a.values() for a in self.integrals}
+        values.update({p.name: p.values() for p in self.peaks})
         return values
 
 
 class ProgressLine(Observer):
     """:class:`~tmr_cosim.master.Progress` at the recorded steps."""
+
+    batched = True
 
     def __init__(self, progress, every: int):
         self.progress, self.every = progress, every
@@ -248,6 +279,8 @@ class SignalWatch(Observer):
     """SIGINT and SIGTERM turned into a flag read between steps (main thread only), so that an
     interrupt never lands inside an FMU's code; the run stops at the next step with
     ``interrupted`` (``terminated``) and nothing is blamed on an FMU."""
+
+    batched = True
 
     def __init__(self, raise_interrupted):
         self.caught = None
@@ -290,6 +323,8 @@ class TimeLimit(RuntimeError):
 class TimeLimitWatch(Observer):
     """Stops the run (:class:`TimeLimit`) once the stepping took ``limit`` s of wall time,
     checked every 256 steps."""
+
+    batched = True
 
     every = 256
 

@@ -270,6 +270,19 @@ class StepPlan:
                     inst.iu_env[0] = _FFI.cast("void *", _FFI.addressof(b))
         self._envs = [p.inst.iu_env for p in blocks if getattr(p.inst, "iu_env", None)]
 
+    def metrics(self, n_integrals: int, n_peaks: int, threshold: float):
+        """The record's tables of ``n_integrals`` integrals and ``n_peaks`` peaks (what the C
+        kernel's run adds to after each step), as lists of their entries: for
+        tmr_cosim.observers' Metrics, which keeps its sums there."""
+        ints = _FFI.new("tmr_integral[]", max(1, n_integrals))
+        peaks = _FFI.new("tmr_peak[]", max(1, n_peaks))
+        self._keep += [ints, peaks]
+        rec = self.record
+        rec.integrals, rec.n_integrals = ints, n_integrals
+        rec.peaks, rec.n_peaks = peaks, n_peaks
+        rec.threshold = threshold
+        return [ints + i for i in range(n_integrals)], [peaks + i for i in range(n_peaks)]
+
     def release(self):
         """The FMI 3.0 instances' intermediate updates no longer reach this record."""
         for env in self._envs:

@@ -40,6 +40,7 @@
 #include <stdbool.h>
 #include <stdint.h>
 #include <string.h>
+#include <time.h>
 
 #include "tmr_plan.h"
 
@@ -153,33 +154,33 @@ static inline void gather(const tmr_plan *plan, const tmr_block *b)
     }
 }
 
-static PyObject *failure(size_t block, enum tmr_step_failure what, int status)
+/* where a step failed: block -1 for none */
+typedef struct {
+    long block;
+    int what, status;
+} Failed;
+
+static PyObject *failure(const Failed *f)
 {
-    return Py_BuildValue("(nii)", (Py_ssize_t)block, (int)what, status);
+    if (f->block < 0)
+        Py_RETURN_NONE;
+    return Py_BuildValue("(nii)", (Py_ssize_t)f->block, f->what, f->status);
 }
 
 /* where the step is, for the master's watchdog thread (plain stores: it reads them only when
  * a call has not returned for seconds) */
 #define AT(plan, i, call) ((plan)->at_block = (long)(i), (plan)->at_call = (call))
+#define FAIL(i, w, rc) (f->block = (long)(i), f->what = (w), f->status = (rc), 1)
 
-static PyObject *kernel_step_blocks(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
+/* One communication step of every block from t (see the top); 0, or 1 with *f filled.  With
+ * `gil_held`, another tool's DoStep (release_gil) runs with the GIL released. */
+static int step_blocks(tmr_plan *plan, int interpolate, double t, double h, int gil_held,
+                       Failed *f)
 {
-    if (nargs != 2) {
-        PyErr_SetString(PyExc_TypeError, "step(t, h)");
-        return NULL;
-    }
-    tmr_plan *plan = self->plan;
-    if (!plan) {
-        PyErr_SetString(PyExc_RuntimeError, "the kernel has no plan");
-        return NULL;
-    }
-    double t = PyFloat_AsDouble(args[0]), h = PyFloat_AsDouble(args[1]);
-    if (PyErr_Occurred())
-        return NULL;
     int have_prev = plan->steps > 0;
     plan->steps++;
     plan->at_t = t;
-    if (self->interpolate)
+    if (interpolate)
         for (size_t i = 0; i < plan->n_blocks; i++) {
             const tmr_block *b = &plan->blocks[i];
             if (b->snap) {
@@ -209,18 +210,18 @@ static PyObject *kernel_step_blocks(Kernel *self, PyObject *const *args, Py_ssiz
             rc = b->fmi3 ? b->set_f64(b->component, b->in_vrs, b->n_in, b->in_vals, b->n_in)
                          : b->set_real(b->component, b->in_vrs, b->n_in, b->in_vals);
             if (rc > 1)
-                return failure(i, TMR_FAIL_SET_REAL, rc);
+                return FAIL(i, TMR_FAIL_SET_REAL, rc);
             if (b->fmi3) {
                 b->step_t = t;   /* its ramps start here (tmr_intermediate_update) */
                 b->iu_status = 0;
             } else if (b->n_ramps && (AT(plan, i, TMR_FAIL_SET_DERIVATIVES), 1) &&
                        (rc = b->set_derivs(b->component, b->deriv_vrs, b->n_ramps, b->orders,
                                            b->derivs)) > 1)
-                return failure(i, TMR_FAIL_SET_DERIVATIVES, rc);
+                return FAIL(i, TMR_FAIL_SET_DERIVATIVES, rc);
         }
         enum tmr_step_failure ended = TMR_FAIL_DO_STEP;  /* DO_STEP: no, it did not end */
         AT(plan, i, TMR_FAIL_DO_STEP);
-        PyThreadState *released = b->release_gil ? PyEval_SaveThread() : NULL;
+        PyThreadState *released = gil_held && b->release_gil ? PyEval_SaveThread() : NULL;
         _Bool event = 0, terminate = 0, early = 0;
         if (!b->fmi3)
             rc = b->do_step(b->component, t, h, 1);
@@ -233,26 +234,88 @@ static PyObject *kernel_step_blocks(Kernel *self, PyObject *const *args, Py_ssiz
         if (b->fmi3 && rc <= 1 && (terminate || early))
             ended = terminate ? TMR_FAIL_TERMINATED : TMR_FAIL_EARLY_RETURN;
         if (rc > 1)
-            return failure(i, TMR_FAIL_DO_STEP, rc);
+            return FAIL(i, TMR_FAIL_DO_STEP, rc);
         if (b->fmi3 && b->iu_status > 1)
-            return failure(i, TMR_FAIL_SET_REAL, b->iu_status);
+            return FAIL(i, TMR_FAIL_SET_REAL, b->iu_status);
         if (b->n_link) {
             AT(plan, i, TMR_FAIL_GET_REAL);
             rc = b->fmi3 ? b->get_f64(b->component, b->link_vrs, b->n_link, b->link_vals,
                                       b->n_link)
                          : b->get_real(b->component, b->link_vrs, b->n_link, b->link_vals);
             if (rc > 1)
-                return failure(i, TMR_FAIL_GET_REAL, rc);
+                return FAIL(i, TMR_FAIL_GET_REAL, rc);
             double sum = 0.0;
             for (size_t j = 0; j < b->n_link; j++)
                 sum += b->link_vals[j];
             if (!isfinite(sum))
-                return failure(i, TMR_FAIL_NON_FINITE, 0);
+                return FAIL(i, TMR_FAIL_NON_FINITE, 0);
         }
         if (ended != TMR_FAIL_DO_STEP)   /* its outputs read: the row at last_time has them */
-            return failure(i, ended, rc);
+            return FAIL(i, ended, rc);
     }
-    Py_RETURN_NONE;
+    return 0;
+}
+
+static inline double term(const tmr_plan *plan, size_t block, size_t off)
+{
+    return plan->blocks[block].link_vals[off];
+}
+
+/* The metrics after a step to t: the operations of tmr_cosim.observers' _Integral.add and
+ * _Peak.add, in their order (the same bits). */
+static void add_metrics(tmr_plan *plan, double t)
+{
+    for (size_t i = 0; i < plan->n_integrals; i++) {
+        tmr_integral *a = &plan->integrals[i];
+        double e = term(plan, a->a_block, a->a_off);
+        if (a->b_block >= 0)
+            e -= term(plan, (size_t)a->b_block, a->b_off);
+        e = fabs(e);
+        double dt = t - a->t_prev;
+        a->iae += 0.5 * dt * (a->prev + e);
+        a->itae += 0.5 * dt * (a->t_prev * a->prev + t * e);
+        if (e >= plan->threshold) {
+            a->last_above = t;
+            a->above = 1;
+        }
+        a->t_prev = t;
+        a->prev = e;
+    }
+    for (size_t i = 0; i < plan->n_peaks; i++) {
+        tmr_peak *p = &plan->peaks[i];
+        double v;
+        if (p->hypot) {
+            double dx = term(plan, p->block[0], p->off[0]) - term(plan, p->block[1], p->off[1]);
+            double dy = term(plan, p->block[2], p->off[2]) - term(plan, p->block[3], p->off[3]);
+            v = sqrt(dx * dx + dy * dy);
+        } else {
+            v = fabs(term(plan, p->block[0], p->off[0]));
+        }
+        p->final = v;
+        if (v > p->max) {
+            p->max = v;
+            p->t_max = t;
+        }
+    }
+}
+
+static PyObject *kernel_step_blocks(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "step(t, h)");
+        return NULL;
+    }
+    tmr_plan *plan = self->plan;
+    if (!plan) {
+        PyErr_SetString(PyExc_RuntimeError, "the kernel has no plan");
+        return NULL;
+    }
+    double t = PyFloat_AsDouble(args[0]), h = PyFloat_AsDouble(args[1]);
+    if (PyErr_Occurred())
+        return NULL;
+    Failed f = {-1, 0, 0};
+    step_blocks(plan, self->interpolate, t, h, 1, &f);
+    return failure(&f);
 }
 
 static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
@@ -261,6 +324,53 @@ static PyObject *kernel_step(Kernel *self, PyObject *const *args, Py_ssize_t nar
     if (self->plan)
         self->plan->at_block = -1;  /* between steps: no block in a call */
     return result;
+}
+
+static double now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* run(t, t0, h, k, k_end, seconds): the steps k .. k_end - 1 from t (the next ones from
+ * t0 + k h, as the master's Python loop computes them), with the GIL released, the metrics
+ * added after each, until k_end, a failure, or `seconds` of wall time (checked every 32
+ * steps); returns (steps done, None or (block, what, status)). */
+static PyObject *kernel_run(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "run(t, t0, h, k, k_end, seconds)");
+        return NULL;
+    }
+    tmr_plan *plan = self->plan;
+    if (!plan) {
+        PyErr_SetString(PyExc_RuntimeError, "the kernel has no plan");
+        return NULL;
+    }
+    double t = PyFloat_AsDouble(args[0]), t0 = PyFloat_AsDouble(args[1]);
+    double h = PyFloat_AsDouble(args[2]), seconds = PyFloat_AsDouble(args[5]);
+    long k = PyLong_AsLong(args[3]), k_end = PyLong_AsLong(args[4]);
+    if (PyErr_Occurred())
+        return NULL;
+    Failed f = {-1, 0, 0};
+    int metrics = plan->n_integrals || plan->n_peaks;
+    PyThreadState *ts = PyEval_SaveThread();
+    double deadline = now() + seconds;
+    while (k < k_end) {
+        if (step_blocks(plan, self->interpolate, t, h, 0, &f))
+            break;
+        k++;
+        t = t0 + (double)k * h;
+        if (metrics)
+            add_metrics(plan, t);
+        if (!(k & 31) && now() > deadline)
+            break;
+    }
+    PyEval_RestoreThread(ts);
+    plan->at_block = -1;
+    PyObject *failed = failure(&f);
+    return failed ? Py_BuildValue("(lN)", k, failed) : NULL;
 }
 
 /* An FMI 3.0 instance's intermediateUpdate (its instanceEnvironment a tmr_iu_env): the inputs
@@ -288,6 +398,9 @@ static void tmr_intermediate_update(void *env, double time, bool set_requested,
 static PyMethodDef kernel_methods[] = {
     {"step", (PyCFunction)(void (*)(void))kernel_step, METH_FASTCALL,
      "step(t, h): one communication step of every block; None or (block, what, status)"},
+    {"run", (PyCFunction)(void (*)(void))kernel_run, METH_FASTCALL,
+     "run(t, t0, h, k, k_end, seconds): the steps k .. k_end - 1, the metrics added; "
+     "(steps done, None or (block, what, status))"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -91,6 +91,25 @@ typedef struct {
     tmr_block *block;
 } tmr_iu_env;
 
+/* the run's integrals of |a - b| (b_block < 0: of |a|) over the communication grid, by the
+ * trapezoid rule, and the last time it was at or above the threshold (tmr_cosim.observers'
+ * Metrics: its _Integral keeps its sums here, so that the kernel's run adds to them) */
+typedef struct {
+    size_t a_block, a_off;
+    long b_block;
+    size_t b_off;
+    double iae, itae, prev, t_prev, last_above;
+    int above;                      /* 1 once last_above is a time */
+} tmr_integral;
+
+/* the largest and the final value of |a| (hypot = 0) or of the distance
+ * sqrt((a - b)^2 + (c - d)^2) (hypot = 1) over the grid, and when it was largest */
+typedef struct {
+    int hypot;
+    size_t block[4], off[4];
+    double max, final, t_max;
+} tmr_peak;
+
 typedef struct {
     tmr_block *blocks;
     size_t n_blocks;
@@ -100,6 +119,11 @@ typedef struct {
     int at_call;                    /* which call (enum tmr_step_failure's SET_REAL, DO_STEP,
                                        GET_REAL, SET_DERIVATIVES), */
     double at_t;                    /* the step's start: read by the master's watchdog */
+    tmr_integral *integrals;        /* the metrics the kernel's run adds to after each step */
+    size_t n_integrals;
+    tmr_peak *peaks;
+    size_t n_peaks;
+    double threshold;
 } tmr_plan;
 /* TMR_PLAN_END */
 
