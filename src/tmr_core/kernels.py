@@ -20,60 +20,20 @@ import cython
 if not cython.compiled:  # Python serves the pure core through the blocks' hooks
     raise ImportError("tmr_core.kernels runs compiled only")
 
-from cython.cimports.cpython.pycapsule import PyCapsule_New  # noqa: E402
-from cython.cimports.libc.math import isfinite  # noqa: E402
-from cython.cimports.libc.stdlib import calloc, free, realloc  # noqa: E402
-from cython.cimports.libc.string import memset  # noqa: E402
-from cython.cimports.tmr_core.actuators import MotorParams, Step, clip, motor_step  # noqa
-from cython.cimports.tmr_core.controllers import (FXZNNParams, KinematicParams,  # noqa: E402
-                                                  fxznn_c, kinematic_c)
-from cython.cimports.tmr_core.hosmo import (HosmoParams, hosmo_advance,  # noqa: E402
-                                            hosmo_advance_sampled, hosmo_iotas)
-from cython.cimports.tmr_core.kernel_abi import (TMR_KERNEL_ABI, TMR_KERNEL_CAPSULE,  # noqa
-                                                 TMR_KS_ASK_FAILED, TMR_KS_NON_FINITE,
-                                                 TMR_KS_OK, TMR_KS_TOO_LONG, TMR_KV_INPUT,
-                                                 TMR_KV_NONE, TMR_KV_OUTPUT, TMR_KV_PARAMETER,
-                                                 TMR_KV_TIME, tmr_kernel)
-from cython.cimports.tmr_core.mathfn import (State2, State3, State5, State6,  # noqa: E402
-                                             State7, substeps_c)
-from cython.cimports.tmr_core.observers import (ObserverParams, iotas,  # noqa: E402
-                                                observer_advance, observer_advance_sampled)
-from cython.cimports.tmr_core.plant import (RobotParams, lumped_disturbances,  # noqa: E402
-                                            robot_advance, robot_advance_sampled)
-from cython.cimports.tmr_core.reference import (FigureEightParams,  # noqa: E402
-                                                figure_eight_c, unwrap_near)
-from cython.cimports.tmr_core.sources import disturbance, noise_c  # noqa: E402
-
 _KIND = {"parameter": TMR_KV_PARAMETER, "input": TMR_KV_INPUT, "output": TMR_KV_OUTPUT}
 
 
-@cython.cfunc
-@cython.nogil
-@cython.exceptval(check=False)
-def _step_entry(k: cython.pointer(tmr_kernel), t: cython.double,
-                h: cython.double) -> cython.int:
+def _step_entry(k, t, h):
     """What the runtime calls: the kernel object's step (a borrowed reference: the object
     owns the record)."""
     return cython.cast(Kernel, k.owner).step(t, h)
 
 
-@cython.cclass
 class Kernel:
     """What every kind shares: the C record, the memory, loading and storing, the step's frame
     (see the module docstring); a kind defines ``setup``, ``advance`` and ``outputs``, and
     ``load_state``/``store_state`` where it has a state."""
 
-    c: tmr_kernel
-    io: cython.int[20]
-    n_state: cython.int
-    state: cython.double[6]
-    samples: cython.pointer(State5)
-    n_samples: cython.int
-    sub_h: cython.double
-    sub_n: cython.int
-    max_step: cython.double
-    names: list
-    vr: dict
 
     def __cinit__(self):
         memset(cython.address(self.c), 0, cython.sizeof(tmr_kernel))
@@ -171,10 +131,7 @@ class Kernel:
         return PyCapsule_New(cython.address(self.c), TMR_KERNEL_CAPSULE, cython.NULL), self
 
     # ---------------------------------------------------------------- the step, in C
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def step(self, t: cython.double, h: cython.double) -> cython.int:
+    def step(self, t, h):
         """tmr_core.slave.BlockSlave.do_step, in C: advance, the inputs to the ends of their
         ramps, the outputs, the time, the state checked."""
         c = cython.address(self.c)
@@ -202,22 +159,13 @@ class Kernel:
             return TMR_KS_NON_FINITE
         return TMR_KS_OK
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+    def advance(self, t, h):
         return TMR_KS_OK
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         pass
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def substeps(self, h: cython.double) -> cython.int:
+    def substeps(self, h):
         """The RK4 sub-steps of ``h`` (cached: a master keeps h), -1 for too many."""
         if h != self.sub_h:
             n = substeps_c(h, self.max_step)
@@ -226,38 +174,25 @@ class Kernel:
             self.sub_h, self.sub_n = h, n
         return self.sub_n
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def inputs5(self, first: cython.int) -> State5:
+    def inputs5(self, first):
         """The five inputs ``io[first ..]`` now."""
         v = self.c.values
         io = self.io
         return (v[io[first]], v[io[first + 1]], v[io[first + 2]], v[io[first + 3]],
                 v[io[first + 4]])
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def slopes5(self, first: cython.int) -> State5:
+    def slopes5(self, first):
         s = self.c.slopes
         io = self.io
         return (s[io[first]], s[io[first + 1]], s[io[first + 2]], s[io[first + 3]],
                 s[io[first + 4]])
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def asks(self) -> cython.bint:
+    def asks(self):
         """Whether this step asks the host for its inputs at the RK4 stages (an FMI 3.0 host
         that answers intermediate updates, and no slopes set: BlockSlave.stage_inputs)."""
         return self.c.ask != cython.NULL and not self.c.ramped
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def ask_stages(self, first: cython.int, t: cython.double, h: cython.double,
-                   n: cython.int) -> cython.int:
+    def ask_stages(self, first, t, h, n):
         """The inputs ``io[first ..]`` at every RK4 stage time into ``samples`` (the layout of
         tmr_core.plant.robot_step_sampled), asked of the host one time after the other, as
         BlockSlave.stage_inputs asks; 0, or -1 where the host's answer failed."""
@@ -287,19 +222,14 @@ class Kernel:
             k += 2
         return 0
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def put(self, i: cython.int, value: cython.double) -> cython.void:
+    def put(self, i, value):
         """Output ``io[i]`` = value."""
         self.c.values[self.io[i]] = value
 
 
-@cython.cclass
 class RobotKernel(Kernel):
     """TrackedRobot: inputs (tau_l, tau_r, d_x, d_y, d_theta), state (x, y, theta, v, omega)."""
 
-    p: RobotParams
 
     def setup(self, slave):
         self._ports(("tau_l", "tau_r", "d_x", "d_y", "d_theta", "x", "y", "theta", "v",
@@ -307,10 +237,7 @@ class RobotKernel(Kernel):
         self.p = slave.params
         self.max_step = slave.max_step
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+    def advance(self, t, h):
         n = self.substeps(h)
         if n < 0:
             return TMR_KS_TOO_LONG
@@ -326,10 +253,7 @@ class RobotKernel(Kernel):
         s[0], s[1], s[2], s[3], s[4] = x[0], x[1], x[2], x[3], x[4]
         return TMR_KS_OK
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         s = self.state
         i: cython.int
         for i in range(5):
@@ -340,14 +264,10 @@ class RobotKernel(Kernel):
         self.put(11, rho[1])
 
 
-@cython.cclass
 class ObserverKernel(Kernel):
     """FTESO, LESO, FESO (and HOSMO, :class:`HosmoKernel`): inputs (x, y, theta, tau_l,
     tau_r), state (theta_hat, omega_hat, rho4_hat, psi_hat, v_hat, rho3_hat)."""
 
-    p: ObserverParams
-    hp: HosmoParams
-    hosmo: cython.bint
 
     def setup(self, slave):
         self._ports(("x", "y", "theta", "tau_l", "tau_r", "theta_hat", "omega_hat", "rho4_hat",
@@ -359,10 +279,7 @@ class ObserverKernel(Kernel):
             self.p = slave.params
         self.max_step = slave.max_step
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+    def advance(self, t, h):
         n = self.substeps(h)
         if n < 0:
             return TMR_KS_TOO_LONG
@@ -384,10 +301,7 @@ class ObserverKernel(Kernel):
         s[0], s[1], s[2], s[3], s[4], s[5] = x[0], x[1], x[2], x[3], x[4], x[5]
         return TMR_KS_OK
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         s = self.state
         i: cython.int
         for i in range(6):
@@ -402,16 +316,13 @@ class ObserverKernel(Kernel):
         self.put(12, io[1])
 
 
-@cython.cclass
 class HosmoKernel(ObserverKernel):
     """HOSMO: an observer kernel on HOSMO's equations (tmr_core.hosmo)."""
 
 
-@cython.cclass
 class KinematicKernel(Kernel):
     """KinematicController: algebraic, the outputs from the inputs set before the step."""
 
-    p: KinematicParams
 
     def setup(self, slave):
         self._ports(("x", "y", "theta", "x_d", "y_d", "theta_d", "v_d", "omega_d", "dv_d",
@@ -419,10 +330,7 @@ class KinematicKernel(Kernel):
                      "x_e", "y_e", "theta_e"))
         self.p = slave.params
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         v = self.c.values
         io = self.io
         r: State7 = kinematic_c(v[io[0]], v[io[1]], v[io[2]], v[io[3]], v[io[4]], v[io[5]],
@@ -437,11 +345,9 @@ class KinematicKernel(Kernel):
         self.put(18, r[6])
 
 
-@cython.cclass
 class FXZNNKernel(Kernel):
     """FXZNN: algebraic, the torques from the inputs set before the step."""
 
-    p: FXZNNParams
 
     def setup(self, slave):
         self._ports(("v_c", "omega_c", "dv_c", "domega_c", "v_hat", "omega_hat", "rho3_hat",
@@ -449,10 +355,7 @@ class FXZNNKernel(Kernel):
                      "tau_v", "tau_omega", "e_v", "e_omega"))
         self.p = slave.params
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         v = self.c.values
         io = self.io
         r: State6 = fxznn_c(v[io[0]], v[io[1]], v[io[2]], v[io[3]], v[io[4]], v[io[5]],
@@ -466,30 +369,21 @@ class FXZNNKernel(Kernel):
         self.put(17, r[5])
 
 
-@cython.cclass
 class SourceKernel(Kernel):
     """The sources: after the step, the signal at its end (tmr_core.source_block)."""
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+    def advance(self, t, h):
         self.c.values[self.c.time_vr] = t + h
         return TMR_KS_OK
 
 
-@cython.cclass
 class FigureEightKernel(SourceKernel):
-    p: FigureEightParams
 
     def setup(self, slave):
         self._ports(("x_d", "y_d", "theta_d", "v_d", "omega_d", "dv_d", "domega_d"))
         self.p = slave.params
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         f: State7 = figure_eight_c(self.c.values[self.c.time_vr], self.p)
         self.put(0, f[0])
         self.put(1, f[1])
@@ -500,48 +394,35 @@ class FigureEightKernel(SourceKernel):
         self.put(6, f[6])
 
 
-@cython.cclass
 class DisturbanceKernel(SourceKernel):
-    scale: cython.double
 
     def setup(self, slave):
         self._ports(("d_x", "d_y", "d_theta"))
         self.scale = slave.scale
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         d: State3 = disturbance(self.c.values[self.c.time_vr], self.scale)
         self.put(0, d[0])
         self.put(1, d[1])
         self.put(2, d[2])
 
 
-@cython.cclass
 class NoiseKernel(SourceKernel):
-    kind: cython.int
 
     def setup(self, slave):
         self._ports(("n_v", "n_omega"))
         self.kind = slave.kind
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         n: State2 = noise_c(self.c.values[self.c.time_vr], self.kind)
         self.put(0, n[0])
         self.put(1, n[1])
 
 
-@cython.cclass
 class MotorsKernel(Kernel):
     """TrackMotors: inputs (tau_l_cmd, tau_r_cmd), state (m_l, m_r), and whether a limit held
     each back during the last step."""
 
-    p: MotorParams
-    limited: cython.bint[2]
 
     def setup(self, slave):
         self._ports(("tau_l_cmd", "tau_r_cmd", "tau_l", "tau_r", "sat_l", "sat_r", "saturated"))
@@ -553,10 +434,7 @@ class MotorsKernel(Kernel):
     def store_extra(self, slave):
         slave._limited = (bool(self.limited[0]), bool(self.limited[1]))
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def advance(self, t: cython.double, h: cython.double) -> cython.int:
+    def advance(self, t, h):
         v = self.c.values
         left: Step = motor_step(self.state[0], v[self.io[0]], h, self.p)
         right: Step = motor_step(self.state[1], v[self.io[1]], h, self.p)
@@ -564,10 +442,7 @@ class MotorsKernel(Kernel):
         self.limited[0], self.limited[1] = left[1], right[1]
         return TMR_KS_OK
 
-    @cython.cfunc
-    @cython.nogil
-    @cython.exceptval(check=False)
-    def outputs(self) -> cython.void:
+    def outputs(self):
         trac = self.p.tau_trac
         m_l, m_r = self.state[0], self.state[1]
         tau_l = clip(m_l, trac)

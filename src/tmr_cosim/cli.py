@@ -9,7 +9,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .cli_options import make_parser, provenance_of, scenario_of  # noqa: F401 (make_parser)
+from .cli_options import (compare_variants, make_parser, provenance_of,  # noqa: F401
+                          scenario_of)
 
 #: rows kept for plots and summaries: memory stays bounded whatever the output interval
 PLOT_ROWS = 50_000
@@ -97,7 +98,7 @@ def cmd_compare(args):
     from .results import read_results
 
     base = scenario_of(args)
-    inst, variants = _variants(args, base)
+    inst, variants = compare_variants(args, base)
     out = Path(args.out or Path("out") / f"{base.name}_compare_{inst}")
     result = compare(base, {inst: variants}, out=out, force=args.force,
                      progress=not args.quiet, log=args.log,
@@ -120,26 +121,6 @@ def cmd_compare(args):
               f"not scored: {', '.join(result.failed)} (why: above)", file=sys.stderr)
         return 1
     return 0
-
-
-def _variants(args, base):
-    """``(block, [FMU, ...])`` of compare's ``--swap BLOCK=FMU,FMU,...`` (one, and only one)."""
-    from .scenario import COMMAND_LINE, Problem, ScenarioError
-
-    if len(args.swap) != 1:
-        raise ScenarioError([Problem(COMMAND_LINE, " ".join(f"--swap {s}" for s in args.swap),
-                                     "compare varies one block: give --swap once, "
-                                     "BLOCK=FMU,FMU,...")], "the command line")
-    (swap,) = args.swap
-    inst, _, fmus = swap.partition("=")
-    variants = [f for f in fmus.split(",") if f]
-    if not inst or not variants:
-        raise ScenarioError([Problem(COMMAND_LINE, f"--swap {swap}",
-                                     "expected INSTANCE=FMU,FMU,...")], "the command line")
-    if inst not in {b.name for b in base.blocks}:
-        base.with_overrides(swap=[f"{inst}={variants[0]}"])  # raises, blaming --swap
-    return inst, [str(Path(f).absolute()) if f.lower().endswith(".fmu") else f
-                  for f in variants]
 
 
 def cmd_info(args):

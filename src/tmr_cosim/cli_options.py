@@ -348,3 +348,23 @@ def provenance_of(args, swap=()) -> dict:
         (f.metadata["api"], getattr(args, f.metadata["api"], None)) for f in SETTINGS]
     return {"command": ["tmr-cosim"] + sys.argv[1:], "cwd": str(Path.cwd()),
             "overrides": {k: v for k, v in given if v not in (None, [])}}
+
+
+def compare_variants(args, base):
+    """``(block, [FMU, ...])`` of compare's ``--swap BLOCK=FMU,FMU,...`` (one, and only one)."""
+    from .scenario import COMMAND_LINE, Problem, ScenarioError
+
+    if len(args.swap) != 1:
+        raise ScenarioError([Problem(COMMAND_LINE, " ".join(f"--swap {s}" for s in args.swap),
+                                     "compare varies one block: give --swap once, "
+                                     "BLOCK=FMU,FMU,...")], "the command line")
+    (swap,) = args.swap
+    inst, _, fmus = swap.partition("=")
+    variants = [f for f in fmus.split(",") if f]
+    if not inst or not variants:
+        raise ScenarioError([Problem(COMMAND_LINE, f"--swap {swap}",
+                                     "expected INSTANCE=FMU,FMU,...")], "the command line")
+    if inst not in {b.name for b in base.blocks}:
+        base.with_overrides(swap=[f"{inst}={variants[0]}"])  # raises, blaming --swap
+    return inst, [str(Path(f).absolute()) if f.lower().endswith(".fmu") else f
+                  for f in variants]

@@ -22,15 +22,17 @@ Mode), so the first step starts from consistent values.  No output is read after
 set without a ``fmi2DoStep`` in between (outside Initialization Mode), as FMI 2.0 requires.
 
 Stepping runs in the compiled kernel of :mod:`tmr_cosim.runtime` (``_tmr_stepper``: the same
-copies and calls, one C call per communication step) where it can be built, else in
-:func:`tmr_cosim.plan.python_step`; both read one plan record and give the same bits (tested).
-``run.json`` says which ran.
+copies and calls) where it can be built, else in :func:`tmr_cosim.plan.python_step`; both read
+one plan record and give the same bits (tested).  ``run.json`` says which ran.  On a fixed grid
+the kernel takes the steps up to the next recorded row (or the stop, or
+:data:`CHUNK_SECONDS` of wall time) in one call (:meth:`Execution._run_in_chunks`), adding the
+metrics after each step itself; the observers that look only at the clock or a flag (the
+signals, the progress line, the time limit) are told between those runs.
 """
 from __future__ import annotations
 
 import os
 import signal
-import sys
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +41,7 @@ from .algorithm import (EXTRAPOLATED, HELD, HELD_NEXT, INTERPOLATED, Algorithm, 
                         FixedStep, asked_inputs, coupling, coupling_record,
                         describe_order)
 from .fmu import FMUCache, FMUCallError
+from .progress import Progress  # noqa: F401 (the progress line, for the runs and sweeps)
 from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, SignalWatch,
                         TimeLimit, TimeLimitWatch)
 from .outdir import DiskFull, OutputError, RunFolder, write_json, write_text
@@ -127,51 +130,6 @@ class RunResult:
             return self.data
         from .results import read_results
         return read_results(self.results)
-
-
-class Progress:
-    """Progress on stderr after ``delay`` s: a one-line bar on a terminal, and elsewhere (a log
-    file, CI) a plain line every ``every`` s of wall time."""
-
-    def __init__(self, total: int, enabled: bool, delay: float = 2.0, every: float = 10.0,
-                 stream=None, unit: str | None = None):
-        """``unit``: count ``update``'s second argument in these (``"runs"``); else it is the
-        simulated time."""
-        self.stream = stream or sys.stderr
-        self.unit = unit
-        self.total, self.delay, self.every = total, delay, every
-        self.enabled = enabled
-        self.tty = self.stream.isatty()
-        self.t0 = _time.perf_counter()
-        self.last = 0.0
-        self.shown = False
-
-    def update(self, k: int, t: float):
-        if not self.enabled:
-            return
-        now = _time.perf_counter()
-        elapsed = now - self.t0
-        if elapsed < self.delay or now - self.last < (0.25 if self.tty else self.every):
-            return
-        self.last = now
-        frac = k / self.total
-        eta = elapsed / frac - elapsed if frac > 0 else 0.0
-        if self.tty:
-            bar = "#" * int(30 * frac)
-            where = f"{t} of {self.total} {self.unit}" if self.unit else f"t = {t:9.4f} s"
-            self.stream.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  {where}  "
-                              f"{elapsed:6.1f} s elapsed, {eta:6.1f} s to go ")
-            self.shown = True
-        else:
-            where = f"{t} of {self.total} {self.unit}" if self.unit else f"t = {t:.4f} s"
-            self.stream.write(f"progress: {100 * frac:5.1f}% ({where}), {elapsed:.0f} s "
-                              f"elapsed, about {eta:.0f} s to go\n")
-        self.stream.flush()
-
-    def close(self):
-        if self.shown:
-            self.stream.write("\n")
-            self.stream.flush()
 
 
 class Execution:
@@ -485,10 +443,12 @@ class Execution:
                     order=list(self.checked.order), steps_done=steps, rows=rows,
                     wall_time_s=round(wall, 3), stepper=self.algorithm.stepper,
                     **self.algorithm.summary())
-        cores = {n: i.core for n, i in self.instances.items() if getattr(i, "core", None)}
-        if cores:  # which math core the blocks ran: one value where they agree
-            meta["core"] = next(iter(cores.values())) if len(set(cores.values())) == 1 \
-                else cores
+        for key, attr in (("core", "core"), ("step", "step_path")):
+            said = {n: getattr(i, attr) for n, i in self.instances.items()
+                    if getattr(i, attr, None)}
+            if said:  # which math core the blocks ran, and which path stepped each
+                meta[key] = said if key == "step" or len(set(said.values())) > 1 else \
+                    next(iter(said.values()))
         if self.integral_spec or self.peak_spec:
             meta["integrals"] = self.metrics.values()
             meta["threshold"] = self.threshold

@@ -261,7 +261,7 @@ class Metrics(Observer):
 
 
 class ProgressLine(Observer):
-    """:class:`~tmr_cosim.master.Progress` at the recorded steps."""
+    """:class:`~tmr_cosim.progress.Progress` at the recorded steps."""
 
     batched = True
 

@@ -206,13 +206,10 @@ class RunFolder:
             self._take_lock_file()
 
     def _take_lock_file(self):
-        """The folder's lock: the lock file ``flock``ed, held open while the run has the
-        folder.  The kernel gives an ``flock`` to one open file at a time and drops it when its
-        process dies, so taking over a dead run's lock is atomic: of several runs started
-        together on it, one wins and the others are refused as by a live run (a pid read and
-        then rewritten let two of four win).  The file names the holder's process id, for the
-        message; a lock file unlinked by a release between our open and our flock is not the
-        folder's lock any longer: then try again."""
+        """The lock file ``flock``ed, held open while the run has the folder: the kernel gives
+        an flock to one open file and drops it when its process dies, so of several runs on a
+        dead run's lock one wins (a pid read and rewritten let two of four win).  The file
+        names the holder's pid, for the message; one unlinked between open and flock: again."""
         import fcntl
 
         lock = self.path / LOCK

@@ -107,8 +107,9 @@ class FMUInstance:
         self.asked, self._callback = tuple(asked), callback
         self.log: list[str] = []
         self.time: float | None = None
-        #: which math core the FMU runs, where it says (this project's blocks do), else None
-        self.core = None
+        #: which math core the FMU runs, and which path steps it (its C kernel or Python),
+        #: where it says (this project's blocks do), else None
+        self.core = self.step_path = None
         self._echo = echo_log
         self.slave = self._slave(unzip_dir)
         if interface.runtime.startswith("pythonfmu-stock") or \
@@ -145,6 +146,9 @@ class FMUInstance:
     def _logged(self, status, text):
         if status == 0 and text.startswith("math core: "):  # a block of this project says
             self.core = text[len("math core: "):]           # which core runs: run.json's
+            return
+        if status == 0 and text.startswith("step: "):  # and which path steps it
+            self.step_path = text[len("step: "):]
             return
         label = STATUS[status] if 0 <= status < 6 else str(status)
         self.log.append(f"[{label}] {text}")

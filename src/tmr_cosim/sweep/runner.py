@@ -282,7 +282,7 @@ class _Batch:
         self.futures = {}
 
     def run(self, client, cluster, todo, blobs, say):
-        from ..master import Progress
+        from ..progress import Progress
 
         stop = _SweepSignals().install()
         progress = Progress(len(todo), not self.quiet, delay=0.0, unit="runs")
