@@ -21,6 +21,8 @@ cdef int _step_entry(tmr_kernel *k, double t, double h) noexcept nogil
 cdef class Kernel:
     cdef tmr_kernel c
     cdef int io[20]
+    cdef int ins[20]
+    cdef int n_ins
     cdef int n_state
     cdef double state[6]
     cdef State5 *samples

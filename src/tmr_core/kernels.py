@@ -66,9 +66,15 @@ class Kernel:
         self.vr = {v.name: i for i, v in enumerate(variables)}
         i: cython.uint
         i: cython.int
+        self.n_ins = 0
         for i in range(n - 1):
             var = variables[i]
             self.c.kind[i] = _KIND[var.causality] if var.type == "Real" else TMR_KV_NONE
+            if self.c.kind[i] == TMR_KV_INPUT:
+                if self.n_ins == 20:
+                    raise ValueError("a kernel takes at most 20 inputs")
+                self.ins[self.n_ins] = i
+                self.n_ins += 1
         self.c.kind[n - 1] = TMR_KV_TIME
         self.c.step = _step_entry
         self.c.owner = cython.cast(cython.p_void, self)
@@ -136,15 +142,18 @@ class Kernel:
         ramps, the outputs, the time, the state checked."""
         c = cython.address(self.c)
         rc = self.advance(t, h)
-        vr: cython.uint
+        j: cython.int
+        vr: cython.int
         if rc == TMR_KS_OK:
-            if c.ramped:
-                for vr in range(c.n_vr):
+            if c.ramped:  # in value-reference order, as the slave's dict of slopes
+                for j in range(self.n_ins):
+                    vr = self.ins[j]
                     if c.sloped[vr]:
                         c.values[vr] = c.values[vr] + c.slopes[vr] * h
             self.outputs()
         if c.ramped:  # a derivative applies to the one step that follows it
-            for vr in range(c.n_vr):
+            for j in range(self.n_ins):
+                vr = self.ins[j]
                 c.slopes[vr] = 0.0
                 c.sloped[vr] = 0
             c.ramped = 0

@@ -148,6 +148,11 @@ class Algorithm:
         self.checked = checked
 
     @property
+    def kernel(self):
+        """The compiled stepping kernel on this plan (None: the Python loop steps)."""
+        return self._kernel
+
+    @property
     def record_every(self) -> int:
         """Record after every this many steps (and after the last)."""
         return self.checked.scenario.experiment.record_every

@@ -44,7 +44,8 @@ from .fmu import FMUCache, FMUCallError
 from .progress import Progress  # noqa: F401 (the progress line, for the runs and sweeps)
 from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, SignalWatch,
                         TimeLimit, TimeLimitWatch)
-from .outdir import DiskFull, OutputError, RunFolder, write_json, write_text
+from .outdir import OutputError, RunFolder, write_json, write_text
+from .writers import DiskFull
 from .plan import NonFiniteError, Terminated, intermediate_update_address
 from .scenario import Checked
 from .step_control import StepControl

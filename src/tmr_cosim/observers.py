@@ -50,7 +50,7 @@ class Observer:
 class Recorder(Observer):
     """The recorded variables at the start time and every ``every``-th step (and the last;
     with the step control, the steps its ``record_due`` names),
-    into ``results.csv`` at ``path`` (a :class:`~tmr_cosim.outdir.CsvWriter`, opened when the
+    into ``results.csv`` at ``path`` (a :class:`~tmr_cosim.writers.CsvWriter`, opened when the
     run starts) or, without a path, into memory (a ``MemoryWriter``: :attr:`writer`)."""
 
     def __init__(self, path, every: int):
@@ -60,13 +60,20 @@ class Recorder(Observer):
         self.last_t = None  # the time of the last row recorded
 
     def started(self, execution):
-        from .outdir import CsvWriter, MemoryWriter
+        from .writers import CsvWriter, MemoryWriter
 
         self.writer = CsvWriter(self.path) if self.path is not None else MemoryWriter()
 
     def initialized(self, execution, t):
+        from .writers import CsvWriter
+
         self.blocks = execution.algorithm.blocks
         self.step = execution.checked.scenario.experiment.step
+        #: the C kernel's row (the values read and written as text in C), where the rows go
+        #: to a file and every column is Float64
+        kernel = execution.algorithm.kernel
+        self.kernel_row = kernel.row if kernel is not None and isinstance(
+            self.writer, CsvWriter) and not any(p.rec_typed for p in self.blocks) else None
         # an algorithm that chooses its steps says which of them land on the recording grid
         self.due = getattr(execution.algorithm, "record_due", None)
         self.writer.header(["time"] + execution.columns,
@@ -82,7 +89,16 @@ class Recorder(Observer):
 
     def record(self, writer, t) -> int:
         """One row at ``t`` into ``writer`` (the run's recording hook,
-        :meth:`tmr_cosim.master.Execution._record`, calls this)."""
+        :meth:`tmr_cosim.master.Execution._record`, calls this): read and written in C where
+        it can (:attr:`kernel_row`), else here (and here where a value is not finite: this
+        says which)."""
+        text = self.kernel_row(t) if self.kernel_row is not None and writer is self.writer \
+            else None
+        if text is not None:
+            writer.row_text(t, text)
+            self.rows += 1
+            self.last_t = t
+            return 1
         row = [t]
         for p in self.blocks:
             got = None
@@ -124,7 +140,7 @@ class Recorder(Observer):
 
     def data(self):
         """The rows as a numpy structured array, for a run kept in memory (else None)."""
-        from .outdir import MemoryWriter
+        from .writers import MemoryWriter
 
         return self.writer.array() if isinstance(self.writer, MemoryWriter) else None
 

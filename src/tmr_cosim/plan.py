@@ -254,6 +254,9 @@ class StepPlan:
                                                 for d, s, o, c in copies])
                 keep.append(table)
                 b.copies, b.n_copies = table, len(copies)
+            if p.rec_buf and not p.rec_typed:  # the kernel's row (Float64 columns only)
+                b.rec_vrs, b.rec_vals, b.n_rec = (p.rec_buf.vrs, p.rec_buf.values,
+                                                  p.rec_buf.n)
             if p.snap is not None:
                 b.snap, b.prev = p.snap, p.prev
             if p.ramp_spec:

@@ -395,7 +395,76 @@ static void tmr_intermediate_update(void *env, double time, bool set_requested,
         b->iu_status = rc;
 }
 
+/* row(t): the recorded Float64 outputs of every block read now and written as results.csv's
+ * row, "t,v,v,...\n", each value as Python's repr writes it (PyOS_double_to_string 'r',
+ * what float.__repr__ calls); None where a read fails or a value is not finite (the master's
+ * Python recorder then reads again and says which). */
+static PyObject *kernel_row(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    tmr_plan *plan = self->plan;
+    if (nargs != 1 || !plan) {
+        PyErr_SetString(PyExc_TypeError, "row(t), on a plan");
+        return NULL;
+    }
+    double t = PyFloat_AsDouble(args[0]);
+    if (PyErr_Occurred())
+        return NULL;
+    size_t n = 1;
+    for (size_t i = 0; i < plan->n_blocks; i++) {
+        tmr_block *b = &plan->blocks[i];
+        if (!b->n_rec)
+            continue;
+        int rc = b->fmi3 ? b->get_f64(b->component, b->rec_vrs, b->n_rec, b->rec_vals,
+                                      b->n_rec)
+                         : b->get_real(b->component, b->rec_vrs, b->n_rec, b->rec_vals);
+        double sum = 0.0;
+        for (size_t j = 0; j < b->n_rec; j++)
+            sum += b->rec_vals[j];
+        if (rc > 1 || !isfinite(sum))
+            Py_RETURN_NONE;
+        n += b->n_rec;
+    }
+    size_t cap = 32 * n + 2, used = 0;
+    char *text = PyMem_Malloc(cap);
+    if (!text)
+        return PyErr_NoMemory();
+    for (size_t i = 0, b = 0, j = 0; i < n; i++) {
+        double v = t;
+        if (i) {  /* the next recorded value, block after block */
+            while (j >= plan->blocks[b].n_rec) {
+                b++;
+                j = 0;
+            }
+            v = plan->blocks[b].rec_vals[j++];
+        }
+        char *r = PyOS_double_to_string(v, 'r', 0, Py_DTSF_ADD_DOT_0, NULL);
+        if (!r) {
+            PyMem_Free(text);
+            return NULL;
+        }
+        size_t len = strlen(r);
+        if (used + len + 2 > cap) {
+            char *grown = PyMem_Realloc(text, cap = 2 * (used + len + 2));
+            if (!grown) {
+                PyMem_Free(r);
+                PyMem_Free(text);
+                return PyErr_NoMemory();
+            }
+            text = grown;
+        }
+        memcpy(text + used, r, len);
+        used += len;
+        text[used++] = i + 1 < n ? ',' : '\n';
+        PyMem_Free(r);
+    }
+    PyObject *row = PyUnicode_FromStringAndSize(text, (Py_ssize_t)used);
+    PyMem_Free(text);
+    return row;
+}
+
 static PyMethodDef kernel_methods[] = {
+    {"row", (PyCFunction)(void (*)(void))kernel_row, METH_FASTCALL,
+     "row(t): the recorded values now, as results.csv's row; None: read them in Python"},
     {"step", (PyCFunction)(void (*)(void))kernel_step, METH_FASTCALL,
      "step(t, h): one communication step of every block; None or (block, what, status)"},
     {"run", (PyCFunction)(void (*)(void))kernel_run, METH_FASTCALL,

@@ -83,6 +83,9 @@ typedef struct {
     int release_gil;                /* 1: another tool's FMU: the kernel releases the GIL
                                        around its DoStep (one that never returns leaves the
                                        master's watchdog thread able to end the run) */
+    const unsigned int *rec_vrs;    /* n_rec recorded Float64 outputs (the kernel's row) */
+    double *rec_vals;
+    size_t n_rec;
 } tmr_block;
 
 /* an FMI 3.0 instance's instanceEnvironment: the block of the plan that steps it (NULL until
