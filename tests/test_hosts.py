@@ -311,17 +311,13 @@ def _asan_runtime():
     return out if out and os.path.isfile(out) else None
 
 
-@pytest.fixture(scope="module")
-def asan(tmp_path_factory, unzipped):
-    """The runtime and a C host built with AddressSanitizer and UBSan; the robot and the
-    FTESO with that runtime inside."""
-    if not _asan_runtime():
-        pytest.skip("libasan is not installed")
+def _sanitized(base, unzipped, sanitizer, names=("TrackedRobot", "FTESO")):
+    """The runtime (shim and core) and a C host built with ``-fsanitize=sanitizer``, and the
+    FMUs ``names`` with that runtime inside: ``(host, {name: folder})``."""
     from tmr_cosim import runtime as rt
 
-    base = tmp_path_factory.mktemp("asan")
     gcc = _gcc()
-    flags = ["-std=gnu11", "-O1", "-g", "-fPIC", "-shared", "-fsanitize=address,undefined",
+    flags = ["-std=gnu11", "-O1", "-g", "-fPIC", "-shared", f"-fsanitize={sanitizer}",
              "-fno-omit-frame-pointer"]
     src = base / "src"
     src.mkdir()
@@ -334,15 +330,25 @@ def asan(tmp_path_factory, unzipped):
                     f'-DTMR_RUNTIME_VERSION="{rt.VERSION}"', "-o", str(base / "core.so"),
                     str(src / "tmr_fmi2_core.c"), "-ldl", "-lpthread", "-lm"], check=True)
     fmus = {}
-    for name in ("TrackedRobot", "FTESO"):
+    for name in names:
         folder = base / name
         shutil.copytree(unzipped[name], folder)
         shutil.copyfile(base / "shim.so", folder / "binaries" / "linux64" / f"{name}.so")
         shutil.copyfile(base / "core.so", folder / "binaries" / "linux64" / rt.CORE_FILE)
         fmus[name] = folder
     exe = base / "c_hosts"
-    subprocess.run([gcc, "-O1", "-g", "-fsanitize=address,undefined", "-o", str(exe),
+    subprocess.run([gcc, "-O1", "-g", f"-fsanitize={sanitizer}", "-o", str(exe),
                     str(DATA / "c_hosts.c"), "-ldl", "-lpthread"], check=True)
+    return exe, fmus
+
+
+@pytest.fixture(scope="module")
+def asan(tmp_path_factory, unzipped):
+    """The runtime and a C host built with AddressSanitizer and UBSan; the robot and the
+    FTESO with that runtime inside."""
+    if not _asan_runtime():
+        pytest.skip("libasan is not installed")
+    exe, fmus = _sanitized(tmp_path_factory.mktemp("asan"), unzipped, "address,undefined")
     env = dict(EMPTY_ENV, ASAN_OPTIONS="detect_leaks=0:abort_on_error=0",
                UBSAN_OPTIONS="print_stacktrace=1")
     return exe, fmus, env
@@ -523,3 +529,55 @@ def test_inputs_stay_settable_after_initialization(fmu_dir):
     assert inst.set("Real", tau_l=1.0) == H.OK
     assert inst.step(0.0, 0.01) == H.OK
     inst.free()
+
+
+# ------------------------------------------- the step in C: instances on threads at once
+def _pairs_ports(fmu_dir):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_threads
+
+    return bench_threads.ports({"robot": fmu_dir / "TrackedRobot.fmu",
+                                "obs": fmu_dir / "FTESO.fmu"})
+
+
+def _pairs(exe, fmus, threads, ports, steps=3000, env=None):
+    r = host(exe, "pairs", fmus["TrackedRobot"], fmus["FTESO"], "FTESO", steps, threads,
+             *ports, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r
+
+
+def test_two_pairs_on_two_threads_give_one_threads_bits(hosts, unzipped, fmu_dir):
+    """Two robot + observer pairs of one C host (no Python of its own), stepped by their C
+    kernels: on two threads at once as on one, to the bit (benchmarks/bench_threads.py
+    measures the throughput)."""
+    ports = _pairs_ports(fmu_dir)
+    one = _pairs(hosts, unzipped, 1, ports).stdout.split()[2:]
+    two = _pairs(hosts, unzipped, 2, ports).stdout.split()[2:]
+    assert one == two and one[0] == "x", (one, two)
+
+
+def _tsan_runtime():
+    out = subprocess.run([_gcc(), "-print-file-name=libtsan.so"], capture_output=True,
+                         text=True).stdout.strip()
+    return out if out and os.path.isfile(out) else None
+
+
+@pytest.mark.slow
+def test_two_pairs_on_two_threads_run_clean_under_tsan(tmp_path, unzipped, fmu_dir):
+    """The runtime built with ThreadSanitizer: two instances of each block stepped on two
+    threads at once (their kernels' calls: set, step, get) race on nothing."""
+    if not _tsan_runtime():
+        pytest.skip("libtsan is not installed")
+    exe, fmus = _sanitized(tmp_path, unzipped, "thread")
+    r = _pairs(exe, fmus, 2, _pairs_ports(fmu_dir), steps=2000,
+               env=dict(EMPTY_ENV, TSAN_OPTIONS="halt_on_error=0"))
+    assert "ThreadSanitizer" not in r.stderr, r.stderr[-3000:]
+    assert r.stdout.startswith("seconds "), r.stdout
+
+
+@pytest.mark.slow
+def test_two_pairs_on_two_threads_run_clean_under_asan(asan, fmu_dir):
+    exe, fmus, env = asan
+    r = _pairs(exe, fmus, 2, _pairs_ports(fmu_dir), steps=2000, env=env)
+    _assert_no_sanitizer_report(r)

@@ -2,8 +2,9 @@
 # methods, which run without the GIL.  The definitions are kernels.py's.
 from cpython.pycapsule cimport PyCapsule_New
 from libc.math cimport isfinite
-from libc.stdlib cimport calloc, free, realloc
+from libc.stdlib cimport free, realloc
 from libc.string cimport memset
+from posix.stdlib cimport posix_memalign
 
 from tmr_core.actuators cimport MotorParams, Step, clip, motor_step
 from tmr_core.controllers cimport FXZNNParams, KinematicParams, fxznn_c, kinematic_c
@@ -17,14 +18,16 @@ from tmr_core.reference cimport FigureEightParams, figure_eight_c, unwrap_near
 from tmr_core.sources cimport disturbance, noise_c
 
 cdef int _step_entry(tmr_kernel *k, double t, double h) noexcept nogil
+cdef void *_aligned(size_t size) noexcept nogil
 
 cdef class Kernel:
-    cdef tmr_kernel c
+    cdef tmr_kernel *c
     cdef int io[20]
     cdef int ins[20]
     cdef int n_ins
     cdef int n_state
-    cdef double state[6]
+    cdef double *state
+    cdef int *flags
     cdef State5 *samples
     cdef int n_samples
     cdef double sub_h
@@ -74,4 +77,3 @@ cdef class NoiseKernel(SourceKernel):
 
 cdef class MotorsKernel(Kernel):
     cdef MotorParams p
-    cdef bint limited[2]

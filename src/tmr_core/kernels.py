@@ -20,6 +20,15 @@ import cython
 if not cython.compiled:  # Python serves the pure core through the blocks' hooks
     raise ImportError("tmr_core.kernels runs compiled only")
 
+def _aligned(size):
+    """``size`` bytes of zeros on cache lines of their own (64 bytes), or NULL."""
+    p: cython.p_void = cython.NULL
+    if posix_memalign(cython.address(p), 64, (size + 63) // 64 * 64) != 0:
+        return cython.NULL
+    memset(p, 0, (size + 63) // 64 * 64)
+    return p
+
+
 _KIND = {"parameter": TMR_KV_PARAMETER, "input": TMR_KV_INPUT, "output": TMR_KV_OUTPUT}
 
 
@@ -36,7 +45,13 @@ class Kernel:
 
 
     def __cinit__(self):
-        memset(cython.address(self.c), 0, cython.sizeof(tmr_kernel))
+        # what a step writes lies in memory of this kernel's own, on cache lines of its own:
+        # two instances stepping on two threads share none (no false sharing)
+        self.c = cython.cast(cython.pointer(tmr_kernel), _aligned(cython.sizeof(tmr_kernel)))
+        self.state = cython.cast(cython.p_double, _aligned(8 * cython.sizeof(cython.double)))
+        self.flags = cython.cast(cython.p_int, _aligned(4 * cython.sizeof(cython.int)))
+        if not (self.c and self.state and self.flags):
+            raise MemoryError("the kernel's memory")
         self.samples = cython.NULL
         self.n_samples = 0
         self.n_state = 0
@@ -44,19 +59,23 @@ class Kernel:
         self.sub_n = 0
 
     def __dealloc__(self):
-        free(self.c.values)
-        free(self.c.slopes)
-        free(self.c.sloped)
-        free(self.c.kind)
+        if self.c:
+            free(self.c.values)
+            free(self.c.slopes)
+            free(self.c.sloped)
+            free(self.c.kind)
+        free(self.c)
+        free(self.state)
+        free(self.flags)
         free(self.samples)
 
     def __init__(self, slave):
         variables = slave.VARIABLES
         n: cython.uint = len(variables) + 1  # the last: the time (FMI 3.0's independent one)
-        self.c.values = cython.cast(cython.p_double, calloc(n, cython.sizeof(cython.double)))
-        self.c.slopes = cython.cast(cython.p_double, calloc(n, cython.sizeof(cython.double)))
-        self.c.sloped = cython.cast(cython.pointer(cython.uchar), calloc(n, 1))
-        self.c.kind = cython.cast(cython.pointer(cython.uchar), calloc(n, 1))
+        self.c.values = cython.cast(cython.p_double, _aligned(n * cython.sizeof(cython.double)))
+        self.c.slopes = cython.cast(cython.p_double, _aligned(n * cython.sizeof(cython.double)))
+        self.c.sloped = cython.cast(cython.pointer(cython.uchar), _aligned(n))
+        self.c.kind = cython.cast(cython.pointer(cython.uchar), _aligned(n))
         if not (self.c.values and self.c.slopes and self.c.sloped and self.c.kind):
             raise MemoryError("the kernel's memory")
         self.c.abi = TMR_KERNEL_ABI
@@ -92,7 +111,7 @@ class Kernel:
     # ---------------------------------------------------------------- Python's side
     def load(self, slave):
         """The slave's values, state and pending slopes into the kernel's memory."""
-        c = cython.address(self.c)
+        c = self.c
         vr: cython.uint
         for vr in range(c.n_vr - 1):
             if c.kind[vr] != TMR_KV_NONE:
@@ -114,7 +133,7 @@ class Kernel:
 
     def store(self, slave):
         """The kernel's values, state and pending slopes into the slave's attributes."""
-        c = cython.address(self.c)
+        c = self.c
         vr: cython.uint
         for vr in range(c.n_vr - 1):
             if c.kind[vr] != TMR_KV_NONE:
@@ -134,13 +153,13 @@ class Kernel:
 
     def capsule(self):
         """``(capsule of the C record, self)``: what the runtime keeps while it steps."""
-        return PyCapsule_New(cython.address(self.c), TMR_KERNEL_CAPSULE, cython.NULL), self
+        return PyCapsule_New(self.c, TMR_KERNEL_CAPSULE, cython.NULL), self
 
     # ---------------------------------------------------------------- the step, in C
     def step(self, t, h):
         """tmr_core.slave.BlockSlave.do_step, in C: advance, the inputs to the ends of their
         ramps, the outputs, the time, the state checked."""
-        c = cython.address(self.c)
+        c = self.c
         rc = self.advance(t, h)
         j: cython.int
         vr: cython.int
@@ -430,7 +449,7 @@ class NoiseKernel(SourceKernel):
 
 class MotorsKernel(Kernel):
     """TrackMotors: inputs (tau_l_cmd, tau_r_cmd), state (m_l, m_r), and whether a limit held
-    each back during the last step."""
+    each back during the last step (flags[0], flags[1])."""
 
 
     def setup(self, slave):
@@ -438,17 +457,17 @@ class MotorsKernel(Kernel):
         self.p = slave.params
 
     def load_extra(self, slave):
-        self.limited[0], self.limited[1] = slave._limited
+        self.flags[0], self.flags[1] = slave._limited
 
     def store_extra(self, slave):
-        slave._limited = (bool(self.limited[0]), bool(self.limited[1]))
+        slave._limited = (bool(self.flags[0]), bool(self.flags[1]))
 
     def advance(self, t, h):
         v = self.c.values
         left: Step = motor_step(self.state[0], v[self.io[0]], h, self.p)
         right: Step = motor_step(self.state[1], v[self.io[1]], h, self.p)
         self.state[0], self.state[1] = left[0], right[0]
-        self.limited[0], self.limited[1] = left[1], right[1]
+        self.flags[0], self.flags[1] = left[1], right[1]
         return TMR_KS_OK
 
     def outputs(self):
@@ -456,8 +475,8 @@ class MotorsKernel(Kernel):
         m_l, m_r = self.state[0], self.state[1]
         tau_l = clip(m_l, trac)
         tau_r = clip(m_r, trac)
-        sat_l = 1.0 if self.limited[0] or tau_l != m_l else 0.0
-        sat_r = 1.0 if self.limited[1] or tau_r != m_r else 0.0
+        sat_l = 1.0 if self.flags[0] or tau_l != m_l else 0.0
+        sat_r = 1.0 if self.flags[1] or tau_r != m_r else 0.0
         self.put(2, tau_l)
         self.put(3, tau_r)
         self.put(4, sat_l)

@@ -19,6 +19,8 @@
  *   fixed DIR MODEL VR               fmi2SetReal of parameter VR after initialization; prints
  *                                    the status and the value read back
  *   bigstep DIR MODEL H              one fmi2DoStep of H seconds; prints its status
+ *   pairs RDIR ODIR OBS STEPS THREADS VR*11   two robot + observer pairs stepped in one thread
+ *                                    or two (cmd_pairs); prints the time and the end values
  *
  * Every message of the FMU goes to stderr as "[instance status] message".  Exit status 0 when
  * the host did what it set out to do (the checks are the tests'). */
@@ -31,6 +33,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
 typedef void *fmi2Component;
@@ -226,6 +229,103 @@ static int cmd_threads(int argc, char **a)
     return 0;
 }
 
+/* ------------------------------------------------------------------ pairs */
+/* Two robot + observer pairs, coupled as the paper's loop couples them (the robot's pose into
+ * the observer, constant torques into both), each stepped STEPS times of 0.1 ms: both in one
+ * thread one after the other, or each in a thread of its own (THREADS = 1 or 2).  Prints
+ * "seconds S x X0 X1 v V0 V1" (the stepping's wall time; each pair's final robot x and
+ * observer v_hat, %.17g). */
+typedef struct {
+    Fmu *robot, *obs;
+    fmi2Component r, o;
+    const fmi2ValueReference *vr; /* r_tau_l r_tau_r r_x r_y r_theta o_x o_y o_theta o_tau_l
+                                     o_tau_r o_v_hat */
+    long steps;
+    double torque, x, v_hat;
+    int ok;
+} __attribute__((aligned(128))) Pair;
+
+static void *run_pair(void *p)
+{
+    Pair *q = p;
+    const fmi2ValueReference *vr = q->vr;
+    /* everything the loop writes is on this thread's stack: the pairs share no cache line */
+    double tau[2] = {q->torque, 0.8 * q->torque}, pose[3] = {0}, in[5], out = 0.0;
+    Fmu *robot = q->robot, *obs = q->obs;
+    fmi2Component r = q->r, o = q->o;
+    long steps = q->steps;
+    int ok = robot->SetReal(r, vr, 2, tau) <= 1;
+    for (long k = 0; ok && k < steps; k++) {
+        double t = k * 1e-4;
+        ok = robot->DoStep(r, t, 1e-4, 1) <= 1 && robot->GetReal(r, vr + 2, 3, pose) <= 1;
+        memcpy(in, pose, sizeof pose);
+        in[3] = tau[0];
+        in[4] = tau[1];
+        ok = ok && obs->SetReal(o, vr + 5, 5, in) <= 1 && obs->DoStep(o, t, 1e-4, 1) <= 1 &&
+             obs->GetReal(o, vr + 10, 1, &out) <= 1;
+    }
+    q->ok = ok;
+    q->x = pose[0];
+    q->v_hat = out;
+    return NULL;
+}
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+static int cmd_pairs(char **a)
+{
+    static Fmu robot, obs;
+    load(&robot, a[0], "TrackedRobot");
+    load(&obs, a[1], a[2]);
+    long steps = atol(a[3]);
+    int threads = atoi(a[4]);
+    fmi2ValueReference vr[11];
+    for (int i = 0; i < 11; i++)
+        vr[i] = (fmi2ValueReference)atol(a[5 + i]);
+    Pair pairs[2];
+    for (int i = 0; i < 2; i++) {
+        Pair *q = &pairs[i];
+        memset(q, 0, sizeof *q);
+        q->robot = &robot;
+        q->obs = &obs;
+        q->vr = vr;
+        q->steps = steps;
+        q->torque = 3.0 + i;
+        q->r = start(&robot, i ? "robot1" : "robot0");
+        q->o = start(&obs, i ? "observer1" : "observer0");
+        init(&robot, q->r);
+        init(&obs, q->o);
+    }
+    double t0 = now_s();
+    if (threads == 2) {
+        pthread_t th[2];
+        for (int i = 0; i < 2; i++)
+            pthread_create(&th[i], NULL, run_pair, &pairs[i]);
+        for (int i = 0; i < 2; i++)
+            pthread_join(th[i], NULL);
+    } else {
+        run_pair(&pairs[0]);
+        run_pair(&pairs[1]);
+    }
+    double seconds = now_s() - t0;
+    if (!pairs[0].ok || !pairs[1].ok) {
+        fprintf(stderr, "a step failed\n");
+        return 6;
+    }
+    printf("seconds %.6f x %.17g %.17g v %.17g %.17g\n", seconds, pairs[0].x, pairs[1].x,
+           pairs[0].v_hat, pairs[1].v_hat);
+    for (int i = 0; i < 2; i++) {
+        robot.FreeInstance(pairs[i].r);
+        obs.FreeInstance(pairs[i].o);
+    }
+    return 0;
+}
+
 /* ------------------------------------------------------------------ states */
 static int cmd_states(char **a)
 {
@@ -410,6 +510,8 @@ int main(int argc, char **argv)
         return cmd_run(a);
     if (!strcmp(cmd, "threads") && n >= 2 && n % 2 == 0)
         return cmd_threads(n, a);
+    if (!strcmp(cmd, "pairs") && n == 16)
+        return cmd_pairs(a);
     if (!strcmp(cmd, "states") && n == 4)
         return cmd_states(a);
     if (!strcmp(cmd, "nvr") && n == 2)

@@ -1168,9 +1168,12 @@ static void free_instance_memory(Instance *s)
 static Instance *new_instance(const char *name, const char *location, const char *guid,
                               int visible, int logging_on)
 {
-    Instance *s = calloc(1, sizeof *s);
-    if (!s)
+    /* on cache lines of its own: instances stepped on different threads share none */
+    void *memory = NULL;
+    size_t size = (sizeof(Instance) + 63) / 64 * 64;
+    if (posix_memalign(&memory, 64, size) != 0)
         return NULL;
+    Instance *s = memset(memory, 0, size);
     s->logging_on = logging_on;
     s->visible = visible;
     s->name = strdup(name ? name : "");
