@@ -41,6 +41,7 @@ from .algorithm import (EXTRAPOLATED, HELD, HELD_NEXT, INTERPOLATED, Algorithm, 
                         FixedStep, asked_inputs, coupling, coupling_record,
                         describe_order)
 from .fmu import FMUCache, FMUCallError
+from .fmu.model_exchange import solver_settings
 from .progress import Progress  # noqa: F401 (the progress line, for the runs and sweeps)
 from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, SignalWatch,
                         TimeLimit, TimeLimitWatch)
@@ -358,7 +359,8 @@ class Execution:
             iface = self.checked.interfaces[name]
             asked = asked_inputs(self.checked, name) if iface.fmi3 else []
             inst = self.cache.instantiate(name, self.checked.paths[name], self.echo_log, iface,
-                                          asked, intermediate_update_address() if asked else None)
+                                          asked, intermediate_update_address() if asked else None,
+                                          solver_settings(sc.block(name)))
             self.instances[name] = inst
             inst.setup(exp.start, exp.stop)
             inst.set_parameters(sc.block(name).parameters)

@@ -39,9 +39,10 @@ class FMUCache:
             folder = self._folders[file] = _folder_of(file)
         return folder
 
-    def interface(self, path) -> FMUInterface:
+    def interface(self, path, kind: str | None = None) -> FMUInterface:
         """The FMU's interface (a ``.csv`` file: a table block's, see :mod:`tmr_cosim.table`);
-        a table's is read afresh each time, since the checks narrow its column types."""
+        a table's is read afresh each time, since the checks narrow its column types.
+        ``kind``: "cs" or "me" (None: Co-Simulation where the FMU has it)."""
         resolved = self._resolved.get(path)
         if resolved is None:
             resolved = self._resolved[path] = Path(path).resolve()
@@ -50,9 +51,12 @@ class FMUCache:
             from ..table import read_table
 
             return read_table(path)
-        if path not in self._interfaces:
-            self._interfaces[path] = FMUInterface.read(path)
-        return self._interfaces[path]
+        key = (path, kind or None)
+        if key not in self._interfaces:
+            from .interface import read
+
+            self._interfaces[key] = read(path, kind or None)
+        return self._interfaces[key]
 
     def unzip_dir(self, path) -> str:
         from fmpy import extract
@@ -72,15 +76,20 @@ class FMUCache:
         return self._dirs[path]
 
     def instantiate(self, name: str, path, echo_log=False, interface=None, asked=(),
-                    callback=None) -> FMUInstance:
+                    callback=None, solver=None) -> FMUInstance:
         """An instance of the FMU at ``path`` (``interface``: the one the checks settled, a
         table block's with its column types; ``asked``, ``callback``: an FMI 3.0 instance's
-        inputs answered by intermediate update, see :class:`FMU3Instance`)."""
+        inputs answered by intermediate update, see :class:`FMU3Instance`; ``solver``: a
+        Model Exchange block's :class:`~.model_exchange.SolverSettings`)."""
         iface = interface or self.interface(path)
         if iface.fmi_version == "table":
             from ..table import TableInstance
 
             return TableInstance(name, iface)
+        if iface.kind == "me":
+            from .model_exchange import MEInstance
+
+            return MEInstance(name, iface, self.unzip_dir(path), echo_log, solver)
         if iface.fmi3:
             return FMU3Instance(name, iface, self.unzip_dir(path), echo_log, asked, callback)
         return FMUInstance(name, iface, self.unzip_dir(path), echo_log)

@@ -2,9 +2,11 @@
 the Co-Simulation model identifier, the variables by name (causality, type, unit, start value,
 direct dependencies) and the capabilities it declares.
 
-Any FMI 2.0 or 3.0 FMU with a Co-Simulation interface and a binary for this platform is read;
-anything else is refused by :func:`read` in one line (:class:`UnsupportedFMU`) that says which
-FMU and why: FMI 1.0, Model Exchange or Scheduled Execution only, no binary for this machine.
+Any FMI 2.0 or 3.0 FMU with a Co-Simulation interface, or an FMI 2.0 one with a Model
+Exchange interface (the master then integrates it: :mod:`.model_exchange`), and a binary for
+this platform is read; anything else is refused by :func:`read` in one line
+(:class:`UnsupportedFMU`) that says which FMU and why: FMI 1.0, FMI 3.0 Model Exchange or
+Scheduled Execution only, no binary for this machine.
 """
 from __future__ import annotations
 
@@ -96,6 +98,24 @@ class FMUInterface:
     #: FMI 2.0 FMU interpolates (the annotation tmr-cosim-interpolation): what
     #: :attr:`interpolated_inputs` says for FMI 3.0
     declared_interpolated: frozenset = frozenset()
+    #: the interface the master runs: "cs" (Co-Simulation) or "me" (Model Exchange, the master
+    #: integrating it: tmr_cosim.fmu.model_exchange)
+    kind: str = "cs"
+    #: Model Exchange: the continuous states (their names, in the order of the derivatives),
+    #: the event indicators, and whether fmi2CompletedIntegratorStep is needed
+    state_names: tuple = ()
+    n_event_indicators: int = 0
+    needs_completed_integrator_step: bool = False
+    #: the interfaces the FMU has ("cs", "me")
+    kinds: tuple = ("cs",)
+
+    @property
+    def n_states(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def has_inputs(self) -> bool:
+        return any(v.causality == "input" for v in self.variables.values())
 
     @classmethod
     def read(cls, path) -> "FMUInterface":
@@ -140,10 +160,11 @@ class FMUInterface:
         return self.model_name
 
 
-def read(path) -> FMUInterface:
+def read(path, kind: str | None = None) -> FMUInterface:
     """The interface of the FMU at ``path``; :class:`UnsupportedFMU` for one this master
     cannot run, :class:`~tmr_cosim.build.DamagedFMU` for one of this project's damaged since
-    its build."""
+    its build.  ``kind``: "cs" or "me" to run that interface (None: Co-Simulation where the
+    FMU has it, else Model Exchange)."""
     from fmpy import read_model_description
 
     from ..build import runtime_of, verify
@@ -152,6 +173,12 @@ def read(path) -> FMUInterface:
     verify(path)  # an FMU of this project, damaged since its build, is not loaded
     md = read_model_description(str(path))
     version = str(md.fmiVersion or "")
+    kinds = tuple(k for k, i in (("cs", md.coSimulation), ("me", md.modelExchange))
+                  if i is not None)
+    if kind is None:
+        kind = "me" if "cs" not in kinds and "me" in kinds else "cs"
+    if kind == "me":
+        return _model_exchange(path, md, version, kinds)
     cs = _co_simulation(path, md, version)
     variables = _variables(md, version[:1])
     checks, relations = _declared_checks(path)
@@ -165,7 +192,35 @@ def read(path) -> FMUInterface:
         bool(getattr(cs, "providesIntermediateUpdate", False)) and version.startswith("3"),
         _intermediate_inputs(path) if getattr(cs, "providesIntermediateUpdate", False) and
         version.startswith("3") else frozenset(),
-        _declared_interpolated(path) if version.startswith("3") else frozenset())
+        _declared_interpolated(path) if version.startswith("3") else frozenset(),
+        kinds=kinds)
+
+
+def _model_exchange(path: Path, md, version: str, kinds) -> FMUInterface:
+    """The Model Exchange interface of an FMU (FMI 2.0), its binary present for this
+    machine; else the refusal."""
+    from ..build import runtime_of
+
+    name = path.name
+    me = md.modelExchange
+    if me is None:
+        raise UnsupportedFMU(f"{name} has no Model Exchange interface (only Co-Simulation): "
+                             "run it as Co-Simulation (interface = \"cs\")")
+    if not version.startswith("2"):
+        raise UnsupportedFMU(f"{name} is an FMI {version or '(unknown version)'} Model "
+                             "Exchange FMU; this master integrates FMI 2.0 Model Exchange "
+                             "FMUs (FMI 3.0's are not supported yet)")
+    _binary(path, version, me.modelIdentifier)
+    variables = _variables(md, version[:1])
+    states = tuple(d.variable.derivative.name if d.variable.derivative is not None
+                   else d.variable.name for d in md.derivatives)
+    checks, relations = _declared_checks(path)
+    return FMUInterface(
+        path, md.modelName, md.guid, md.description or "", variables, md.defaultExperiment,
+        runtime_of(path), False, 0, bool(me.canGetAndSetFMUstate), checks, relations,
+        version, me.modelIdentifier, True, kind="me", state_names=states,
+        n_event_indicators=int(md.numberOfEventIndicators or 0),
+        needs_completed_integrator_step=bool(me.needsCompletedIntegratorStep), kinds=kinds)
 
 
 def _raw_description(path: Path):
@@ -215,9 +270,16 @@ def _co_simulation(path: Path, md, version: str):
         raise UnsupportedFMU(f"{name} has no Co-Simulation interface (only "
                              f"{' and '.join(others) or 'none'}); this master steps "
                              "Co-Simulation FMUs: export it for Co-Simulation")
+    _binary(path, version, cs.modelIdentifier)
+    return cs
+
+
+def _binary(path: Path, version: str, identifier: str):
+    """Refuse, in one line, an FMU without a binary for this machine."""
+    name = path.name
     system = (platform.system(), platform.machine())
     folder = PLATFORM_FOLDERS[version[:1]].get(system)
-    library = f"binaries/{folder}/{cs.modelIdentifier}{_LIBRARY_SUFFIX.get(system[0], '.so')}"
+    library = f"binaries/{folder}/{identifier}{_LIBRARY_SUFFIX.get(system[0], '.so')}"
     with zipfile.ZipFile(path) as zf:
         names = zf.namelist()
     if folder is None or library not in names:
@@ -228,7 +290,6 @@ def _co_simulation(path: Path, md, version: str):
                                  if any(n.startswith("sources/") for n in names) else ""))
         raise UnsupportedFMU(f"{name} cannot run on this machine ({system[0]} {system[1]}): it "
                              f"has no {library} ({what})")
-    return cs
 
 
 def _variables(md, major: str) -> dict:

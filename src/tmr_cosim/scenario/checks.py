@@ -120,7 +120,8 @@ class _Checker:
                 continue
             swapped = self.origins.get((b.name,))
             try:
-                iface = cache.interface(path)
+                iface = cache.interface(path, b.interface or None) if not b.table else \
+                    cache.interface(path)
             except (UnsupportedFMU, TableError, DamagedFMU) as exc:  # one line says why
                 self.err(b.name, str(exc), origin=swapped)
                 continue
@@ -134,6 +135,11 @@ class _Checker:
                              f"{b.fmi_version} {b.fmu})" if iface.has_tmr_runtime else ""),
                          origin=self.origins.get((b.name, "fmi_version")) or swapped)
                 continue
+            if b.solver and iface.kind != "me":
+                self.err(f"{b.name}.solver", "is for a Model Exchange block, and "
+                         f"{path.name} runs as Co-Simulation (interface = \"me\" chooses "
+                         "its Model Exchange interface" + (")" if "me" in iface.kinds else
+                                                           ", which it does not have)"))
             if b.no_feedthrough:
                 iface, problem, note = without_feedthrough(iface, b.no_feedthrough,
                                                            b.no_feedthrough_lenient)

@@ -54,6 +54,11 @@ class Block:
     #: a built-in block's FMU: the FMI 2.0 one ("2", fmus/<name>.fmu) or the FMI 3.0 one
     #: ("3", fmus/fmi3/<name>.fmu); "" for a path (its file says which standard it is)
     fmi_version: str = ""
+    #: the FMU's interface to run: "cs", "me" (Model Exchange, integrated by the master), or
+    #: "" (Co-Simulation where the FMU has it, else Model Exchange)
+    interface: str = ""
+    #: a Model Exchange block's solver (tmr_cosim.fmu.model_exchange.SolverSettings' keys)
+    solver: dict = field(default_factory=dict)
 
     def fmu_path(self, base: Path, fmu_dir: Path | None = None, names=None) -> Path:
         """Where the FMU (or a table block's CSV file) is: a block name means
@@ -243,6 +248,11 @@ class Scenario:
                 lines.append(f"no_feedthrough = [{', '.join(map(_toml, b.no_feedthrough))}]")
             if b.fmi_version == "3":
                 lines.append("fmi_version = 3")
+            if b.interface:
+                lines.append(f"interface = {_toml(b.interface)}")
+            if b.solver:
+                items = ", ".join(f"{k} = {_toml(v)}" for k, v in b.solver.items())
+                lines.append(f"solver = {{ {items} }}")
         if self.record is not None:
             lines += ["", "[record]", "variables = ["]
             lines += [f"    {_toml(v)}," for v in self.record]

@@ -126,7 +126,8 @@ def name_problem(name) -> str | None:
 
 
 
-_BLOCK_KEYS = ("fmu", "table", "parameters", "no_feedthrough", "fmi_version")
+_BLOCK_KEYS = ("fmu", "table", "parameters", "no_feedthrough", "fmi_version", "interface",
+               "solver")
 
 
 def _block(name, spec, err) -> Block | None:
@@ -143,7 +144,7 @@ def _block(name, spec, err) -> Block | None:
         if not isinstance(table, str) or not table:
             err(f"{name}.table", "must be the path of a CSV file, e.g. table = \"inputs.csv\"")
             table = ""
-        for key in ("fmu", "parameters", "no_feedthrough"):
+        for key in ("fmu", "parameters", "no_feedthrough", "interface", "solver"):
             if key in spec:
                 err(name, f"a table block has no {key} (it is table = {table!r}: its columns "
                     "are its outputs)")
@@ -170,5 +171,24 @@ def _block(name, spec, err) -> Block | None:
             err(f"{name}.fmi_version", f"is for the built-in blocks ({fmu!r} is a file: it "
                 "says which standard it is)")
             version = None
+    interface = spec.get("interface", "")
+    if interface not in ("", "cs", "me"):
+        err(f"{name}.interface", f"must be \"cs\" (Co-Simulation) or \"me\" (Model "
+            f"Exchange, integrated by the master), not {interface!r}")
+        interface = ""
+    solver = spec.get("solver", {})
+    if not isinstance(solver, dict):
+        err(f"{name}.solver", "must be a table, e.g. solver = { method = \"cvode\", "
+            "rtol = 1e-6 }")
+        solver = {}
+    else:
+        from ..fmu.model_exchange import SolverSettings
+
+        try:
+            SolverSettings.from_table(solver)
+        except ValueError as exc:
+            err(f"{name}.solver", str(exc))
+            solver = {}
     return Block(name, fmu, dict(params), tuple(nof),
-                 fmi_version=str(version) if version is not None else "")
+                 fmi_version=str(version) if version is not None else "",
+                 interface=interface, solver=dict(solver))
