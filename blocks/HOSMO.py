@@ -29,7 +29,7 @@ psi_hat)``, ``iota_omega = A2(theta - theta_hat)`` are output for the FXZNN as t
 observers' are.  The equations are :mod:`tmr_core.hosmo`'s (compiled with the rest of the
 core); this script is the FMU's ports and their glue.
 """
-from tmr_core.hosmo import (STATE_NAMES, HosmoParams, hosmo_iotas, hosmo_step,
+from tmr_core.hosmo import (STATE_NAMES, HosmoParams, hosmo_iotas, hosmo_rhs, hosmo_step,
                            hosmo_step_sampled, initial_state)
 from tmr_core.mathfn import substeps
 from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
@@ -95,6 +95,11 @@ class HOSMO(Fmi2Slave):
             return
         self.state = hosmo_step(self.state, u, self.slopes(_INPUTS), t, h, self._substeps[1],
                                 self.params)
+
+    def derivatives(self):
+        # sign terms: no event indicators (docs/other-tools.md "Model Exchange")
+        return hosmo_rhs(self.state, self.x, self.y, self.theta, self.tau_l, self.tau_r,
+                         self.params)
 
     def compute_outputs(self):
         th_h, w_h, r4_h, psi_h, v_h, r3_h = self.state

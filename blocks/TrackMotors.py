@@ -28,6 +28,7 @@ class TrackMotors(Fmi2Slave):
     KERNEL = "MotorsKernel"  # its step in C where the core is compiled (tmr_core.kernels)
 
     STATE_NAMES = ("m_l", "m_r")
+    MODEL_EXCHANGE = False  # Co-Simulation only: the limits' exact solution is its step
     VARIABLES = (
         param("tau_max", 50.0, "N.m", "Torque limit at the sprocket (inf: none)", "limit"),
         param("rate_max", 2000.0, "N.m/s", "Largest rate of change of the motor torque "

@@ -6,13 +6,14 @@ external generalized force.  Outputs ``x, y, theta`` (the measured pose) and the
 controller or observer may read them.  The state is integrated in ``do_step`` with fixed-step
 RK4 over the communication step, split into equal sub-steps of at most ``max_step``; the inputs
 are held over the step, or follow the derivatives a master sets with
-``fmi2SetRealInputDerivatives`` (canInterpolateInputs).
+``fmi2SetRealInputDerivatives`` (canInterpolateInputs).  As a Model Exchange FMU its
+continuous states are ``x, y, theta, v, omega``, their derivatives the same right-hand side.
 """
 
 
 from tmr_core.mathfn import substeps
-from tmr_core.plant import (STATE_NAMES, RobotParams, lumped_disturbances, robot_step,
-                            robot_step_sampled)
+from tmr_core.plant import (STATE_NAMES, RobotParams, lumped_disturbances, robot_rhs,
+                            robot_step, robot_step_sampled)
 from tmr_core.slave import BlockSlave as Fmi2Slave, inp, out, param
 
 _INIT = ("x0", "y0", "theta0", "v0", "omega0")
@@ -75,6 +76,10 @@ class TrackedRobot(Fmi2Slave):
         # the inputs held, or on their ramps (input interpolation)
         self.state = robot_step(self.state, u, self.slopes(_INPUTS), t, h, self._substeps[1],
                                 self.params)
+
+    def derivatives(self):
+        return robot_rhs(self.state, self.tau_l, self.tau_r, self.d_x, self.d_y, self.d_theta,
+                         self.params)
 
     def compute_outputs(self):
         self.x, self.y, self.theta, self.v, self.omega = self.state

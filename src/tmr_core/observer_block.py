@@ -7,8 +7,8 @@ depend directly on ``x, y, theta``), then ``psi_hat, theta_hat``.
 from __future__ import annotations
 
 from .mathfn import substeps
-from .observers import (STATE_NAMES, ObserverParams, initial_state, iotas, observer_step,
-                        observer_step_sampled)
+from .observers import (STATE_NAMES, ObserverParams, initial_state, iotas, observer_rhs,
+                        observer_step, observer_step_sampled)
 from .slave import BlockSlave, inp, out, param
 
 _MEAS = ("x", "y", "theta")
@@ -93,6 +93,10 @@ class ObserverSlave(BlockSlave):
         # the measurement and the torques held, or on their ramps (input interpolation)
         self.state = observer_step(self.state, u, self.slopes(_INPUTS), t, h,
                                    self._substeps[1], self.params)
+
+    def derivatives(self):
+        return observer_rhs(self.state, self.x, self.y, self.theta, self.tau_l, self.tau_r,
+                            self.params)
 
     def compute_outputs(self):
         th_h, w_h, r4_h, psi_h, v_h, r3_h = self.state

@@ -108,6 +108,9 @@ class BlockSlave(Fmi2Slave):
     #: the block's C kernel, a class of tmr_core.kernels that steps it where the core is
     #: compiled (None: its Python hooks step it; tmr_core.kernel_use.kernel_for says which)
     KERNEL: str | None = None
+    #: True where the block also serves Model Exchange (its FMU declares it): the state is
+    #: ``self.state`` (``STATE_NAMES``), :meth:`derivatives` its time derivative
+    MODEL_EXCHANGE: bool = True
     author = "tmr-cosim"
     license = "MIT"
     version = "0.1.0"
@@ -148,6 +151,10 @@ class BlockSlave(Fmi2Slave):
         #: the C kernel that steps the block after initialization (None: the Python path),
         #: and which path that is, in words
         self._kernel, self.step_path = None, ""
+        #: Model Exchange: made for it (tmr-fmi2's _tmr_me_start), and the outputs (and the
+        #: derivatives) stale since the time, the states or an input changed
+        self._me = False
+        self._me_stale = self._me_derivatives_stale = True
         for var in self.VARIABLES:
             setattr(self, var.name, int(var.start) if var.type == "Integer" else float(var.start))
             cls = Integer if var.type == "Integer" else Real
@@ -162,6 +169,12 @@ class BlockSlave(Fmi2Slave):
                     self._real_set[vr] = var.name
                 if var.causality == INPUT:
                     self._inputs[vr] = var.name
+        # the state derivatives der(<state>): after the time variable of FMI 3.0 (the value
+        # reference after the last variable), read only, under Model Exchange
+        first = len(self.vars) + 1
+        for i, name in enumerate(self.STATE_NAMES if self.MODEL_EXCHANGE else ()):
+            setattr(self, f"_der_{i}", 0.0)
+            self._real_get[first + i] = f"_der_{i}"
 
     # ----------------------------------------------------------------- hooks
     def extra_checks(self) -> list:
@@ -177,6 +190,51 @@ class BlockSlave(Fmi2Slave):
 
     def compute_outputs(self) -> None:
         pass
+
+    def derivatives(self) -> tuple:
+        """The time derivative of ``self.state`` at ``self.time`` with the inputs as they are
+        (Model Exchange); a block without state has none."""
+        if self.state:
+            raise NotImplementedError(f"{type(self).__name__} does not define derivatives()")
+        return ()
+
+    # ------------------------------------------------------- Model Exchange
+    # tmr-fmi2's Model Exchange room (runtime/tmr_fmi2_me.c) calls these; the outputs and the
+    # derivatives are computed when read after a change of the time, the states or an input.
+    def _tmr_me_start(self) -> int:
+        if not self.MODEL_EXCHANGE:
+            raise TypeError(f"{type(self).__name__} supports Co-Simulation only")
+        self._me = True
+        return len(self.STATE_NAMES)
+
+    def _tmr_me_set_time(self, t):
+        self.time = t
+        self._me_stale = self._me_derivatives_stale = True
+
+    def _tmr_me_get_states(self):
+        return self.state
+
+    def _tmr_me_set_states(self, values):
+        self.state = tuple(values)
+        self._me_stale = self._me_derivatives_stale = True
+
+    def _tmr_me_derivatives(self):
+        d = self.derivatives()
+        if not math.isfinite(sum(d)):
+            bad = first_non_finite(self.STATE_NAMES, d)
+            raise ValueError(f"{self.modelName} {self.instance_name!r}: the derivative of "
+                             f"state {bad[0]} is {bad[1]} at t = {self.time:.9g} s")
+        return d
+
+    def _me_refresh(self, vrs):
+        if self._me_stale and self._me:
+            self.compute_outputs()
+            self._me_stale = False
+        if self._me_derivatives_stale and self.STATE_NAMES and \
+                max(vrs, default=-1) > len(self.vars):
+            for i, v in enumerate(self._tmr_me_derivatives()):
+                setattr(self, f"_der_{i}", v)
+            self._me_derivatives_stale = False
 
     # ------------------------------------------------------- fast value access
     # get_real/set_real compile an accessor per list of value references the first time they
@@ -196,6 +254,14 @@ class BlockSlave(Fmi2Slave):
     def get_real(self, vrs):
         if self._init_mode and self._dirty:
             self._refresh_initial_outputs()
+        elif self._me and not self._init_mode:
+            self._me_refresh(vrs)
+        elif self.STATE_NAMES and max(vrs, default=-1) > len(self.vars):
+            # der(<state>) read from a Co-Simulation instance: at its state now
+            if self._kernel is not None:
+                self._kernel.store(self)
+            self._me_derivatives_stale = True
+            self._me_refresh(vrs)
         last, getter = self._last_get
         if vrs is not last and vrs != last:
             getter = self._accessor_for(vrs, "get")
@@ -208,7 +274,7 @@ class BlockSlave(Fmi2Slave):
             setter = self._accessor_for(vrs, "set")
             self._last_set = (vrs, setter)
         setter(self, values)
-        self._dirty = True
+        self._dirty = self._me_stale = self._me_derivatives_stale = True
 
     def _tmr_real_getter(self, vrs):
         """A function of no arguments returning the values of ``vrs`` (for tmr-fmi2)."""
@@ -236,7 +302,7 @@ class BlockSlave(Fmi2Slave):
 
     def set_integer(self, vrs, values):
         super().set_integer(vrs, values)
-        self._dirty = True
+        self._dirty = self._me_stale = self._me_derivatives_stale = True
 
     # --------------------------------------------------- input interpolation
     def set_real_input_derivatives(self, vrs, orders, values):
@@ -389,6 +455,12 @@ class BlockSlave(Fmi2Slave):
         self.compute_outputs()
         self._init_mode = False
         self._dirty = False
+        self._me_stale, self._me_derivatives_stale = False, True
+        if self._me:  # the host integrates: no step, no kernel
+            self.step_path = "Model Exchange (Python)"
+            self.log("step: Model Exchange (the derivatives in Python)", Fmi2Status.ok,
+                     category="logStatusOK")
+            return
         from .kernel_use import kernel_for
 
         self._kernel, self.step_path = kernel_for(self)

@@ -89,12 +89,15 @@ def _type_definitions(types2: ET.Element) -> ET.Element:
     return out
 
 
-def _structure(ms2: ET.Element | None, vr_of: dict) -> ET.Element:
+def _structure(ms2: ET.Element | None, vr_of: dict, dropped=frozenset()) -> ET.Element:
     """FMI 2.0's Outputs and InitialUnknowns (by index) as FMI 3.0's Output and
-    InitialUnknown elements (by value reference)."""
+    InitialUnknown elements (by value reference), without the variables ``dropped``
+    (indices)."""
     ms = ET.Element("ModelStructure")
     for section, tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
         for unknown in ms2.iterfind(f"{section}/Unknown") if ms2 is not None else ():
+            if unknown.get("index") in dropped:
+                continue
             el = ET.SubElement(ms, tag, valueReference=vr_of[unknown.get("index")])
             deps = unknown.get("dependencies")
             if deps is not None:
@@ -180,8 +183,13 @@ def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
     if root2.find("DefaultExperiment") is not None:
         root.append(root2.find("DefaultExperiment"))
     variables = ET.SubElement(root, "ModelVariables")
-    svs = list(root2.iterfind("ModelVariables/ScalarVariable"))
-    vr_of = {str(i): sv.get("valueReference") for i, sv in enumerate(svs, 1)}
+    every = list(root2.iterfind("ModelVariables/ScalarVariable"))
+    vr_of = {str(i): sv.get("valueReference") for i, sv in enumerate(every, 1)}
+    # the state derivatives of the FMI 2.0 FMU's Model Exchange interface: not in this
+    # Co-Simulation FMU's description
+    dropped = {str(i) for i, sv in enumerate(every, 1)
+               if sv.find("Real") is not None and sv.find("Real").get("derivative")}
+    svs = [sv for i, sv in enumerate(every, 1) if str(i) not in dropped]
     for sv in svs:
         var = _variable(sv, intermediate)
         if var.get("derivative"):
@@ -193,7 +201,7 @@ def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
     ET.SubElement(variables, "Float64", name="time", valueReference=str(time_vr),
                   causality="independent", variability="continuous",
                   description="Simulation time", unit="s")
-    root.append(_structure(root2.find("ModelStructure"), vr_of))
+    root.append(_structure(root2.find("ModelStructure"), vr_of, dropped))
     _annotations(root, root2, follows)
     ET.indent(root, "  ")
     return b"<?xml version='1.0' encoding='UTF-8'?>\n" + ET.tostring(root, encoding="utf-8")

@@ -224,7 +224,11 @@ class MEInstance(FMUInstance):
 
     def _c_do_step(self, c, t, h, flag):
         try:
-            self._integrate(t, self._grid_end(t, h))
+            # RK4 ends at t + h, as this project's Co-Simulation blocks do; Euler and CVODE
+            # at the grid's next time (fmpy's rule)
+            end = t + h if self.settings.method == "rk4" else self._grid_end(t, h)
+            self._step = (t, end, h)
+            self._integrate(t, end)
             return 2 if self._terminated is not None else 0
         except MEFailure as exc:
             self._failure = exc
@@ -298,20 +302,30 @@ class MEInstance(FMUInstance):
                         "fmi2NewDiscreteStates")
 
     def _fixed(self, t, target):
-        """Euler or RK4 sub-steps from ``t`` to ``target``; (a state event, the time)."""
+        """Euler or RK4 sub-steps from ``t`` to ``target``; (an event, the time).
+
+        ``n`` equal sub-steps of at most ``step`` (one where it is 0).  Euler's sub-step is
+        the difference of the grid's times (fmpy's rule: ``t_{k+1} - t_k``), RK4's is the
+        communication step ``h`` over ``n`` and its stages at ``t + i h/n (+ h/2n)`` (the
+        rule of this project's Co-Simulation blocks), so each equals the other tool's to the
+        bit where both integrate the same right-hand side."""
         s, x, nx = self.slave, self.x, self.nx
-        span = target - t
+        whole = t == self._step[0] and target == self._step[1]
+        span = self._step[2] if whole else target - t
         max_step = self.settings.step
         n = max(1, math.ceil(span / max_step - 1e-9)) if max_step else 1
         rk4 = self.settings.method == "rk4"
+        dt, start = span / n, t
         for k in range(n):
-            t_next = target if k == n - 1 else t + span * (k + 1) / n
-            dt = t_next - t
+            if rk4:
+                t_next = target if k == n - 1 else start + (k + 1) * dt
+                if nx:
+                    x[:] = self._rk4(start + k * dt, dt)
+            else:
+                t_next = target if k == n - 1 else start + span * (k + 1) / n
+                if nx:
+                    x += (t_next - t) * self._derivatives(t, None)
             if nx:
-                if rk4:
-                    x[:] = self._rk4(t, dt)
-                else:
-                    x += dt * self._derivatives(t, None)
                 self._check_finite(x, "state", t_next)
             self._guard("fmi2SetTime", s.setTime, t_next)
             if nx:

@@ -29,6 +29,16 @@ typedef enum {
     fmi2DoStepStatus, fmi2PendingStatus, fmi2LastSuccessfulTime, fmi2Terminated
 } fmi2StatusKind;
 
+/* Model Exchange: what fmi2NewDiscreteStates says */
+typedef struct {
+    fmi2Boolean newDiscreteStatesNeeded;
+    fmi2Boolean terminateSimulation;
+    fmi2Boolean nominalsOfContinuousStatesChanged;
+    fmi2Boolean valuesOfContinuousStatesChanged;
+    fmi2Boolean nextEventTimeDefined;
+    fmi2Real nextEventTime;
+} fmi2EventInfo;
+
 /* The message is a printf format; the runtime passes finished text with every '%' doubled. */
 typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String instanceName,
                                    fmi2Status, fmi2String category, fmi2String message, ...);

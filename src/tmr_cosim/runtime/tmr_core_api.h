@@ -14,14 +14,14 @@
 #include "fmi3_abi.h"
 
 /* bumped whenever the table below changes */
-#define TMR_CORE_ABI 3
+#define TMR_CORE_ABI 4
 #define TMR_CORE_ENTRY "tmr_fmi2_core"
 #define TMR_CORE_FILE "tmr_fmi2_core.so"
 
 /* X(name, return type, parameter list, argument list) for every function the shim forwards:
- * all FMI 2.0 Co-Simulation functions but fmi2GetTypesPlatform, fmi2GetVersion (the shim
- * answers those), fmi2Instantiate (it has no component yet) and fmi2FreeInstance (it returns
- * nothing); those two are listed separately. */
+ * all FMI 2.0 Co-Simulation and Model Exchange functions but fmi2GetTypesPlatform,
+ * fmi2GetVersion (the shim answers those), fmi2Instantiate (it has no component yet) and
+ * fmi2FreeInstance (it returns nothing); those two are listed separately. */
 #define TMR_FORWARDED(X)                                                                      \
     X(SetDebugLogging, fmi2Status,                                                         \
       (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat)) \
@@ -89,7 +89,21 @@
     X(GetBooleanStatus, fmi2Status,                                                        \
       (fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v))                 \
     X(GetStringStatus, fmi2Status,                                                         \
-      (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))
+      (fmi2Component c, const fmi2StatusKind k, fmi2String *v), (c, k, v))                  \
+    X(EnterEventMode, fmi2Status, (fmi2Component c), (c))                                  \
+    X(NewDiscreteStates, fmi2Status, (fmi2Component c, fmi2EventInfo *e), (c, e))          \
+    X(EnterContinuousTimeMode, fmi2Status, (fmi2Component c), (c))                         \
+    X(CompletedIntegratorStep, fmi2Status,                                                 \
+      (fmi2Component c, fmi2Boolean ns, fmi2Boolean *event, fmi2Boolean *terminate),        \
+      (c, ns, event, terminate))                                                             \
+    X(SetTime, fmi2Status, (fmi2Component c, fmi2Real t), (c, t))                          \
+    X(SetContinuousStates, fmi2Status, (fmi2Component c, const fmi2Real x[], size_t n),    \
+      (c, x, n))                                                                             \
+    X(GetDerivatives, fmi2Status, (fmi2Component c, fmi2Real dx[], size_t n), (c, dx, n))  \
+    X(GetEventIndicators, fmi2Status, (fmi2Component c, fmi2Real z[], size_t n), (c, z, n))\
+    X(GetContinuousStates, fmi2Status, (fmi2Component c, fmi2Real x[], size_t n), (c, x, n))\
+    X(GetNominalsOfContinuousStates, fmi2Status, (fmi2Component c, fmi2Real x[], size_t n),\
+      (c, x, n))
 
 typedef fmi2Component (*tmr_instantiate_fn)(fmi2String, fmi2Type, fmi2String, fmi2String,
                                             const fmi2CallbackFunctions *, fmi2Boolean,

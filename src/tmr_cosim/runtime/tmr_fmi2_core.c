@@ -79,12 +79,19 @@ enum {
     S_TERMINATED = 1 << 5,
     S_ERROR = 1 << 6,
     S_FATAL = 1 << 7,
+    /* Model Exchange (FMI 2.0, section 3.2.3): after initialization an instance is in Event
+     * Mode or in Continuous-Time Mode, never in the Co-Simulation states above */
+    S_EVENT = 1 << 8,
+    S_CONTINUOUS = 1 << 9,
 };
+#define S_ME (S_EVENT | S_CONTINUOUS)
 #define S_LIVE (S_INSTANTIATED | S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_STEP_CANCELED | \
-                S_TERMINATED | S_ERROR)
+                S_TERMINATED | S_ERROR | S_ME)
 #define S_READABLE (S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_STEP_CANCELED | S_TERMINATED | \
-                    S_ERROR)
-#define S_SETTABLE (S_INSTANTIATED | S_INIT | S_STEP_COMPLETE)
+                    S_ERROR | S_ME)
+#define S_SETTABLE (S_INSTANTIATED | S_INIT | S_STEP_COMPLETE | S_ME)
+/* after initialization, where the inputs but no fixed parameter may be set */
+#define S_RUNNING (S_STEP_COMPLETE | S_ME)
 #define S_STATUS (S_STEP_COMPLETE | S_STEP_FAILED | S_TERMINATED)
 
 static const char *state_name(int state)
@@ -97,6 +104,8 @@ static const char *state_name(int state)
     case S_STEP_CANCELED: return "StepCanceled";
     case S_TERMINATED: return "Terminated";
     case S_ERROR: return "Error (an earlier call returned fmi2Error)";
+    case S_EVENT: return "EventMode";
+    case S_CONTINUOUS: return "ContinuousTimeMode";
     default: return "Fatal";
     }
 }
@@ -108,8 +117,15 @@ typedef enum {
     F_SerializedFMUstateSize, F_SerializeFMUstate, F_DeSerializeFMUstate,
     F_GetDirectionalDerivative, F_SetRealInputDerivatives, F_GetRealOutputDerivatives,
     F_DoStep, F_CancelStep, F_GetStatus, F_GetRealStatus, F_GetIntegerStatus,
-    F_GetBooleanStatus, F_GetStringStatus, F_COUNT
+    F_GetBooleanStatus, F_GetStringStatus, F_EnterEventMode, F_NewDiscreteStates,
+    F_EnterContinuousTimeMode, F_CompletedIntegratorStep, F_SetTime, F_SetContinuousStates,
+    F_GetDerivatives, F_GetEventIndicators, F_GetContinuousStates,
+    F_GetNominalsOfContinuousStates, F_COUNT
 } Fn;
+/* the functions of one interface only: a call of the other's is refused by name */
+#define CS_ONLY(fn) ((fn) == F_SetRealInputDerivatives || (fn) == F_GetRealOutputDerivatives || \
+                     ((fn) >= F_DoStep && (fn) <= F_GetStringStatus))
+#define ME_ONLY(fn) ((fn) >= F_EnterEventMode && (fn) < F_COUNT)
 
 /* In which states each function is served (FMI 2.0.4, section 4.2.4), with two leniencies:
  * fmi2Terminate also in Initialization Mode and in the error state, so that a host can end an
@@ -124,7 +140,7 @@ static const struct {
     [F_SetupExperiment] = {"fmi2SetupExperiment", S_INSTANTIATED},
     [F_EnterInitializationMode] = {"fmi2EnterInitializationMode", S_INSTANTIATED},
     [F_ExitInitializationMode] = {"fmi2ExitInitializationMode", S_INIT},
-    [F_Terminate] = {"fmi2Terminate", S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_ERROR},
+    [F_Terminate] = {"fmi2Terminate", S_INIT | S_STEP_COMPLETE | S_STEP_FAILED | S_ERROR | S_ME},
     [F_Reset] = {"fmi2Reset", S_LIVE},
     [F_GetReal] = {"fmi2GetReal", S_READABLE},
     [F_GetInteger] = {"fmi2GetInteger", S_READABLE},
@@ -152,6 +168,17 @@ static const struct {
     [F_GetIntegerStatus] = {"fmi2GetIntegerStatus", S_STATUS},
     [F_GetBooleanStatus] = {"fmi2GetBooleanStatus", S_STATUS},
     [F_GetStringStatus] = {"fmi2GetStringStatus", S_STATUS},
+    [F_EnterEventMode] = {"fmi2EnterEventMode", S_ME},
+    [F_NewDiscreteStates] = {"fmi2NewDiscreteStates", S_EVENT},
+    [F_EnterContinuousTimeMode] = {"fmi2EnterContinuousTimeMode", S_EVENT},
+    [F_CompletedIntegratorStep] = {"fmi2CompletedIntegratorStep", S_CONTINUOUS},
+    [F_SetTime] = {"fmi2SetTime", S_ME},
+    [F_SetContinuousStates] = {"fmi2SetContinuousStates", S_CONTINUOUS},
+    [F_GetDerivatives] = {"fmi2GetDerivatives", S_ME | S_TERMINATED | S_ERROR},
+    [F_GetEventIndicators] = {"fmi2GetEventIndicators", S_ME | S_TERMINATED | S_ERROR},
+    [F_GetContinuousStates] = {"fmi2GetContinuousStates", S_ME | S_TERMINATED | S_ERROR},
+    [F_GetNominalsOfContinuousStates] = {"fmi2GetNominalsOfContinuousStates",
+                                         S_ME | S_TERMINATED | S_ERROR},
 };
 
 /* The same functions' FMI 3.0 names and masks (tmr_fmi3_core.c's shells call them); the FMI 3.0
@@ -190,6 +217,16 @@ static const char *const NAMES3[F_COUNT] = {
     [F_GetIntegerStatus] = "fmi3GetIntegerStatus",
     [F_GetBooleanStatus] = "fmi3GetBooleanStatus",
     [F_GetStringStatus] = "fmi3GetStringStatus",
+    [F_EnterEventMode] = "fmi3EnterEventMode",
+    [F_NewDiscreteStates] = "fmi3UpdateDiscreteStates",
+    [F_EnterContinuousTimeMode] = "fmi3EnterContinuousTimeMode",
+    [F_CompletedIntegratorStep] = "fmi3CompletedIntegratorStep",
+    [F_SetTime] = "fmi3SetTime",
+    [F_SetContinuousStates] = "fmi3SetContinuousStates",
+    [F_GetDerivatives] = "fmi3GetContinuousStateDerivatives",
+    [F_GetEventIndicators] = "fmi3GetEventIndicators",
+    [F_GetContinuousStates] = "fmi3GetContinuousStates",
+    [F_GetNominalsOfContinuousStates] = "fmi3GetNominalsOfContinuousStates",
 };
 
 #define FN_NAME(s, fn) ((s)->fmi3 ? NAMES3[fn] : CALLS[fn].name)
@@ -200,7 +237,9 @@ typedef enum {
     M_terminate, M_get_real, M_set_real, M_get_integer, M_set_integer, M_get_boolean,
     M_set_boolean, M_get_string, M_set_string, M_get_fmu_state, M_set_fmu_state,
     M_set_real_input_derivatives, M_get_real_output_derivatives, M_tmr_real_getter,
-    M_tmr_real_setter, M_tmr_derivative_setter, M_tmr_kernel, M_tmr_kernel_failed, M_COUNT
+    M_tmr_real_setter, M_tmr_derivative_setter, M_tmr_kernel, M_tmr_kernel_failed,
+    M_tmr_me_start, M_tmr_me_set_time, M_tmr_me_get_states, M_tmr_me_set_states,
+    M_tmr_me_derivatives, M_COUNT
 } Method;
 
 static const struct {
@@ -229,6 +268,11 @@ static const struct {
     [M_tmr_derivative_setter] = {"_tmr_derivative_setter", 0},
     [M_tmr_kernel] = {"_tmr_kernel", 0},
     [M_tmr_kernel_failed] = {"_tmr_kernel_failed", 0},
+    [M_tmr_me_start] = {"_tmr_me_start", 0},
+    [M_tmr_me_set_time] = {"_tmr_me_set_time", 0},
+    [M_tmr_me_get_states] = {"_tmr_me_get_states", 0},
+    [M_tmr_me_set_states] = {"_tmr_me_set_states", 0},
+    [M_tmr_me_derivatives] = {"_tmr_me_derivatives", 0},
 };
 
 /* ------------------------------------------------------------------ the instance */
@@ -276,6 +320,9 @@ typedef struct {
     /* FMI 3.0 (tmr_fmi3_core.c): the host's logMessage, and its intermediateUpdate as the shim
      * wraps it (NULL: the host answers none, or asked for none of the inputs) */
     int fmi3;
+    /* Model Exchange (tmr_fmi2_me.c): an instance made for it, and its continuous states */
+    int me;
+    size_t nx;
     fmi3LogMessageCallback log3;
     fmi3IntermediateUpdateCallback iu;
     int in_intermediate; /* inside ask: the host may set Float64 inputs */
@@ -615,6 +662,12 @@ static int allowed(Instance *s, Fn fn)
     if (s->fmi3 && (fn == F_GetReal || fn == F_GetInteger || fn == F_GetBoolean ||
                     fn == F_GetString))
         mask |= S_INSTANTIATED;
+    if (s->me ? CS_ONLY(fn) : ME_ONLY(fn)) {
+        logf_(s, fmi2Error, "%s: a %s function, and this instance was made for %s",
+              FN_NAME(s, fn), s->me ? "Co-Simulation" : "Model Exchange",
+              s->me ? "Model Exchange" : "Co-Simulation");
+        return 0;
+    }
     if (s->state & mask && (!s->in_intermediate || fn == F_SetReal || fn == F_GetReal))
         return 1;
     if (s->in_intermediate)
@@ -808,6 +861,7 @@ static int read_frozen(Instance *s, PyObject *per_kind)
 }
 
 static int offer_intermediate(Instance *s); /* tmr_fmi3_core.c */
+static int me_start(Instance *s);           /* tmr_fmi2_me.c */
 
 /* Creates the slave object with the loader; returns 0 with a Python exception set on failure. */
 static int attach_new_slave(Instance *s)
@@ -1035,7 +1089,7 @@ static fmi2Status get_values(Instance *s, Fn fn, Kind kind, const fmi2ValueRefer
     VrEntry *e = vr_entry(s, vr, nvr);
     PyObject *result = NULL;
     if (e) {
-        if (kind == K_REAL && s->m[M_tmr_real_getter] && s->state != S_INIT) {
+        if (kind == K_REAL && s->m[M_tmr_real_getter] && s->state != S_INIT && !s->me) {
             if (!e->getter)
                 e->getter = call1(s->m[M_tmr_real_getter], e->tuple);
             if (e->getter)
@@ -1085,7 +1139,7 @@ static fmi2Status set_values(Instance *s, Fn fn, Kind kind, const fmi2ValueRefer
     VrEntry *e = vr_entry(s, vr, nvr);
     if (!e)
         return python_failed(s, fn, METHODS[method].name);
-    if (s->state == S_STEP_COMPLETE) {
+    if (s->state & S_RUNNING) {
         long bad = first_frozen(s, e, kind);
         if (bad >= 0) { /* refused; the instance and the value stay as they were */
             logf_(s, fmi2Error, "%s: %s (value reference %u) is a fixed %s variable: it can "
@@ -1102,7 +1156,8 @@ static fmi2Status set_values(Instance *s, Fn fn, Kind kind, const fmi2ValueRefer
         ok = v && PyTuple_SetItem(tuple, (Py_ssize_t)i, v) == 0;
     }
     if (ok) {
-        if (kind == K_REAL && s->m[M_tmr_real_setter] && s->state == S_STEP_COMPLETE) {
+        if (kind == K_REAL && s->m[M_tmr_real_setter] && s->state == S_STEP_COMPLETE &&
+            !s->me) {
             if (!e->setter)
                 e->setter = call1(s->m[M_tmr_real_setter], e->tuple);
             if (e->setter)
@@ -1196,7 +1251,7 @@ static Instance *start_instance(Instance *s, const char *fn)
         logf_(s, fmi2Error, "%s: the process's Python is not running", fn);
     } else {
         PyGILState_STATE g = py_enter(s);
-        int ok = load_loader() && attach_new_slave(s);
+        int ok = load_loader() && attach_new_slave(s) && (!s->me || me_start(s));
         if (!ok) {
             char *text = take_exception();
             logf_(s, fmi2Error, "%s: %s", fn, text);
@@ -1222,12 +1277,13 @@ static fmi2Component Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2
         return NULL;
     s->logger = functions ? functions->logger : NULL;
     s->env = functions ? functions->componentEnvironment : NULL;
-    if (fmuType != fmi2CoSimulation) {
-        logf_(s, fmi2Error, "fmi2Instantiate: this FMU supports Co-Simulation only "
-              "(fmuType = %d)", (int)fmuType);
+    if (fmuType != fmi2CoSimulation && fmuType != fmi2ModelExchange) {
+        logf_(s, fmi2Error, "fmi2Instantiate: fmuType = %d is neither fmi2ModelExchange (0) nor "
+              "fmi2CoSimulation (1)", (int)fmuType);
         free_instance_memory(s);
         return NULL;
     }
+    s->me = fmuType == fmi2ModelExchange;
     return start_instance(s, "fmi2Instantiate");
 }
 
@@ -1315,8 +1371,9 @@ static fmi2Status ExitInitializationMode(fmi2Component c)
         return fmi2Error;
     PyGILState_STATE g = py_enter(s);
     fmi2Status status = invoke(s, F_ExitInitializationMode, M_exit_initialization_mode, NULL,
-                               S_STEP_COMPLETE);
-    if (status == fmi2OK) /* from now on the slave's C kernel steps it, where it has one */
+                               s->me ? S_EVENT : S_STEP_COMPLETE);
+    if (status == fmi2OK && !s->me) /* from now on the slave's C kernel steps it, where it has
+                                       one (a Model Exchange instance: its Python) */
         attach_kernel(s);
     py_leave(s, g);
     return status;
@@ -1339,7 +1396,8 @@ static fmi2Status Reset(fmi2Component c)
     fmi2Status status = fmi2OK;
     if (s->slave)
         flush(s);
-    if (!attach_new_slave(s)) { /* the old slave stays attached, for fmi2FreeInstance */
+    if (!attach_new_slave(s) || (s->me && !me_start(s))) { /* the old slave stays attached,
+                                                               for fmi2FreeInstance */
         status = python_failed(s, F_Reset, "the slave class");
     } else {
         s->state = S_INSTANTIATED;
@@ -1395,6 +1453,8 @@ VALUE_FUNCTION(SetReal, F_SetReal, K_REAL, const fmi2Real, set)
 VALUE_FUNCTION(SetInteger, F_SetInteger, K_INTEGER, const fmi2Integer, set)
 VALUE_FUNCTION(SetBoolean, F_SetBoolean, K_BOOLEAN, const fmi2Boolean, set)
 VALUE_FUNCTION(SetString, F_SetString, K_STRING, const fmi2String, set)
+
+#include "tmr_fmi2_me.c" /* Model Exchange: event and continuous-time modes, states, derivatives */
 
 /* ------------------------------------------------------------------ FMI: FMU states */
 /* `state` if it is an FMU state made from this instance and not freed, else NULL (logged). */
