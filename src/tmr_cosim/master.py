@@ -452,6 +452,10 @@ class Execution:
             if said:  # which math core the blocks ran, and which path stepped each
                 meta[key] = said if key == "step" or len(set(said.values())) > 1 else \
                     next(iter(said.values()))
+        me = {n: dict(i.settings.describe(), **i.counts) for n, i in self.instances.items()
+              if getattr(i, "settings", None) is not None}
+        if me:  # the Model Exchange blocks: their solver and its work
+            meta["model_exchange"] = me
         if self.integral_spec or self.peak_spec:
             meta["integrals"] = self.metrics.values()
             meta["threshold"] = self.threshold
