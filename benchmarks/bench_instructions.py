@@ -14,8 +14,12 @@ interpreter's own loop, ``_PyEval_EvalFrameDefault``, is where the blocks' and t
 Python runs).  Needs valgrind (Debian: ``apt-get install valgrind``); the numbers are for the
 code of ``--root`` (default: this checkout).
 
-    python benchmarks/bench_instructions.py [--short 0.02] [--long 0.12] [--top 25]
-                                            [--algorithm jacobi]
+With ``--fmi3`` the co-simulation is also counted on the FMI 3.0 FMUs (``cosim_fmi3``) and its
+ratio to FMI 2.0 printed.  Every child runs with ``PYTHONHASHSEED=0`` and one BLAS thread, so a
+count is the same from run to run to a few instructions a step.
+
+    python benchmarks/bench_instructions.py [--short 0.02] [--long 0.22] [--top 25]
+                                            [--algorithm jacobi] [--fmi3] [--no-pure]
 """
 from __future__ import annotations
 
@@ -35,7 +39,7 @@ CHILD = """
 import sys, tempfile
 from pathlib import Path
 root, what, stop = Path(sys.argv[1]), sys.argv[2], float(sys.argv[3])
-fmu_dir, algorithm = Path(sys.argv[4]), sys.argv[5]
+fmu_dir, algorithm, fmi = Path(sys.argv[4]), sys.argv[5], sys.argv[6]
 sys.path.insert(0, str(root / "src"))
 from tmr_cosim.load import read
 sc = read(root / "scenarios" / "paper.toml").with_overrides(stop=stop)
@@ -47,7 +51,7 @@ else:
     from tmr_cosim.master import Execution
     from tmr_cosim.scenario import check
     cache = FMUCache()
-    sc = sc.with_overrides(algorithm=algorithm)
+    sc = sc.with_overrides(algorithm=algorithm).with_fmi_version(fmi)
     with tempfile.TemporaryDirectory() as tmp:
         Execution(check(sc, cache, fmu_dir), Path(tmp) / "r", cache=cache, quiet=True).run()
     cache.cleanup()
@@ -57,17 +61,22 @@ else:
 def count(root: Path, what: str, stop: float, fmu_dir: Path, tmp: Path,
           algorithm: str) -> tuple[int, dict]:
     """Instructions of one child under callgrind, and per C function (self cost);
-    ``what``: cosim or reference, ``_pure`` appended for the pure-Python core."""
+    ``what``: cosim, cosim_fmi3 or reference, ``_pure`` appended for the pure-Python core."""
     out = tmp / f"{what}_{stop:g}.out"
     script = tmp / "child.py"
     script.write_text(CHILD)
-    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")  # no spinning pool
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",  # no spinning pool
+               PYTHONHASHSEED="0")  # the same dict probes in every run
     env.pop("TMR_PURE_PYTHON", None)
+    env.pop("TMR_KERNELS", None)
     if what.endswith("_pure"):
         what, env["TMR_PURE_PYTHON"] = what[:-len("_pure")], "1"
+    fmi = "2"
+    if what.endswith("_fmi3"):
+        what, fmi = what[:-len("_fmi3")], "3"
     subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
                     sys.executable, str(script), str(root), what, str(stop), str(fmu_dir),
-                    algorithm],
+                    algorithm, fmi],
                    check=True, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     text = subprocess.run(["callgrind_annotate", "--threshold=100", str(out)], check=True,
                           capture_output=True, text=True).stdout
@@ -90,12 +99,17 @@ def count(root: Path, what: str, stop: float, fmu_dir: Path, tmp: Path,
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--short", type=float, default=0.02, help="simulated s of the short run")
-    ap.add_argument("--long", type=float, default=0.12, help="simulated s of the long run")
+    ap.add_argument("--long", type=float, default=0.22, help="simulated s of the long run")
     ap.add_argument("--top", type=int, default=25, help="C functions listed")
     ap.add_argument("--root", type=Path, default=ROOT, help="the checkout whose code is counted")
     ap.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], default="gauss-seidel",
                     help="the co-simulation's coupling (the reference is Gauss-Seidel's)")
     ap.add_argument("--fmu-dir", type=Path, help="its FMUs (default: ROOT/fmus, built if stale)")
+    ap.add_argument("--fmi3", action="store_true",
+                    help="count the co-simulation on the FMI 3.0 FMUs too")
+    ap.add_argument("--no-pure", action="store_true",
+                    help="skip the pure-Python core's counts (the slowest two; the ratio to "
+                         "the pure reference is then not printed)")
     args = ap.parse_args()
     if not shutil.which("valgrind") or not shutil.which("callgrind_annotate"):
         sys.exit("error: valgrind is not installed (Debian: apt-get install valgrind)")
@@ -103,11 +117,13 @@ def main():
     if args.fmu_dir is None and args.root == ROOT:
         sys.path.insert(0, str(ROOT / "src"))
         from tmr_cosim.build import ensure_built
-        ensure_built(quiet=True, runtime="tmr")
+        ensure_built(quiet=True, runtime="tmr", fmi_version="both" if args.fmi3 else "2")
     steps = round((args.long - args.short) / 1e-4)
     per_step, funcs = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        for what in ("cosim", "reference", "cosim_pure", "reference_pure"):
+        whats = ["cosim", "reference"] + ["cosim_fmi3"] * args.fmi3
+        whats += [] if args.no_pure else ["cosim_pure", "reference_pure"]
+        for what in whats:
             short, by_short = count(args.root, what, args.short, fmu_dir, Path(tmp),
                                     args.algorithm)
             long, by_long = count(args.root, what, args.long, fmu_dir, Path(tmp), args.algorithm)
@@ -122,7 +138,10 @@ def main():
     for a, b, note in (("cosim", "reference_pure", "target <= 0.25"),
                        ("cosim_pure", "reference_pure", "both pure"),
                        ("cosim", "reference", "both compiled"),
-                       ("reference", "reference_pure", "what compiling the core saves")):
+                       ("reference", "reference_pure", "what compiling the core saves"),
+                       ("cosim_fmi3", "cosim", "target <= 1.1")):
+        if a not in per_step or b not in per_step:
+            continue
         print(f"{a} / {b} = {per_step[a] / per_step[b]:.3f} ({note})")
     c, r = funcs["cosim"], funcs["reference"]
     keys = sorted(set(c) | set(r), key=lambda k: -abs(c.get(k, 0) - r.get(k, 0)))
