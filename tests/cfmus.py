@@ -121,18 +121,6 @@ def description_only(dest: Path, name: str, text: str, entries=()) -> Path:
     return fmu
 
 
-def me_only(dest: Path) -> Path:
-    return description_only(dest, "OnlyME", (
-        '<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="2.0" '
-        'modelName="OnlyME" guid="{1}" numberOfEventIndicators="0">\n'
-        '  <ModelExchange modelIdentifier="OnlyME"/>\n  <ModelVariables>\n'
-        '    <ScalarVariable name="x" valueReference="0" causality="output" '
-        'variability="continuous" initial="exact"><Real start="1"/></ScalarVariable>\n'
-        '  </ModelVariables>\n  <ModelStructure><Outputs><Unknown index="1"/></Outputs>'
-        '</ModelStructure>\n</fmiModelDescription>\n'),
-        [("binaries/linux64/OnlyME.so", b"not loaded")])
-
-
 def fmi1(dest: Path) -> Path:
     return description_only(dest, "Old", (
         '<?xml version="1.0" encoding="UTF-8"?>\n<fmiModelDescription fmiVersion="1.0" '

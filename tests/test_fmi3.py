@@ -39,7 +39,11 @@ def test_every_fmi3_fmu_is_valid_and_declares_what_its_fmi2_twin_does(fmu_dir, b
     md2, md3 = _md(fmu_dir / f"{block}.fmu"), _md(fmu3)
     assert md3.get("fmiVersion") == "3.0" and md3.get("instantiationToken", "").startswith("{")
     assert "tmr-fmi3" in md3.get("generationTool") and md3.get("modelName") == block
+    # the FMI 2.0 twin's der(<state>) variables are its Model Exchange interface's; the FMI
+    # 3.0 FMU is Co-Simulation only and carries none
     svs = list(md2.iterfind("ModelVariables/ScalarVariable"))
+    assert not [v for v in md3.find("ModelVariables") if v.get("name").startswith("der(")]
+    svs = [sv for sv in svs if not sv.get("name").startswith("der(")]
     vars3 = {v.get("name"): v for v in md3.find("ModelVariables")}
     for sv in svs:
         (kind,) = [c for c in sv if c.tag in TYPES]
@@ -53,7 +57,8 @@ def test_every_fmi3_fmu_is_valid_and_declares_what_its_fmi2_twin_does(fmu_dir, b
     time = vars3["time"]
     assert time.get("causality") == "independent" and \
         int(time.get("valueReference")) == len(svs)
-    vr_of = {str(i): sv.get("valueReference") for i, sv in enumerate(svs, 1)}
+    vr_of = {str(i): sv.get("valueReference")
+             for i, sv in enumerate(md2.iterfind("ModelVariables/ScalarVariable"), 1)}
     deps2 = {vr_of[u.get("index")]: sorted(vr_of[d] for d in u.get("dependencies").split())
              for u in md2.iterfind("ModelStructure/Outputs/Unknown")}
     deps3 = {o.get("valueReference"): sorted(o.get("dependencies", "").split())

@@ -56,7 +56,12 @@ def test_model_description_units_descriptions_experiment(fmu_cache, fmu_dir, blo
         assert v.description, v.name
         if v.unit:
             assert v.unit in defined
-    assert len(md.initialUnknowns) == len(md.outputs)
+    # the initial unknowns: the outputs, then (Model Exchange) the states' derivatives
+    unknowns = [u.variable.name for u in md.initialUnknowns]
+    assert unknowns == [u.variable.name for u in md.outputs] + \
+        [u.variable.name for u in md.derivatives]
+    assert [u.variable.derivative.name for u in md.derivatives] == \
+        [n[len("der("):-1] for n in unknowns[len(md.outputs):]]
 
 
 @pytest.mark.slow

@@ -231,8 +231,8 @@ def test_a_connected_input_cannot_also_be_set(tmp_path, chain):
 
 
 def test_fmus_this_master_cannot_run_are_refused_in_one_line_each(tmp_path):
-    fmus = {"me": cfmus.me_only(tmp_path), "old": cfmus.fmi1(tmp_path),
-            "win": cfmus.windows_only(tmp_path)}
+    # (an FMU with Model Exchange only is no longer one of them: tests/test_model_exchange.py)
+    fmus = {"old": cfmus.fmi1(tmp_path), "win": cfmus.windows_only(tmp_path)}
     text = 'name = "r"\n[experiment]\nstop = 1\nstep = 0.1\n' + "".join(
         f'[blocks.{k}]\nfmu = "{v}"\n' for k, v in fmus.items())
     path = tmp_path / "r.toml"
@@ -241,10 +241,8 @@ def test_fmus_this_master_cannot_run_are_refused_in_one_line_each(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 1
     lines = r.stderr.splitlines()
-    assert lines[0] == "error: 3 problems in the scenario:"
+    assert lines[0] == "error: 2 problems in the scenario:"
     assert lines[1:] == [
-        f"  {path}: me: error: OnlyME.fmu has no Co-Simulation interface (only Model "
-        "Exchange); this master steps Co-Simulation FMUs: export it for Co-Simulation",
         f"  {path}: old: error: Old.fmu is an FMI 1.0 FMU; this master runs FMI 2.0 and 3.0 "
         "Co-Simulation FMUs",
         f"  {path}: win: error: WinOnly.fmu cannot run on this machine (Linux x86_64): it has "

@@ -50,8 +50,11 @@ def paper_loop(fmu_dir, wiring, steps, h=1e-4, fmi3=False):
             slave.enterInitializationMode()
         slaves[inst] = slave
         variables[inst] = {v.name: v.valueReference for v in md.modelVariables}
+        # not the FMI 2.0 FMUs' der(<state>) variables (Model Exchange's; the FMI 3.0 FMUs are
+        # Co-Simulation only and have none), so the two runs compare name for name
         reals[inst] = [v.valueReference for v in md.modelVariables
-                       if v.type in ("Real", "Float64") and v.causality != "independent"]
+                       if v.type in ("Real", "Float64") and v.causality != "independent"
+                       and not v.name.startswith("der(")]
     for slave in slaves.values():
         slave.exitInitializationMode()
     links = []

@@ -171,6 +171,14 @@ def _block(name, spec, err) -> Block | None:
             err(f"{name}.fmi_version", f"is for the built-in blocks ({fmu!r} is a file: it "
                 "says which standard it is)")
             version = None
+    interface, solver = _model_exchange(name, spec, err)
+    return Block(name, fmu, dict(params), tuple(nof),
+                 fmi_version=str(version) if version is not None else "",
+                 interface=interface, solver=solver)
+
+
+def _model_exchange(name, spec, err) -> tuple[str, dict]:
+    """A block's ``interface`` ("cs", "me" or unset) and ``solver`` table (checked)."""
     interface = spec.get("interface", "")
     if interface not in ("", "cs", "me"):
         err(f"{name}.interface", f"must be \"cs\" (Co-Simulation) or \"me\" (Model "
@@ -189,6 +197,4 @@ def _block(name, spec, err) -> Block | None:
         except ValueError as exc:
             err(f"{name}.solver", str(exc))
             solver = {}
-    return Block(name, fmu, dict(params), tuple(nof),
-                 fmi_version=str(version) if version is not None else "",
-                 interface=interface, solver=dict(solver))
+    return interface, dict(solver)
