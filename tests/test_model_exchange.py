@@ -116,6 +116,41 @@ def test_derivative_variables_are_the_right_hand_side(fmu_dir):
         shutil.rmtree(unzip, ignore_errors=True)
 
 
+def test_a_cs_instance_reads_der_with_its_outputs_at_the_state_of_now(fmu_dir):
+    """A Co-Simulation host that reads every variable at once, der() among them (libcosim
+    does), gets the values after the steps the C kernel made, and der(x) = v cos(theta),
+    der(theta) = omega of them (it read zeros, the values before the first step)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    path = fmu_dir / "TrackedRobot.fmu"
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    unzip = extract(str(path))
+    try:
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="r")
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([vr["tau_l"], vr["omega0"]], [1.0, 0.5])
+        fmu.exitInitializationMode()
+        names = ("x", "theta", "v", "omega")
+        for k in range(3):
+            fmu.doStep(currentCommunicationPoint=k * 0.01, communicationStepSize=0.01)
+            alone = fmu.getReal([vr[n] for n in names])
+            both = fmu.getReal([vr[n] for n in names] + [vr["der(x)"], vr["der(theta)"]])
+            assert both[:4] == alone and alone[2] != 0.0
+            x, theta, v, omega = alone
+            (xi,) = fmu.getReal([vr["xi"]])
+            assert both[4] == v * math.cos(theta) - xi * math.sin(theta)
+            assert both[5] == omega
+        fmu.terminate()
+        fmu.freeInstance()
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)
+
+
 def _logged_model(path, kind, messages=None):
     """An instance of ``path`` (fmpy's FMU2Model or FMU2Slave) whose messages are kept (in
     ``messages``, where given)."""

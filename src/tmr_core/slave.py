@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 import sys
+from functools import partial
 from types import MethodType
 from xml.etree.ElementTree import Element
 
@@ -234,7 +235,13 @@ class BlockSlave(InputRamps, ModelExchangeHooks, Fmi2Slave):
         self._dirty = self._me_stale = self._me_derivatives_stale = True
 
     def _tmr_real_getter(self, vrs):
-        """A function of no arguments returning the values of ``vrs`` (for tmr-fmi2)."""
+        """A function of no arguments returning the values of ``vrs`` (for tmr-fmi2).  Where
+        ``vrs`` holds a ``der(<state>)`` variable, :meth:`get_real` itself: the derivatives are
+        computed at the state of now, which a C kernel holds (a CS host reading every
+        variable, as libcosim does, would otherwise read the values before the kernel's
+        steps)."""
+        if self.STATE_NAMES and max(vrs, default=-1) > len(self.vars):
+            return partial(self.get_real, vrs)
         return MethodType(self._accessor_for(vrs, "get"), self)
 
     def _tmr_real_setter(self, vrs):
