@@ -65,6 +65,10 @@ def cmd_validate(args):
           f"{steps} from {exp.start:g} to {exp.stop:g} s, "
           f"recording {len(checked.record)} variables {every}")
     print(describe_order(checked))
+    if exp.ode_solver:
+        from .fmu.ode_group import describe_ode
+
+        print(describe_ode(checked))
     return 0
 
 

@@ -42,6 +42,7 @@ from .algorithm import (EXTRAPOLATED, HELD, HELD_NEXT, INTERPOLATED, Algorithm, 
                         describe_order)
 from .fmu import FMUCache, FMUCallError
 from .fmu.model_exchange import solver_settings
+from .fmu.ode_group import ODEGroup, ODESettings
 from .progress import Progress  # noqa: F401 (the progress line, for the runs and sweeps)
 from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, SignalWatch,
                         TimeLimit, TimeLimitWatch)
@@ -180,6 +181,7 @@ class Execution:
         self.algorithm = for_scenario(checked)
         #: the FMU instances by block name, while the run lasts
         self.instances = {}
+        self.ode = None  # the Model Exchange blocks as one ODE (tmr_cosim.fmu.ode_group)
         #: the recorded columns (``block.port``), known once the plan is laid out
         self.columns: list = []
         #: the run record (what run.json holds), also without an output folder
@@ -355,15 +357,21 @@ class Execution:
     def _instantiate(self):
         sc = self.checked.scenario
         exp = sc.experiment
+        settings = ODESettings.of(exp)
+        self.ode = ODEGroup(settings, exp.stop) if settings else None
         for name in self.checked.order:
             iface = self.checked.interfaces[name]
             asked = asked_inputs(self.checked, name) if iface.fmi3 else []
+            solver = self.ode if self.ode is not None and iface.kind == "me" else \
+                solver_settings(sc.block(name))
             inst = self.cache.instantiate(name, self.checked.paths[name], self.echo_log, iface,
                                           asked, intermediate_update_address() if asked else None,
-                                          solver_settings(sc.block(name)))
+                                          solver)
             self.instances[name] = inst
             inst.setup(exp.start, exp.stop)
             inst.set_parameters(sc.block(name).parameters)
+        if self.ode is not None:
+            self.ode.wire(sc.connections)
 
     def _free(self):
         self.algorithm.release()  # its pointers die with the instances
@@ -454,6 +462,9 @@ class Execution:
                     next(iter(said.values()))
         me = {n: dict(i.settings.describe(), **i.counts) for n, i in self.instances.items()
               if getattr(i, "settings", None) is not None}
+        if self.ode is not None:  # the one ODE: its solver, blocks, work
+            me["ode"] = dict(self.ode.settings.describe(), blocks=self.ode.names,
+                             external_inputs=self.ode.external, **self.ode.counts)
         if me:  # the Model Exchange blocks: their solver and its work
             meta["model_exchange"] = me
         if self.integral_spec or self.peak_spec:

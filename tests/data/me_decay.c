@@ -2,7 +2,8 @@
  * from the standard: x' = -k x from x0, with a time event at t_event where x is set back to
  * x0, and a state event where x crosses `threshold` downward (the output `crossings` counts
  * them).  `mode` makes it misbehave on purpose: 1 its derivative is NaN from t_event on, 2 its
- * event iteration at t_event never settles, 3 it asks to terminate at t_event.
+ * event iteration at t_event never settles, 3 it asks to terminate at t_event, 4 its derivative
+ * is x^2 (from x0 = 1 the solution 1/(1 - t) blows up at t = 1: a solver must give up).
  * Value references: 0 x (state), 1 der(x), 2 k, 3 x0, 4 t_event, 5 threshold, 6 crossings
  * (Real output), 7 mode (Integer parameter), 8 u (Real input, added to the derivative). */
 #include <math.h>
@@ -70,6 +71,8 @@ static double deriv(const M *m)
 {
     if (m->mode == 1 && m->t >= m->t_event)
         return NAN;
+    if (m->mode == 4)
+        return m->x * m->x;
     return -m->k * m->x + m->u;
 }
 

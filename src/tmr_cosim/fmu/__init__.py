@@ -88,6 +88,10 @@ class FMUCache:
             return TableInstance(name, iface)
         if iface.kind == "me":
             from .model_exchange import MEInstance
+            from .ode_group import GroupMember, ODEGroup
+
+            if isinstance(solver, ODEGroup):
+                return GroupMember(name, iface, self.unzip_dir(path), echo_log, solver)
 
             return MEInstance(name, iface, self.unzip_dir(path), echo_log, solver)
         if iface.fmi3:

@@ -44,9 +44,10 @@ MAX_EVENT_ITERATIONS = 100
 class MEFailure(Exception):
     """A failure inside the integration of one step: the FMI function and what happened."""
 
-    def __init__(self, function: str, message: str, status: int = 3):
+    def __init__(self, function: str, message: str, status: int = 3, block: str | None = None):
         super().__init__(message)
-        self.function, self.status = function, status
+        #: the one ODE's failures: the block whose call failed ("": the solver's own)
+        self.function, self.status, self.block = function, status, block
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,8 @@ from .problems import Problem, ScenarioError
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 INTERPOLATIONS = ("linear", "none")
+#: the one ODE's solvers ("": no ODE; tmr_cosim.fmu.ode_group.ODE_SOLVERS)
+ODE_SOLVERS = ("", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA", "cvode")
 
 
 #: the most communication steps a run may have where $TMR_MAX_STEPS does not say
@@ -76,6 +78,19 @@ class Experiment:
                                "step_min", "stepMin", "s", optional=True)
     step_max: float = _setting(0.0, "step control: the largest step (0: 5 step)", "step_max",
                                "stepMax", "s", optional=True)
+
+    #: the Model Exchange blocks as one ODE (tmr_cosim.fmu.ode_group): its solver and settings
+    ode_solver: str = _setting(
+        "", "Model Exchange blocks (interface = \"me\") as one ODE, integrated by this solver: "
+        "scipy's RK45 (ode45), RK23, DOP853, Radau, BDF, LSODA, or cvode (empty: each on the "
+        "communication grid with its own solver)", "ode_solver", "odeSolver",
+        choices=ODE_SOLVERS, optional=True)
+    ode_rtol: float = _setting(1e-3, "the one ODE's relative tolerance", "ode_rtol", "odeRtol",
+                               optional=True)
+    ode_atol: float = _setting(1e-6, "the one ODE's absolute tolerance", "ode_atol", "odeAtol",
+                               optional=True)
+    ode_max_step: float = _setting(0.0, "the one ODE's longest solver step (0: no limit)",
+                                   "ode_max_step", "odeMaxStep", "s", optional=True)
 
     def __post_init__(self):
         problems = [(k, m) for k, v in vars(self).items() for m in [setting_problem(k, v)] if m]

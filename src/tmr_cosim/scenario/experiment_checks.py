@@ -38,6 +38,27 @@ def check_experiment(exp, err, origins):
         blame("experiment.stop", f"stop - start = {exp.stop - exp.start!r} s is not a whole "
               f"number of steps of {exp.step!r} s", "stop", "step", "start")
     _step_control_settings(exp, blame, step_ok)
+    _ode_settings(exp, blame)
+
+
+def _ode_settings(exp, blame):
+    """The one ODE's tolerances, and what it cannot be combined with."""
+    for key in ("ode_rtol", "ode_atol"):
+        if not getattr(exp, key) > 0:
+            blame(f"experiment.{key}", f"{getattr(exp, key)!r} must be a positive number", key)
+    if exp.ode_max_step < 0:
+        blame("experiment.ode_max_step", f"{exp.ode_max_step!r} must not be negative (0: no "
+              "limit)", "ode_max_step")
+    if not exp.ode_solver:
+        return
+    if exp.step_control:
+        blame("experiment.ode_solver", "the one ODE runs on the fixed communication grid; it "
+              "cannot be combined with the step control (step_tolerance)", "ode_solver",
+              "step_tolerance")
+    if exp.algorithm != "gauss-seidel":
+        blame("experiment.ode_solver", "the one ODE evaluates its blocks in the Gauss-Seidel "
+              "order (a topological order of the direct feedthrough); it needs algorithm = "
+              "\"gauss-seidel\"", "ode_solver", "algorithm")
 
 
 def _output_interval(exp, blame, step_ok):
