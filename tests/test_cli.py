@@ -142,7 +142,9 @@ def test_paper_report_on_a_short_horizon(tmp_path):
     text = (out / "report.md").read_text()
     for needle in ("Table 4", "Table 5", "2.003 s", "znn", "estimation", "Step-size study",
                    "These runs stop at 0.05 s", "With track motors",
-                   "| time a motor limit acted [s] | – | "):
+                   "| time a motor limit acted [s] | – | ", "| FTESO ode45 |",
+                   "## The paper's solver against tighter tolerances",
+                   "| paper (ode45, rtol 1e-3) | 5.287e-04 |"):
         assert needle in text
     # the unlimited-torque column is the FTESO run of Table 4 (two paths to one number)
     data = json.loads((out / "data.json").read_text())
@@ -151,6 +153,10 @@ def test_paper_report_on_a_short_horizon(tmp_path):
     assert unlimited["iae_znn_v"] == data["cases"]["FTESO"][last]["integrals"]["znn_v"]["IAE"]
     motors = data["motors"]["default motors, applied torques fed back"]["metrics"]
     assert 0 < motors["time_saturated"] <= 0.05
+    # the ode45 column: every block a Model Exchange FMU, one ODE under RK45 at rtol 1e-3
+    ode = data["cases"]["FTESO"]["ode45"]
+    assert ode["rhs_evaluations"] > 0 and ode["step"] == 1e-3
+    assert [r["rtol"] for r in data["solver_study"]] == [1e-3, 1e-5, 1e-7, 1e-9]
     assert (out / "figures" / "step_study.png").is_file()
     assert (out / "figures" / "noise_free" / "errors.png").is_file()
 

@@ -417,3 +417,56 @@ def test_the_scenario_file_keeps_the_me_settings():
     again = parse(sc.to_toml(), "x.toml")
     assert again.block("r").interface == "me"
     assert again.block("r").solver == {"method": "cvode", "rtol": 1e-08}
+
+
+# ------------------------------------------------------------------ third-party ME hosts
+HOSTS = Path.home() / ".cache" / "tmr-hosts"
+FMUSIM = HOSTS / "fmusim" / "bin" / "fmusim"
+FMUCHECK = HOSTS / "fmucheck" / "fmuCheck.linux64"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FMUSIM.is_file(), reason="fmusim is not built "
+                    "(../shared/hosts/build-fmusim.sh)")
+@pytest.mark.parametrize("block", ME_BLOCKS)
+def test_fmusim_runs_each_block_as_me_like_fmpy(fmu_dir, tmp_path, block):
+    """Reference-FMUs' fmusim --interface-type me (Euler, 1 ms, PATH only) against fmpy's
+    simulate_fmu(fmi_type="ModelExchange", solver="Euler") with the same step: the same
+    values to round-off; both with the FMU's start values and zero inputs."""
+    import csv
+
+    from fmpy import simulate_fmu
+
+    path = fmu_dir / f"{block}.fmu"
+    out = tmp_path / "fmusim.csv"
+    r = subprocess.run([str(FMUSIM), "--interface-type", "me", "--solver", "euler",
+                        "--stop-time", "0.1", "--output-interval", "1e-3", "--output-file",
+                        str(out), str(path)], capture_output=True, text=True,
+                       env={"PATH": "/usr/bin:/bin"}, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    with open(out) as f:
+        rows = list(csv.reader(f))
+    ours = simulate_fmu(str(path), fmi_type="ModelExchange", solver="Euler", step_size=1e-3,
+                        stop_time=0.1, output_interval=1e-3, record_events=False)
+    header = [h.strip('"') for h in rows[0]]
+    assert len(rows) - 1 == len(ours) == 101
+    for j, name in enumerate(header[1:], 1):
+        theirs = np.array([float(row[j]) for row in rows[1:]])
+        assert np.allclose(theirs, ours[name], rtol=1e-12, atol=1e-14), name
+    if block == "TrackedRobot":  # zero torques from rest: only the offset xi moves it
+        assert np.allclose(ours["y"], 0.01 * ours["time"], rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FMUCHECK.is_file(), reason="fmuCheck is not built "
+                    "(../shared/hosts/build-fmucheck.sh)")
+@pytest.mark.parametrize("block", ME_BLOCKS)
+def test_the_compliance_checker_runs_each_block_as_me_clean(fmu_dir, tmp_path, block):
+    r = subprocess.run([str(FMUCHECK), "-k", "me", "-s", "0.5", "-h", "0.01", "-o",
+                        str(tmp_path / "out.csv"), str(fmu_dir / f"{block}.fmu")],
+                       capture_output=True, text=True, env={"PATH": "/usr/bin:/bin"},
+                       timeout=300)
+    text = r.stdout + r.stderr
+    assert r.returncode == 0, text
+    assert "Simulation finished successfully at time 0.5" in text
+    assert "\t0 Warning(s)\n\t0 Error(s)" in text, text[-2000:]

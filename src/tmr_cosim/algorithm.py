@@ -32,7 +32,11 @@ from .plan import (DO_STEP, FAILURES, FAILURES3, NON_FINITE, TERMINATED, BlockPl
 #: how an input moves over a step (:func:`coupling`)
 HELD, HELD_NEXT, INTERPOLATED, EXTRAPOLATED = "held", "held-next", "interpolated", \
     "extrapolated"
-_WHEN = {HELD: "held at its value at t_k",
+#: between two blocks of the one ODE (tmr_cosim.fmu.ode_group): the source's value at every
+#: right-hand side the solver evaluates
+CONTINUOUS = "continuous"
+_WHEN = {CONTINUOUS: "continuous (one ODE: at every right-hand side of its solver)",
+         HELD: "held at its value at t_k",
          HELD_NEXT: "held at its value at t_k+1 (the source stepped first)",
          INTERPOLATED: "interpolated from its values at t_k and t_k+1",
          EXTRAPOLATED: "extrapolated from its values at t_k-1 and t_k"}
@@ -47,7 +51,8 @@ def coupling(checked) -> dict:
     ``canInterpolateInputs``).  With ``"linear"``, into an FMU that does: ``interpolated``
     where the source steps earlier in the Gauss-Seidel order (the input follows the line from
     the source's value at t_k to its value at t_k+1), ``extrapolated`` where it steps later, or
-    under Jacobi (the line through t_k-1 and t_k).
+    under Jacobi (the line through t_k-1 and t_k).  Between two blocks of the one ODE
+    (``ode_solver``): ``continuous``.
 
     The FMI calls, before the block's ``fmi2DoStep(t_k, h)``: ``fmi2SetReal`` gives the input
     its value at t_k (the source's output at t_k), and ``fmi2SetRealInputDerivatives`` (order
@@ -59,7 +64,12 @@ def coupling(checked) -> dict:
     exp = sc.experiment
     pos = {n: i for i, n in enumerate(checked.order)}
     kinds = {}
+    ode = {n for n, i in checked.interfaces.items() if i.kind == "me"} if exp.ode_solver \
+        else set()
     for c in sc.connections:
+        if c.src in ode and c.dst in ode:
+            kinds[c] = CONTINUOUS
+            continue
         earlier = exp.algorithm != "jacobi" and pos[c.src] < pos[c.dst]
         if exp.input_interpolation != "linear" or not ramps(checked, c) or \
                 not is_float64(checked, c.src, c.src_port):

@@ -59,9 +59,10 @@ class ContinuousLoop:
         return dz
 
     def run(self, stop=None, method="DOP853", rtol=1e-9, atol=1e-11, record_dt=None,
-            indices=False):
+            indices=False, max_step=None):
         """Solve; return ``(results, info)`` with the recorded columns and the solver's cost.
 
+        ``max_step``: the solver's longest step (None: scipy's default, no limit).
         ``indices=True`` integrates IAE and ITAE of the ZNN and estimation errors as extra
         states (exact to the solver's tolerance, unlike a sum over the recorded grid);
         they are returned in ``info["indices"]``.
@@ -77,8 +78,9 @@ class ContinuousLoop:
             z0 = z0 + (0.0,) * 8
         self.evaluations = 0
         wall = _time.perf_counter()
+        extra = {"max_step": max_step} if max_step else {}
         sol = solve_ivp(self.rhs, (c.start, stop), z0, method=method, rtol=rtol, atol=atol,
-                        t_eval=t_eval)
+                        t_eval=t_eval, **extra)
         wall = _time.perf_counter() - wall
         if not sol.success:
             raise RuntimeError(f"solve_ivp ({method}) failed: {sol.message}")

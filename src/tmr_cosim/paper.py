@@ -26,10 +26,13 @@ from .results import read_results
 from .load import read
 from .outdir import RunFolder, write_json, write_text
 from .scenario import check
+from .ode_study import format_study as format_solver_study, tolerance_study
 from .study import COUPLINGS, LABEL, format_study, plot_study, step_study
 
 PAPER_TABLE5 = {"noise-free": (1.11, 1.689), "noisy": (1.115, 1.693)}
 CONT = dict(method="RK45", rtol=1e-7, atol=1e-9)   # verified in the report
+#: the report's solver study: continuous.py under RK45 from the paper's rtol to a tight one
+SOLVER_STUDY_RTOLS = (1e-3, 1e-5, 1e-7, 1e-9)
 INTEGRALS = table4_integrals()
 KEYS = (("IAE", "v", "IAE_v"), ("IAE", "omega", "IAE_omega"), ("ITAE", "v", "ITAE_v"),
         ("ITAE", "omega", "ITAE_omega"))
@@ -73,6 +76,40 @@ def _cosim(sc, out, label, coupling, quiet):
     return res, summary
 
 
+def as_one_ode(sc):
+    """``sc`` with every block as its Model Exchange FMU, integrated as one ODE with the
+    paper's solver (scenarios/paper_ode.toml's settings: RK45 at rtol 1e-3, atol 1e-6, steps
+    of at most 2.4 s, on a 1 ms grid)."""
+    from dataclasses import replace
+
+    ode = read(locations.scenarios_dir() / "paper_ode.toml").experiment
+    sc = replace(sc, blocks=tuple(replace(b, interface="me") for b in sc.blocks))
+    return sc.with_overrides(step=ode.step, ode_solver=ode.ode_solver, ode_rtol=ode.ode_rtol,
+                             ode_atol=ode.ode_atol, ode_max_step=ode.ode_max_step)
+
+
+def _ode45(sc, out, label, quiet):
+    """The case as one ODE of ME FMUs under the paper's solver, its Table 4 integrals summed
+    by the master on the 1 ms grid."""
+    sc = as_one_ode(sc)
+    cache = FMUCache()
+    _say(quiet, f"[{label}] one ODE of ME FMUs, {sc.experiment.ode_solver} rtol "
+         f"{sc.experiment.ode_rtol:g} ...")
+    try:
+        r = Execution(check(sc, cache), out / "runs" / f"{label.replace(' ', '_')}_ode45",
+                      cache=cache, quiet=True, integrals=INTEGRALS, threshold=THRESHOLD,
+                      overwrite=True).run()
+    finally:
+        cache.cleanup()
+    ode = r.meta["model_exchange"]["ode"]
+    res = read_results(r.results, max_rows=50_000)
+    return {"step": sc.experiment.step, "wall_time_s": r.wall_time, "integrals": r.integrals,
+            "rhs_evaluations": ode["derivatives"], "solver_steps": ode["steps"],
+            "settle_level": {ch: float(np.median(np.abs(
+                res[f"controller.e_{ch}"][int(0.9 * len(res)):]))) for ch in ("v", "omega")},
+            "last_above": {ch: r.integrals[f"znn_{ch}"]["last_above"] for ch in ("v", "omega")}}
+
+
 def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False, couplings=COUPLINGS,
               force=False) -> Path:
     """The report; ``couplings``: the co-simulations to run (held ``none``, interpolated
@@ -99,6 +136,7 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
         for coupling in couplings:
             res, case[coupling] = _cosim(sc, out, label, coupling, quiet)
             by_coupling[LABEL[coupling]] = res
+        case["ode45"] = _ode45(sc, out, label, quiet)
         runs[label] = res
         if label == "FTESO":
             plot_overview(by_coupling, figs / "overview.png",
@@ -123,6 +161,8 @@ def _run_paper(out, stop, study_stop, quiet, couplings) -> Path:
 
     sc = read(locations.scenarios_dir() / "paper.toml")
     data["continuous_check"] = _continuous_check(sc, stop)
+    data["solver_study"] = tolerance_study(sc, stop, SOLVER_STUDY_RTOLS,
+                                           say=None if quiet else print)
 
     _say(quiet, f"step-size study over {study_stop:g} s ...")
     steps = [1e-3, 5e-4, 2.5e-4, 1e-4, 5e-5, 2.5e-5]
@@ -292,8 +332,12 @@ def _intro(data) -> list:
          "input interpolation (`\"linear\"`: the observer's measurement and the robot's "
          "disturbance on the line between their sources' values at t_k and t_k+1, the torques "
          "on the line through t_k-1 and t_k). Continuous: the loop as one ODE, solve_ivp "
-         f"{CONT['method']} rtol {CONT['rtol']:g}. Indices integrated over 0..{stop:g} s; the "
-         "paper's over 0..120 s.", ""]
+         f"{CONT['method']} rtol {CONT['rtol']:g}. ode45: the paper's own numerical setup, "
+         "every block as its Model Exchange FMU and the loop one ODE that the master hands to "
+         "RK45 (Dormand-Prince, ode45's method) at the paper's rtol 1e-3 (atol 1e-6 and steps "
+         "of at most 2.4 s, which the paper does not give: ode45's and Simulink's defaults; "
+         "scenarios/paper_ode.toml), its indices summed on the 1 ms grid. Indices integrated "
+         f"over 0..{stop:g} s; the paper's over 0..120 s.", ""]
     if stop < 120:
         L += [f"**These runs stop at {stop:g} s**, the paper's at 120 s: ITAE grows with the "
               "horizon, so compare orders of magnitude and the ranking, not values. "
@@ -302,11 +346,16 @@ def _intro(data) -> list:
 
 
 def _columns(data) -> list:
-    return [_cosim_label(c) for c in data["couplings"]] + ["continuous", "paper"]
+    return [_cosim_label(c) for c in data["couplings"]] + ["ode45", "continuous", "paper"]
+
+
+def _runs(data) -> list:
+    """The cases' runs shown before the continuous loop: the co-simulations, the one ODE."""
+    return list(data["couplings"]) + ["ode45"]
 
 
 def _table4(data) -> list:
-    couplings, cols = data["couplings"], _columns(data)
+    couplings, cols = _runs(data), _columns(data)
     L = ["## Table 4: observer indices", "",
          "Two readings of the paper's e_c: the ZNN error z_c - z_hat (`znn`) and the "
          "estimation error z - z_hat (`estimation`).", "",
@@ -328,7 +377,7 @@ def _table4(data) -> list:
 
 
 def _table5(data, bound) -> list:
-    couplings, cols, stop = data["couplings"], _columns(data), data["stop"]
+    couplings, cols, stop = _runs(data), _columns(data), data["stop"]
     L = ["", f"## Table 5: time for the velocity tracking error to reach and stay below "
          f"{THRESHOLD:g}", "",
          f"Theoretical bound (eq. 27, computed from γ, g₁, g₂, l₁, l₂): **{bound:.4g} s**. "
@@ -348,6 +397,12 @@ def _table5(data, bound) -> list:
     return L
 
 
+def _paper_study_row() -> str:
+    t4, t5 = PAPER_TABLE4["FTESO"], PAPER_TABLE5["noise-free"]
+    return (f"| paper (ode45, rtol 1e-3) | {t4['IAE_v']:.3e} | {t4['IAE_omega']:.3e} | "
+            f"{t4['ITAE_v']:.3e} | {t4['ITAE_omega']:.3e} | – | {t5[0]:g} s | {t5[1]:g} s | – |")
+
+
 def _continuous_and_study(data, study_text) -> list:
     cc = data["continuous_check"]
     return [
@@ -361,6 +416,12 @@ def _continuous_and_study(data, study_text) -> list:
         + ". The fractional powers make the right-hand side non-Lipschitz at zero "
           "innovation, so every method needs many small steps; RK45 at the stated "
           "tolerance was the fastest that agreed with the tight run.", "",
+        "## The paper's solver against tighter tolerances", "",
+        "continuous.py's loop (the same equations as the one ODE of FMUs, equal to it to "
+        "round-off under the same solver) under RK45 from the paper's rtol 1e-3 down, atol "
+        "1e-3 rtol, steps of at most 2.4 s, the indices integrated as extra states, FTESO "
+        f"noise-free, 0..{data['stop']:g} s (`python -m tmr_cosim.ode_study`):", "",
+        format_solver_study(data["solver_study"], _paper_study_row()), "",
         f"## Step-size study (sampled loop against the continuous loop, "
         f"{data['study']['stop']:g} s)",
         "", "```", study_text, "```", "", "![step study](figures/step_study.png)", "",
