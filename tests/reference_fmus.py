@@ -149,3 +149,67 @@ def compare_with_inputs(version: int, model: str, fmu: Path, root: Path) -> Outc
         note += f"; differs in {', '.join(bad)}"
     return Outcome(version, f"{model} (with {model}_in.csv)", "differs" if bad else "equal",
                    columns, len(run.data), largest, note)
+
+
+#: how the master integrates a Reference-FMU's Model Exchange interface, and fmpy's twin
+ME_WAYS = {
+    "euler": ('solver = { method = "euler" }', dict(solver="Euler")),
+    "cvode": ('solver = { method = "cvode", rtol = 1e-6 }', dict(solver="CVode",
+                                                                 relative_tolerance=1e-6)),
+    "one ODE (cvode)": (None, dict(solver="CVode", relative_tolerance=1e-6)),
+}
+
+
+def _me_scenario(fmu: Path, step: float, stop: float, way: str):
+    from tmr_cosim.scenario import parse
+
+    block, _ = ME_WAYS[way]
+    ode = 'ode_solver = "cvode"\node_rtol = 1e-6\node_atol = 1e-6\n' if block is None else ""
+    text = (f'name = "ref_me"\nconnections = []\n[experiment]\nstep = {step!r}\n'
+            f"stop = {stop!r}\n{ode}"
+            f'[blocks.m]\nfmu = "{fmu}"\ninterface = "me"\n' + (f"{block}\n" if block else ""))
+    return parse(text, str(fmu.with_suffix(".toml")))
+
+
+def compare_me(model: str, fmu: Path, root: Path, way: str) -> Outcome | None:
+    """An FMI 2.0 Reference-FMU's Model Exchange interface through the master (``way``: a
+    key of :data:`ME_WAYS`) against fmpy's ``simulate_fmu(fmi_type="ModelExchange")`` with the
+    same solver, step and stop (events not recorded apart); None where it has no ME
+    interface.  The note gives the largest difference to the published ``_out.csv`` too."""
+    import contextlib
+    import io
+    import warnings
+
+    import tmr_cosim
+    from fmpy import simulate_fmu
+    from tmr_cosim.fmu import FMUCache, UnsupportedFMU
+    from tmr_cosim.results import read_results
+
+    try:
+        iface = FMUCache().interface(fmu, "me")
+    except UnsupportedFMU:
+        return None
+    published = read_results(root / "src" / model / f"{model}_out.csv")
+    de = iface.default_experiment
+    step = float(de.stepSize) if de is not None and de.stepSize else \
+        _published_step(published["time"])
+    stop = float(published["time"][-1])
+    try:
+        run = tmr_cosim.simulate(_me_scenario(fmu, step, stop, way), build=False)
+    except tmr_cosim.RunError as exc:
+        return Outcome(2, model, "failed", note=str(exc).splitlines()[0])
+    _, options = ME_WAYS[way]
+    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+        warnings.simplefilter("ignore")
+        theirs = simulate_fmu(str(fmu), fmi_type="ModelExchange", step_size=step,
+                              stop_time=stop, output_interval=step, record_events=False,
+                              **options)
+    ours = run.data
+    n = min(len(ours), len(theirs))
+    columns, largest, bad = _compare_columns(ours[:n], theirs[:n])
+    _, to_published, _ = _compare_columns(ours[:min(n, len(published))],
+                                          published[:min(n, len(published))])
+    note = f"largest difference to the published results {to_published:.3g}"
+    if len(ours) != len(theirs):
+        note += f"; {len(ours)} rows, fmpy {len(theirs)}"
+    return Outcome(2, model, "equal" if not bad else "differs", columns, n, largest, note)

@@ -36,3 +36,24 @@ def test_feedthrough_fed_by_its_input_table_matches_fmpy(version):
     got = set(outcome.note.split("differs in ")[1].split(", ")) if "differs in" in \
         outcome.note else set()
     assert got == differs, outcome
+
+
+ME_CASES = [(m, f) for v, m, f in CASES if v == 2]
+
+
+@pytest.mark.parametrize("model, fmu", ME_CASES, ids=[m for m, _ in ME_CASES])
+def test_each_me_reference_fmu_through_the_master_as_fmpy_runs_it(model, fmu):
+    """Model Exchange, FMI 2.0: fixed-step Euler on the model's step equals fmpy's Euler bit
+    for bit; CVODE at rtol 1e-6, on the communication grid and as one ODE, agrees with fmpy's
+    CVode to 1e-4 (the tolerance; BouncingBall's bounce times are located by each run's own
+    root finding); the master's two paths (a block on the grid, one ODE) are as far from
+    fmpy as each other (both restart CVODE at every event)."""
+    euler = ref.compare_me(model, fmu, ROOT, "euler")
+    if euler is None:
+        pytest.skip(f"{model} has no Model Exchange interface")
+    assert euler.result == "equal" and euler.largest == 0.0 and euler.columns >= 1, euler
+    cvode = ref.compare_me(model, fmu, ROOT, "cvode")
+    one = ref.compare_me(model, fmu, ROOT, "one ODE (cvode)")
+    for outcome in (cvode, one):
+        assert outcome.result in ("equal", "differs") and outcome.largest <= 1e-4, outcome
+    assert one.largest == cvode.largest, (one, cvode)
