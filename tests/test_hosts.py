@@ -209,8 +209,8 @@ def reference_run(fmu_dir, wiring):
 def test_fmpy_on_another_python_runs_every_fmu_to_the_same_bits(minor, fmu_dir, wiring,
                                                                 reference_run,
                                                                 tmp_path_factory):
-    """A venv of CPython 3.x with fmpy: simulate_fmu of every FMU for 0.1 s and the paper's
-    loop through fmpy's API, equal to this Python's results to the last bit; the FMI 3.0
+    """A venv of CPython 3.x with fmpy: simulate_fmu of every FMU for 0.1 s (Co-Simulation,
+    and Model Exchange with Euler and CVode) and the paper's loop through fmpy's API, equal to this Python's results to the last bit; the FMI 3.0
     FMUs too (equal to the FMI 2.0 ones' results)."""
     exe = PYTHONS.get(minor)
     if not exe:
@@ -227,6 +227,10 @@ def test_fmpy_on_another_python_runs_every_fmu_to_the_same_bits(minor, fmu_dir, 
     got = _fmpy_run(str(venv / "bin" / "python"), fmu_dir, wiring)
     assert got["python"].startswith(f"3.{minor}.")
     assert got["simulate_fmu"] == reference_run["simulate_fmu"]
+    # every block but the motors as Model Exchange, fmpy's Euler and CVode: the same bits
+    assert set(reference_run["model_exchange"]) == {
+        f"{b} {solver}" for b in BLOCKS if b != "TrackMotors" for solver in ("Euler", "CVode")}
+    assert got["model_exchange"] == reference_run["model_exchange"]
     assert got["loop"] == reference_run["loop"]
     # the FMI 3.0 FMUs in the same venv: the FMI 2.0 ones' bits (held inputs)
     got3 = _fmpy_run(str(venv / "bin" / "python"), fmu_dir, wiring, fmi3=True)

@@ -4,7 +4,8 @@ Usage: python fmpy_run.py FMU_DIR WIRING.json STEPS [3]
 
 Needs only the standard library and fmpy (it runs on CPython 3.10 to 3.13, in a venv made by
 the test).  Prints one JSON object: for every FMU, fmpy's ``simulate_fmu`` for 0.1 s (the last
-row, as ``float.hex``), and the paper's loop (WIRING.json: blocks and connections, written by
+row, as ``float.hex``), the FMI 2.0 FMUs' Model Exchange interfaces through fmpy's ME loop
+(Euler and CVode, 0.1 s), and the paper's loop (WIRING.json: blocks and connections, written by
 the test from scenarios/paper.toml) stepped by hand with fmpy's ``FMU2Slave``, Jacobi, held
 inputs, ``STEPS`` steps of 0.1 ms (every output at the end, as ``float.hex``).  With ``3``:
 the FMI 3.0 FMUs of FMU_DIR (``FMU3Slave``), the same loop; the values are comparable with the
@@ -28,6 +29,21 @@ def simulate_each(fmu_dir, names):
     for name in names:
         result = simulate_fmu(f"{fmu_dir}/{name}.fmu", stop_time=0.1)
         out[name] = hexes(result[-1].tolist())
+    return out
+
+
+def simulate_each_me(fmu_dir, names):
+    """Every FMU with a Model Exchange interface through fmpy's own ME loop for 0.1 s:
+    Euler at 1 ms and CVode (the last row of each)."""
+    out = {}
+    for name in names:
+        path = f"{fmu_dir}/{name}.fmu"
+        if read_model_description(path).modelExchange is None:
+            continue
+        for solver in ("Euler", "CVode"):
+            result = simulate_fmu(path, fmi_type="ModelExchange", solver=solver,
+                                  step_size=1e-3, stop_time=0.1, output_interval=1e-3)
+            out[f"{name} {solver}"] = hexes(result[-1].tolist())
     return out
 
 
@@ -90,6 +106,7 @@ def main():
     names = sorted(set(wiring["all"]))
     print(json.dumps({"python": sys.version.split()[0],
                       "simulate_fmu": simulate_each(fmu_dir, names),
+                      "model_exchange": {} if fmi3 else simulate_each_me(fmu_dir, names),
                       "loop": paper_loop(fmu_dir, wiring, steps, fmi3=fmi3)}))
 
 
