@@ -121,7 +121,9 @@ def test_info_lists_ports_units_defaults():
     assert "m           [kg]     Real    150      Mass; allowed: > 0" in r.stdout
     assert "rho3" in r.stdout and "depends on d_x, d_y" in r.stdout
     r = cli("info", "NoSuchThing")
-    assert r.returncode == 1 and "not a block" in r.stderr
+    assert r.returncode == 1 and "not a block" in r.stderr and "did you mean" not in r.stderr
+    r = cli("info", "FTSEO")  # a typo of a block's name gets the block (issue 38, item 8)
+    assert r.returncode == 1 and r.stderr.rstrip().endswith("no such file; did you mean FTESO?")
 
 
 @pytest.mark.slow

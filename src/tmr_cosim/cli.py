@@ -142,8 +142,12 @@ def cmd_info(args):
     else:
         path = Path(args.fmu)
         if not path.is_file():
+            import difflib
+
+            near = difflib.get_close_matches(args.fmu, names, n=1, cutoff=0.6)
+            hint = f"; did you mean {near[0]}?" if near else ""
             raise FileNotFoundError(f"{args.fmu}: not a block ({', '.join(names)}) and no "
-                                    "such file")
+                                    f"such file{hint}")
     print("\n".join(describe(read_any(path), path)))
     return 0
 

@@ -113,7 +113,8 @@ def source(name: str, iface, like: str) -> str:
     sets = "\n".join(f"        self.{v.name} = 0.0" for v in outputs) or "        pass"
     note = ("\n\nUnits this project's adapter does not know were left out: "
             + ", ".join(foreign) + ".") if foreign else ""
-    description = f"{name}: a new block with the ports of {iface.model_name} (replace this line)"
+    # ``info`` prints "NAME: description": the name is not repeated here
+    description = f"a new block with the ports of {iface.model_name} (replace this line)"
     return TEMPLATE.format(name=name, description=description, like=like,
                            model=iface.model_name, note=note, lines="\n".join(lines), sets=sets)
 
