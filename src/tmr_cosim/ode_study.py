@@ -21,21 +21,13 @@ import sys
 
 import numpy as np
 
-from .paper_model import THRESHOLD
+from .paper_model import settle_time
 
 #: the tolerances of the study (the paper's first)
 RTOLS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
 
 
-def _settle(t, e, threshold=THRESHOLD):
-    """``(the time after which |e| stays below threshold or None, the level at the end)``."""
-    above = np.nonzero(np.abs(e) >= threshold)[0]
-    level = float(np.median(np.abs(e[int(0.9 * len(e)):])))
-    if len(above) == 0:
-        return float(t[0]), level
-    if above[-1] == len(e) - 1:
-        return None, level
-    return float(t[above[-1] + 1]), level
+_settle = settle_time
 
 
 def one_run(cfg, stop, rtol, max_step=2.4, method="RK45") -> dict:

@@ -21,7 +21,7 @@ from .fmu import FMUCache
 from .master import Execution
 from .plot import plot_overlay, plot_overview, plot_results
 from .reference_model import LoopConfig
-from .paper_model import PAPER_TABLE4, THRESHOLD, table4_integrals
+from .paper_model import PAPER_TABLE4, THRESHOLD, settle_time, table4_integrals
 from .results import read_results
 from .load import read
 from .outdir import RunFolder, write_json, write_text
@@ -43,27 +43,16 @@ def _say(quiet, *args):
         print(*args, flush=True)
 
 
-def _settle(t, e, threshold=THRESHOLD):
-    """Time after which |e| stays below threshold, or None; and the level it settles at."""
-    above = np.nonzero(np.abs(e) >= threshold)[0]
-    level = float(np.median(np.abs(e[int(0.9 * len(e)):])))
-    if len(above) == 0:
-        return float(t[0]), level
-    if above[-1] == len(e) - 1:
-        return None, level
-    return float(t[above[-1] + 1]), level
+_settle = settle_time
 
 
-def _cosim(sc, out, label, coupling, quiet):
-    """One co-simulation with the Table 4 integrals (trapezoid rule over every step)."""
-    sc = sc.with_overrides(input_interpolation=coupling)
+def _run_case(sc, out, folder):
+    """One run of a case with the Table 4 integrals (the master's trapezoid rule over every
+    step), inside the report's claimed folder: ``(results, run, its summary)``."""
     cache = FMUCache()
-    _say(quiet, f"[{label}] co-simulation, {LABEL[coupling]}, h = {sc.experiment.step:g} s, "
-                f"{sc.experiment.stop:g} s ...")
     try:
-        r = Execution(check(sc, cache), out / "runs" / f"{label.replace(' ', '_')}_{coupling}",
-                      cache=cache, quiet=True, integrals=INTEGRALS, threshold=THRESHOLD,
-                      overwrite=True).run()  # inside the report's claimed folder
+        r = Execution(check(sc, cache), out / "runs" / folder, cache=cache, quiet=True,
+                      integrals=INTEGRALS, threshold=THRESHOLD, overwrite=True).run()
     finally:
         cache.cleanup()
     res = read_results(r.results, max_rows=50_000)
@@ -73,6 +62,15 @@ def _cosim(sc, out, label, coupling, quiet):
                    res[f"controller.e_{ch}"][int(0.9 * len(res)):]))) for ch in ("v", "omega")},
                "last_above": {ch: r.integrals[f"znn_{ch}"]["last_above"] for ch in
                               ("v", "omega")}}
+    return res, r, summary
+
+
+def _cosim(sc, out, label, coupling, quiet):
+    """One co-simulation of a case, held or interpolated."""
+    sc = sc.with_overrides(input_interpolation=coupling)
+    _say(quiet, f"[{label}] co-simulation, {LABEL[coupling]}, h = {sc.experiment.step:g} s, "
+                f"{sc.experiment.stop:g} s ...")
+    res, _, summary = _run_case(sc, out, f"{label.replace(' ', '_')}_{coupling}")
     return res, summary
 
 
@@ -92,22 +90,11 @@ def _ode45(sc, out, label, quiet):
     """The case as one ODE of ME FMUs under the paper's solver, its Table 4 integrals summed
     by the master on the 1 ms grid."""
     sc = as_one_ode(sc)
-    cache = FMUCache()
     _say(quiet, f"[{label}] one ODE of ME FMUs, {sc.experiment.ode_solver} rtol "
          f"{sc.experiment.ode_rtol:g} ...")
-    try:
-        r = Execution(check(sc, cache), out / "runs" / f"{label.replace(' ', '_')}_ode45",
-                      cache=cache, quiet=True, integrals=INTEGRALS, threshold=THRESHOLD,
-                      overwrite=True).run()
-    finally:
-        cache.cleanup()
+    _, r, summary = _run_case(sc, out, f"{label.replace(' ', '_')}_ode45")
     ode = r.meta["model_exchange"]["ode"]
-    res = read_results(r.results, max_rows=50_000)
-    return {"step": sc.experiment.step, "wall_time_s": r.wall_time, "integrals": r.integrals,
-            "rhs_evaluations": ode["derivatives"], "solver_steps": ode["steps"],
-            "settle_level": {ch: float(np.median(np.abs(
-                res[f"controller.e_{ch}"][int(0.9 * len(res)):]))) for ch in ("v", "omega")},
-            "last_above": {ch: r.integrals[f"znn_{ch}"]["last_above"] for ch in ("v", "omega")}}
+    return dict(summary, rhs_evaluations=ode["derivatives"], solver_steps=ode["steps"])
 
 
 def run_paper(out_dir, stop=120.0, study_stop=1.0, quiet=False, couplings=COUPLINGS,

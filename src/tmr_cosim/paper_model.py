@@ -127,6 +127,20 @@ PAPER_TABLE4 = {
 }
 
 
+def settle_time(t, e, threshold=THRESHOLD):
+    """``(the time after which |e| stays below threshold, or None; the level it settles at,
+    the median of |e| over the last tenth)``."""
+    import numpy as np
+
+    above = np.nonzero(np.abs(e) >= threshold)[0]
+    level = float(np.median(np.abs(e[int(0.9 * len(e)):])))
+    if len(above) == 0:
+        return float(t[0]), level
+    if above[-1] == len(e) - 1:
+        return None, level
+    return float(t[above[-1] + 1]), level
+
+
 def table4_integrals(observer="observer") -> dict:
     """The integrals of the paper's Table 4, both readings, for the master's on-the-fly sums."""
     return {"znn_v": ("controller.e_v", None), "znn_omega": ("controller.e_omega", None),

@@ -223,14 +223,18 @@ class MEInstance(FMUInstance):
         grid = self._t0 + k * h
         return grid if _close(grid, end) else end
 
+    def _advance(self, t, h):
+        """The integration over the step from ``t`` (MEFailure where it fails)."""
+        # RK4 ends at t + h, as this project's Co-Simulation blocks do; Euler and CVODE at the
+        # grid's next time (fmpy's rule)
+        end = t + h if self.settings.method == "rk4" else self._grid_end(t, h)
+        self._step = (t, end, h)
+        self._integrate(t, end)
+
     def _c_do_step(self, c, t, h, flag):
         try:
-            # RK4 ends at t + h, as this project's Co-Simulation blocks do; Euler and CVODE
-            # at the grid's next time (fmpy's rule)
-            end = t + h if self.settings.method == "rk4" else self._grid_end(t, h)
-            self._step = (t, end, h)
-            self._integrate(t, end)
-            return 2 if self._terminated is not None else 0
+            self._advance(t, h)
+            return 2 if self.terminated_at() is not None else 0
         except MEFailure as exc:
             self._failure = exc
             self.log.append(f"[error] {exc}")

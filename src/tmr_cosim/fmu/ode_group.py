@@ -494,20 +494,8 @@ class GroupMember(MEInstance):
     def _make_solver(self, t):
         return None
 
-    def _c_do_step(self, c, t, h, flag):
-        g = self.group
-        try:
-            end = self._grid_end(t, h)
-            g.advance(t, end)
-            return 2 if g.terminated is not None else 0
-        except MEFailure as exc:
-            self._failure = exc
-            self.log.append(f"[error] {exc}")
-            return 3 if exc.status < 3 else exc.status
-        except Exception as exc:
-            self._failure = MEFailure("fmi2DoStep", f"{type(exc).__name__}: {exc}")
-            self.log.append(f"[error] the one ODE: {type(exc).__name__}: {exc}")
-            return 3
+    def _advance(self, t, h):
+        self.group.advance(t, self._grid_end(t, h))
 
     def terminated_at(self):
         return self.group.terminated
