@@ -158,7 +158,7 @@ def test_paper_report_on_a_short_horizon(tmp_path):
     # the ode45 column: every block a Model Exchange FMU, one ODE under RK45 at rtol 1e-3
     ode = data["cases"]["FTESO"]["ode45"]
     assert ode["rhs_evaluations"] > 0 and ode["step"] == 1e-3
-    assert [r["rtol"] for r in data["solver_study"]] == [1e-3, 1e-5, 1e-7, 1e-9]
+    assert [r["rtol"] for r in data["solver_study"]] == [1e-3, 1e-5, 1e-7]
     assert (out / "figures" / "step_study.png").is_file()
     assert (out / "figures" / "noise_free" / "errors.png").is_file()
 

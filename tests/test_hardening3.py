@@ -123,6 +123,26 @@ def test_a_study_checks_its_steps_before_it_runs(steps, needle, tmp_path):
     assert not (tmp_path / "s").exists()  # refused before the folder (and the 23 s loop)
 
 
+@pytest.mark.slow
+def test_a_study_where_no_step_is_stable_plots_and_says_so(tmp_path):
+    """Issue 35, item 14: every interpolated step of these diverges in 0.02 s; the study ended
+    in an IndexError in plot_study, and now writes its table and figure."""
+    out = tmp_path / "s"
+    r = cli("study", PAPER, "--steps", "1e-3,5e-4", "--stop-time", "0.02", "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert "internal error" not in r.stderr
+    text = (out / "study.txt").read_text()
+    assert text.count("largest stable step of these: none") == 1
+    assert (out / "step_study.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("stop", ["nan", "-1", "0"])
+def test_a_study_checks_its_stop_time_before_it_runs(stop, tmp_path):
+    r = cli("study", PAPER, "--steps", "1e-3", "--stop-time", stop, "--out", tmp_path / "s")
+    _one_line_error(r, f"--stop-time {float(stop)!r}: the study needs a positive time")
+    assert not (tmp_path / "s").exists()
+
+
 def test_plot_refuses_a_device_and_a_header_only_file(tmp_path):
     r = cli("plot", "/dev/zero", timeout=60)
     _one_line_error(r, "/dev/zero: not a regular file")

@@ -3,7 +3,7 @@ does the solver explain the gaps between our indices and the paper's Tables 4 an
 
 :func:`tolerance_study` integrates continuous.py's loop (the same equations as the one ODE of
 Model Exchange FMUs, scenarios/paper_ode.toml: the two agree to round-off under the same solver,
-tests/test_one_ode.py) with RK45 from rtol 1e-3 to 1e-9, the absolute tolerance 1e-3 times the
+tests/test_one_ode.py) with RK45 from rtol 1e-3 to 1e-8, the absolute tolerance 1e-3 times the
 relative one (1e-6 at the paper's 1e-3: ode45's default AbsTol) and the longest step
 ``max_step``, and gives each run's Table 4 indices (exact to the solver's tolerance: IAE and ITAE
 integrated as extra states) and Table 5's settling of the ZNN errors below
@@ -11,7 +11,7 @@ integrated as extra states) and Table 5's settling of the ZNN errors below
 step-size control, so the run at 1e-3 takes slightly different steps from the ODE of FMUs,
 whose indices the master sums on its communication grid.
 
-    python -m tmr_cosim.ode_study [--stop 120] [--rtols 1e-3,1e-5,1e-7,1e-9] [--out FILE.json]
+    python -m tmr_cosim.ode_study [--stop 120] [--rtols 1e-3,1e-5,1e-7] [--out FILE.json]
 """
 from __future__ import annotations
 
@@ -23,8 +23,10 @@ import numpy as np
 
 from .paper_model import settle_time
 
-#: the tolerances of the study (the paper's first)
-RTOLS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
+#: the tolerances of the study (the paper's first); at 1e-9 one run of the 120 s took more than
+#: 20 minutes (the fractional powers' infinite slopes at zero innovation), so the study stops
+#: at 1e-8
+RTOLS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 
 
 _settle = settle_time
@@ -55,6 +57,8 @@ def tolerance_study(sc, stop=120.0, rtols=RTOLS, max_step=2.4, say=None) -> list
         if say:
             say(f"solver study: RK45 at rtol {rtol:g} over {stop:g} s ...")
         rows.append(one_run(cfg, stop, rtol, max_step))
+        if say:
+            say(format_study(rows[-1:]).splitlines()[-1])
     return rows
 
 

@@ -32,7 +32,7 @@ from .study import COUPLINGS, LABEL, format_study, plot_study, step_study
 PAPER_TABLE5 = {"noise-free": (1.11, 1.689), "noisy": (1.115, 1.693)}
 CONT = dict(method="RK45", rtol=1e-7, atol=1e-9)   # verified in the report
 #: the report's solver study: continuous.py under RK45 from the paper's rtol to a tight one
-SOLVER_STUDY_RTOLS = (1e-3, 1e-5, 1e-7, 1e-9)
+SOLVER_STUDY_RTOLS = (1e-3, 1e-5, 1e-7)
 INTEGRALS = table4_integrals()
 KEYS = (("IAE", "v", "IAE_v"), ("IAE", "omega", "IAE_omega"), ("ITAE", "v", "ITAE_v"),
         ("ITAE", "omega", "ITAE_omega"))

@@ -161,9 +161,14 @@ def plot_study(rows, path):
         h = np.array([r["h"] for r in ok])
         for q, marker in zip(QUANTITIES, "osd^v"):
             ax.loglog(h, [r[q] for r in ok], marker + "-", label=q)
-        for order, style in ((1, "k:"), (2, "k--")):
+        for order, style in ((1, "k:"), (2, "k--")) if ok else ():
             ax.loglog(h, 0.8 * ok[0]["v [m/s]"] * (h / h[0]) ** order, style,
                       label=f"order {order}")
+        if not ok:  # every step diverged: the panel says so instead of plotting nothing
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.text(0.5, 0.5, "no stable step of these", transform=ax.transAxes,
+                    ha="center", va="center", color="r")
         bad = [r["h"] for r in mine if r["status"] != "ok"]
         for b in bad:
             ax.axvline(b, color="r", ls="--", lw=0.8)
