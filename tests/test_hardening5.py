@@ -390,3 +390,57 @@ def test_a_lock_is_released_with_its_process_even_when_killed(tmp_path):
     p.send_signal(signal.SIGKILL)
     p.wait()
     RunFolder(out).claim().release()  # the dead run's lock is taken over
+
+
+FREED = """
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+from fmpy.fmi3 import FMU3Slave
+path, version, what = sys.argv[1], sys.argv[2], sys.argv[3]
+md = read_model_description(path)
+kind = FMU2Slave if version == "2" else FMU3Slave
+s = kind(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier,
+         instanceName="o")
+s.instantiate()
+if version == "2":
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+else:
+    s.enterInitializationMode(startTime=0.0)
+s.exitInitializationMode()
+s.doStep(0.0, 1e-3)
+s.terminate()
+component = s.component
+s.freeLibrary = lambda: None  # fmpy unloads the library after freeInstance; a C host may not
+s.freeInstance()
+s.component = component
+try:
+    {"free": s.freeInstance, "step": lambda: s.doStep(1e-3, 1e-3),
+     "get": lambda: (s.getReal if version == "2" else s.getFloat64)([0])}[what]()
+except Exception as exc:
+    print(f"raised {type(exc).__name__}: {exc}")
+print("survived")
+"""
+
+
+@pytest.mark.parametrize("version", ["2", "3"])
+@pytest.mark.parametrize("what, call", [("free", "FreeInstance"), ("step", "DoStep"),
+                                        ("get", "GetReal")])
+def test_a_freed_instance_used_again_is_refused_not_followed(fmu_dir, version, what, call):
+    """Issue 35, item 8: fmi2FreeInstance twice, or a DoStep or GetReal after it, crashed
+    the host (SIGSEGV, freed memory); the core knows its live instances and refuses any other
+    pointer with one line on stderr.  (fmpy's own freeInstance also unloads the library, so
+    that any later call through it jumps into unmapped code whatever the FMU does: the test
+    keeps the library loaded, as a C host that frees an instance does.)"""
+    path = fmu_dir / ("FTESO.fmu" if version == "2" else "fmi3/FTESO.fmu")
+    r = subprocess.run([sys.executable, "-c", FREED, str(path), version, what],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    name = {"GetReal": "GetFloat64"}.get(call, call) if version == "3" else call
+    assert (f"fmi{version}{name}: 0x" in r.stderr and "is not a live instance of this FMU "
+            f"(freed by fmi{version}FreeInstance, or never made by it): the call is refused"
+            in r.stderr), r.stderr
+    assert r.stdout.rstrip().endswith("survived")
+    if what != "free":
+        assert "failed with status 3 (error)" in r.stdout

@@ -17,15 +17,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
-import numpy as np
 
 from .paper_model import settle_time
 
-#: the tolerances of the study (the paper's first); at 1e-9 one run of the 120 s took more than
-#: 20 minutes (the fractional powers' infinite slopes at zero innovation), so the study stops
-#: at 1e-8
+#: the tolerances of the study (the paper's first); 1e-9 takes 26 million right-hand sides
+#: over the 120 s (11 minutes, 2026-12-23: the fractional powers' infinite slopes at zero
+#: innovation), so the study stops at 1e-8 unless asked (--rtols)
 RTOLS = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8)
 
 
@@ -41,6 +41,7 @@ def one_run(cfg, stop, rtol, max_step=2.4, method="RK45") -> dict:
                          record_dt=1e-3, indices=True, max_step=max_step)
     settle = {ch: _settle(res["time"], res[f"controller.e_{ch}"]) for ch in ("v", "omega")}
     return {"rtol": rtol, "atol": 1e-3 * rtol, "method": method, "max_step": max_step,
+            "stop": stop,
             "rhs_evaluations": info["rhs_evaluations"], "wall_time_s": info["wall_time_s"],
             "indices": info["indices"],
             "settle": {ch: v[0] for ch, v in settle.items()},
@@ -70,7 +71,9 @@ def format_study(rows, paper=None) -> str:
 
     def when(r, ch):
         s = r["settle"][ch]
-        return f"{s:.4g} s" if s is not None else f"never ({r['settle_level'][ch]:.1e})"
+        if s is None or s >= r.get("stop", math.inf) - 1e-3:  # below at the last sample only
+            return f"never ({r['settle_level'][ch]:.1e})"
+        return f"{s:.4g} s"
 
     for r in rows:
         ix = r["indices"]

@@ -108,6 +108,7 @@ static fmi2Component Instantiate3(fmi3String instanceName, fmi3String instantiat
     if (!s)
         return NULL;
     s->fmi3 = 1;
+    g_core_fmi3 = 1;
     s->log3 = logMessage;
     s->env = env;
     if (intermediateUpdate && n_required) {
