@@ -231,7 +231,8 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
              step_size=None, output_interval=None, algorithm=None, input_interpolation=None,
              metrics=False, integrals=None, out=None, force=False, fmu_dir=None,
              progress=False, log=False, build=True, provenance=None, step_tolerance=None,
-             step_min=None, step_max=None, fmi_version=None) -> Result:
+             step_min=None, step_max=None, fmi_version=None, ode_solver=None, ode_rtol=None,
+             ode_atol=None, ode_max_step=None) -> Result:
     """Run a scenario once and return its :class:`Result`.
 
     ``metrics``: ``True`` for the default per-run metrics (Table 4's IAE and ITAE, Table 5's
@@ -242,7 +243,10 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
     written and the rows are kept in memory.  ``progress`` prints a progress line, ``log`` the
     FMUs' messages.  The data are the same bits as the CLI's results.csv.  ``step_tolerance``
     (with ``step_min``, ``step_max``) turns on the step control (docs/master.md).
-    ``fmi_version``: 2 or 3, the built-in blocks' FMUs of that standard.
+    ``fmi_version``: 2 or 3, the built-in blocks' FMUs of that standard.  ``ode_solver``
+    (with ``ode_rtol``, ``ode_atol``, ``ode_max_step``): the blocks that run as Model Exchange
+    as one ODE under that solver ("RK45", ..., "cvode"; docs/master.md, "Model Exchange
+    blocks").
     """
     from .fmu import FMUCache
     from .master import Execution
@@ -254,7 +258,8 @@ def simulate(scenario, *, swap=None, set=None, no_feedthrough=None, start_time=N
                        stop_time=stop_time, step_size=step_size,
                        output_interval=output_interval, algorithm=algorithm,
                        input_interpolation=input_interpolation, step_tolerance=step_tolerance,
-                       step_min=step_min, step_max=step_max)
+                       step_min=step_min, step_max=step_max, ode_solver=ode_solver,
+                       ode_rtol=ode_rtol, ode_atol=ode_atol, ode_max_step=ode_max_step)
     built = ensure_fmus(sc, fmu_dir) if build else []
     names = _metric_names(metrics, defaults_for(b.name for b in sc.blocks))
     integrals = _integrals(integrals)

@@ -179,9 +179,8 @@ class Execution:
         self.last_words = None
         #: the algorithm stepping the run (see tmr_cosim.algorithm)
         self.algorithm = for_scenario(checked)
-        #: the FMU instances by block name, while the run lasts
-        self.instances = {}
-        self.ode = None  # the Model Exchange blocks as one ODE (tmr_cosim.fmu.ode_group)
+        #: the FMU instances by block name while the run lasts; the one ODE (fmu.ode_group)
+        self.instances, self.ode = {}, None
         #: the recorded columns (``block.port``), known once the plan is laid out
         self.columns: list = []
         #: the run record (what run.json holds), also without an output folder

@@ -379,12 +379,11 @@ static pthread_mutex_t g_live_lock = PTHREAD_MUTEX_INITIALIZER;
 static size_t g_live_used; /* cells not empty (live or tombstone), under the lock */
 static int g_core_fmi3;    /* this core has made an FMI 3.0 instance (the names it says) */
 
-static size_t live_slot(const Instance *s, size_t size)
+static inline size_t live_slot(const Instance *s, size_t size)
 {
-    uintptr_t h = (uintptr_t)s >> 6; /* 64-byte aligned */
-    h ^= h >> 17;
-    h *= (uintptr_t)0x9E3779B97F4A7C15ULL;
-    return (size_t)(h ^ (h >> 29)) & (size - 1);
+    /* instances are 64-byte aligned and malloc'd apart: the bits above the alignment spread */
+    uintptr_t h = (uintptr_t)s >> 6;
+    return (size_t)(h ^ (h >> 11)) & (size - 1);
 }
 
 static LiveTable *live_table(size_t size)
@@ -456,17 +455,19 @@ static void live_remove(Instance *s)
     pthread_mutex_unlock(&g_live_lock);
 }
 
-static int live(const Instance *s)
+static inline int live(const Instance *s)
 {
-    LiveTable *t = atomic_load(&g_live);
-    for (size_t i = t ? live_slot(s, t->size) : 0; t; i = (i + 1) & (t->size - 1)) {
-        Instance *v = atomic_load(&t->cells[i]);
-        if (!v)
-            return 0;
+    LiveTable *t = atomic_load_explicit(&g_live, memory_order_acquire);
+    if (!t)
+        return 0;
+    size_t mask = t->size - 1;
+    for (size_t i = live_slot(s, t->size);; i = (i + 1) & mask) {
+        Instance *v = atomic_load_explicit(&t->cells[i], memory_order_relaxed);
         if (v == s)
             return 1;
+        if (!v)
+            return 0;
     }
-    return 0;
 }
 
 /* A call on a pointer that is not a live instance: one line on stderr (there is no logger to

@@ -19,6 +19,7 @@ from .order import stepping_order, without_feedthrough
 from .problems import Problem, ScenarioError
 from ..build import DamagedFMU
 from ..fmu.interface import UnsupportedFMU
+from .me_checks import check_ode_members, solver_table_problem
 from ..fmu.types import value_problem
 from ..table import TableError, typed_for
 from .records import Connection, Scenario, looks_like_path
@@ -52,7 +53,7 @@ def check(scenario: Scenario, cache, fmu_dir: Path | None = None) -> Checked:
     c.unconnected()
     record = c.record()
     c.step_control()
-    c.ode_members()
+    check_ode_members(c)
     order = []
     if not c.errors():
         order = _order(c, scenario, cache)
@@ -136,7 +137,9 @@ class _Checker:
                              f"{b.fmi_version} {b.fmu})" if iface.has_tmr_runtime else ""),
                          origin=self.origins.get((b.name, "fmi_version")) or swapped)
                 continue
-            self._solver_table(b, iface, path)
+            problem = solver_table_problem(self.scenario, b, iface, path)
+            if problem:
+                self.err(f"{b.name}.solver", problem)
             if b.no_feedthrough:
                 iface, problem, note = without_feedthrough(iface, b.no_feedthrough,
                                                            b.no_feedthrough_lenient)
@@ -148,27 +151,6 @@ class _Checker:
             self.interfaces[b.name], self.paths[b.name] = iface, path
             if self._parameters(b, iface):
                 self._relations(b, iface)
-
-    def _solver_table(self, b, iface, path):
-        """A block's own ``solver`` table: for a Model Exchange block outside the one ODE."""
-        ode = self.scenario.experiment.ode_solver
-        if b.solver and iface.kind != "me":
-            self.err(f"{b.name}.solver", "is for a Model Exchange block, and "
-                     f"{path.name} runs as Co-Simulation (interface = \"me\" chooses "
-                     "its Model Exchange interface" + (")" if "me" in iface.kinds else
-                                                       ", which it does not have)"))
-        elif b.solver and ode:
-            self.err(f"{b.name}.solver", f"the block is integrated in the scenario's one ODE "
-                     f"(experiment.ode_solver = \"{ode}\"): its own solver table does not "
-                     "apply; remove one of the two")
-
-    def ode_members(self):
-        """With ``ode_solver`` set, at least one block must run as Model Exchange."""
-        ode = self.scenario.experiment.ode_solver
-        if ode and self.interfaces and not any(i.kind == "me" for i in self.interfaces.values()):
-            self.err("experiment.ode_solver", f"is \"{ode}\", but no block runs as Model "
-                     "Exchange: give the blocks of the ODE interface = \"me\"",
-                     origin=self.origins.get(("experiment", "ode_solver")))
 
     def _fmu_path(self, b, fmu_dir) -> Path | None:
         """The block's FMU file, or None (the problem reported)."""
