@@ -124,6 +124,9 @@ def test_info_lists_ports_units_defaults():
     assert r.returncode == 1 and "not a block" in r.stderr and "did you mean" not in r.stderr
     r = cli("info", "FTSEO")  # a typo of a block's name gets the block (issue 38, item 8)
     assert r.returncode == 1 and r.stderr.rstrip().endswith("no such file; did you mean FTESO?")
+    r = cli("validate", "paper", "--swap", "observr=LESO")  # and of a scenario's block
+    assert r.returncode == 1 and ("command line: --swap observr=LESO: error: no block named "
+                                  "'observr'; did you mean 'observer'? (blocks: ") in r.stderr
 
 
 @pytest.mark.slow

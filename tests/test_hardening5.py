@@ -444,3 +444,13 @@ def test_a_freed_instance_used_again_is_refused_not_followed(fmu_dir, version, w
     assert r.stdout.rstrip().endswith("survived")
     if what != "free":
         assert "failed with status 3 (error)" in r.stdout
+
+
+def test_a_setting_of_the_wrong_type_says_what_it_is():
+    """Issue 38, item 9: simulate("paper", stop_time="1") said "'1' is not a finite number"."""
+    import tmr_cosim
+
+    with pytest.raises(tmr_cosim.ScenarioError) as info:
+        tmr_cosim.simulate("paper", stop_time="1")
+    assert str(info.value).splitlines()[-1].strip() == (
+        "arguments: stop_time='1': error: '1' is a str, not a number")

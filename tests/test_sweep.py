@@ -195,7 +195,7 @@ n = 0
     text = str(info.value)
     for needle in (f"{f}: colour: error: unknown key",
                    f"{f}: metrics: error: unknown 'nonsense'",
-                   f"{f}: experiment.stop: error: 'long' is not a finite number",
+                   f"{f}: experiment.stop: error: 'long' is a str, not a number",
                    f"{f}: grid.nobody: error: no block named 'nobody'",
                    f"{f}: grid.robot.nothing: error: TrackedRobot (block robot) has no parameter",
                    f"{f}: grid.controller.gamma: error: must be a non-empty list",

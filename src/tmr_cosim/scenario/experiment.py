@@ -148,7 +148,8 @@ def setting_problem(key: str, value) -> str | None:
     if choices:
         return None if value in choices else f"{value!r} is not one of {', '.join(choices)}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return f"{value!r} is not a finite number"
+        # say what it is: "'1' is a str" where a caller passed stop_time="1"
+        return f"{value!r} is a {type(value).__name__}, not a number"
     try:
         number = float(value)
     except OverflowError:

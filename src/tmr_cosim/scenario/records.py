@@ -3,6 +3,7 @@ the one place that changes them (:meth:`Scenario.apply`, for every ``--swap``, `
 experiment option and sweep run).  No FMU is read here: that is :mod:`.checks`."""
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -124,8 +125,10 @@ class Scenario:
                     origins[("experiment", o.name)] = o.origin
                 continue
             if o.block not in blocks:
-                problems.append(Problem(file, where, f"no block named {o.block!r} (blocks: "
-                                        f"{', '.join(blocks)})"))
+                near = difflib.get_close_matches(o.block, list(blocks), n=1, cutoff=0.6)
+                problems.append(Problem(file, where, f"no block named {o.block!r}" + (
+                    f"; did you mean {near[0]!r}?" if near else "") +
+                    f" (blocks: {', '.join(blocks)})"))
                 continue
             if o.kind == "swap":
                 value = str(o.value)
