@@ -208,3 +208,31 @@ def test_the_ode_settings_on_the_command_line_in_validate_and_in_the_scenario_wr
     assert 'ode_solver = "DOP853"' in written and "ode_rtol = 1e-06" in written
     ode = json.loads((out / "run.json").read_text())["model_exchange"]["ode"]
     assert (ode["method"], ode["rtol"], ode["atol"]) == ("DOP853", 1e-6, 1e-6)
+
+
+@pytest.mark.slow
+def test_a_sweep_over_the_ode_tolerance_gives_each_runs_own_numbers(tmp_path):
+    """The one ODE's settings as sweep keys: two runs of paper_ode.toml at rtol 1e-3 and
+    1e-5 on one Dask worker, each row equal to the same run made by simulate()."""
+    import csv
+
+    sweep = tmp_path / "ode.toml"
+    sweep.write_text(f'name = "ode_rtol"\nscenario = "{ROOT / "scenarios" / "paper_ode.toml"}"\n'
+                     'metrics = ["iae_znn_v", "iae_znn_omega"]\n[experiment]\nstop = 0.1\n'
+                     '[grid]\n"experiment.ode_rtol" = [1e-3, 1e-5]\n')
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "tmr_cosim", "sweep", str(sweep), "--workers", "1",
+                        "--out", str(out), "--quiet"], capture_output=True, text=True,
+                       timeout=900)
+    assert r.returncode == 0, r.stderr
+    with open(out / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [row["status"] for row in rows] == ["done", "done"]
+    for row in rows:
+        rtol = float(row["experiment.ode_rtol"])
+        run = tmr_cosim.simulate("paper_ode", stop_time=0.1, ode_rtol=rtol,
+                                 metrics=["iae_znn_v", "iae_znn_omega"])
+        assert run.record["model_exchange"]["ode"]["rtol"] == rtol
+        for name in ("iae_znn_v", "iae_znn_omega"):
+            assert float(row[name]) == run.metrics[name], (rtol, name)
+    assert rows[0]["iae_znn_v"] != rows[1]["iae_znn_v"]
