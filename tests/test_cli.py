@@ -62,6 +62,23 @@ def test_bad_scenario_is_one_clear_message_and_exit_1(tmp_path):
     assert "Traceback" in r.stderr
 
 
+def test_the_runs_summary_costs_a_step_from_the_stepping_alone(tmp_path):
+    """Issue 38, item 10: '100 steps in 7.3 s, 73010 us per step' spread the start-up over the
+    steps; the per-step figure is now run.json's stepping_time_s over the steps."""
+    import re
+
+    out = tmp_path / "run"
+    r = cli("run", "scenarios/paper.toml", "--stop-time", "0.01", "--no-plots", "--out", out)
+    assert r.returncode == 0, r.stderr
+    m = re.search(r"\((\d+) rows, 100 steps in ([\d.]+) s, of it ([\d.e-]+) s stepping, "
+                  r"([\d.]+) us per step\)", r.stdout)
+    assert m, r.stdout
+    record = json.loads((out / "run.json").read_text())
+    stepping, wall = record["stepping_time_s"], record["wall_time_s"]
+    assert 0 < stepping < wall
+    assert float(m.group(4)) == round(1e6 * stepping / 100, 1)
+
+
 @pytest.mark.slow
 def test_run_writes_results_resolved_scenario_and_plots(tmp_path):
     out = tmp_path / "run"

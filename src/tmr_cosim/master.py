@@ -451,7 +451,8 @@ class Execution:
                     algorithm=exp.algorithm, input_interpolation=exp.input_interpolation,
                     coupling=coupling_record(self.checked),
                     order=list(self.checked.order), steps_done=steps, rows=rows,
-                    wall_time_s=round(wall, 3), stepper=self.algorithm.stepper,
+                    wall_time_s=round(wall, 3), stepping_time_s=round(self.loop_time, 6),
+                    stepper=self.algorithm.stepper,
                     **self.algorithm.summary())
         for key, attr in (("core", "core"), ("step", "step_path")):
             said = {n: getattr(i, attr) for n, i in self.instances.items()

@@ -197,7 +197,11 @@ def run_summary(run, res) -> list[str]:
     rec = run.record
     steps = rec.get("steps_done", 0)
     wall = rec.get("wall_time_s", 0.0)
+    # the cost of a step from the stepping alone: the start-up (loading the FMUs, Python in
+    # them, initialization) is not spread over the steps (issue 38, item 10)
+    stepping = rec.get("stepping_time_s", wall)
     lines = [f"wrote {run.results} ({rec.get('rows', 0)} rows, {steps} steps in "
-             f"{wall:.1f} s, {1e6 * wall / max(steps, 1):.0f} us per step)"]
+             f"{wall:.1f} s, of it {stepping:.3g} s stepping, "
+             f"{1e6 * stepping / max(steps, 1):.1f} us per step)"]
     extra = position_error_summary(res)
     return lines + ([extra] if extra else [])
