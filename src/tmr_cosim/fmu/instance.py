@@ -58,6 +58,11 @@ FUNCTION_TYPES = {
     "fmi3SetFloat64": "int(*)(void *, unsigned int *, size_t, double *, size_t)",
     "fmi3GetFloat64": "int(*)(void *, unsigned int *, size_t, double *, size_t)",
     "fmi3DoStep": "int(*)(void *, double, double, _Bool, _Bool *, _Bool *, _Bool *, double *)",
+    # the one ODE's right-hand side (tmr_cosim.fmu.ode_group)
+    "fmi2SetTime": "int(*)(void *, double)",
+    "fmi2SetContinuousStates": "int(*)(void *, double *, size_t)",
+    "fmi2GetDerivatives": "int(*)(void *, double *, size_t)",
+    "fmi2GetEventIndicators": "int(*)(void *, double *, size_t)",
 }
 
 

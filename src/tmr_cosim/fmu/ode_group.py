@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .instance import _FFI, FMUCallError
+from .instance import _FFI, FMUCallError, exported
 from .model_exchange import MAX_EVENT_ITERATIONS, MEFailure, MEInstance, _close
 
 #: the solvers of the one ODE: scipy's OdeSolver classes, and SUNDIALS' CVODE (fmpy's)
@@ -43,12 +43,9 @@ ODE_SOLVERS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA", "cvode")
 #: bisection steps locating a state event (2^-50 of a solver step)
 EVENT_BISECTIONS = 50
 
-_ME_TYPES = {
-    "fmi2SetTime": "int(*)(void *, double)",
-    "fmi2SetContinuousStates": "int(*)(void *, double *, size_t)",
-    "fmi2GetDerivatives": "int(*)(void *, double *, size_t)",
-    "fmi2GetEventIndicators": "int(*)(void *, double *, size_t)",
-}
+#: the Model Exchange calls each right-hand side makes through the FMUs' own libraries
+_ME_CALLS = ("fmi2SetTime", "fmi2SetContinuousStates", "fmi2GetDerivatives",
+             "fmi2GetEventIndicators")
 
 
 @dataclass(frozen=True)
@@ -92,7 +89,7 @@ class _Member:
         self.offset = offset
         self.c = inst._component
         self.set_time, self.set_x, self.get_dx, self.get_z = (
-            _FFI.cast(_ME_TYPES[n], _address(inst.slave.dll, n)) for n in _ME_TYPES)
+            exported(inst.slave.dll, _ME_CALLS))
         self.x_c = _FFI.new("double[]", max(1, self.nx))
         self.dx_c = _FFI.new("double[]", max(1, self.nx))
         self.z_c = _FFI.new("double[]", max(1, self.nz))
@@ -103,12 +100,6 @@ class _Member:
         self.inputs = None    # RealBuffers of the inputs fed from other members
         self.sources = ()     # per input: (member index, position in its outputs)
         self.late = ()        # positions of inputs whose source comes at or after this member
-
-
-def _address(dll, name):
-    import ctypes
-
-    return ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
 
 
 class ODEGroup:
