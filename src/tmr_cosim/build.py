@@ -40,7 +40,7 @@ import zipfile
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from . import locations
+from . import locations, locking
 from . import runtime as rt
 from .blocks import BLOCKS
 
@@ -265,14 +265,17 @@ def _write(fmu: Path, entries: dict) -> Path:
     entries.pop(CHECKSUM_ENTRY, None)
     entries[CHECKSUM_ENTRY] = "".join(
         f"{hashlib.sha256(entries[n]).hexdigest()}  {n}\n" for n in sorted(entries)).encode()
-    tmp = fmu.with_suffix(".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name in sorted(entries):
-            info = zipfile.ZipInfo(name, ZIP_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, entries[name])
-    tmp.replace(fmu)
+    tmp = locking.temporary_name(fmu)  # its own: another process may write the same FMU
+    try:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+            for name in sorted(entries):
+                info = zipfile.ZipInfo(name, ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                zf.writestr(info, entries[name])
+        tmp.replace(fmu)
+    finally:
+        tmp.unlink(missing_ok=True)
     return fmu
 
 
@@ -375,31 +378,28 @@ def build(names=None, dest: Path | None = None, quiet: bool = False,
                          + ", ".join(FMI_VERSIONS))
     core = prepare_core(quiet)
     built = []
-    for name in names:
-        for target in build_script(sources[name], dest, plan, library, name, core,
-                                   FMI_VERSIONS[fmi_version]):
-            built.append(target)
-            if not quiet:
-                print(f"built {target} ({target.stat().st_size // 1024} KiB, "
-                      f"{runtime_of(target)})")
+    with locking.exclusive(dest, _waiting(dest, quiet)):  # one build in a folder at a time
+        for name in names:
+            for target in build_script(sources[name], dest, plan, library, name, core,
+                                       FMI_VERSIONS[fmi_version]):
+                built.append(target)
+                if not quiet:
+                    print(f"built {target} ({target.stat().st_size // 1024} KiB, "
+                          f"{runtime_of(target)})")
     return built
 
 
-def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
-                 runtime: str | None = None, fmi_version: str = "2") -> list[str]:
-    """Build, in a child process, the named FMUs (of ``fmi_version``: 2, 3 or both) that are
-    missing or stale; return their names."""
-    _check_layout()
-    dest = Path(dest or locations.fmu_dir())
-    if dest.exists() and not dest.is_dir():
-        raise BuildError(f"the FMU folder {dest} is a file, not a folder (from --fmu-dir or "
-                         "TMR_FMU_DIR): give a folder")
-    try:
-        plan = rt.plan(runtime_choice(runtime))
-    except (rt.RuntimeUnavailable, ValueError) as exc:
-        raise BuildError(str(exc)) from None
+def _waiting(dest: Path, quiet: bool):
+    def say():
+        if not quiet:
+            print(f"waiting for another build of the FMUs in {dest} ...", file=sys.stderr)
+    return say
+
+
+def _to_build(names, dest: Path, plan, versions) -> list[str]:
+    """The named blocks (default: all) whose FMU of a version in ``versions`` is missing or
+    stale; a foreign FMU in a block's place is refused, not replaced."""
     known = locations.block_names()
-    versions = FMI_VERSIONS.get(fmi_version, ("2",))
     todo = [n for n in (names or known)
             if n in known and any(stale(n, dest, plan, v) for v in versions)]
     for n in todo:
@@ -410,19 +410,53 @@ def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
                                  f"{build_record(fmu)[1] or '?'} FMU, no build record): not "
                                  f"replaced by the build of block {n}; move it away, or give "
                                  "it to the scenario by its path")
-    if todo:
-        cmd = [sys.executable, "-m", "tmr_cosim.build", "--dest", str(dest),
-               "--runtime", runtime_choice(runtime), "--fmi-version", fmi_version]
-        if quiet:
-            cmd.append("--quiet")
-        result = subprocess.run(cmd + todo, capture_output=quiet, text=True)
-        if result.returncode != 0:
-            said = [ln[len("error: "):] for ln in (result.stderr or "").splitlines()
-                    if ln.startswith("error: ")]  # the child's own one-line errors
-            raise BuildError(f"building {', '.join(todo)} failed"
-                             + (f": {said[-1]}" if said else
-                                f":\n{result.stderr.strip()}" if quiet else ""))
     return todo
+
+
+def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
+                 runtime: str | None = None, fmi_version: str = "2") -> list[str]:
+    """Build, in a child process, the named FMUs (of ``fmi_version``: 2, 3 or both) that are
+    missing or stale; return their names.  Of several processes that find the same FMUs
+    stale, one builds them (the folder's lock, :mod:`tmr_cosim.locking`) and the others wait
+    and use its FMUs."""
+    _check_layout()
+    dest = Path(dest or locations.fmu_dir())
+    if dest.exists() and not dest.is_dir():
+        raise BuildError(f"the FMU folder {dest} is a file, not a folder (from --fmu-dir or "
+                         "TMR_FMU_DIR): give a folder")
+    try:
+        plan = rt.plan(runtime_choice(runtime))
+    except (rt.RuntimeUnavailable, ValueError) as exc:
+        raise BuildError(str(exc)) from None
+    versions = FMI_VERSIONS.get(fmi_version, ("2",))
+    if not _to_build(names, dest, plan, versions):
+        return []
+    try:
+        dest.mkdir(parents=True, exist_ok=True)
+        with locking.exclusive(dest, _waiting(dest, quiet)):
+            todo = _to_build(names, dest, plan, versions)  # another build may have done it
+            if todo:
+                _build_in_child(todo, dest, quiet, runtime, fmi_version)
+    except OSError as exc:
+        from .outdir import file_error
+
+        raise BuildError(f"cannot build into {dest}: {file_error(exc)}") from None
+    return todo
+
+
+def _build_in_child(todo, dest: Path, quiet: bool, runtime, fmi_version: str) -> None:
+    cmd = [sys.executable, "-m", "tmr_cosim.build", "--dest", str(dest),
+           "--runtime", runtime_choice(runtime), "--fmi-version", fmi_version]
+    if quiet:
+        cmd.append("--quiet")
+    result = subprocess.run(cmd + todo, capture_output=quiet, text=True,
+                            env=locking.child_env(dest))
+    if result.returncode != 0:
+        said = [ln[len("error: "):] for ln in (result.stderr or "").splitlines()
+                if ln.startswith("error: ")]  # the child's own one-line errors
+        raise BuildError(f"building {', '.join(todo)} failed"
+                         + (f": {said[-1]}" if said else
+                            f":\n{result.stderr.strip()}" if quiet else ""))
 
 
 def main(argv=None) -> int:

@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import locations
+from . import locations, locking
 from .private import is_private, private_dir
 
 from tmr_core import COMPILED as MODULES  # noqa: E402 (the adapters, which subclass PythonFMU's
@@ -205,7 +205,7 @@ def _compile(c_files: dict, py: Python, dest: Path, cc: list[str]) -> None:
     def one(item):
         name, c = item
         target = dest / f"{name}{py.suffix}"
-        tmp = target.with_suffix(".tmp")
+        tmp = locking.temporary_name(target)
         r = subprocess.run(cc + _flags() + [f"-I{py.include}", f"-I{c.parent}", "-o",
                                              str(tmp), str(c), "-lm"],
                            capture_output=True, text=True)
@@ -251,6 +251,17 @@ def compiled_core(quiet: bool = True, log=None) -> dict:
         raise CoreUnavailable("Cython is not installed (pip install cython)") from None
     cc = _compiler()
     folder = _cache() / core_hash(cc)
+    try:
+        folder.mkdir(exist_ok=True)
+    except OSError as exc:
+        raise CoreUnavailable(f"cannot write the compiled core's cache {folder}: "
+                              f"{exc.strerror}") from None
+    with locking.exclusive(folder, log and (lambda: log("waiting for another compilation of "
+                                                        "the math core ..."))):
+        return _compiled_sets(folder, cc, log)
+
+
+def _compiled_sets(folder: Path, cc: list[str], log) -> dict:
     out, c_files = {}, None
     for py in pythons():
         dest = folder / py.tag
