@@ -51,3 +51,47 @@ def test_an_fmu_is_written_under_a_name_of_its_own_process(tmp_path, monkeypatch
     assert seen and str(os.getpid()) in seen[0].name and not seen[0].exists()
     with zipfile.ZipFile(tmp_path / "X.fmu") as zf:
         assert zf.read("a.txt") == b"a"
+
+
+# ---------------------------- item 15: strings with commas, quotes and line breaks round-trip
+NASTY = [' a,b "q" ', "line1\nline2", 'x\r\ny, "', "tab\there", ""]
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_string_port_round_trips_through_results_csv(tmp_path, version):
+    """TypedChain's label = s_in + ":" + count: a String input of commas, quotes, line breaks,
+    a carriage return and outer blanks comes back from results.csv unchanged, read by the
+    project's reader and by the csv module (the run ended in an internal error reading its
+    own results.csv: a row spanning lines was taken for a torn one)."""
+    import csv
+
+    import cfmus
+    from tmr_cosim.results import read_results
+
+    if cfmus.compiler() is None:
+        pytest.skip("no C compiler")
+    fmu = cfmus.typed_chain(tmp_path / "f", version)
+    for k, text in enumerate(NASTY):
+        sc = tmp_path / f"chain{k}.toml"
+        sc.write_text(f'name = "chain"\nconnections = []\n[experiment]\nstop = 0.3\nstep = 0.1\n'
+                      f'[blocks.c]\nfmu = "{fmu}"\n')
+        out = tmp_path / f"o{k}"
+        r = cli("run", sc, "--set", f"c.s_in={text}", "--no-plots", "--out", out)
+        assert r.returncode == 0 and "internal error" not in r.stderr, r.stderr
+        got = read_results(out / "results.csv")
+        assert len(got) == 4 and list(got["time"]) == pytest.approx([0, 0.1, 0.2, 0.3])
+        assert list(got["c.label"]) == [f"{text}:{n}" for n in range(4)], got["c.label"]
+        with open(out / "results.csv", newline="") as f:
+            rows = list(csv.reader(f))
+        col = rows[0].index("c.label")
+        assert [row[col] for row in rows[1:]] == [f"{text}:{n}" for n in range(4)]
+
+
+def test_a_row_torn_inside_a_quoted_string_is_skipped_with_a_warning(tmp_path):
+    from tmr_cosim.results import read_results
+
+    path = tmp_path / "results.csv"
+    path.write_text('"time","c.s"\n0.0,"a\nb"\n0.1,"a\nb')  # the last row cut inside the string
+    with pytest.warns(UserWarning, match="the last line is incomplete"):
+        got = read_results(path)
+    assert list(got["c.s"]) == ["a\nb"]

@@ -3,8 +3,9 @@
 :func:`read_results` gives a structured numpy array with ``time`` first; fmpy's
 ``fmpy.util.read_csv`` reads the same files.  Float64 columns are floats (``f8``); a column of
 integers is ``i8`` (``u8`` past int64), of ``true``/``false`` bool, of text an object column
-of str (results.csv quotes a string only where it holds a comma, a quote or a line break).  :func:`error_indices` computes the paper's
-Table 4 indices from a results array.
+of str (results.csv quotes a string where it holds a comma, a quote, a line break or
+leading or trailing blanks, with a quote inside written twice, as the csv module reads it; a
+row may then span lines).
 """
 from __future__ import annotations
 
@@ -22,10 +23,11 @@ def read_results(path, columns=None, max_rows: int | None = None) -> np.ndarray:
     """
     path = Path(path)
     names, n_rows, last = _scan(path)
-    if n_rows and (not last.endswith("\n") or last.count(",") + 1 != len(names)):
+    if n_rows and (not last.endswith("\n") or last.count('"') % 2 or
+                   _fields(last) != len(names)):
         import warnings
 
-        warnings.warn(f"{path}: the last line is incomplete ({last.count(',') + 1} of "
+        warnings.warn(f"{path}: the last line is incomplete ({_fields(last)} of "
                       f"{len(names)} fields; the run was cut short) and is skipped",
                       stacklevel=2)
         n_rows -= 1
@@ -40,9 +42,9 @@ def read_results(path, columns=None, max_rows: int | None = None) -> np.ndarray:
     stride = max(1, -(-n_rows // max_rows)) if max_rows else 1
 
     def lines():
-        with open(path) as f:
+        with open(path, newline="") as f:
             f.readline()
-            for i, line in enumerate(f):
+            for i, line in enumerate(records(f)):
                 if i >= n_rows:  # the torn last line
                     break
                 if i % stride == 0 or i == n_rows - 1:
@@ -63,7 +65,7 @@ def _scan(path: Path) -> tuple[list, int, str]:
     a one-line ``ValueError`` where it is none."""
     _regular(path)
     try:
-        with open(path) as f:
+        with open(path, newline="") as f:
             header = f.readline(MAX_HEADER + 1)
             if len(header) > MAX_HEADER:
                 raise ValueError(f"{path}: not a results file of this tool (a first line of "
@@ -71,7 +73,7 @@ def _scan(path: Path) -> tuple[list, int, str]:
             header = header.strip()
             n_rows = 0
             last = ""
-            for last in f:
+            for last in records(f):
                 n_rows += 1
     except UnicodeDecodeError:
         raise ValueError(f"{path}: not a results file of this tool (not text)") from None
@@ -102,9 +104,35 @@ def _regular(path: Path) -> None:
 
 def first_line(path) -> str:
     """The first data row of a results file."""
-    with open(path) as f:
+    with open(path, newline="") as f:
         f.readline()
-        return f.readline()
+        return next(records(f), "")
+
+
+def records(f):
+    """The rows of an open results file from where it is: a row is one line, or several
+    where a quoted string holds a line break (the quotes of a row are balanced: a quote
+    inside a string is written twice); a last row with a string left open is given as it is
+    (a torn row)."""
+    pending = ""
+    for line in f:
+        if pending or '"' in line:
+            pending += line
+            if pending.count('"') % 2:  # within a quoted string: the row goes on
+                continue
+            line, pending = pending, ""
+        yield line
+    if pending:
+        yield pending
+
+
+def _fields(row: str) -> int:
+    """The number of cells in a row, quoted commas not counted."""
+    if '"' not in row:
+        return row.count(",") + 1
+    import csv
+
+    return len(next(csv.reader([row]), []))
 
 
 def _all_floats(line: str, use) -> bool:

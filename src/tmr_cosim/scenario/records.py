@@ -196,9 +196,9 @@ class Scenario:
                 fmu = str(Path(fmu).expanduser().absolute())  # from where it was typed
             overrides.append(Override("swap", inst, None, fmu, (COMMAND_LINE, f"--swap {item}")))
         for item in set_:
-            target, _, text = item.partition("=")
+            target, sep, text = item.partition("=")
             inst, _, pname = target.partition(".")
-            if not text or not pname:
+            if not sep or not pname:  # an empty VALUE is a String's empty string
                 problems.append(Problem(COMMAND_LINE, f"--set {item}",
                                         "expected INSTANCE.PARAM=VALUE"))
                 continue
