@@ -189,3 +189,19 @@ def arrays3(dest: Path, scalar_too: bool = False) -> Path:
         f'  </ModelVariables>\n  <ModelStructure>{outs}</ModelStructure>\n'
         '</fmiModelDescription>\n'),
         [("binaries/x86_64-linux/Arrays.so", b"not loaded")])
+
+
+def record_checksums(folder: Path, names) -> None:
+    """After files of an extracted FMU of this project were replaced (a runtime built with a
+    sanitizer, say): their SHA-256 in its resources/tmr_checksums.txt, as a build would
+    record them (the runtime refuses code files that differ from the record)."""
+    import hashlib
+
+    record = Path(folder) / "resources" / "tmr_checksums.txt"
+    lines = []
+    for line in record.read_text().splitlines():
+        digest, _, name = line.partition("  ")
+        if name in names:
+            digest = hashlib.sha256((Path(folder) / name).read_bytes()).hexdigest()
+        lines.append(f"{digest}  {name}\n")
+    record.write_text("".join(lines))

@@ -17,6 +17,8 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
+
+import cfmus
 from fmpy.validation import validate_fmu
 
 from tmr_cosim.build import BLOCKS
@@ -236,6 +238,8 @@ def asan3(tmp_path_factory, fmu_dir):
     bins = folder / "binaries" / "x86_64-linux"
     shutil.copyfile(base / "shim3.so", bins / "TrackedRobot.so")
     shutil.copyfile(base / "core.so", bins / rt.CORE_FILE)
+    cfmus.record_checksums(folder, ["binaries/x86_64-linux/TrackedRobot.so",
+                                    f"binaries/x86_64-linux/{rt.CORE_FILE}"])
     exe = base / "c_host3"
     subprocess.run([gcc, "-O1", "-g", "-fsanitize=address,undefined", f"-I{rt.HERE}", "-o",
                     str(exe), str(DATA / "c_host3.c"), "-ldl"], check=True)

@@ -53,6 +53,116 @@ def test_an_fmu_is_written_under_a_name_of_its_own_process(tmp_path, monkeypatch
         assert zf.read("a.txt") == b"a"
 
 
+
+# ----------------------------- item 7: a damaged FMU fails in one line, in any host, no crash
+def _repacked(src: Path, dest: Path, change) -> Path:
+    """``src`` copied to ``dest`` with ``change(name, data)`` applied to each entry (None:
+    left out)."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as zout:
+        for info in zin.infolist():
+            data = change(info.filename, zin.read(info))
+            if data is not None:
+                zout.writestr(info, data)
+    return dest
+
+
+_FMPY = """
+import sys
+from fmpy import simulate_fmu
+said = []
+try:
+    simulate_fmu(sys.argv[1], stop_time=0.01, output_interval=1e-3,
+                 logger=lambda *a: said.append(a[-1].decode()))
+    print("RAN")
+except Exception as exc:
+    print("FAILED", exc)
+print("\\n".join(said))
+"""
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("damage", ["cut", "missing"])
+def test_fmpy_gets_one_log_line_for_a_damaged_module_not_a_crash(fmu_dir, tmp_path, version,
+                                                                  damage):
+    """FTESO with its compiled observers module for this Python cut to 3 000 bytes (or left
+    out of the archive), its checksum record intact, in fmpy: fmi2Instantiate (fmi3...) fails
+    with a log line naming the file (it was SIGBUS, every time)."""
+    src = fmu_dir / ("fmi3" if version == 3 else "") / "FTESO.fmu"
+    tag = f"cpython-{sys.version_info[0]}{sys.version_info[1]}-"
+
+    def change(name, data):
+        if "observers." in name and tag in name:
+            return data[:3000] if damage == "cut" else None
+        return data
+
+    bad = _repacked(src, tmp_path / "FTESO.fmu", change)
+    r = subprocess.run([sys.executable, "-c", _FMPY, str(bad)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, (r.returncode, r.stderr)  # no signal
+    assert "FAILED" in r.stdout and "RAN" not in r.stdout, r.stdout
+    word = "is damaged" if damage == "cut" else "is missing"
+    assert f"the FMU's file resources/tmr_core/observers.{tag}" in r.stdout and word in r.stdout
+    assert "rebuild it (tmr-cosim build)" in r.stdout, r.stdout
+
+
+def test_the_fmu_checks_its_files_with_the_hashes_its_build_recorded(fmu_dir, tmp_path):
+    """A whole FMU runs in fmpy (the runtime's SHA-256 agrees with hashlib's for every code
+    file); one changed byte in a .py module of its resources is caught too."""
+    src = fmu_dir / "FTESO.fmu"
+    r = subprocess.run([sys.executable, "-c", _FMPY, str(src)], capture_output=True,
+                       text=True, timeout=300)
+    assert "RAN" in r.stdout, r.stdout
+    bad = _repacked(src, tmp_path / "FTESO.fmu", lambda name, data: data.replace(
+        b"def ", b"def  ", 1) if name == "resources/tmr_core/observers.py" else data)
+    r = subprocess.run([sys.executable, "-c", _FMPY, str(bad)], capture_output=True,
+                       text=True, timeout=300)
+    assert "FAILED" in r.stdout and "resources/tmr_core/observers.py is damaged" in r.stdout
+
+
+@pytest.mark.parametrize("which", ["ours", "foreign"])
+def test_the_master_refuses_a_library_cut_short_without_a_checksum_record(fmu_dir, tmp_path,
+                                                                          which):
+    """A library cut to 3 000 bytes and no checksum record to catch it: the master read its
+    ELF headers and refuses it in one line, naming the file (it was SIGBUS, or 'internal
+    error: Exception: Failed to load shared library ... file too short')."""
+    import cfmus
+
+    if which == "ours":
+        src, lib = fmu_dir / "FTESO.fmu", "binaries/linux64/FTESO.so"
+        advice = "rebuild it (tmr-cosim build)"
+    else:
+        if cfmus.compiler() is None:
+            pytest.skip("no C compiler")
+        (tmp_path / "c").mkdir()
+        src, lib = cfmus.c_observer(tmp_path / "c"), "binaries/linux64/CObserver.so"
+        advice = "get the FMU again"
+    bad = _repacked(src, tmp_path / "bad.fmu", lambda name, data: None if name.endswith(
+        "tmr_checksums.txt") else data[:3000] if name == lib else data)
+    for cmd in (["validate", "paper"], ["run", "paper", "--stop-time", "0.01", "--no-plots",
+                                        "--out", tmp_path / "o"]):
+        r = cli(*cmd, "--swap", f"observer={bad}")
+        assert r.returncode == 1, (r.returncode, r.stderr)
+        lines = [ln for ln in r.stderr.splitlines() if "error" in ln]
+        assert any(f"{lib} is cut short (3000 of the" in ln and advice in ln for ln in lines), \
+            r.stderr
+        assert "Traceback" not in r.stderr and "internal error" not in r.stderr
+
+
+def test_an_elf_file_is_whole_only_at_its_full_size(fmu_dir, tmp_path):
+    """elf.cut_short against the libraries of a built FMU: whole, they pass; one byte short,
+    or cut anywhere past their headers, they do not."""
+    from tmr_cosim.fmu.elf import cut_short
+
+    with zipfile.ZipFile(fmu_dir / "FTESO.fmu") as zf:
+        libraries = [zf.read(n) for n in zf.namelist() if n.endswith(".so")]
+    assert len(libraries) > 4
+    for data in libraries:
+        assert cut_short(data) is None
+        for size in (len(data) - 1, len(data) // 2, 3000, 200):
+            assert cut_short(data[:size]) == len(data), size
+    assert cut_short(b"not a library at all") is None
+
+
 # ---------------------------- item 15: strings with commas, quotes and line breaks round-trip
 NASTY = [' a,b "q" ', "line1\nline2", 'x\r\ny, "', "tab\there", ""]
 
@@ -95,3 +205,92 @@ def test_a_row_torn_inside_a_quoted_string_is_skipped_with_a_warning(tmp_path):
     with pytest.warns(UserWarning, match="the last line is incomplete"):
         got = read_results(path)
     assert list(got["c.s"]) == ["a\nb"]
+
+
+# ------------------------------------------------ item 13: a big table is read into arrays
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_CELLS = st.one_of(
+    st.integers(-2**40, 2**40).map(str),
+    st.integers(-999, 999).map(lambda n: f" {n:+d} "),
+    st.floats(allow_nan=False, allow_infinity=False, width=64).map(repr),
+    st.floats(-1e6, 1e6).map(lambda x: f"{x:.3e}"),
+    st.sampled_from(["inf", "-inf", "nan", "1e400", "0.5"]))
+
+
+@st.composite
+def _numeric_tables(draw):
+    width = draw(st.integers(1, 4))
+    kinds = [draw(st.sampled_from(["int", "any"])) for _ in range(width)]
+    rows = draw(st.integers(1, 30))
+    lines, t = ["time," + ",".join(f"c{j}" for j in range(width))], 0.0
+    for _ in range(rows):
+        t += draw(st.sampled_from([0.0, 0.25, 1e-3]))
+        cells = [draw(st.integers(-50, 50).map(str) if k == "int" else _CELLS) for k in kinds]
+        lines.append(",".join([repr(t)] + cells))
+    ending = draw(st.sampled_from(["\n", "\r\n"]))
+    return ending.join(lines) + draw(st.sampled_from(["", ending]))
+
+
+@settings(max_examples=150, deadline=None)
+@given(_numeric_tables())
+def test_a_table_of_numbers_reads_as_the_csv_module_reads_it(tmp_path_factory, text):
+    """numpy's path (typed arrays) against the csv module's (every cell as text, parsed by
+    Python's float and the kinds by _kind): the same times, kinds and doubles."""
+    from tmr_cosim import table
+
+    path = tmp_path_factory.mktemp("t") / "t.csv"
+    path.write_bytes(text.encode())
+    data = table.read_table(path).table
+    header, times, cells = table._read_cells(path)
+    assert data.numbers, "a table of numbers takes numpy's path"
+    assert data.times.tolist() == [float(t) for t in times]
+    for name, column in cells.items():
+        assert data.kinds[name] == table._kind(column), (name, column)
+        expect = [float(c) for c in column]
+        got = data.numbers[name].tolist()
+        assert [repr(x) for x in got] == [repr(x) for x in expect], name
+
+
+@pytest.mark.parametrize("text, path_taken", [
+    ('time,s\n0,"a,b"\n', "csv"),          # quotes
+    ("time,b\n0,true\n1,false\n", "csv"),  # Booleans
+    ("time,u\n0,1\n   \n1,2\n", "csv"),    # a blank-only line (skipped by the csv path)
+    ("time,u\n0,1_0\n", "csv"),            # Python's float reads 1_0, numpy does not
+    ("time,u\n0,9007199254740993\n", "csv"),  # an integer a double does not hold
+    ("time,u\n0,1\n\n1,2\n", "numbers"),
+])
+def test_a_table_numpy_does_not_take_is_read_by_the_csv_module(tmp_path, text, path_taken):
+    from tmr_cosim import table
+
+    (tmp_path / "t.csv").write_text(text)
+    data = table.read_table(tmp_path / "t.csv").table
+    assert ("numbers" if data.numbers else "csv") == path_taken
+    _, times, cells = table._read_cells(tmp_path / "t.csv")
+    assert data.times.tolist() == [float(t) for t in times]
+    assert {n: data.cells(n) for n in cells} == cells
+
+
+def test_a_numeric_column_into_a_string_input_gives_its_cells_as_written(tmp_path):
+    """A table read as numbers keeps no text; an input that needs the text (a String) gets
+    the cells as written (1.50, not 1.5), and a bad cell is named by its row as before."""
+    import cfmus
+    from tmr_cosim.results import read_results
+
+    if cfmus.compiler() is None:
+        pytest.skip("no C compiler")
+    fmu = cfmus.typed_chain(tmp_path / "f", 3)
+    (tmp_path / "t.csv").write_text("time,s,n\n0,1.50,7\n0.2,2e0,8\n")
+    sc = tmp_path / "t.toml"
+    sc.write_text('name = "t"\nconnections = ["log.s -> c.s_in", "log.n -> c.n_in"]\n'
+                  '[experiment]\nstop = 0.3\nstep = 0.1\n[blocks.log]\ntable = "t.csv"\n'
+                  f'[blocks.c]\nfmu = "{fmu}"\n')
+    r = cli("run", sc, "--no-plots", "--out", tmp_path / "o")
+    assert r.returncode == 0, r.stderr
+    got = read_results(tmp_path / "o" / "results.csv")
+    assert [label.split(":")[0] for label in got["c.label"]] == ["1.50", "1.50", "2e0", "2e0"]
+    (tmp_path / "t.csv").write_text("time,s,n\n0,1.50,7\n0.2,2e0,3000000000\n")
+    r = cli("validate", sc)
+    assert r.returncode == 1 and "column n of t.csv, row 3: 3000000000 is out of the range" \
+        in r.stderr, r.stderr

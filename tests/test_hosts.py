@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+import cfmus
+
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "tests" / "data"
 BLOCKS = ("TrackedRobot", "FTESO", "LESO", "FESO", "KinematicController", "FXZNN",
@@ -339,6 +341,8 @@ def _sanitized(base, unzipped, sanitizer, names=("TrackedRobot", "FTESO")):
         shutil.copytree(unzipped[name], folder)
         shutil.copyfile(base / "shim.so", folder / "binaries" / "linux64" / f"{name}.so")
         shutil.copyfile(base / "core.so", folder / "binaries" / "linux64" / rt.CORE_FILE)
+        cfmus.record_checksums(folder, [f"binaries/linux64/{name}.so",
+                                        f"binaries/linux64/{rt.CORE_FILE}"])
         fmus[name] = folder
     exe = base / "c_hosts"
     subprocess.run([gcc, "-O1", "-g", f"-fsanitize={sanitizer}", "-o", str(exe),

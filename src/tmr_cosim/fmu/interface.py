@@ -290,6 +290,27 @@ def _binary(path: Path, version: str, identifier: str):
                                  if any(n.startswith("sources/") for n in names) else ""))
         raise UnsupportedFMU(f"{name} cannot run on this machine ({system[0]} {system[1]}): it "
                              f"has no {library} ({what})")
+    _whole_libraries(path, names, f"binaries/{folder}/")
+
+
+def _whole_libraries(path: Path, names, folder: str) -> None:
+    """Refuse an FMU whose shared library for this machine (or one in its resources) is cut
+    short (:mod:`.elf`): loading it would kill this process with SIGBUS."""
+    from ..build import DamagedFMU, runtime_of
+    from .elf import cut_short
+
+    libraries = [n for n in names if n.endswith(".so") and n.startswith((folder, "resources/"))]
+    with zipfile.ZipFile(path) as zf:
+        for entry in libraries:
+            data = zf.read(entry)
+            need = cut_short(data)
+            if need is None:
+                continue
+            short = f"{entry} is cut short ({len(data)} of the {need} bytes its headers give)"
+            if runtime_of(path):
+                raise DamagedFMU(f"{path} is damaged: {short}; rebuild it (tmr-cosim build)")
+            raise UnsupportedFMU(f"{path.name} is damaged: {short}; get the FMU again from the "
+                                 "tool that exported it")
 
 
 def _variables(md, major: str) -> dict:

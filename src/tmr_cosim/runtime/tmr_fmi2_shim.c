@@ -5,6 +5,9 @@
  * It refers to no Python symbol, so every host can load it, whatever it has loaded before.  At
  * the first fmi2Instantiate it
  *
+ * 0. checks that the FMU's code files are whole (tmr_selfcheck.c): the SHA-256 of each against
+ *    the record its build wrote, so that a truncated library fails instantiation in one log
+ *    line instead of crashing the host;
  * 1. finds the CPython of the process: the host's own (a Python host such as fmpy, or a C host
  *    that loaded libpython), found as global symbols or as a loaded libpython3.*.so; it never
  *    loads a second libpython into a process that has one;
@@ -504,14 +507,19 @@ static int ensure_python(Text *msg)
 }
 
 /* ------------------------------------------------------------------ the core */
+#include "tmr_selfcheck.c"
+
 static int ensure_core(Text *msg)
 {
+    static int files_whole; /* the FMU's code checked whole, once */
     if (g_core)
         return 1;
-    if (!ensure_python(msg))
-        return 0;
     char dir[PATH_MAX], path[PATH_MAX + 32];
     own_dir(dir, sizeof dir);
+    if (!files_whole && !(files_whole = own_files_whole(dir, msg)))
+        return 0; /* before anything of the FMU's is loaded, and before Python starts */
+    if (!ensure_python(msg))
+        return 0;
     put(path, sizeof path, "%s/" TMR_CORE_FILE, dir);
     void *h = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!h) {
