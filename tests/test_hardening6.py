@@ -294,3 +294,53 @@ def test_a_numeric_column_into_a_string_input_gives_its_cells_as_written(tmp_pat
     r = cli("validate", sc)
     assert r.returncode == 1 and "column n of t.csv, row 3: 3000000000 is out of the range" \
         in r.stderr, r.stderr
+
+
+# ------------------------------------------ item 10: a signal from the entry point's first line
+def _caught(pid: int) -> int:
+    """The signals process ``pid`` catches (/proc/PID/status SigCgt), as a bit mask."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("SigCgt:"):
+                    return int(line.split()[1], 16)
+    except OSError:
+        pass
+    return 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["run", "sweep", "validate"])
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_a_signal_while_the_command_still_imports_is_one_word_and_its_status(
+        command, signame, tmp_path):
+    """The console script's first line (tmr_cosim_launch) takes SIGTERM; from the moment it
+    has (its handler shows in /proc/PID/status, a state, not a time), a signal at any delay
+    gives "interrupted" and 130 or "terminated" and 143, never a traceback or a bare -15 (a
+    KeyboardInterrupt traceback from `from tmr_core import COMPILED` before)."""
+    import signal
+    import time
+
+    script = Path(sys.executable).with_name("tmr-cosim")
+    if not script.is_file():
+        pytest.skip("the console script is not installed beside this Python")
+    sig = getattr(signal, signame)
+    args = {"run": ["run", "paper", "--stop-time", "1", "--no-plots"],
+            "sweep": ["sweep", "observers", "--stop-time", "1", "--workers", "2", "--no-plots"],
+            "validate": ["validate", "paper"]}[command]
+    word, code = ("terminated", 143) if signame == "SIGTERM" else ("interrupted", 130)
+    for k, delay in enumerate((0.0, 0.02, 0.05, 0.1, 0.2, 0.4)):
+        out = ["--out", str(tmp_path / f"o{k}")] if command != "validate" else []
+        proc = subprocess.Popen([str(script), *args, *out], cwd=ROOT, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        while not _caught(proc.pid) & (1 << (signal.SIGTERM - 1)) and proc.poll() is None:
+            time.sleep(0.001)
+        time.sleep(delay)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=300)
+        if proc.returncode == 0 and command == "validate":
+            continue  # done before the signal came
+        assert proc.returncode == code, (delay, proc.returncode, err)
+        assert "Traceback" not in err and err.strip().splitlines()[-1].endswith(word), \
+            (delay, err)

@@ -1,4 +1,4 @@
 """``python -m tmr_cosim``: the same as the ``tmr-cosim`` command."""
-from .cli import entry_point
+from tmr_cosim_launch import main
 
-entry_point()
+main()

@@ -429,12 +429,15 @@ def entry_point():
         if getattr(sys, name) is None:
             setattr(sys, name, open(os.devnull, "w"))
     try:
-        code = main()
-    except KeyboardInterrupt:  # Ctrl-C before main's own handler (while importing)
-        print("interrupted", file=sys.stderr)
-        code = 130
-    sys.stdout.flush()
-    sys.stderr.flush()
+        try:
+            code = main()
+        except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM before main's own handler
+            print(getattr(exc, "word", "interrupted"), file=sys.stderr)
+            code = getattr(exc, "exit_code", 130)
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except KeyboardInterrupt as exc:  # a second signal while the first was said
+        code = getattr(exc, "exit_code", 130)
     instance = sys.modules.get("tmr_cosim.fmu.instance")  # no FMU loaded where not imported
     if instance is not None and instance.stock_binary_loaded():
         os._exit(code)
