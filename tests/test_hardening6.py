@@ -344,3 +344,108 @@ def test_a_signal_while_the_command_still_imports_is_one_word_and_its_status(
         assert proc.returncode == code, (delay, proc.returncode, err)
         assert "Traceback" not in err and err.strip().splitlines()[-1].endswith(word), \
             (delay, err)
+
+
+# ------------------------------------ item 11: the watchdog's words, a run that did not finish
+@pytest.fixture(scope="module")
+def starting_observers(tmp_path_factory):
+    """CObserver whose fmi2EnterInitializationMode never returns, and one whose
+    fmi2Instantiate takes 1 s (and says when it began, in $COBSERVER_STARTING)."""
+    import cfmus
+
+    if cfmus.compiler() is None:
+        pytest.skip("no C compiler")
+    return {d: cfmus.c_observer(tmp_path_factory.mktemp(d.split("=")[0]), defines=(d,))
+            for d in ("SLEEP_IN_INIT", "SLOW_START=1")}
+
+
+def _started(path: Path, proc, limit=300.0):
+    import time
+
+    t0 = time.monotonic()
+    while not path.exists():
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < limit, "never got there"
+        time.sleep(0.01)
+
+
+@pytest.mark.slow
+def test_the_watchdog_names_the_call_a_run_is_stuck_in_while_it_starts(starting_observers,
+                                                                       tmp_path):
+    """An FMU whose initialization never returns, ended by SIGINT: run.json's "stuck" names
+    the block and the call, and the message says the run was starting (it said "{}" or "in
+    the step from t = 0 s")."""
+    import json
+    import signal
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "run", "paper", "--swap",
+                             f"observer={starting_observers['SLEEP_IN_INIT']}", "--stop-time",
+                             "0.01", "--no-plots", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, COBSERVER_STARTING=str(tmp_path / "in")))
+    _started(tmp_path / "in", proc)  # in fmi2EnterInitializationMode, for ever
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "interrupted"
+    assert record["stuck"] == {"block": "observer", "call": "fmi2EnterInitializationMode",
+                               "t": 0.0, "phase": "starting"}, record["stuck"]
+    assert "interrupted by SIGINT: observer did not return from fmi2EnterInitializationMode " \
+        "while the run started, before the first step (not within 2 s of the signal)" in err
+
+
+@pytest.mark.slow
+def test_a_signal_while_the_run_starts_ends_it_there_not_at_the_first_step(starting_observers,
+                                                                          tmp_path):
+    """SIGINT while an FMU is being instantiated (slowly, 1 s): the run ends after that call,
+    before the others start and before the t = 0 row, in its own words ("while the run
+    started"), not by the watchdog's hand."""
+    import json
+    import signal
+
+    out, marker = tmp_path / "run", tmp_path / "starting"
+    proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "run", "paper", "--swap",
+                             f"observer={starting_observers['SLOW_START=1']}", "--stop-time",
+                             "0.01", "--no-plots", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, COBSERVER_STARTING=str(marker)))
+    _started(marker, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted by SIGINT while the run started, before the first step" in err, err
+    record = json.loads((out / "run.json").read_text())
+    assert record["status"] == "interrupted" and "stuck" not in record, record
+    assert (out / "results.csv").read_text().count("\n") <= 1  # the header at most
+
+
+def test_a_run_that_died_running_is_said_so_by_the_commands_that_read_it(tmp_path):
+    """run.json left "running" by a process that is gone (a full disk at the end): plot says
+    what it is, and so does a run into the folder."""
+    import json
+
+    from tmr_cosim.outdir import unfinished
+
+    run = tmr_cosim_run(tmp_path / "r")
+    record = json.loads((run / "run.json").read_text())
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (run / "run.json").write_text(json.dumps(dict(record, status="running", pid=dead.pid)))
+    said = unfinished(run)
+    assert said and "did not finish" in said and f"process {dead.pid} is gone" in said
+    r = cli("plot", run)
+    assert r.returncode == 0 and f"note: the run in {run} did not finish" in r.stderr, r.stderr
+    r = cli("run", "paper", "--stop-time", "0.01", "--no-plots", "--out", run)
+    assert r.returncode == 1 and f"process {dead.pid} is gone" in r.stderr, r.stderr
+    (run / "run.json").write_text(json.dumps(dict(record, status="running", pid=os.getpid())))
+    assert "is still running" in unfinished(run)
+    (run / "run.json").write_text(json.dumps(record))
+    assert unfinished(run) is None
+
+
+def tmr_cosim_run(out: Path) -> Path:
+    r = cli("run", "paper", "--stop-time", "0.05", "--no-plots", "--out", out)
+    assert r.returncode == 0, r.stderr
+    return out

@@ -152,21 +152,14 @@ def cmd_info(args):
     return 0
 
 
-def _results_file(arg) -> Path:
-    """A results.csv, or a run's folder holding one."""
-    path = Path(arg)
-    if path.is_dir():
-        if not (path / "results.csv").is_file():
-            raise ValueError(f"{path} is a folder without a results.csv")
-        path = path / "results.csv"
-    return path
+def _run_rows(results):
+    """The results file given (or a run's folder), its rows; a note where its run is not done."""
+    from .outdir import read_run
 
-
-def _rows(res, path):
-    """``res``, or a one-line error where the file has a header and no rows."""
-    if len(res) == 0:
-        raise ValueError(f"{path}: no rows, only a header (the run recorded nothing)")
-    return res
+    path, res, note = read_run(results, PLOT_ROWS)
+    if note:
+        print(f"note: {note}", file=sys.stderr)
+    return path, res
 
 
 def cmd_plot(args):
@@ -174,10 +167,8 @@ def cmd_plot(args):
 
     from .paper_model import run_title
     from .plot import plot_results
-    from .results import read_results
 
-    path = _results_file(args.results)
-    res = _rows(read_results(path, max_rows=PLOT_ROWS), path)
+    path, res = _run_rows(args.results)
     out = Path(args.out) if args.out else path.parent
     try:  # the run's own record says what it was
         record = json.loads((path.parent / "run.json").read_text())
@@ -194,10 +185,8 @@ def cmd_plot(args):
 
 def cmd_animate(args):
     from .animation import animate
-    from .results import read_results
 
-    path = _results_file(args.results)
-    res = _rows(read_results(path, max_rows=PLOT_ROWS), path)
+    path, res = _run_rows(args.results)
     out = Path(args.out) if args.out else path.parent / "animation.gif"
     animate(res, out, fps=args.fps, duration=args.duration, scale=args.scale,
             force=args.force)

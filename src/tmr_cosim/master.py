@@ -90,12 +90,13 @@ class RunError(RuntimeError):
 class Interrupted(RunError):
     """SIGINT or SIGTERM arrived; the run stopped between two steps."""
 
-    def __init__(self, signum, t, partial, rows=0):
+    def __init__(self, signum, t, partial, rows=0, when=None):
         name = signal.Signals(signum).name
         self.signum = signum
         self.status = "terminated" if signum == signal.SIGTERM else "interrupted"
         self.what = "the interruption"
-        super().__init__(f"{self.status} by {name} at t = {t:.9g} s", partial, rows)
+        super().__init__(f"{self.status} by {name} {when or f'at t = {t:.9g} s'}", partial,
+                         rows)
 
     @property
     def exit_code(self) -> int:
@@ -225,8 +226,9 @@ class Execution:
         obs = [RunRecord()]
         if self.integral_spec or self.peak_spec:
             obs.append(self.metrics)
+        self.signals = SignalWatch(self._interrupted)
         obs += [self.recorder, ProgressLine(Progress(exp.n_steps, not self.quiet), every),
-                SignalWatch(self._interrupted)]
+                self.signals]
         if self.time_limit is not None:
             obs.append(TimeLimitWatch(self.time_limit))
         # last, so that its finished() comes first: a run that ends itself is not ended again
@@ -234,6 +236,12 @@ class Execution:
 
     def _interrupted(self, signum, t):
         raise Interrupted(signum, t, self.results_path)
+
+    def _signal_while_starting(self):
+        """A signal while the run starts (seconds, on a busy machine) ends it between FMUs."""
+        if getattr(self, "signals", None) is not None and self.signals.caught is not None:
+            raise Interrupted(self.signals.caught, self.t, self.results_path,
+                              when="while the run started, before the first step")
 
     def _run(self) -> RunResult:
         sc = self.checked.scenario
@@ -248,6 +256,7 @@ class Execution:
                 observers = self._observers(self.results_path)
                 self._start(observers)
                 self._loop(observers)
+                self.phase = "finishing"
                 status = {"status": "done"}
             except Terminated as exc:
                 status = self._ended(exc)
@@ -278,15 +287,18 @@ class Execution:
 
     def _start(self, observers):
         """The observers started, the FMUs instantiated and initialized, the plan laid out."""
+        self.phase = "starting"  # then "stepping" and "finishing" (what the watchdog says)
         for obs in observers:
             obs.started(self)
         self._instantiate()
         alg = self.algorithm
         alg.setup(self.instances, self.metrics.watched())
         self.columns = alg.columns
+        self._signal_while_starting()
         alg.initialize()
         for obs in observers:
             obs.initialized(self, self.t)
+        self.phase = "stepping"
 
     def _loop(self, observers):
         """The steps (the module docstring); ``self.k`` and ``self.t`` say how far it came."""
@@ -369,6 +381,7 @@ class Execution:
             self.instances[name] = inst
             inst.setup(exp.start, exp.stop)
             inst.set_parameters(sc.block(name).parameters)
+            self._signal_while_starting()
         if self.ode is not None:
             self.ode.wire(sc.connections)
 

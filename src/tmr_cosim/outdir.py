@@ -115,6 +115,46 @@ def _host() -> str:
     return socket.gethostname()
 
 
+def unfinished(folder) -> str | None:
+    """Where ``folder``'s run.json says "running": what that means now (its process alive,
+    or gone without finishing: killed, crashed, or its disk filled at the end), for any
+    command that reads the folder; None for a finished run or no record."""
+    try:
+        meta = json.loads((Path(folder) / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(meta, dict) or meta.get("status") != "running":
+        return None
+    pid = meta.get("pid")
+    if not isinstance(pid, int) or meta.get("host") not in (None, _host()):
+        return (f"{folder}/run.json says the run is still running (on {meta.get('host')}); "
+                "its results may be partial")
+    if _alive(pid):
+        return (f"the run in {folder} is still running (process {pid}): its results.csv "
+                "holds the rows written so far")
+    return (f"the run in {folder} did not finish: run.json says \"running\", but its process "
+            f"{pid} is gone (killed, crashed, or its disk filled at the end); results.csv "
+            "holds the rows it wrote before")
+
+
+def read_run(arg, max_rows: int | None = None):
+    """``(path, rows, note)``: the results file ``arg`` names (a results.csv, or a run's folder
+    holding one), its rows (a one-line ValueError where it has a header only) and, where the
+    folder's run.json says the run is not done, what that means (:func:`unfinished`; else
+    None)."""
+    from .results import read_results
+
+    path = Path(arg)
+    if path.is_dir():
+        if not (path / "results.csv").is_file():
+            raise ValueError(f"{path} is a folder without a results.csv")
+        path = path / "results.csv"
+    res = read_results(path, max_rows=max_rows)
+    if len(res) == 0:
+        raise ValueError(f"{path}: no rows, only a header (the run recorded nothing)")
+    return path, res, unfinished(path.parent)
+
+
 def _earlier(path: Path, markers) -> str | None:
     """A description of the earlier results in ``path``, or None."""
     for name in markers:

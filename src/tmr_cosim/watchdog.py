@@ -106,19 +106,34 @@ class Watchdog(Observer):
                 os.close(r)
 
     def _where(self) -> tuple[str, dict]:
-        """What the run was doing: a sentence and the record's ``stuck`` entry."""
+        """What the run was doing: a sentence and the record's ``stuck`` entry (the block and
+        the FMI call it did not return from, and the step's t; or the phase of the run where
+        no FMU call was under way)."""
         ex = self.execution
+        phase = getattr(ex, "phase", "starting")
+        for name, inst in list(getattr(ex, "instances", {}).items()):
+            call = getattr(inst, "in_call", None)  # instantiation, initialization, states
+            if call:
+                when = "while the run started, before the first step" if phase == "starting" \
+                    else f"at t = {ex.t:.9g} s"
+                return (f"{name} did not return from {call} {when}",
+                        {"block": name, "call": call, "t": float(ex.t), "phase": phase})
         try:
             rec = ex.algorithm.plan.record
             i, call, t = int(rec.at_block), int(rec.at_call), float(rec.at_t)
             block = ex.algorithm.blocks[i] if 0 <= i < len(ex.algorithm.blocks) else None
-        except Exception:  # not laid out yet: instantiating or initializing
-            return "before the first step", {}
-        if block is None:
-            return f"in the step from t = {t:.9g} s", {"t": t}
-        name = _CALLS.get(call, ("an FMI call", "an FMI call"))[int(bool(block.inst.fmi3))]
-        return (f"{block.name} did not return from {name} in the step from t = {t:.9g} s",
-                {"block": block.name, "call": name, "t": t})
+        except Exception:  # not laid out yet
+            block = None
+        if block is not None and phase == "stepping":
+            name = _CALLS.get(call, ("an FMI call", "an FMI call"))[int(bool(block.inst.fmi3))]
+            return (f"{block.name} did not return from {name} in the step from t = {t:.9g} s",
+                    {"block": block.name, "call": name, "t": t})
+        said = {"starting": "while the run started (no FMU call under way), before the first "
+                            "step",
+                "stepping": f"between two steps, after t = {ex.t:.9g} s (in the master's own "
+                            "work, no FMU call under way)",
+                "finishing": "after the last step (writing the results)"}[phase]
+        return said, {"t": float(ex.t), "phase": phase}
 
     def _end(self, signum):
         ex = self.execution
@@ -126,7 +141,7 @@ class Watchdog(Observer):
         if signum is not None:
             name = signal.Signals(signum).name
             state = "terminated" if signum == signal.SIGTERM else "interrupted"
-            message = f"{state} by {name}: {where} within {GRACE:g} s"
+            message = f"{state} by {name}: {where} (not within {GRACE:g} s of the signal)"
             code = 128 + signum
         else:
             state, code = "failed", 1

@@ -6,8 +6,12 @@
  * loop under Gauss-Seidel with no declaration in the scenario.  -DSLEEP_AFTER=N: the step
  * after N steps never returns; -DEND_AFTER=N: the step after N steps ends the simulation
  * (fmi2Discard, fmi2Terminated true, fmi2LastSuccessfulTime its start); -DFAIL_AFTER=N: the
- * step after N steps fails (fmi2Error). */
+ * step after N steps fails (fmi2Error); -DSLEEP_IN_INIT: fmi2EnterInitializationMode never
+ * returns (and creates the file named by $COBSERVER_STARTING first); -DSLOW_START=S:
+ * fmi2Instantiate creates the file named by $COBSERVER_STARTING, then
+ * takes S seconds (a start that is slow, not stuck). */
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
@@ -33,6 +37,13 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2St
     (void)name; (void)guid; (void)location; (void)visible; (void)logging;
     if (type != fmi2CoSimulation)
         return NULL;
+#ifdef SLOW_START
+    const char *marker = getenv("COBSERVER_STARTING");
+    FILE *m = marker ? fopen(marker, "w") : NULL;
+    if (m)
+        fclose(m);
+    sleep(SLOW_START);
+#endif
     Obs *o = calloc(1, sizeof *o);
     if (o && f) {
         o->logger = f->logger;
@@ -54,7 +65,20 @@ FMI2_EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size
 FMI2_EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2Real tol,
                                            fmi2Real t0, fmi2Boolean sd, fmi2Real t1)
 { (void)c; (void)td; (void)tol; (void)t0; (void)sd; (void)t1; return fmi2OK; }
+#ifdef SLEEP_IN_INIT
+FMI2_EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+{
+    (void)c;
+    const char *marker = getenv("COBSERVER_STARTING");
+    FILE *m = marker ? fopen(marker, "w") : NULL;
+    if (m)
+        fclose(m);
+    for (;;)
+        sleep(1000);
+}
+#else
 OK_FN(fmi2EnterInitializationMode)
+#endif
 OK_FN(fmi2ExitInitializationMode)
 OK_FN(fmi2Terminate)
 FMI2_EXPORT fmi2Status fmi2Reset(fmi2Component c)

@@ -161,13 +161,20 @@ class FMUInstance:
         if self._echo:
             print(f"{self.name} [{label}] {text}")
 
+    #: the FMI function this instance is in, called through :meth:`_call` (instantiation,
+    #: initialization, states, typed values), else None: the watchdog names it
+    in_call = None
+
     def _call(self, function, fn, *args, **kwargs):
+        self.in_call = function
         try:
             return fn(*args, **kwargs)
         except FMICallException as exc:
             raise FMUCallError(self.name, function, self.time, exc.status, self.log) from None
         except Exception as exc:  # fmpy raises a bare Exception when instantiation fails
             raise FMUCallError(self.name, function, self.time, str(exc), self.log) from None
+        finally:
+            self.in_call = None
 
     # ------------------------------------------------------------- life cycle
     def setup(self, start: float, stop: float | None = None):
