@@ -449,3 +449,34 @@ def tmr_cosim_run(out: Path) -> Path:
     r = cli("run", "paper", "--stop-time", "0.05", "--no-plots", "--out", out)
     assert r.returncode == 0, r.stderr
     return out
+
+
+# ------------------------------------------------ item 12: a sweep's slow teardown loses nothing
+@pytest.mark.slow
+def test_a_cluster_that_closes_slowly_ends_the_sweep_with_its_rows(tmp_path, monkeypatch):
+    """On a busy machine Dask's close of the local cluster timed out after 10 s, after every
+    run had its row: `internal error: TimeoutError: timed out after 10 s.`, exit 2.  The
+    close's timeout is Dask's business: the sweep ends with its rows, and the workers are
+    ended all the same."""
+    import multiprocessing
+
+    import distributed
+
+    import tmr_cosim
+
+    sweep = tmp_path / "one.toml"
+    sweep.write_text(f'name = "one"\nscenario = "{ROOT / "scenarios" / "paper.toml"}"\n'
+                     'metrics = ["iae_znn_v"]\n[experiment]\nstop = 0.01\n[grid]\n'
+                     '"noise.kind" = [0, 1]\n')
+    real = distributed.LocalCluster.close
+    closed = []
+
+    def slow_close(self, *args, **kwargs):
+        closed.append(real(self, *args, **kwargs))
+        raise TimeoutError("timed out after 10 s.")
+
+    monkeypatch.setattr(distributed.LocalCluster, "close", slow_close)
+    result = tmr_cosim.run_sweep(sweep, out=tmp_path / "out", workers=1)
+    assert closed and len(result) == 2 and all(r["status"] == "done" for r in result)
+    assert not [p for p in multiprocessing.active_children()
+                if p.name.startswith("Dask Worker process")]

@@ -311,7 +311,10 @@ class _Batch:
             import logging
 
             logging.getLogger("distributed").setLevel(logging.CRITICAL)  # quiet teardown
-            client.close()
+            try:
+                client.close()
+            except Exception:  # as close_cluster: a slow close loses nothing
+                pass
             if cluster is not None:
                 close_cluster(cluster)
 
@@ -398,6 +401,8 @@ def close_cluster(cluster) -> None:
     stopped by SIGSTOP (or stuck) ignores the polite way and was left behind, stopped."""
     try:
         cluster.close(timeout=10)
+    except Exception:  # a slow close (a busy machine: Dask's TimeoutError after 10 s) ends
+        pass           # the same way: every run has its row, the workers are ended below
     finally:
         _end_leftover_workers()
 
