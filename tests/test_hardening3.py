@@ -338,35 +338,22 @@ def sleeping_observer(tmp_path_factory):
     return c_observer(tmp_path_factory.mktemp("sleeper"), defines=("SLEEP_AFTER=50",))
 
 
-def _wait_running(out: Path, proc, limit=120.0):
-    import time
-
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < limit:
-        try:
-            if json.loads((out / "run.json").read_text())["status"] == "running":
-                return
-        except (OSError, ValueError, KeyError):
-            pass
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.1)
-    raise AssertionError("the run did not start")
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("sig, status", [("SIGTERM", "terminated"), ("SIGINT", "interrupted")])
 def test_a_signal_ends_a_run_whose_fmu_never_returns(sleeping_observer, tmp_path, sig, status):
     import signal
     import time
 
+    import procs
+
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "run", PAPER, "--swap",
                              f"observer={sleeping_observer}", "--stop-time", "0.05",
                              "--output-interval", "0.001", "--no-plots", "--out", str(out)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    _wait_running(out, proc)
-    time.sleep(1.5)  # well into the 51st step, which never ends
+                            text=True, env=dict(os.environ,
+                                                COBSERVER_STARTING=str(tmp_path / "in")))
+    procs.wait_for(tmp_path / "in", proc)  # in the 51st step, which never ends
     assert proc.poll() is None
     t0 = time.monotonic()
     proc.send_signal(getattr(signal, sig))
@@ -584,14 +571,16 @@ def test_ctrl_c_in_the_first_seconds_of_a_sweep_stops_it(delay, tmp_path):
     import signal
     import time
 
+    import procs
+
     out = tmp_path / "s"
     # started as from a terminal: SIGINT at its default (a pytest-xdist worker ignores it, and
-    # an ignored signal stays ignored in a child, which would lose every early Ctrl-C)
-    proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "sweep", "observers",
-                             "--stop-time", "2", "--workers", "2", "--out", str(out),
-                             "--no-plots"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # an ignored signal stays ignored in a child, which would lose every early Ctrl-C); the
+    # delay counts from the launcher's first line (before it, the interpreter's own start,
+    # which takes seconds on a busy machine)
+    proc = procs.launched("sweep", "observers", "--stop-time", "2", "--workers", "2", "--out",
+                          out, "--no-plots",
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)

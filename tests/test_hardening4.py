@@ -277,11 +277,11 @@ def test_a_terminals_ctrl_c_stops_a_sweep_in_one_line(tmp_path, after):
     import signal
     import time
 
-    proc = subprocess.Popen([sys.executable, "-m", "tmr_cosim.cli", "sweep", "observers",
-                             "--workers", "2", "--no-plots", "--out", str(tmp_path / "sw")],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
-    time.sleep(after)
+    import procs
+
+    proc = procs.launched("sweep", "observers", "--workers", "2", "--no-plots", "--out",
+                          tmp_path / "sw", start_new_session=True)
+    time.sleep(after)  # after the launcher's first line (the interpreter's start before it)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     lines = [ln for ln in err.splitlines() if not ln.startswith("progress: ")]

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+import procs
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -297,18 +299,6 @@ def test_a_numeric_column_into_a_string_input_gives_its_cells_as_written(tmp_pat
 
 
 # ------------------------------------------ item 10: a signal from the entry point's first line
-def _caught(pid: int) -> int:
-    """The signals process ``pid`` catches (/proc/PID/status SigCgt), as a bit mask."""
-    try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("SigCgt:"):
-                    return int(line.split()[1], 16)
-    except OSError:
-        pass
-    return 0
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("command", ["run", "sweep", "validate"])
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
@@ -334,7 +324,7 @@ def test_a_signal_while_the_command_still_imports_is_one_word_and_its_status(
         proc = subprocess.Popen([str(script), *args, *out], cwd=ROOT, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True,
                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-        while not _caught(proc.pid) & (1 << (signal.SIGTERM - 1)) and proc.poll() is None:
+        while not procs.caught(proc.pid) & (1 << (signal.SIGTERM - 1)) and proc.poll() is None:
             time.sleep(0.001)
         time.sleep(delay)
         proc.send_signal(sig)
@@ -359,16 +349,6 @@ def starting_observers(tmp_path_factory):
             for d in ("SLEEP_IN_INIT", "SLOW_START=1")}
 
 
-def _started(path: Path, proc, limit=300.0):
-    import time
-
-    t0 = time.monotonic()
-    while not path.exists():
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() - t0 < limit, "never got there"
-        time.sleep(0.01)
-
-
 @pytest.mark.slow
 def test_the_watchdog_names_the_call_a_run_is_stuck_in_while_it_starts(starting_observers,
                                                                        tmp_path):
@@ -384,7 +364,7 @@ def test_the_watchdog_names_the_call_a_run_is_stuck_in_while_it_starts(starting_
                              "0.01", "--no-plots", "--out", str(out)], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, COBSERVER_STARTING=str(tmp_path / "in")))
-    _started(tmp_path / "in", proc)  # in fmi2EnterInitializationMode, for ever
+    procs.wait_for(tmp_path / "in", proc)  # in fmi2EnterInitializationMode, for ever
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
@@ -411,7 +391,7 @@ def test_a_signal_while_the_run_starts_ends_it_there_not_at_the_first_step(start
                              "0.01", "--no-plots", "--out", str(out)], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=dict(os.environ, COBSERVER_STARTING=str(marker)))
-    _started(marker, proc)
+    procs.wait_for(marker, proc)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

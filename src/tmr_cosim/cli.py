@@ -229,6 +229,9 @@ def cmd_sweep(args):
     from .sweep.plan import check_workers
 
     check_workers(args.workers)
+    import logging  # a cluster cut short by Ctrl-C leaves asyncio tasks that log at exit
+
+    logging.getLogger("asyncio").setLevel(logging.CRITICAL)
     if args.dry_run:
         from .api import load_sweep
         from .sweep import dry_run_text

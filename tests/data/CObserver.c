@@ -4,7 +4,8 @@
  * omega_hat 6, rho3_hat 7, rho4_hat 8, iota_v 9, iota_omega 10.  Its model description declares
  * that no output depends on an input directly (dependencies=""), so it swaps into the paper's
  * loop under Gauss-Seidel with no declaration in the scenario.  -DSLEEP_AFTER=N: the step
- * after N steps never returns; -DEND_AFTER=N: the step after N steps ends the simulation
+ * after N steps never returns (and creates the file named by $COBSERVER_STARTING first);
+ * -DEND_AFTER=N: the step after N steps ends the simulation
  * (fmi2Discard, fmi2Terminated true, fmi2LastSuccessfulTime its start); -DFAIL_AFTER=N: the
  * step after N steps fails (fmi2Error); -DSLEEP_IN_INIT: fmi2EnterInitializationMode never
  * returns (and creates the file named by $COBSERVER_STARTING first); -DSLOW_START=S:
@@ -17,6 +18,15 @@
 #include <unistd.h>
 
 #include "fmi2_abi.h"
+
+/* The file named by $COBSERVER_STARTING created: a test waits for it, not for a time. */
+static void mark(void)
+{
+    const char *marker = getenv("COBSERVER_STARTING");
+    FILE *m = marker ? fopen(marker, "w") : NULL;
+    if (m)
+        fclose(m);
+}
 
 #define NV 11
 typedef struct {
@@ -38,10 +48,7 @@ FMI2_EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2St
     if (type != fmi2CoSimulation)
         return NULL;
 #ifdef SLOW_START
-    const char *marker = getenv("COBSERVER_STARTING");
-    FILE *m = marker ? fopen(marker, "w") : NULL;
-    if (m)
-        fclose(m);
+    mark();
     sleep(SLOW_START);
 #endif
     Obs *o = calloc(1, sizeof *o);
@@ -69,10 +76,7 @@ FMI2_EXPORT fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean td, fmi2
 FMI2_EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
     (void)c;
-    const char *marker = getenv("COBSERVER_STARTING");
-    FILE *m = marker ? fopen(marker, "w") : NULL;
-    if (m)
-        fclose(m);
+    mark();
     for (;;)
         sleep(1000);
 }
@@ -168,9 +172,11 @@ FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2B
         return fmi2Error;
 #ifdef SLEEP_AFTER  /* a step that never returns (the master's watchdog tests) */
     static long steps;
-    if (++steps > SLEEP_AFTER)
+    if (++steps > SLEEP_AFTER) {
+        mark();
         for (;;)
             sleep(1000);
+    }
 #endif
 #ifdef FAIL_AFTER
     static long stepped;
