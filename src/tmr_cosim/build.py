@@ -445,18 +445,32 @@ def ensure_built(names=None, dest: Path | None = None, quiet: bool = False,
 
 
 def _build_in_child(todo, dest: Path, quiet: bool, runtime, fmi_version: str) -> None:
-    cmd = [sys.executable, "-m", "tmr_cosim.build", "--dest", str(dest),
+    """The build of ``todo`` in a child process.  Its lines (one per FMU, and the math core's
+    compilation for each Python, which takes minutes the first time) are shown as they come,
+    on stderr, where ``quiet`` is False or the command line speaks (``tmr-cosim run`` on a
+    fresh clone was silent for minutes); the API's ``quiet=True`` shows nothing."""
+    from .outdir import WORDS
+
+    show = not quiet or WORDS["cli"]
+    cmd = [sys.executable, "-u", "-m", "tmr_cosim.build", "--dest", str(dest),
            "--runtime", runtime_choice(runtime), "--fmi-version", fmi_version]
-    if quiet:
+    if not show:
         cmd.append("--quiet")
-    result = subprocess.run(cmd + todo, capture_output=quiet, text=True,
-                            env=locking.child_env(dest))
-    if result.returncode != 0:
-        said = [ln[len("error: "):] for ln in (result.stderr or "").splitlines()
-                if ln.startswith("error: ")]  # the child's own one-line errors
+    if show:
+        print(f"building {', '.join(todo)} (missing or stale; FMI {fmi_version}) into {dest} "
+              "...", file=sys.stderr, flush=True)
+    proc = subprocess.Popen(cmd + todo, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=locking.child_env(dest))
+    said = []
+    with proc:
+        for line in proc.stdout:
+            said.append(line.rstrip("\n"))
+            if show and not line.startswith("error: "):
+                print(line, end="", file=sys.stderr, flush=True)
+    if proc.returncode != 0:
+        errors = [ln[len("error: "):] for ln in said if ln.startswith("error: ")]
         raise BuildError(f"building {', '.join(todo)} failed"
-                         + (f": {said[-1]}" if said else
-                            f":\n{result.stderr.strip()}" if quiet else ""))
+                         + (f": {errors[-1]}" if errors else ":\n" + "\n".join(said).strip()))
 
 
 def main(argv=None) -> int:

@@ -29,11 +29,6 @@ def _warn(warnings, notes=()):
         print(f"note: {note}", file=sys.stderr)
 
 
-def _built(args, built):
-    if built:
-        _say(args, f"built {', '.join(built)} (missing or stale)")
-
-
 def _formats(args):
     return ("png", "pdf") if getattr(args, "pdf", False) else ("png",)
 
@@ -83,7 +78,6 @@ def cmd_run(args):
     run = simulate(sc, out=out, force=args.force, metrics=args.metrics,
                    progress=not args.quiet, log=args.log,
                    provenance=provenance_of(args, args.swap))
-    _built(args, run.built)
     _warn(run.warnings)
     if run.terminated is not None:
         print(f"note: {run.terminated}; the run ends there", file=sys.stderr)
@@ -107,7 +101,6 @@ def cmd_compare(args):
     result = compare(base, {inst: variants}, out=out, force=args.force,
                      progress=not args.quiet, log=args.log,
                      provenance=provenance_of(args, args.swap))
-    _built(args, result.built)
     for run in result.runs.values():
         _warn(run.warnings)
     _warn((), result.notes)

@@ -1,0 +1,43 @@
+"""What a user meets, round four (issue 38)."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def cli(*args, timeout=900, env=None, cwd=ROOT):
+    return subprocess.run([sys.executable, "-m", "tmr_cosim.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=timeout, env=env)
+
+
+# ------------------------------------------------------- item 1: the first run says what it does
+@pytest.mark.slow
+def test_the_first_run_shows_its_build_as_it_goes_and_the_api_stays_quiet(tmp_path):
+    """`tmr-cosim run` on FMUs not yet built shows the build before the run, a line per FMU
+    (it printed nothing for minutes, and `built ...` only after the run); the API's simulate
+    builds silently."""
+    sc = tmp_path / "noise.toml"
+    sc.write_text('name = "n"\nconnections = []\n[experiment]\nstop = 0.01\nstep = 1e-3\n'
+                  '[blocks.noise]\nfmu = "Noise"\n')
+    env = dict(os.environ, TMR_FMU_DIR=str(tmp_path / "fmus"))
+    r = cli("run", sc, "--no-plots", "--out", tmp_path / "o", env=env)
+    assert r.returncode == 0, r.stderr
+    lines = r.stderr.splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("building Noise "))
+    assert "missing or stale" in lines[first] and str(tmp_path / "fmus") in lines[first]
+    assert any(ln.startswith(f"built {tmp_path / 'fmus' / 'Noise.fmu'} (") for ln in
+               lines[first + 1:]), r.stderr
+    assert "wrote" in r.stdout  # and the run after it
+    env = dict(os.environ, TMR_FMU_DIR=str(tmp_path / "fmus2"))
+    code = (f"import tmr_cosim; run = tmr_cosim.simulate({str(sc)!r}); "
+            "print(run.built)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       cwd=tmp_path, timeout=900)
+    assert r.returncode == 0 and r.stdout.strip() == "['Noise']", (r.stdout, r.stderr)
+    assert "built" not in r.stderr and "building" not in r.stderr, r.stderr
