@@ -41,3 +41,63 @@ def test_the_first_run_shows_its_build_as_it_goes_and_the_api_stays_quiet(tmp_pa
                        cwd=tmp_path, timeout=900)
     assert r.returncode == 0 and r.stdout.strip() == "['Noise']", (r.stdout, r.stderr)
     assert "built" not in r.stderr and "building" not in r.stderr, r.stderr
+
+
+# ----------------------------------------------- item 2: docs/api.md's signatures are the code's
+def _doc_signatures() -> dict:
+    """``{name: [(parameter, default text or None), ...]}`` from docs/api.md's table of
+    functions (``*`` and ``**name`` kept as they are written)."""
+    import re
+
+    text = (ROOT / "docs" / "api.md").read_text()
+    found = {}
+    for line in text.splitlines():
+        m = re.match(r"\| `(\w+)\((.*?)\)` ", line)
+        if not m:
+            continue
+        items, depth, cur = [], 0, ""
+        for ch in m.group(2):
+            depth += ch in "([{" and 1 or ch in ")]}" and -1 or 0
+            if ch == "," and depth == 0:
+                items.append(cur.strip())
+                cur = ""
+            else:
+                cur += ch
+        if cur.strip():
+            items.append(cur.strip())
+        found[m.group(1)] = [tuple(i.split("=", 1)) if "=" in i else (i, None) for i in items]
+    return found
+
+
+def test_the_api_page_gives_every_function_with_the_codes_signature():
+    """Every function of docs/api.md's table, with every parameter the code has, in its
+    order, its kind (positional, keyword-only after `*`, `**`) and its default: a value
+    written is the code's default; a keyword written without one defaults to None (the
+    page says so)."""
+    import inspect
+
+    import tmr_cosim
+
+    doc = _doc_signatures()
+    assert set(doc) == set(tmr_cosim._API) - {"Result", "Comparison"}, set(doc)
+    for name, params in doc.items():
+        sig = inspect.signature(getattr(tmr_cosim, name))
+        expected = []
+        star = False
+        for p in sig.parameters.values():
+            if p.kind is p.KEYWORD_ONLY and not star:
+                expected.append(("*", None))
+                star = True
+            if p.kind is p.VAR_KEYWORD:
+                expected.append((f"**{p.name}", None))
+                continue
+            expected.append((p.name, p.default))
+        assert [n for n, _ in params] == [n for n, _ in expected], name
+        for (pname, written), (_, default) in zip(params, expected):
+            if pname.startswith("*"):
+                continue
+            if written is None:
+                assert default is None or default is inspect.Parameter.empty, \
+                    (name, pname, default)
+            else:
+                assert written == repr(default), (name, pname, written, default)
