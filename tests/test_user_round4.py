@@ -101,3 +101,54 @@ def test_the_api_page_gives_every_function_with_the_codes_signature():
                     (name, pname, default)
             else:
                 assert written == repr(default), (name, pname, written, default)
+
+
+# ------------------------------------- item 3: a script's broad except does not swallow a stop
+_SCRIPT = """
+import sys, tmr_cosim
+try:
+    if sys.argv[1] == "run":
+        tmr_cosim.simulate("paper", stop_time=60, out=sys.argv[2])
+    else:
+        tmr_cosim.run_sweep("observers", stop_time=5, workers=1, out=sys.argv[2])
+except Exception as exc:
+    print("swallowed", type(exc).__name__, flush=True)
+except KeyboardInterrupt as exc:
+    print("stopped:", exc, flush=True)
+    sys.exit(getattr(exc, "exit_code", 130))
+print("carried on", flush=True)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("what", ["run", "sweep"])
+def test_sigterm_to_a_script_is_not_swallowed_by_except_exception(tmp_path, what):
+    """SIGTERM into a script's simulate or run_sweep: the interruption goes past its
+    `except Exception` (SweepInterrupted was a RuntimeError: the script carried on), and the
+    sweep's message speaks of the call, not of a command a script does not have."""
+    import json
+    import signal
+    import time
+
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-c", _SCRIPT, what, str(out)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    mark = out / ("run.json" if what == "run" else "sweep.csv")
+    t0 = time.monotonic()
+    while True:  # running: its record says so (a run), or its table has a row (a sweep)
+        try:
+            text = mark.read_text()
+            if (json.loads(text).get("status") == "running" if what == "run"
+                    else text.count("\n") >= 2):
+                break
+        except (OSError, ValueError):
+            pass
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() - t0 < 600
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert "swallowed" not in stdout and "carried on" not in stdout, (stdout, stderr)
+    assert proc.returncode == 143 and "stopped: terminated" in stdout, (stdout, stderr)
+    if what == "sweep":
+        assert "the same call (run_sweep with this out) resumes the others" in stdout

@@ -43,13 +43,11 @@ from xml.etree import ElementTree as ET
 from . import locations, locking
 from . import runtime as rt
 from .blocks import BLOCKS
+from .built import (CHECKSUM_ENTRY, HASH_ENTRY, RUNTIME_ENTRY, DamagedFMU,  # noqa: F401
+                    build_record, python_record_of, runtime_of, verify)
 
 BLOCKS_DIR = locations.blocks_dir()
 CORE_DIR = locations.core_dir()
-HASH_ENTRY = "resources/tmr_source_hash.txt"
-#: SHA-256 of every other entry of an FMU built here, checked before the FMU is used
-CHECKSUM_ENTRY = "resources/tmr_checksums.txt"
-RUNTIME_ENTRY = "resources/tmr_runtime.txt"
 ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 #: the FMI 3.0 FMUs' folder, inside the FMU folder
 FMI3_DIR = "fmi3"
@@ -138,77 +136,6 @@ def target(name: str, dest: Path | None = None, version: str = "2") -> Path:
     ``dest/fmi3/<name>.fmu``."""
     return Path(dest or locations.fmu_dir()) / (FMI3_DIR if version == "3" else "") / \
         f"{name}.fmu"
-
-
-def build_record(fmu: Path):
-    """``(source hash, fmiVersion)`` of an FMU this project built; ``(None, "")`` for one
-    that cannot be read, ``("", version)`` for another tool's (no build record)."""
-    import re
-
-    try:
-        with zipfile.ZipFile(fmu) as zf:
-            head = zf.read("modelDescription.xml")[:4096].decode("utf-8", "replace")
-            names = set(zf.namelist())
-            built = zf.read(HASH_ENTRY).decode().strip() if HASH_ENTRY in names else ""
-    except (KeyError, zipfile.BadZipFile, OSError, UnicodeDecodeError, EOFError):
-        return None, ""
-    found = re.search(r"<fmiModelDescription\b[^>]*\bfmiVersion\s*=\s*[\"']([^\"']*)", head)
-    return (built or ""), (found.group(1) if found else "")
-
-
-class DamagedFMU(ValueError):
-    """An FMU built here whose content no longer matches what its build recorded."""
-
-
-def verify(fmu) -> None:
-    """Check every entry of an FMU built here against ``resources/tmr_checksums.txt`` (a
-    truncated or replaced library would otherwise crash the process that loads it, SIGBUS);
-    FMUs built elsewhere, without that record, pass.  Raises :class:`DamagedFMU`."""
-    try:
-        zf = zipfile.ZipFile(fmu)
-    except (zipfile.BadZipFile, OSError):
-        return  # not an archive at all: reading its model description says so
-    with zf:
-        try:
-            record = zf.read(CHECKSUM_ENTRY).decode()
-        except KeyError:
-            return
-        except (zipfile.BadZipFile, OSError, UnicodeDecodeError, EOFError) as exc:
-            raise DamagedFMU(f"{fmu}: its checksums cannot be read ({exc})") from None
-        names = set(zf.namelist())
-        for line in record.splitlines():
-            digest, _, name = line.partition("  ")
-            try:
-                data = zf.read(name) if name in names else None
-            except (zipfile.BadZipFile, OSError, EOFError) as exc:
-                raise DamagedFMU(f"{fmu}: {name} cannot be read ({exc}); rebuild it") from None
-            if data is None or hashlib.sha256(data).hexdigest() != digest:
-                raise DamagedFMU(f"{fmu} is damaged: {name} "
-                                 + ("is missing" if data is None else
-                                    "does not match the checksum its build recorded")
-                                 + "; rebuild it (tmr-cosim build)")
-
-
-def runtime_of(fmu) -> str:
-    """The runtime an FMU built here carries (``tmr-fmi2 1.0``, ``pythonfmu-stock 0.7.0``), or
-    ``""`` for an FMU built elsewhere."""
-    try:
-        with zipfile.ZipFile(fmu) as zf:
-            return zf.read(RUNTIME_ENTRY).decode().strip()
-    except (KeyError, zipfile.BadZipFile, OSError):
-        return ""
-
-
-def python_record_of(fmu) -> dict:
-    """What ``binaries/linux64/tmr_fmi2_python.txt`` of an FMU built here says (``version``,
-    ``library``), or ``{}``."""
-    try:
-        with zipfile.ZipFile(fmu) as zf:
-            text = zf.read(f"binaries/linux64/{rt.PYTHON_RECORD}").decode()
-    except (KeyError, zipfile.BadZipFile, OSError, UnicodeDecodeError):
-        return {}
-    return dict(line.split("=", 1) for line in text.splitlines()
-                if "=" in line and not line.startswith("#"))
 
 
 def finish_model_description(xml: bytes, plan: rt.Plan) -> bytes:

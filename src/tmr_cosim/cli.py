@@ -368,8 +368,11 @@ def main(argv=None) -> int:
         return 2
     try:
         return COMMANDS[args.command](args)
-    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (outdir.Terminated)
-        print(getattr(exc, "word", "interrupted"), file=sys.stderr)
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM (outdir.Terminated), a run's or a
+        if _is(exc, STOPPED):         # sweep's own interruption (its message)
+            print(f"error: {exc}", file=sys.stderr)
+        else:
+            print(getattr(exc, "word", "interrupted"), file=sys.stderr)
         return getattr(exc, "exit_code", 130)
     except BrokenPipeError:  # the reader went away (`tmr-cosim info FTESO | head`)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -381,9 +384,6 @@ def main(argv=None) -> int:
 def _failed(exc, debug) -> int:
     """One line on stderr and the exit status: an interruption's own, 1 for an expected
     error, 2 for a bug (with the way to its traceback)."""
-    if _is(exc, STOPPED):
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
     if debug:
         raise exc
     if isinstance(exc, (ValueError, FileNotFoundError)) or _is(exc, ONE_LINE):

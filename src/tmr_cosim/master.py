@@ -38,8 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .algorithm import (EXTRAPOLATED, HELD, HELD_NEXT, INTERPOLATED, Algorithm,  # noqa: F401
-                        FixedStep, asked_inputs, coupling, coupling_record,
-                        describe_order)
+                        FixedStep, asked_inputs, coupling, coupling_record, describe_order)
 from .fmu import FMUCache, FMUCallError
 from .fmu.model_exchange import solver_settings
 from .fmu.ode_group import ODEGroup, ODESettings
@@ -87,16 +86,18 @@ class RunError(RuntimeError):
                 f"{self.partial}")
 
 
-class Interrupted(RunError):
-    """SIGINT or SIGTERM arrived; the run stopped between two steps."""
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM: the run stopped between two steps; no ``Exception``, as Ctrl-C is
+    none (``except Exception`` lets it through); ``partial``, ``rows``, ``data``: RunError's."""
+
+    what, __str__ = "the interruption", RunError.__str__
 
     def __init__(self, signum, t, partial, rows=0, when=None):
-        name = signal.Signals(signum).name
-        self.signum = signum
+        self.signum, self.partial, self.rows, self.data = signum, partial, rows, None
         self.status = "terminated" if signum == signal.SIGTERM else "interrupted"
-        self.what = "the interruption"
-        super().__init__(f"{self.status} by {name} {when or f'at t = {t:.9g} s'}", partial,
-                         rows)
+        self.message = (f"{self.status} by {signal.Signals(signum).name} "
+                        f"{when or f'at t = {t:.9g} s'}")
+        super().__init__(self.message)
 
     @property
     def exit_code(self) -> int:

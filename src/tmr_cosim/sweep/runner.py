@@ -14,7 +14,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from ..outdir import OutputError, RunFolder, write_bytes
+from ..outdir import WORDS, OutputError, RunFolder, write_bytes
 from ..scenario import Problem, ScenarioError, check, parse
 from .file import Sweep
 from .plan import check_workers
@@ -304,7 +304,9 @@ class _Batch:
             done_now = self.n_kept + self.summary["ran"]
             raise SweepInterrupted(
                 f"{stop.name or 'interrupted'}: {done_now} of {len(self.sweep.runs)} runs are "
-                f"in {self.out / 'sweep.csv'}; the same command resumes the others",
+                f"in {self.out / 'sweep.csv'}; the same "
+                f"{'command' if WORDS['cli'] else 'call (run_sweep with this out)'} resumes "
+                "the others",
                 stop.code) from None
         finally:
             stop.restore()
@@ -434,9 +436,10 @@ def _lost(exc, last_words=None) -> dict:
             "wall_time_s": float("nan")}
 
 
-class SweepInterrupted(RuntimeError):
-    """SIGINT or SIGTERM stopped a sweep; the finished runs are kept and the same command
-    resumes.  ``exit_code`` is 130 or 143."""
+class SweepInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a sweep; the finished runs are kept and the same command (or
+    call) resumes.  ``exit_code`` is 130 or 143.  Like Ctrl-C itself it is no ``Exception``:
+    a script's broad ``except Exception`` lets it through."""
 
     def __init__(self, message, exit_code):
         super().__init__(message)
