@@ -152,3 +152,23 @@ def test_sigterm_to_a_script_is_not_swallowed_by_except_exception(tmp_path, what
     assert proc.returncode == 143 and "stopped: terminated" in stdout, (stdout, stderr)
     if what == "sweep":
         assert "the same call (run_sweep with this out) resumes the others" in stdout
+
+
+# -------------------------------- item 4: one of our FMUs with another platform's binaries only
+def test_our_fmu_with_only_another_platforms_binaries_says_so(fmu_dir, tmp_path):
+    """FTESO.fmu repacked with binaries/linux64 renamed to binaries/win64: the platform is
+    said, as for another tool's FMU (it was "binaries/linux64/FTESO.so is missing; rebuild
+    it", and a file given by path cannot be rebuilt)."""
+    import zipfile
+
+    bad = tmp_path / "FTESO_win.fmu"
+    with zipfile.ZipFile(fmu_dir / "FTESO.fmu") as zin, zipfile.ZipFile(bad, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            info.filename = info.filename.replace("binaries/linux64/", "binaries/win64/")
+            zout.writestr(info, data)
+    r = cli("validate", "paper", "--swap", f"observer={bad}")
+    assert r.returncode == 1, r.stderr
+    assert "FTESO_win.fmu cannot run on this machine (Linux x86_64): it has no " \
+        "binaries/linux64/FTESO.so (binaries for win64 only)" in r.stderr, r.stderr
+    assert "rebuild" not in r.stderr

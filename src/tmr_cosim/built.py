@@ -52,8 +52,11 @@ def verify(fmu) -> None:
         except (zipfile.BadZipFile, OSError, UnicodeDecodeError, EOFError) as exc:
             raise DamagedFMU(f"{fmu}: its checksums cannot be read ({exc})") from None
         names = set(zf.namelist())
+        folders = {n.rsplit("/", 1)[0] for n in names if "/" in n}
         for line in record.splitlines():
             digest, _, name = line.partition("  ")
+            if name.startswith("binaries/") and name.rsplit("/", 1)[0] not in folders:
+                continue  # no binaries of that platform at all: the platform check says so
             try:
                 data = zf.read(name) if name in names else None
             except (zipfile.BadZipFile, OSError, EOFError) as exc:
