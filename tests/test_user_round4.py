@@ -172,3 +172,19 @@ def test_our_fmu_with_only_another_platforms_binaries_says_so(fmu_dir, tmp_path)
     assert "FTESO_win.fmu cannot run on this machine (Linux x86_64): it has no " \
         "binaries/linux64/FTESO.so (binaries for win64 only)" in r.stderr, r.stderr
     assert "rebuild" not in r.stderr
+
+
+# ----------------------------------------------------- item 9: API messages say what was given
+@pytest.mark.parametrize("swap, given", [
+    (["FTESO", "LESO"], "not the list ['FTESO', 'LESO']"),
+    ("LESO", "not the str 'LESO'"),
+    ({"observer": "LESO", "robot": "TrackedRobot"}, "not a dict of 2 blocks"),
+])
+def test_compare_says_what_it_was_given_not_a_dict_the_user_never_wrote(swap, given):
+    import tmr_cosim
+
+    with pytest.raises(tmr_cosim.ScenarioError) as info:
+        tmr_cosim.compare("paper", swap)
+    message = str(info.value)
+    assert "compare varies one block: give it and its variants as a dict of one entry, " \
+        "such as {'observer': ['FTESO', 'LESO']}, " + given in message, message

@@ -289,8 +289,11 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
     from .scenario import Problem, ScenarioError
 
     if not isinstance(swap, dict) or len(swap) != 1:
-        raise ScenarioError([Problem(ARGUMENTS, "swap", "compare varies one block: "
-                                     "swap={'observer': ['FTESO', 'LESO']}")])
+        given = (f"a dict of {len(swap)} blocks" if isinstance(swap, dict) else
+                 f"the {type(swap).__name__} {_short(swap)}")
+        raise ScenarioError([Problem(ARGUMENTS, "swap", "compare varies one block: give it "
+                                     "and its variants as a dict of one entry, such as "
+                                     f"{{'observer': ['FTESO', 'LESO']}}, not {given}")])
     (block, variants), = swap.items()
     variants = [variants] if isinstance(variants, (str, Path)) else list(variants)
     if not variants:
@@ -416,6 +419,11 @@ class SweepResult(list):
     @property
     def rows(self) -> list:
         return list(self)
+
+
+def _short(value, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def _typed_cell(key: str, text):
