@@ -57,7 +57,8 @@ def test_bad_scenario_is_one_clear_message_and_exit_1(tmp_path):
     assert r.returncode == 1
     assert "Traceback" not in r.stderr
     assert f"{bad}: a: error: unknown block 'Nope'" in r.stderr
-    assert f"{bad}: b.u: error: connection a.y -> b.u: no block named 'b'" in r.stderr
+    assert f"{bad}: b: error: no block named 'b', which 1 connection names (a.y -> b.u)" \
+        in r.stderr
     r = cli("--debug", "validate", bad)
     assert "Traceback" in r.stderr
 

@@ -138,7 +138,8 @@ def test_a_failing_ode_ends_the_run_in_one_line_naming_who_and_keeps_the_rows(
     proc = subprocess.run([sys.executable, "-m", "tmr_cosim", "run", str(scenario),
                            "--no-plots", "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode != 0
-    first = proc.stderr.splitlines()[0]
+    # the error line (a progress line may come first on a busy machine)
+    first = next(ln for ln in proc.stderr.splitlines() if ln.startswith("error:"))
     assert re.match(rf"error: run stopped at t = \S+ s: {re.escape(who)}: {call} failed at "
                     r"t = \S+ s with status error; the FMU reported:", first), proc.stderr
     assert words in proc.stderr and "Traceback" not in proc.stderr

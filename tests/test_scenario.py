@@ -74,7 +74,8 @@ def test_every_problem_is_reported_at_once(fmu_dir, fmu_cache):
         "test.toml: ref.nope: error: connection ref.nope -> kin.y_d: FigureEight has no port 'nope'",
         "test.toml: ref.x_d: error: connection kin.v_c -> ref.x_d: causality mismatch, "
         "ref.x_d is an output (output wired to output), not an input",
-        "test.toml: ghost.a: error: connection ghost.a -> kin.theta: no block named 'ghost'",
+        "test.toml: ghost: error: no block named 'ghost', which 1 connection names "
+        "(ghost.a -> kin.theta)",
         "test.toml: kin.x: error: connection kin.x -> kin.y: causality mismatch, the start "
         "kin.x is an input, not an output",
         "test.toml: kin.k1: error: parameter value 'two' is not a number (Real parameter)",

@@ -188,3 +188,21 @@ def test_compare_says_what_it_was_given_not_a_dict_the_user_never_wrote(swap, gi
     message = str(info.value)
     assert "compare varies one block: give it and its variants as a dict of one entry, " \
         "such as {'observer': ['FTESO', 'LESO']}, " + given in message, message
+
+
+# ------------------------------------------------ item 8: a mistyped block's name is suggested
+def test_a_mistyped_block_table_is_one_problem_that_names_the_declared_block(tmp_path):
+    """[blocks.observr] in the paper's scenario: one problem for 'observer', with how many
+    connections name it and the declared, unconnected 'observr' suggested (13 lines of "no
+    block named 'observer'" before, and observr never named)."""
+    text = (ROOT / "scenarios" / "paper.toml").read_text()
+    assert "[blocks.observer]" in text
+    f = tmp_path / "observr.toml"
+    f.write_text(text.replace("[blocks.observer]", "[blocks.observr]"))
+    r = cli("validate", f)
+    assert r.returncode == 1
+    lines = [ln for ln in r.stderr.splitlines() if "error:" in ln and "problem" not in ln]
+    assert lines == [f"  {f}: observer: error: no block named 'observer', which 13 connections "
+                     "name (robot.x -> observer.x, robot.y -> observer.y, robot.theta -> "
+                     "observer.theta and 10 more); did you mean 'observr', declared and "
+                     "connected to nothing?"], r.stderr

@@ -288,17 +288,7 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
                               table4_integrals)
     from .scenario import Problem, ScenarioError
 
-    if not isinstance(swap, dict) or len(swap) != 1:
-        given = (f"a dict of {len(swap)} blocks" if isinstance(swap, dict) else
-                 f"the {type(swap).__name__} {_short(swap)}")
-        raise ScenarioError([Problem(ARGUMENTS, "swap", "compare varies one block: give it "
-                                     "and its variants as a dict of one entry, such as "
-                                     f"{{'observer': ['FTESO', 'LESO']}}, not {given}")])
-    (block, variants), = swap.items()
-    variants = [variants] if isinstance(variants, (str, Path)) else list(variants)
-    if not variants:
-        raise ScenarioError([Problem(*said(f"swap {block}", f"--swap {block}="),
-                                     "no variants given")])
+    block, variants = _variants(swap)
     set_ = options.pop("set", None)
     say = print if progress else (lambda *a, **k: None)
     base = _lenient(load_scenario(scenario, no_feedthrough=options.pop("no_feedthrough", None),
@@ -419,6 +409,24 @@ class SweepResult(list):
     @property
     def rows(self) -> list:
         return list(self)
+
+
+def _variants(swap) -> tuple:
+    """compare's ``(block, [variants])``, or the one-line refusal of what it was given."""
+    from .scenario import Problem, ScenarioError
+
+    if not isinstance(swap, dict) or len(swap) != 1:
+        given = (f"a dict of {len(swap)} blocks" if isinstance(swap, dict) else
+                 f"the {type(swap).__name__} {_short(swap)}")
+        raise ScenarioError([Problem(ARGUMENTS, "swap", "compare varies one block: give it "
+                                     "and its variants as a dict of one entry, such as "
+                                     f"{{'observer': ['FTESO', 'LESO']}}, not {given}")])
+    (block, variants), = swap.items()
+    variants = [variants] if isinstance(variants, (str, Path)) else list(variants)
+    if not variants:
+        raise ScenarioError([Problem(*said(f"swap {block}", f"--swap {block}="),
+                                     "no variants given")])
+    return block, variants
 
 
 def _short(value, limit: int = 60) -> str:

@@ -1,9 +1,8 @@
 """A scenario checked against its FMUs (:func:`check`): every problem at once, each naming the
-file (or the command line, or the sweep file, where the value came from), the block and the
-port.  The checks, one function each: the experiment (:func:`~.experiment_checks.check_experiment`), every block's FMU
-and parameters (:meth:`_Checker.blocks`), the connections (:meth:`_Checker.connections`), the
-unconnected inputs, the recorded variables and the step control; then the stepping order
-(:mod:`.order`)."""
+file (or the command line, or the sweep file), the block and the port.  One function per check:
+the experiment (:func:`~.experiment_checks.check_experiment`), each block's FMU and parameters,
+the connections, the unconnected inputs, the recorded variables, the step control; then the
+stepping order (:mod:`.order`)."""
 from __future__ import annotations
 
 import math
@@ -16,8 +15,9 @@ from .. import locations
 from .experiment import FROM_FMUS
 from .experiment_checks import check_experiment
 from .order import stepping_order, without_feedthrough
+from .names import unknown_blocks
 from .problems import Problem, ScenarioError
-from ..build import DamagedFMU
+from ..built import DamagedFMU
 from ..fmu.interface import UnsupportedFMU
 from .me_checks import check_ode_members, solver_table_problem
 from ..fmu.types import value_problem
@@ -97,8 +97,7 @@ class _Checker:
         self.names = locations.block_names()  # once a check, not once a block
         self.origins = scenario.origins
         self.problems: list[Problem] = []
-        self.interfaces, self.paths = {}, {}
-        self.seen = set()
+        self.interfaces, self.paths, self.seen = {}, {}, set()
         self.fed: dict[tuple, Connection] = {}
         self.notes: list = []
 
@@ -312,6 +311,8 @@ class _Checker:
                          f"{self.fed[key].src_port} and by {c.src}.{c.src_port}")
             elif ok:
                 self.fed[key] = c
+        for inst, message in unknown_blocks(missing, self.seen, self.scenario.connections):
+            self.err(inst, message)
         self._missing_ports(missing)
         self.notes += [f"{k} connection{'s' if k > 1 else ''} of "
                        f"{self.interfaces[b].model_name} (block {b}) "
@@ -346,8 +347,8 @@ class _Checker:
         ok = True
         for inst, port, role in ((c.src, c.src_port, "source"), (c.dst, c.dst_port, "target")):
             if inst not in self.interfaces:
-                if inst not in self.seen:
-                    self.err(f"{inst}.{port}", f"connection {c}: no block named {inst!r}")
+                if inst not in self.seen:  # one problem per block (names.unknown_block)
+                    missing.setdefault(("?", inst), []).append(str(c))
                 ok = False
             elif port not in self.interfaces[inst].variables:
                 missing.setdefault(inst, []).append(
