@@ -286,7 +286,6 @@ def compare(scenario, swap: dict, *, out=None, force=False, progress=False, **op
     from .outdir import RunFolder, write_text
     from .paper_model import (PAPER_TABLE4, format_indices_table, indices_from_integrals,
                               table4_integrals)
-    from .scenario import Problem, ScenarioError
 
     block, variants = _variants(swap)
     set_ = options.pop("set", None)
