@@ -206,3 +206,57 @@ def test_a_mistyped_block_table_is_one_problem_that_names_the_declared_block(tmp
                      "name (robot.x -> observer.x, robot.y -> observer.y, robot.theta -> "
                      "observer.theta and 10 more); did you mean 'observr', declared and "
                      "connected to nothing?"], r.stderr
+
+
+# --------------------------------------------------------- item 6: hints that point the right way
+def test_a_swapped_block_that_diverges_is_named_not_the_stable_step(tmp_path):
+    """An observer swapped in that diverges at the default 0.1 ms step: the message names it
+    as the likelier cause (it said the step may be too large, try 1e-05), and says nothing of
+    the step; at a step past the stable 0.35 ms the step's hint stays."""
+    import cfmus
+
+    if cfmus.compiler() is None:
+        pytest.skip("no C compiler")
+    fmu = cfmus.c_observer(tmp_path, defines=("INF_AFTER=20",))
+    r = cli("run", "paper", "--swap", f"observer={fmu}", "--stop-time", "0.01", "--no-plots",
+            "--out", tmp_path / "o")
+    assert r.returncode == 1, r.stderr
+    line = next(ln for ln in r.stderr.splitlines() if ln.startswith("error:"))
+    assert "observer.v_hat = inf after the step to t = 0.002" in line, line
+    assert f"the swapped-in block observer (--swap observer={fmu}) is the likelier cause: " \
+        "the paper's loop is stable at a step of 0.0001 s with its own blocks" in line, line
+    assert "may be too large" not in line and "--step-size" not in line
+    from tmr_cosim.plan import NonFiniteError
+    from tmr_cosim.scenario import parse
+
+    swapped = parse((ROOT / "scenarios" / "paper.toml").read_text(), "paper.toml") \
+        .with_overrides(swap=[f"observer={fmu}"])
+    for step, step_hint in ((1e-4, False), (3e-4, False), (5e-4, True), (1e-3, True)):
+        exc = NonFiniteError("kinematic", "dv_c", 0.1, float("inf"), step)
+        assert ("may be too large" in str(exc)) is step_hint, (step, str(exc))
+        assert bool(exc.hint(swapped)) is not step_hint, step
+
+
+def test_the_step_controls_default_smallest_step_is_said_to_be_the_default():
+    r = cli("validate", "paper", "--step-tolerance", "1e-3")
+    assert r.returncode == 1
+    assert "steps of the default step_min, step / 100 = 1e-06 s, from 0.0 to 120.0 s would " \
+        "be 1.2e+08 steps" in r.stderr and "--step-min on the command line" in r.stderr, \
+        r.stderr
+
+
+def test_the_loop_error_for_an_fmi3_fmu_names_fmi3(tmp_path):
+    """The rule that an FMU declaring no dependencies has every output depend on every input
+    is said under the FMU's own standard (it said FMI 2.0 for an FMI 3.0 FMU)."""
+    from tmr_cosim.scenario.order import _assumed_error
+
+    class Iface:
+        model_name, fmi_version = "M", "3.0"
+
+    class Sc:
+        origins = {}
+
+    said = []
+    _assumed_error(Sc, {"m": Iface}, {"m": ["y"]}, "m.y -> m.u",
+                   lambda where, msg, origin=None: said.append(msg))
+    assert "(FMI 3.0 then has every output depend on every input)" in said[0], said

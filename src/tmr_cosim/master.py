@@ -47,7 +47,7 @@ from .observers import (Metrics, Observer, ProgressLine, Recorder, RunRecord, Si
                         TimeLimit, TimeLimitWatch)
 from .outdir import OutputError, RunFolder, write_json, write_text
 from .writers import DiskFull
-from .plan import NonFiniteError, Terminated, intermediate_update_address
+from .plan import NonFiniteError, Terminated, intermediate_update_address, swap_hint
 from .scenario import Checked
 from .step_control import StepControl
 from .watchdog import Watchdog
@@ -264,7 +264,7 @@ class Execution:
             except (FMUCallError, NonFiniteError, TimeLimit) as exc:
                 status = {"status": "failed", "error": str(exc), "step": self.k}
                 kept = self.recorder.keep()
-                error = RunError(f"run stopped at t = {self.t:.9g} s: {exc}",
+                error = RunError(f"run stopped at t = {self.t:.9g} s: {exc}{swap_hint(exc, sc)}",
                                  self.results_path, kept)
                 error.data = self.recorder.data()  # in memory: what was recorded so far
                 raise error from exc

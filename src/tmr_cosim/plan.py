@@ -46,8 +46,9 @@ SIZES = tuple(_FFI.sizeof(t) for t in ("tmr_plan", "tmr_block", "tmr_copy", "tmr
 
 
 #: above this communication step a non-finite output is likely the step's fault: the paper's
-#: gains (gamma g3 = 1500 /s and the activation's cubic term) need steps of 0.1 ms or so
-_STEP_HINT_ABOVE = 2e-5
+#: loop is stable up to 0.35 ms with interpolated inputs, 0.5 ms held (tmr-cosim study;
+#: docs/model.md: 1 ms is unstable), so the default 0.1 ms gets no such hint
+_STEP_HINT_ABOVE = 3e-4
 
 
 class NonFiniteError(RuntimeError):
@@ -55,11 +56,27 @@ class NonFiniteError(RuntimeError):
 
     def __init__(self, block, port, t, value, step):
         self.block, self.port, self.time, self.value = block, port, t, value
+        self.step = step
         msg = (f"{block}.{port} = {value} after the step to t = {t:.9g} s; the run is stopped")
         if step > _STEP_HINT_ABOVE:
             msg += (f". With the paper's gains a communication step of {step:g} s may be too "
                     f"large (docs/model.md: 1 ms is unstable); try --step-size {step / 10:g}")
         super().__init__(msg)
+
+    def hint(self, scenario) -> str:
+        """Where a block was swapped in and the step is one the paper's loop is stable at,
+        the swapped block as the likelier cause (the step's hint pointed the wrong way)."""
+        swapped = [f"{k[0]} ({origin[1]})" for k, origin in scenario.origins.items()
+                   if len(k) == 1 and origin and "swap" in str(origin[1])]
+        if not swapped or self.step > _STEP_HINT_ABOVE:
+            return ""
+        return (f"; the swapped-in block {', '.join(swapped)} is the likelier cause: the "
+                f"paper's loop is stable at a step of {self.step:g} s with its own blocks")
+
+
+def swap_hint(exc, scenario) -> str:
+    """:meth:`NonFiniteError.hint` for a run's failure, "" for any other."""
+    return exc.hint(scenario) if isinstance(exc, NonFiniteError) else ""
 
 
 class Terminated(Exception):

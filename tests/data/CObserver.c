@@ -10,7 +10,8 @@
  * step after N steps fails (fmi2Error); -DSLEEP_IN_INIT: fmi2EnterInitializationMode never
  * returns (and creates the file named by $COBSERVER_STARTING first); -DSLOW_START=S:
  * fmi2Instantiate creates the file named by $COBSERVER_STARTING, then
- * takes S seconds (a start that is slow, not stuck). */
+ * takes S seconds (a start that is slow, not stuck); -DINF_AFTER=N: v_hat is infinite after
+ * N steps (an observer that diverges). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -196,5 +197,10 @@ FMI2_EXPORT fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2B
     }
     memcpy(o->prev, o->v, sizeof o->prev);
     o->have_prev = 1;
+#ifdef INF_AFTER  /* an observer that diverges: v_hat infinite after N steps */
+    static long until_inf;
+    if (until_inf++ >= INF_AFTER)
+        o->v[5] = INFINITY;
+#endif
     return fmi2OK;
 }

@@ -112,11 +112,14 @@ def _smallest_step(exp, lo, blame):
         return
     resolution = 2 * math.ulp(max(abs(exp.start), abs(exp.stop)))
     n, limit = (exp.stop - exp.start) / lo, max_steps()
+    # a step_min nobody gave is the default, step / 100: say so, and blame what set it going
+    what = f"{lo!r} s" if exp.step_min else f"the default step_min, step / 100 = {lo!r} s,"
     if lo <= resolution:
-        blame("experiment.step_min", f"{lo!r} s is below the resolution of the time near "
+        blame("experiment.step_min", f"{what} is below the resolution of the time near "
               f"{max(abs(exp.start), abs(exp.stop))!r} s ({resolution:.3g} s): t + step_min "
               "would not move", "step_min", "step_tolerance")
     elif not n <= limit:
-        blame("experiment.step_min", f"steps of {lo!r} s from {exp.start!r} to {exp.stop!r} s "
-              f"would be {n:.3g} steps, more than the {limit:.0e} a run may take (a larger "
-              "step_min, or set TMR_MAX_STEPS to allow more)", "step_min", "step_tolerance")
+        blame("experiment.step_min", f"steps of {what} from {exp.start!r} to {exp.stop!r} s "
+              f"would be {n:.3g} steps, more than the {limit:.0e} a run may take (give a "
+              "larger step_min, --step-min on the command line, or set TMR_MAX_STEPS to allow "
+              "more)", "step_min", "step_tolerance")

@@ -155,8 +155,9 @@ def _assumed_error(scenario, interfaces, assumed, text, err):
     flags = " ".join(f"--no-feedthrough {b}={','.join(o)}" for b, o in assumed.items())
     tables = "; ".join(f"[blocks.{b}] no_feedthrough = ["
                        + ", ".join(f'"{p}"' for p in o) + "]" for b, o in assumed.items())
+    standards = " and ".join(sorted({f"FMI {interfaces[b].fmi_version[:1]}.0" for b in assumed}))
     err(example, f"algebraic loop only because {who} declares no output dependencies "
-        "(FMI 2.0 then has every output depend on every input): " + text + "; run with "
+        f"({standards} then has every output depend on every input): " + text + "; run with "
         "--algorithm jacobi, or say which outputs do not depend on its inputs directly (these "
         f"{sum(map(len, assumed.values()))} stand in the way of a stepping order): in the "
         f"scenario, {tables} (or "
