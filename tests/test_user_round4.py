@@ -260,3 +260,25 @@ def test_the_loop_error_for_an_fmi3_fmu_names_fmi3(tmp_path):
     _assumed_error(Sc, {"m": Iface}, {"m": ["y"]}, "m.y -> m.u",
                    lambda where, msg, origin=None: said.append(msg))
     assert "(FMI 3.0 then has every output depend on every input)" in said[0], said
+
+
+# --------------------------------------- item 10: the time to go, measured on the stepping alone
+def test_the_time_to_go_is_measured_from_the_first_step_and_given_once_it_means_something(
+        monkeypatch):
+    """14 s of start-up, then steps at a steady rate: the first line gives no estimate (it
+    said 'about 166812 s to go' at 0.0 %); later ones the rate of the steps alone."""
+    import io
+
+    from tmr_cosim import progress as pg
+
+    clock = [0.0]
+    monkeypatch.setattr(pg._time, "perf_counter", lambda: clock[0])
+    stream = io.StringIO()
+    p = pg.Progress(1000, True, delay=0.0, every=0.0, stream=stream)
+    clock[0] = 14.0  # the start-up
+    p.update(1, 0.0001)
+    clock[0] = 24.0  # 100 steps in 10 s
+    p.update(101, 0.0101)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].endswith("14 s elapsed, estimating the time to go"), lines
+    assert lines[1].endswith("24 s elapsed, about 90 s to go"), lines  # 899 steps at 0.1 s
