@@ -282,3 +282,54 @@ def test_the_time_to_go_is_measured_from_the_first_step_and_given_once_it_means_
     lines = stream.getvalue().splitlines()
     assert lines[0].endswith("14 s elapsed, estimating the time to go"), lines
     assert lines[1].endswith("24 s elapsed, about 90 s to go"), lines  # 899 steps at 0.1 s
+
+
+# --------------------------------------------------- item 5: a new block declares its own units
+def test_every_unit_of_the_table_reads_the_same_from_its_symbols():
+    """The hand-written table of units against the reading of their names (two paths)."""
+    from tmr_core.variables import UNITS, read_unit
+
+    for name, exponents in list(UNITS.items()):
+        assert read_unit(name) == exponents, name
+
+
+@pytest.mark.parametrize("unit, message", [
+    ("furlong/s", "'furlong' is not a symbol with an exponent"),
+    ("m/s/s", "more than one '/'"),
+    ("m^2", "'m^2' is not a symbol with an exponent"),
+])
+def test_a_unit_that_cannot_be_read_says_the_syntax_and_where_the_table_is(unit, message):
+    from tmr_core.variables import param
+
+    with pytest.raises(ValueError) as info:
+        param("L2", 1.0, unit, "a gain")
+    text = str(info.value)
+    assert text.startswith(f"variable L2: unit {unit!r} cannot be read (") and message in text
+    assert "symbols: m, s, kg, rad" in text and "UNITS in tmr_core/variables.py" in text
+
+
+@pytest.mark.slow
+def test_a_new_block_with_a_unit_of_its_own_builds_and_declares_it(tmp_path):
+    """param('L2', 1e4, '1/s2', ...) in a new-block observer: it builds, and its model
+    description defines 1/s2 as s^-2 (it was "unit '1/s2' is not in UNITS")."""
+    import zipfile
+    from xml.etree import ElementTree as ET
+
+    env = dict(os.environ, TMR_FMU_DIR=str(tmp_path / "fmus"))
+    work = tmp_path / "work"
+    work.mkdir()
+    r = cli("new-block", "MyObs", "--like", "LESO", cwd=work, env=env)
+    assert r.returncode == 0, r.stderr
+    script = work / "blocks" / "MyObs.py"
+    text = script.read_text()
+    assert "    VARIABLES = (\n" in text, text
+    script.write_text(text.replace("    VARIABLES = (\n", '    VARIABLES = (\n        param('
+                                   '"L2", 1e4, "1/s2", "a gain of my own"),\n', 1))
+    r = cli("build", "MyObs", "--dest", tmp_path / "fmus", cwd=work, env=env)
+    assert r.returncode == 0, r.stderr
+    with zipfile.ZipFile(tmp_path / "fmus" / "MyObs.fmu") as zf:
+        root = ET.fromstring(zf.read("modelDescription.xml"))
+    unit = root.find("UnitDefinitions/Unit[@name='1/s2']/BaseUnit")
+    assert unit is not None and unit.attrib == {"s": "-2"}, ET.tostring(root)[:400]
+    var = root.find("ModelVariables/ScalarVariable[@name='L2']/Real")
+    assert var is not None and var.get("unit") == "1/s2"

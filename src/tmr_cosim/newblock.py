@@ -123,12 +123,15 @@ def _variable_lines(iface):
     """The ``VARIABLES`` entries (``param``, ``inp``, ``out``) of the interface's ports, and
     the ports whose units the adapter does not know (left without one)."""
     from tmr_core.params import CHECKS
-    from tmr_core.slave import UNITS
+    from tmr_core.variables import unit_exponents
 
     lines, foreign = [], []
 
     def unit(var):
-        if var.unit and var.unit not in UNITS:
+        try:
+            if var.unit:
+                unit_exponents(var.unit)  # one the adapter can write (docs/own-block.md)
+        except ValueError:
             foreign.append(f"{var.name} [{var.unit}]")
             return ""
         return var.unit or ""
