@@ -333,3 +333,32 @@ def test_a_new_block_with_a_unit_of_its_own_builds_and_declares_it(tmp_path):
     assert unit is not None and unit.attrib == {"s": "-2"}, ET.tostring(root)[:400]
     var = root.find("ModelVariables/ScalarVariable[@name='L2']/Real")
     assert var is not None and var.get("unit") == "1/s2"
+
+
+# ------------------------------------------------- item 14: the figures the docs quote, measured
+@pytest.mark.slow
+def test_the_torque_swings_docs_actuators_quotes_are_the_runs(tmp_path):
+    """docs/actuators.md's oscillation of the commanded torque with the motors: 27 zero
+    crossings between 1.37 and 2.07 s, half-waves of about 700 N·m at first, 250 near 1.91 s,
+    84 at 2.00-2.02 s, and the last three 9.0, 9.2 and 0.7 N·m; then within -5 and -1 N·m
+    (it said "±80 N·m at the end", where the last swings are 9 and 0.7)."""
+    import numpy as np
+
+    from tmr_cosim.results import read_results
+
+    r = cli("run", "scenarios/paper_motors.toml", "--stop-time", "3", "--output-interval",
+            "1e-4", "--no-plots", "--quiet", "--out", tmp_path / "m")
+    assert r.returncode == 0, r.stderr
+    d = read_results(tmp_path / "m" / "results.csv", columns=["controller.tau_l"])
+    t, u = d["time"], d["controller.tau_l"]
+    z = np.flatnonzero(np.sign(u[1:]) != np.sign(u[:-1]))
+    z = z[t[z] >= 1.3]
+    assert len(z) == 27 and round(t[z[0]], 2) == 1.37 and round(t[z[-1]], 2) == 2.07
+    peaks = [(float(t[a]), float(abs(u[a + 1:b + 1]).max())) for a, b in zip(z[:-1], z[1:])]
+    assert all(650 < p < 800 for _, p in peaks[:4]), peaks
+    assert all(220 < p < 280 for s, p in peaks if 1.88 < s < 1.93), peaks
+    assert [round(p) for s, p in peaks if 2.0 < s < 2.01] == [84], peaks
+    assert [round(p, 1) for _, p in peaks[-3:]] == [9.0, 9.2, 0.7], peaks
+    after = u[t >= 2.07]
+    assert -5 < after.min() and after.max() < -1
+
