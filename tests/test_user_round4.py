@@ -362,3 +362,44 @@ def test_the_torque_swings_docs_actuators_quotes_are_the_runs(tmp_path):
     after = u[t >= 2.07]
     assert -5 < after.min() and after.max() < -1
 
+
+
+# -------------------------------------------- item 13: the SSP's parameters in every host at once
+@pytest.mark.slow
+def test_an_ssp_with_two_blocks_parameters_applies_both_in_libcosim(fmu_dir, fmu_cache,
+                                                                   tmp_path):
+    """The robot's mass and the noise's kind set: one ParameterSet name for the whole
+    scenario (a host that applies one named set, Ecos, got one block's values, never two),
+    and libcosim applies both: its run equals our Jacobi master's with the same settings."""
+    import json
+    from xml.etree import ElementTree as ET
+    import zipfile
+
+    from test_ssp import LIBCOSIM
+    from tmr_cosim.master import Execution
+    from tmr_cosim.load import read
+    from tmr_cosim.scenario import check
+    from tmr_cosim.ssp import export_ssp
+
+    stop, h = 0.3, 1e-4
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(
+        stop=stop, output_interval=0.1, set_=["robot.m=140", "noise.kind=2"])
+    ssp = export_ssp(check(sc, fmu_cache, fmu_dir), tmp_path / "paper.ssp")
+    with zipfile.ZipFile(ssp) as zf:
+        ssd = ET.fromstring(zf.read("SystemStructure.ssd"))
+    names = {e.get("name") for e in ssd.iter("{http://ssp-standard.org/SSP1/SystemStructure"
+                                             "ParameterValues}ParameterSet")}
+    assert names == {sc.name}, names
+    r = subprocess.run([sys.executable, "-c", LIBCOSIM, str(ssp), str(h), str(stop)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    theirs = json.loads(r.stdout.strip().splitlines()[-1])
+    res = Execution(check(sc.with_overrides(algorithm="jacobi", input_interpolation="none"),
+                          fmu_cache, fmu_dir), tmp_path / "ours", cache=fmu_cache,
+                    quiet=True).run().load()
+    default = Execution(check(read(ROOT / "scenarios" / "paper.toml").with_overrides(
+        stop=stop, output_interval=0.1, algorithm="jacobi", input_interpolation="none"),
+        fmu_cache, fmu_dir), tmp_path / "default", cache=fmu_cache, quiet=True).run().load()
+    for k, v in theirs.items():
+        assert res[k][-1] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+    assert abs(default["controller.tau_v"][-1] - theirs["controller.tau_v"]) > 1e-6

@@ -56,8 +56,12 @@ def _ssc_type(var) -> str:
     return {"float": "Real", "int": "Integer", "bool": "Boolean", "str": "String"}[kind]
 
 
-def _component(elements, b, iface, source):
-    """A block as an ``ssd:Component``: its connectors, parameter bindings and declaration."""
+def _component(elements, b, iface, source, set_name):
+    """A block as an ``ssd:Component``: its connectors, parameter bindings and declaration.
+    Every component's ``ssv:ParameterSet`` has the one name ``set_name`` (the scenario's): a
+    host that applies one named set (Ecos, libcosim's ``parameter_set_name``) then applies all
+    the scenario's values (one name per component gave an Ecos user one block's, never two);
+    OMSimulator applies the bindings whatever their name."""
     comp = ET.SubElement(elements, _q("ssd", "Component"), name=b.name,
                          type="application/x-fmu-sharedlibrary", source=source)
     conns = ET.SubElement(comp, _q("ssd", "Connectors"))
@@ -72,8 +76,7 @@ def _component(elements, b, iface, source):
         binding = ET.SubElement(ET.SubElement(comp, _q("ssd", "ParameterBindings")),
                                 _q("ssd", "ParameterBinding"))
         values = ET.SubElement(binding, _q("ssd", "ParameterValues"))
-        pset = ET.SubElement(values, _q("ssv", "ParameterSet"), version="1.0",
-                             name=f"{b.name}_parameters")
+        pset = ET.SubElement(values, _q("ssv", "ParameterSet"), version="1.0", name=set_name)
         params = ET.SubElement(pset, _q("ssv", "Parameters"))
         for pname, value in b.parameters.items():
             p = ET.SubElement(params, _q("ssv", "Parameter"), name=pname)
@@ -99,7 +102,7 @@ def build_ssd(checked) -> ET.Element:
         system.set("description", sc.description)
     elements = ET.SubElement(system, _q("ssd", "Elements"))
     for b in sc.blocks:
-        _component(elements, b, checked.interfaces[b.name], sources[b.name])
+        _component(elements, b, checked.interfaces[b.name], sources[b.name], sc.name)
     # the schema wants at least one Connection in a Connections element (OMSimulator too)
     connections = ET.SubElement(system, _q("ssd", "Connections")) if sc.connections else None
     for c in sc.connections:
