@@ -7,11 +7,18 @@ import numpy as np
 from tmr_cosim import api, plot
 
 
-def _texts(res, monkeypatch, tmp_path) -> dict:
+def _texts(res, monkeypatch, tmp_path, panels=None) -> dict:
+    """Each figure's annotations as drawn; ``panels``: filled with each linear panel's
+    ``(name, y-limits, [each line's y data], [its texts])``."""
     drawn = {}
 
     def keep(fig, out_dir, name, formats):
         drawn[name] = [t.get_text() for ax in fig.axes for t in ax.texts]
+        if panels is not None:
+            panels.extend((name, ax.get_ylim(), [np.asarray(ln.get_ydata(), float)
+                                                 for ln in ax.get_lines()],
+                           [t.get_text() for t in ax.texts])
+                          for ax in fig.axes if ax.get_yscale() == "linear")
         plot._plt().close(fig)
         return []
 
@@ -20,22 +27,58 @@ def _texts(res, monkeypatch, tmp_path) -> dict:
     return drawn
 
 
+def _extreme(t, y, before):
+    """The value of ``y`` furthest from zero before ``before`` s, and the note's words."""
+    early = y[t <= before]
+    v = float(early[np.argmax(np.abs(early))])
+    return f"{'up to' if v > 0 else 'down to'} {v:.3g} ("
+
+
 def test_clipped_panels_and_a_coarse_recording_say_so(fmu_dir, monkeypatch, tmp_path):
     res = api.simulate("paper", stop_time=5.0, fmu_dir=fmu_dir).data  # every 10 ms
     drawn = _texts(res, monkeypatch, tmp_path)
     # the position errors' panel is scaled to t > 2 s; y_e's peak is before
     peak = float(np.max(np.abs(res["kinematic.y_e"][res["time"] <= 2.0])))
     assert peak > 0.1 and float(np.max(np.abs(res["kinematic.y_e"][res["time"] > 2.0]))) < 0.02
-    assert f"kinematic.y_e reaches {peak:.3g} in the first 2 s, off this scale" in drawn["errors"]
+    words = _extreme(res["time"], res["kinematic.y_e"], 2.0)
+    assert any(f"{words}kinematic.y_e, t = " in text for text in drawn["errors"]), \
+        drawn["errors"]
     # the angular velocities' panel: the largest of its curves is named (ω_c's 4 rad/s)
     cols = [c for c in ("robot.omega", "observer.omega_hat", "kinematic.omega_c")
             if c in res.dtype.names]
     peak, col = max((float(np.max(np.abs(res[c]))), c) for c in cols)
     assert col == "kinematic.omega_c" and peak > 3.0
-    assert f"{col} reaches {peak:.3g} in the first 2 s, off this scale (right)" in \
-        drawn["velocities"], drawn["velocities"]
+    words = _extreme(res["time"], res[col], 2.0)
+    assert any(text.startswith("off this scale (right): ") and f"{words}{col}, t = " in text
+               for text in drawn["velocities"]), drawn["velocities"]
     assert ("recorded every 0.01 s: the first 0.01 s lie before the first point "
             "(--output-interval 1e-4 shows them)") in drawn["errors"]
+
+
+def test_every_curve_a_panel_cuts_off_is_said_on_it_above_and_below(fmu_dir, monkeypatch,
+                                                                   tmp_path):
+    """Every linear panel: each side (above, below) of its scale that a line leaves is an
+    entry of the panel's note, with the furthest value of all its lines on that side
+    (velocities.png named robot.v's 1.26 but not v(0) = 0 below the floor; the heading panel
+    only θ_e(0), not the dip near 0.5 s; torques.png cut τ_l's -48 N·m without a note)."""
+    res = api.simulate("paper", stop_time=5.0, output_interval=1e-3, fmu_dir=fmu_dir).data
+    panels = []
+    _texts(res, monkeypatch, tmp_path, panels)
+    checked = 0
+    for name, (lo, hi), lines, texts in panels:
+        pad = 1e-9 * max(abs(lo), abs(hi))
+        ys = [y[np.isfinite(y)] for y in lines if len(y) > 2]
+        top = max((y.max() for y in ys if y.size and y.max() > hi + pad), default=None)
+        bottom = min((y.min() for y in ys if y.size and y.min() < lo - pad), default=None)
+        notes = [t for t in texts if t.startswith("off this scale")]
+        assert len(notes) == (top is not None or bottom is not None), (name, notes)
+        for value, word in ((top, "up to"), (bottom, "down to")):
+            assert (value is not None) == any(f"{word} {value:.3g} (" in t for t in notes
+                                              if value is not None) or value is None, \
+                (name, word, value, notes)
+            assert (value is None) == (not any(f"{word} " in t for t in notes)), (name, notes)
+            checked += value is not None
+    assert checked >= 3  # robot.v above, v(0) below, the heading's dip, ...
 
 
 def test_a_fine_recording_needs_no_note(fmu_dir, monkeypatch, tmp_path):

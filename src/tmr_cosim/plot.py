@@ -225,14 +225,22 @@ NOTE = dict(xycoords="axes fraction", textcoords="offset points", fontsize=7,
 
 
 def _say_clipped(ax, res, present, lim, where=" (right)"):
-    """Where the limits cut curves off, say so on the panel: the largest value off the scale
-    and where to see it."""
-    peaks = [(float(np.nanmax(np.abs(res[c]))), c) for c, _ in present if len(res[c])]
-    off = [(v, c) for v, c in peaks if v > max(abs(lim[0]), abs(lim[1]))]
-    if off:
-        v, c = max(off)
-        ax.annotate(f"{c} reaches {v:.3g} in the first {ZOOM:g} s, off this scale{where}",
-                    (0, 1), xytext=(4, -10), **NOTE)
+    """Where the limits cut curves off, say so on the panel: on each side of the scale the
+    curves leave, the furthest value, its curve and its time, and where to see it."""
+    t, (lo, hi) = res["time"], lim
+    said = []
+    for side, word in ((1, "up to"), (-1, "down to")):
+        out = [(side * float(np.nanmax(side * y[m])), c, float(t[m][np.nanargmax(side * y[m])]))
+               for c, _ in present
+               for y in [np.asarray(res[c], dtype=float)]
+               for m in [np.isfinite(y) & (side * y > side * (hi if side > 0 else lo))]
+               if m.any()]
+        if out:
+            v, c, when = max(out, key=lambda e: side * e[0])
+            said.append(f"{word} {v:.3g} ({c}, t = {when:.2g} s)")
+    if said:
+        ax.annotate("off this scale" + where + ": " + "; ".join(said), (0, 1), xytext=(4, -10),
+                    **NOTE)
 
 
 def _zoom_panel(zax, res, name, present):
@@ -291,8 +299,7 @@ def _errors(plt, res, out_dir, suffix, formats):
         lim = _limits(t, [res["kinematic.theta_e"]], after=ZOOM)
         if lim and t[-1] > 2 * ZOOM:
             ax.set_ylim(*lim)
-            ax.annotate(f"θ_e(0) = {res['kinematic.theta_e'][0]:.3g} rad, off this scale",
-                        (0, lim[1]), xytext=(4, -10), textcoords="offset points", fontsize=7)
+            _say_clipped(ax, res, [("kinematic.theta_e", None)], lim, where="")
         ax.set_ylabel("heading error [rad]")
         for a in axes[len(rows):]:
             a.grid(alpha=0.3)
