@@ -403,3 +403,20 @@ def test_an_ssp_with_two_blocks_parameters_applies_both_in_libcosim(fmu_dir, fmu
     for k, v in theirs.items():
         assert res[k][-1] == pytest.approx(v, rel=1e-9, abs=1e-12), k
     assert abs(default["controller.tau_v"][-1] - theirs["controller.tau_v"]) > 1e-6
+
+
+@pytest.mark.slow
+def test_the_readme_counts_the_fast_tier_as_pytest_collects_it(tmp_path):
+    """README's "N tests" of the fast tier is what pytest collects for -m "not slow" (it said
+    341 where 351 were collected)."""
+    import re
+
+    r = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-m",
+                        "not slow", "-n", "0", "-p", "no:cacheprovider"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, TMR_TEST_RUN_DIR=str(tmp_path)))
+    found = re.search(r"(\d+)/\d+ tests collected", r.stdout)
+    assert found, r.stdout[-2000:]
+    readme = (ROOT / "README.md").read_text()
+    said = re.search(r"runs the fast tier \(.*?\): (\d+) tests in", readme, re.S)
+    assert said and said.group(1) == found.group(1), (said and said.group(1), found.group(1))
