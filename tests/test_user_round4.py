@@ -420,3 +420,22 @@ def test_the_readme_counts_the_fast_tier_as_pytest_collects_it(tmp_path):
     readme = (ROOT / "README.md").read_text()
     said = re.search(r"runs the fast tier \(.*?\): (\d+) tests in", readme, re.S)
     assert said and said.group(1) == found.group(1), (said and said.group(1), found.group(1))
+
+
+# ----------------------------- item 7: the paper's values in the rows of the paper's reading only
+def test_the_compare_table_gives_the_papers_values_in_the_znn_rows_only():
+    """The paper's Table 4 is of the ZNN error: its values stand in the znn rows and nowhere
+    else (they were repeated in the estimation rows: 0.0005287 in both ∫|e_v| rows), and a
+    failed variant is listed under the table with its reason."""
+    from tmr_cosim.paper_model import PAPER_TABLE4, format_indices_table
+
+    ind = {"znn": {"IAE_v": 1.0, "IAE_omega": 2.0, "ITAE_v": 3.0, "ITAE_omega": 4.0},
+           "estimation": {"IAE_v": 5.0, "IAE_omega": 6.0, "ITAE_v": 7.0, "ITAE_omega": 8.0}}
+    text = format_indices_table({"FTESO": ind}, PAPER_TABLE4, {"MyObserver": "failed: x"})
+    lines = text.splitlines()
+    znn = [ln for ln in lines if ln.startswith("znn ")]
+    est = [ln for ln in lines if ln.startswith("estimation ")]
+    assert len(znn) == len(est) == 4
+    assert all(ln.split()[-1] == f"{v:.4g}" for ln, v in zip(znn, PAPER_TABLE4["FTESO"].values()))
+    assert not any(f"{v:.4g}" in ln for ln in est for v in PAPER_TABLE4["FTESO"].values())
+    assert lines[-1] == "MyObserver: failed: x"
