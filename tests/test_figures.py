@@ -122,3 +122,21 @@ def test_the_gains_heat_map_colours_values_close_together_linearly(fmu_dir, fmu_
     assert drawn["bars"] == ["value", "log10 of the value"]
     assert drawn["offsets"] == ["", ""]  # no "+1.82e-1" above the bar: the values themselves
     assert any(t.startswith("0.182") for t in drawn["ticks"]), drawn["ticks"]
+
+
+def test_the_first_run_of_a_comparison_is_drawn_on_top(fmu_dir, monkeypatch, tmp_path):
+    """compare_errors.png: the first variant's line lies above the others' (FESO's markers,
+    drawn after it, hid FTESO where the two coincide)."""
+    res = api.simulate("paper", stop_time=0.05, output_interval=1e-3, fmu_dir=fmu_dir).data
+    orders = {}
+
+    def keep(fig, out_dir, name, formats):
+        orders[name] = [{ln.get_label(): ln.get_zorder() for ln in ax.get_lines()}
+                        for ax in fig.axes[:4]]
+        plot._plt().close(fig)
+        return []
+
+    monkeypatch.setattr(plot, "_save", keep)
+    plot.plot_overlay({"FTESO": res, "LESO": res, "FESO": res}, tmp_path)
+    for panel in orders["compare_errors"]:
+        assert panel["FTESO"] > panel["LESO"] > panel["FESO"], panel

@@ -364,8 +364,10 @@ def _overlay_errors(plt, runs, out_dir, formats):
             st = STYLES[i % len(STYLES)]
             e = np.abs(f(res))
             series.append(e)
+            # the first run on top: the others are drawn under it (FESO's markers hid FTESO)
             ax.semilogy(t[pos], e[pos], lw=0.9, ls=st["ls"], marker=st["marker"],
-                        markevery=_markevery(t), ms=4, label=label, color=f"C{i}")
+                        markevery=_markevery(t), ms=4, label=label, color=f"C{i}",
+                        zorder=2 + len(runs) - i)
         _log_axis(ax, _log_limits(runs[labels[0]]["time"], series))
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
