@@ -342,8 +342,10 @@ def write_bytes(path, data: bytes, replace: bool = True) -> None:
     reader (or a second process writing the same file) sees the old file or the new one, never a
     torn one.  ``replace=False``: a link instead of the rename, which raises FileExistsError
     where a file appeared at ``path`` meanwhile (never over it)."""
+    from .locking import temporary_name
+
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = temporary_name(path)
     try:
         tmp.unlink(missing_ok=True)  # a link planted at the temporary name is not followed
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)

@@ -90,7 +90,7 @@ def read_table(path) -> FMUInterface:
         if path.stat().st_size > MAX_TABLE_BYTES:
             raise TableError(f"{path}: more than {MAX_TABLE_BYTES >> 20} MiB")
         header, offset = _header(path)
-        data = _read_numbers(path, header, offset)
+        data = _read_numbers(path, header, offset) if header else None
         if data is None:
             header, times, cells = _read_cells(path)
             data = TableData(path, times, cells,
@@ -121,14 +121,15 @@ def _checked_header(path, row) -> list:
 
 
 def _header(path) -> tuple[list, int]:
-    """The checked header and the byte offset of the first row under it."""
+    """The checked header and the byte offset of the first row under it; ``(None, -1)`` where
+    only the csv module can read the header (one that spans lines)."""
     with open(path, "rb") as f:
         first = f.readline(MAX_HEADER + 1)
     text = first.decode("utf-8-sig")
     row = next(csv.reader([text]), []) if len(first) <= MAX_HEADER and \
         first.endswith(b"\n") else None
     if row is None or "\n" in "".join(row):  # a header over lines: the csv path reads it
-        return _read_cells(path)[0], -1
+        return None, -1
     return _checked_header(path, row), len(first)
 
 
@@ -146,8 +147,6 @@ def _read_cells(path) -> tuple[list, list, dict]:
 def _read_numbers(path, header: list, offset: int) -> TableData | None:
     """The table by numpy where every cell is a plain number and the times are finite and
     do not decrease; None where not (the csv path then reads it and says what is wrong)."""
-    if offset < 0:
-        return None
     with open(path, encoding="utf-8-sig", newline="") as f:  # text: numpy reads a binary
         f.readline()                                           # file whole, at 10x its size
         start = f.tell()
