@@ -299,10 +299,10 @@ class _Checker:
 
     # -------------------------------------------------------- connections
     def connections(self):
-        missing: dict[str, list] = {}  # block -> [(connection, port, "output" or "input")]
+        missing, unknown = {}, {}  # block -> [(connection, port, role)]; -> [connection text]
         unitless: dict[str, int] = {}  # block -> connections with a unit on one side only
         for c in self.scenario.connections:
-            if not self._ends_exist(c, missing):
+            if not self._ends_exist(c, missing, unknown):
                 continue
             ok = self._connection(c, unitless)
             key = (c.dst, c.dst_port)
@@ -311,7 +311,7 @@ class _Checker:
                          f"{self.fed[key].src_port} and by {c.src}.{c.src_port}")
             elif ok:
                 self.fed[key] = c
-        for inst, message in unknown_blocks(missing, self.seen, self.scenario.connections):
+        for inst, message in unknown_blocks(unknown, self.seen, self.scenario.connections):
             self.err(inst, message)
         self._missing_ports(missing)
         self.notes += [f"{k} connection{'s' if k > 1 else ''} of "
@@ -343,12 +343,12 @@ class _Checker:
                      "other blocks' inputs are interpolated; rebuild it (tmr-cosim build "
                      "--fmi-version 3)")
 
-    def _ends_exist(self, c, missing) -> bool:
+    def _ends_exist(self, c, missing, unknown) -> bool:
         ok = True
         for inst, port, role in ((c.src, c.src_port, "source"), (c.dst, c.dst_port, "target")):
             if inst not in self.interfaces:
                 if inst not in self.seen:  # one problem per block (names.unknown_block)
-                    missing.setdefault(("?", inst), []).append(str(c))
+                    unknown.setdefault(inst, []).append(str(c))
                 ok = False
             elif port not in self.interfaces[inst].variables:
                 missing.setdefault(inst, []).append(

@@ -20,9 +20,9 @@ def unknown_block(name: str, uses: list, declared, connected) -> str:
             f"{'s name' if len(uses) > 1 else ' names'} ({shown}){hint}")
 
 
-def unknown_blocks(missing: dict, declared, connections) -> list:
-    """``[(block, message)]`` for the unknown blocks the connection checks put in ``missing``
-    (under the key ``("?", block)``, each with the connections that name it; taken out)."""
+def unknown_blocks(unknown: dict, declared, connections) -> list:
+    """``[(block, message)]`` for the blocks that connections name and the scenario does not
+    declare (``unknown``: each with the connections that name it)."""
     connected = {e for c in connections for e in (c.src, c.dst)}
-    return [(inst, unknown_block(inst, missing.pop(("?", inst)), declared, connected))
-            for _, inst in [k for k in list(missing) if k[0] == "?"]]
+    return [(inst, unknown_block(inst, uses, declared, connected))
+            for inst, uses in unknown.items()]
