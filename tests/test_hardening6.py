@@ -315,7 +315,7 @@ def test_a_signal_while_the_command_still_imports_is_one_word_and_its_status(
     if not script.is_file():
         pytest.skip("the console script is not installed beside this Python")
     sig = getattr(signal, signame)
-    args = {"run": ["run", "paper", "--stop-time", "1", "--no-plots"],
+    args = {"run": ["run", "paper", "--stop-time", "60", "--no-plots"],  # not done by then
             "sweep": ["sweep", "observers", "--stop-time", "1", "--workers", "2", "--no-plots"],
             "validate": ["validate", "paper"]}[command]
     word, code = ("terminated", 143) if signame == "SIGTERM" else ("interrupted", 130)
