@@ -31,9 +31,13 @@ def main():
         pass
     try:
         from tmr_cosim.cli import entry_point
-    except KeyboardInterrupt as exc:  # SIGINT (Python's handler) or SIGTERM while importing
-        print(getattr(exc, "word", "interrupted"), file=sys.stderr)
-        sys.exit(getattr(exc, "exit_code", 130))
+    except (KeyboardInterrupt, RuntimeError) as exc:  # SIGINT or SIGTERM while importing;
+        # inside a class body's __set_name__ (a dataclass) Python 3.11 wraps it in a RuntimeError
+        cause = exc if isinstance(exc, KeyboardInterrupt) else exc.__cause__
+        if not isinstance(cause, KeyboardInterrupt):
+            raise
+        print(getattr(cause, "word", "interrupted"), file=sys.stderr)
+        sys.exit(getattr(cause, "exit_code", 130))
     entry_point()
 
 
