@@ -41,12 +41,26 @@ def test_every_fmi3_fmu_is_valid_and_declares_what_its_fmi2_twin_does(fmu_dir, b
     md2, md3 = _md(fmu_dir / f"{block}.fmu"), _md(fmu3)
     assert md3.get("fmiVersion") == "3.0" and md3.get("instantiationToken", "").startswith("{")
     assert "tmr-fmi3" in md3.get("generationTool") and md3.get("modelName") == block
-    # the FMI 2.0 twin's der(<state>) variables are its Model Exchange interface's; the FMI
-    # 3.0 FMU is Co-Simulation only and carries none
-    svs = list(md2.iterfind("ModelVariables/ScalarVariable"))
-    assert not [v for v in md3.find("ModelVariables") if v.get("name").startswith("der(")]
-    svs = [sv for sv in svs if not sv.get("name").startswith("der(")]
+    # the der(<state>) variables serve Model Exchange, which both FMUs have or lack together:
+    # the same value references, FMI 3.0's derivative naming the state's value reference
+    # where FMI 2.0's names its index, and the same state order
+    every = list(md2.iterfind("ModelVariables/ScalarVariable"))
+    svs = [sv for sv in every if not sv.get("name").startswith("der(")]
+    ders = [sv for sv in every if sv.get("name").startswith("der(")]
     vars3 = {v.get("name"): v for v in md3.find("ModelVariables")}
+    assert (md3.find("ModelExchange") is not None) == (md2.find("ModelExchange") is not None)
+    assert not ders or md2.find("ModelExchange") is not None
+    assert len(ders) == len(md3.findall("ModelStructure/ContinuousStateDerivative"))
+    for sv in ders:
+        state = every[int(sv.find("Real").get("derivative")) - 1]
+        assert sv.get("name") == f"der({state.get('name')})"
+        v3 = vars3[sv.get("name")]
+        assert v3.get("valueReference") == sv.get("valueReference")
+        assert v3.get("derivative") == state.get("valueReference")
+    vr_of2 = {str(i): sv.get("valueReference") for i, sv in enumerate(every, 1)}
+    assert [d.get("valueReference") for d in
+            md3.iterfind("ModelStructure/ContinuousStateDerivative")] == \
+        [vr_of2[u.get("index")] for u in md2.iterfind("ModelStructure/Derivatives/Unknown")]
     for sv in svs:
         (kind,) = [c for c in sv if c.tag in TYPES]
         v3 = vars3[sv.get("name")]

@@ -32,6 +32,8 @@ pytestmark = pytest.mark.usefixtures("tmr_runtime")
 
 # ------------------------------------------------------------ the blocks as ME FMUs
 def test_every_block_but_the_motors_declares_model_exchange(fmu_dir):
+    """FMI 2.0 and 3.0 alike: one FMU, both interfaces, the der() variables the derivatives
+    of the states they name."""
     from fmpy import read_model_description
     from fmpy.validation import validate_fmu
 
@@ -41,14 +43,24 @@ def test_every_block_but_the_motors_declares_model_exchange(fmu_dir):
         assert validate_fmu(str(path)) == [], name
         if name == "TrackMotors":
             assert md.modelExchange is None
+            assert read_model_description(
+                str(fmu_dir / "fmi3" / f"{name}.fmu")).modelExchange is None
             continue
         assert md.modelExchange.modelIdentifier == md.coSimulation.modelIdentifier
         states = [d.variable.derivative.name for d in md.derivatives]
         assert [d.variable.name for d in md.derivatives] == [f"der({s})" for s in states]
         assert md.numberOfEventIndicators == 0
-        # the FMI 3.0 Co-Simulation FMU keeps its variables as they were
-        md3 = read_model_description(str(fmu_dir / "fmi3" / f"{name}.fmu"))
-        assert not [v for v in md3.modelVariables if v.name.startswith("der(")]
+        # the FMI 3.0 FMU has both interfaces too: the same states, in the same order, their
+        # derivatives at the same value references
+        path3 = fmu_dir / "fmi3" / f"{name}.fmu"
+        md3 = read_model_description(str(path3))
+        assert validate_fmu(str(path3)) == [], name
+        assert md3.modelExchange.modelIdentifier == md3.coSimulation.modelIdentifier
+        assert md3.modelExchange.needsCompletedIntegratorStep is False
+        assert [d.variable.derivative.name for d in md3.derivatives] == states
+        assert [d.variable.valueReference for d in md3.derivatives] == \
+            [d.variable.valueReference for d in md.derivatives]
+        assert md3.numberOfEventIndicators == 0
 
 
 def _robot_inputs(tau, stop):

@@ -1,9 +1,13 @@
-"""A block's FMI 3.0 Co-Simulation FMU, made from its FMI 2.0 one (docs/other-tools.md, "FMI 3.0").
+"""A block's FMI 3.0 FMU, made from its FMI 2.0 one (docs/other-tools.md, "FMI 3.0"): Co-Simulation,
+and Model Exchange where the FMI 2.0 FMU has it (one FMU, both interfaces).
 
 The block script is the same; so are the resources (the slave's Python, the math core) and the
 runtime's core library.  What changes:
 
-- ``modelDescription.xml`` is written for FMI 3.0 (:func:`model_description`): every
+- ``modelDescription.xml`` is written for FMI 3.0 (:func:`model_description`): the
+  ModelExchange element where FMI 2.0's has one, with the ``der(<state>)`` variables (their
+  ``derivative`` the state's value reference) and the ContinuousStateDerivative list (the
+  state vector's order); every
   ScalarVariable as its typed element (Real -> Float64, Integer -> Int32, Boolean, String),
   with its unit, display unit, start and limits; ``instantiationToken`` is the FMI 2.0 GUID;
   the ModelStructure names value references where FMI 2.0 names indices, with the same
@@ -35,23 +39,42 @@ PLATFORM2, PLATFORM3 = "binaries/linux64/", "binaries/x86_64-linux/"
 INTERPOLATION = "tmr-cosim-interpolation"
 
 
+#: the capabilities both interfaces declare: FMI 2.0's attribute -> FMI 3.0's
+_COMMON = (("needsExecutionTool", "needsExecutionTool"),
+           ("canBeInstantiatedOnlyOncePerProcess", "canBeInstantiatedOnlyOncePerProcess"),
+           ("canGetAndSetFMUstate", "canGetAndSetFMUState"),
+           ("canSerializeFMUstate", "canSerializeFMUState"))
+
+
+def _interface(tag: str, el2: ET.Element, renamed) -> ET.Element:
+    """FMI 3.0's ``tag`` element with FMI 2.0's ``el2``'s model identifier and the attributes
+    ``renamed`` (pairs of names) it has."""
+    el = ET.Element(tag)
+    el.set("modelIdentifier", el2.get("modelIdentifier", ""))
+    for name2, name3 in renamed:
+        if el2.get(name2) is not None:
+            el.set(name3, el2.get(name2))
+    return el
+
+
 def _cosimulation(cs2: ET.Element, intermediate: bool) -> ET.Element:
-    cs = ET.Element("CoSimulation")
-    cs.set("modelIdentifier", cs2.get("modelIdentifier", ""))
-    for name2, name3 in (("needsExecutionTool", "needsExecutionTool"),
-                         ("canBeInstantiatedOnlyOncePerProcess",
-                          "canBeInstantiatedOnlyOncePerProcess"),
-                         ("canGetAndSetFMUstate", "canGetAndSetFMUState"),
-                         ("canSerializeFMUstate", "canSerializeFMUState"),
-                         ("canHandleVariableCommunicationStepSize",
-                          "canHandleVariableCommunicationStepSize"),
-                         ("maxOutputDerivativeOrder", "maxOutputDerivativeOrder")):
-        if cs2.get(name2) is not None:
-            cs.set(name3, cs2.get(name2))
+    cs = _interface("CoSimulation", cs2, _COMMON + (
+        ("canHandleVariableCommunicationStepSize", "canHandleVariableCommunicationStepSize"),
+        ("maxOutputDerivativeOrder", "maxOutputDerivativeOrder")))
     cs.set("hasEventMode", "false")
     cs.set("providesIntermediateUpdate", "true" if intermediate else "false")
     cs.set("canReturnEarlyAfterIntermediateUpdate", "false")
     return cs
+
+
+def _model_exchange(me2: ET.Element) -> ET.Element:
+    """FMI 3.0's ModelExchange element from FMI 2.0's (the same capabilities; FMI 2.0's
+    ``completedIntegratorStepNotNeeded`` is FMI 3.0's ``needsCompletedIntegratorStep``
+    negated)."""
+    me = _interface("ModelExchange", me2, _COMMON)
+    needed = me2.get("completedIntegratorStepNotNeeded") != "true"
+    me.set("needsCompletedIntegratorStep", "true" if needed else "false")
+    return me
 
 
 def _variable(sv: ET.Element, intermediate: set) -> ET.Element:
@@ -90,11 +113,13 @@ def _type_definitions(types2: ET.Element) -> ET.Element:
 
 
 def _structure(ms2: ET.Element | None, vr_of: dict, dropped=frozenset()) -> ET.Element:
-    """FMI 2.0's Outputs and InitialUnknowns (by index) as FMI 3.0's Output and
-    InitialUnknown elements (by value reference), without the variables ``dropped``
+    """FMI 2.0's Outputs, Derivatives and InitialUnknowns (by index) as FMI 3.0's Output,
+    ContinuousStateDerivative and InitialUnknown elements (by value reference, in that
+    order: the derivatives' order is the state vector's), without the variables ``dropped``
     (indices)."""
     ms = ET.Element("ModelStructure")
-    for section, tag in (("Outputs", "Output"), ("InitialUnknowns", "InitialUnknown")):
+    for section, tag in (("Outputs", "Output"), ("Derivatives", "ContinuousStateDerivative"),
+                         ("InitialUnknowns", "InitialUnknown")):
         for unknown in ms2.iterfind(f"{section}/Unknown") if ms2 is not None else ():
             if unknown.get("index") in dropped:
                 continue
@@ -160,10 +185,12 @@ def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
     root.set("instantiationToken", root2.get("guid", ""))
     if root.get("generationTool"):
         root.set("generationTool", root.get("generationTool").replace(runtime2, runtime3))
-    cs2 = root2.find("CoSimulation")
+    cs2, me2 = root2.find("CoSimulation"), root2.find("ModelExchange")
     asked = root2.find("VendorAnnotations/Tool[@name='tmr-cosim-fmi3']/IntermediateUpdate")
     intermediate = set(asked.get("inputs", "").split()) if asked is not None else set()
     follows = _interpolated_inputs(root2, intermediate)
+    if me2 is not None:
+        root.append(_model_exchange(me2))
     if cs2 is not None:
         root.append(_cosimulation(cs2, bool(intermediate)))
     units = root2.find("UnitDefinitions")
@@ -185,19 +212,24 @@ def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
     variables = ET.SubElement(root, "ModelVariables")
     every = list(root2.iterfind("ModelVariables/ScalarVariable"))
     vr_of = {str(i): sv.get("valueReference") for i, sv in enumerate(every, 1)}
-    # the state derivatives of the FMI 2.0 FMU's Model Exchange interface: not in this
-    # Co-Simulation FMU's description
-    dropped = {str(i) for i, sv in enumerate(every, 1)
-               if sv.find("Real") is not None and sv.find("Real").get("derivative")}
+    derivatives = {str(i) for i, sv in enumerate(every, 1)
+                   if sv.find("Real") is not None and sv.find("Real").get("derivative")}
+    # the state derivatives serve Model Exchange: not in the description of an FMU without it
+    dropped = derivatives if me2 is None else set()
     svs = [sv for i, sv in enumerate(every, 1) if str(i) not in dropped]
     for sv in svs:
         var = _variable(sv, intermediate)
         if var.get("derivative"):
             var.set("derivative", vr_of[var.get("derivative")])
         variables.append(var)
-    # FMI 3.0 wants its independent variable: the value reference after the last one, which
-    # tmr_core's BlockSlave answers with its time
-    time_vr = 1 + max((int(sv.get("valueReference")) for sv in svs), default=-1)
+    # FMI 3.0 wants its independent variable: the value reference after the last one but the
+    # derivatives', which tmr_core's BlockSlave answers with its time
+    time_vr = 1 + max((int(sv.get("valueReference")) for i, sv in enumerate(every, 1)
+                       if str(i) not in derivatives), default=-1)
+    taken = {sv.get("valueReference") for sv in svs}
+    if str(time_vr) in taken:
+        raise ExportError(f"{root2.get('modelName')}: value reference {time_vr}, the time's, "
+                          "is a variable's")
     ET.SubElement(variables, "Float64", name="time", valueReference=str(time_vr),
                   causality="independent", variability="continuous",
                   description="Simulation time", unit="s")
@@ -215,7 +247,9 @@ def entries(entries2: dict, shim3: bytes, runtime2: str, runtime3: str) -> dict:
     import uuid
 
     xml2 = entries2["modelDescription.xml"]
-    identifier = ET.fromstring(xml2).find("CoSimulation").get("modelIdentifier")
+    root2 = ET.fromstring(xml2)
+    identifier = (root2.find("CoSimulation") if root2.find("CoSimulation") is not None
+                  else root2.find("ModelExchange")).get("modelIdentifier")
     out = {}
     for name, data in entries2.items():
         if name == "modelDescription.xml":

@@ -88,12 +88,14 @@ class FMUCache:
             return TableInstance(name, iface)
         if iface.kind == "me":
             from .model_exchange import MEInstance
+            from .model_exchange3 import GroupMember3, ME3Instance
             from .ode_group import GroupMember, ODEGroup
 
             if isinstance(solver, ODEGroup):
-                return GroupMember(name, iface, self.unzip_dir(path), echo_log, solver)
-
-            return MEInstance(name, iface, self.unzip_dir(path), echo_log, solver)
+                member = GroupMember3 if iface.fmi3 else GroupMember
+                return member(name, iface, self.unzip_dir(path), echo_log, solver)
+            single = ME3Instance if iface.fmi3 else MEInstance
+            return single(name, iface, self.unzip_dir(path), echo_log, solver)
         if iface.fmi3:
             return FMU3Instance(name, iface, self.unzip_dir(path), echo_log, asked, callback)
         return FMUInstance(name, iface, self.unzip_dir(path), echo_log)

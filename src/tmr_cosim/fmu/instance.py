@@ -63,6 +63,10 @@ FUNCTION_TYPES = {
     "fmi2SetContinuousStates": "int(*)(void *, double *, size_t)",
     "fmi2GetDerivatives": "int(*)(void *, double *, size_t)",
     "fmi2GetEventIndicators": "int(*)(void *, double *, size_t)",
+    "fmi3SetTime": "int(*)(void *, double)",
+    "fmi3SetContinuousStates": "int(*)(void *, double *, size_t)",
+    "fmi3GetContinuousStateDerivatives": "int(*)(void *, double *, size_t)",
+    "fmi3GetEventIndicators": "int(*)(void *, double *, size_t)",
 }
 
 

@@ -197,7 +197,7 @@ def read(path, kind: str | None = None) -> FMUInterface:
 
 
 def _model_exchange(path: Path, md, version: str, kinds) -> FMUInterface:
-    """The Model Exchange interface of an FMU (FMI 2.0), its binary present for this
+    """The Model Exchange interface of an FMU (FMI 2.0 or 3.0), its binary present for this
     machine; else the refusal."""
     from ..build import runtime_of
 
@@ -206,10 +206,10 @@ def _model_exchange(path: Path, md, version: str, kinds) -> FMUInterface:
     if me is None:
         raise UnsupportedFMU(f"{name} has no Model Exchange interface (only Co-Simulation): "
                              "run it as Co-Simulation (interface = \"cs\")")
-    if not version.startswith("2"):
+    if not version.startswith(("2", "3")):
         raise UnsupportedFMU(f"{name} is an FMI {version or '(unknown version)'} Model "
-                             "Exchange FMU; this master integrates FMI 2.0 Model Exchange "
-                             "FMUs (FMI 3.0's are not supported yet)")
+                             "Exchange FMU; this master integrates FMI 2.0 and 3.0 Model "
+                             "Exchange FMUs")
     _binary(path, version, me.modelIdentifier)
     variables = _variables(md, version[:1])
     states = tuple(d.variable.derivative.name if d.variable.derivative is not None

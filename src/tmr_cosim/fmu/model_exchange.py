@@ -113,6 +113,15 @@ class MEInstance(FMUInstance):
 
     F = {"set": "fmi2SetReal", "get": "fmi2GetReal", "step": "fmi2DoStep",
          "instantiate": "fmi2Instantiate"}
+    #: FMI 2.0's function names -> this instance's standard's, in its messages (FMI 3.0:
+    #: tmr_cosim.fmu.model_exchange3)
+    RENAMED: dict = {}
+
+    def _named(self, text: str) -> str:
+        """``text`` with the FMI functions named as this instance's standard names them."""
+        for old, new in self.RENAMED.items():
+            text = text.replace(old, new)
+        return text
 
     def __init__(self, name, interface, unzip_dir, echo_log=False, solver=None):
         self.settings = solver or SolverSettings()
@@ -121,6 +130,10 @@ class MEInstance(FMUInstance):
         #: integration statistics for run.json: sub-steps, right-hand sides, events
         self.counts = {"steps": 0, "derivatives": 0, "events": 0}
         super().__init__(name, interface, unzip_dir, echo_log)
+        self._make_step()
+
+    def _make_step(self):
+        """The step the master calls: a cffi callback with fmi2DoStep's signature."""
         self._step_cb = _FFI.callback("int(void *, double, double, int)", self._c_do_step,
                                       error=3)
         self._do_step = self._step_cb
@@ -140,7 +153,7 @@ class MEInstance(FMUInstance):
     def exit_initialization(self):
         import numpy as np
 
-        self._call("fmi2ExitInitializationMode", self.slave.exitInitializationMode)
+        self._call(self._named("fmi2ExitInitializationMode"), self.slave.exitInitializationMode)
         self._t0 = self.time
         iface = self.interface
         self.nx, self.nz = iface.n_states, iface.n_event_indicators
@@ -160,7 +173,8 @@ class MEInstance(FMUInstance):
             self._failure = exc
             self.failed(exc.function, self.time, exc.status)
         if self._terminated is not None:
-            raise FMUCallError(self.name, "fmi2NewDiscreteStates", self.time, "terminate",
+            raise FMUCallError(self.name, self._named("fmi2NewDiscreteStates"), self.time,
+                               "terminate",
                                self.log + ["[error] the FMU asked to terminate the simulation "
                                            "in its initial event iteration"])
 
@@ -193,7 +207,7 @@ class MEInstance(FMUInstance):
     def failed(self, function, t, status):
         if self._failure is not None:  # the call inside the integration that failed
             function, self._failure = self._failure.function, None
-        super().failed(function, t, status)
+        super().failed(self._named(function), t, status)
 
     def free(self):
         self._solver = None
@@ -204,6 +218,7 @@ class MEInstance(FMUInstance):
         """One FMI call of the integration; its failure as :class:`MEFailure`."""
         from fmpy.fmi1 import FMICallException
 
+        function = self._named(function)
         try:
             return fn(*args)
         except FMICallException as exc:
@@ -237,7 +252,7 @@ class MEInstance(FMUInstance):
             return 2 if self.terminated_at() is not None else 0
         except MEFailure as exc:
             self._failure = exc
-            self.log.append(f"[error] {exc}")
+            self.log.append(self._named(f"[error] {exc}"))
             return 3 if exc.status < 3 else exc.status
         except Exception as exc:  # fmpy's solver raises RuntimeError; anything else too
             self._failure = MEFailure("fmi2DoStep", str(exc))

@@ -89,7 +89,7 @@ class _Member:
         self.offset = offset
         self.c = inst._component
         self.set_time, self.set_x, self.get_dx, self.get_z = (
-            exported(inst.slave.dll, _ME_CALLS))
+            exported(inst.slave.dll, [inst._named(n) for n in _ME_CALLS]))
         self.x_c = _FFI.new("double[]", max(1, self.nx))
         self.dx_c = _FFI.new("double[]", max(1, self.nx))
         self.z_c = _FFI.new("double[]", max(1, self.nz))
@@ -444,8 +444,8 @@ class GroupMember(MEInstance):
         self._failure = None
         self.time = t
         if not f.block:
-            raise FMUCallError(f"the one ODE ({', '.join(self.group.names)})", f.function, t,
-                               status, self.log)
+            raise FMUCallError(f"the one ODE ({', '.join(self.group.names)})",
+                               self._named(f.function), t, status, self.log)
         inst = next(m for m in self.group.instances if m.name == f.block)
-        log = self.log if inst is self else inst.log + [f"[error] {f}"]
-        raise FMUCallError(f.block, f.function, t, status, log)
+        log = self.log if inst is self else inst.log + [inst._named(f"[error] {f}")]
+        raise FMUCallError(f.block, inst._named(f.function), t, status, log)

@@ -40,11 +40,11 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 SOURCES = ("tmr_fmi2_shim.c", "tmr_fmi2_python.c", "tmr_selfcheck.c", "tmr_fmi2_core.c", "tmr_fmi2_live.c", "tmr_fmi2_slave.c",
            "tmr_fmi2_log.c", "tmr_fmi2_values.c", "tmr_fmi2_states.c", "tmr_fmi2_cs.c", "tmr_fmi2_kernel.c", "tmr_fmi2_me.c",
-           "tmr_fmi3_shim.c",
+           "tmr_fmi3_shim.c", "tmr_fmi3_me.c",
            "tmr_fmi3_core.c", "tmr_core_api.h", "tmr_kernel.h", "tmr_text.h", "fmi2_abi.h",
            "fmi3_abi.h", "loader.py")
 #: bumped whenever the runtime's behaviour changes
-VERSION = "2.4"
+VERSION = "2.5"
 NAME = f"tmr-fmi2 {VERSION}"
 #: the FMI 3.0 FMUs' runtime: the same core, tmr_fmi3_shim.c as the library the host loads
 NAME3 = f"tmr-fmi3 {VERSION}"

@@ -14,7 +14,7 @@
 #include "fmi3_abi.h"
 
 /* bumped whenever the table below changes */
-#define TMR_CORE_ABI 4
+#define TMR_CORE_ABI 5
 #define TMR_CORE_ENTRY "tmr_fmi2_core"
 #define TMR_CORE_FILE "tmr_fmi2_core.so"
 
@@ -111,12 +111,13 @@ typedef fmi2Component (*tmr_instantiate_fn)(fmi2String, fmi2Type, fmi2String, fm
 
 /* fmi3InstantiateCoSimulation's arguments but eventModeUsed and earlyReturnAllowed (the shim
  * answers those): the instance of an FMI 3.0 FMU, whose messages go to logMessage and whose
- * slave may ask intermediateUpdate for the required variables inside a step */
+ * slave may ask intermediateUpdate for the required variables inside a step; the last
+ * argument is 1 for fmi3InstantiateModelExchange (intermediateUpdate NULL, no variables) */
 typedef fmi2Component (*tmr_instantiate3_fn)(fmi3String, fmi3String, fmi3String, fmi3Boolean,
                                              fmi3Boolean, fmi3InstanceEnvironment,
                                              fmi3LogMessageCallback,
                                              fmi3IntermediateUpdateCallback,
-                                             const fmi3ValueReference[], size_t);
+                                             const fmi3ValueReference[], size_t, int);
 
 #define TMR_POINTER(name, ret, params, args) ret(*name) params;
 typedef struct {
@@ -127,6 +128,10 @@ typedef struct {
     tmr_instantiate3_fn Instantiate3;
     /* a message of the given status to the instance's logger (the FMI 3.0 shim's refusals) */
     void (*Log)(fmi2Component, int status, const char *text);
+    /* FMI 3.0 Model Exchange's own calls (tmr_fmi3_core.c): fmi3GetNumberOfContinuousStates
+     * (indicators 0) and fmi3GetNumberOfEventIndicators (1), fmi3EvaluateDiscreteStates */
+    fmi2Status (*Count3)(fmi2Component, int indicators, size_t *n);
+    fmi2Status (*EvaluateDiscreteStates3)(fmi2Component);
     TMR_FORWARDED(TMR_POINTER)
 } TmrCore;
 #undef TMR_POINTER

@@ -182,11 +182,12 @@ static const struct {
                                          S_ME | S_TERMINATED | S_ERROR},
 };
 
-/* The same functions' FMI 3.0 names and masks (tmr_fmi3_core.c's shells call them); the FMI 3.0
- * state machine (FMI 3.0, section 4.3.1, Co-Simulation without Event Mode) on the same states:
- * StepComplete is Step Mode, StepFailed is Step Mode after a discarded step.  Where it differs
- * from FMI 2.0: the getters also in Instantiated, the setters of Float64 also inside an
- * intermediate update (tmr_fmi3_core.c). */
+/* The same functions' FMI 3.0 names (tmr_fmi3_core.c's shells call them); the FMI 3.0 state
+ * machines (FMI 3.0, section 4.3.1, Co-Simulation without Event Mode, and section 3.2, Model
+ * Exchange) on the same states: StepComplete is Step Mode, StepFailed is Step Mode after a
+ * discarded step, Event and Continuous-Time Modes are FMI 2.0's.  Where they differ from
+ * FMI 2.0: mask3() below, and the setters of Float64 also inside an intermediate update
+ * (tmr_fmi3_core.c). */
 static const char *const NAMES3[F_COUNT] = {
     [F_SetDebugLogging] = "fmi3SetDebugLogging",
     [F_SetupExperiment] = "fmi3EnterInitializationMode",
@@ -556,6 +557,26 @@ static fmi2Status slave_failed(Instance *s, Fn fn, const char *fmt, ...)
     return fmi2Error;
 }
 
+/* The states an FMI 3.0 instance serves fn in, where they differ from FMI 2.0's (FMI 3.0,
+ * sections 3.2 and 4.3): the getters also in Instantiated; Model Exchange's readers of states,
+ * derivatives, event indicators and nominals also in Initialization Mode; fmi3EnterEventMode
+ * from Continuous-Time Mode only. */
+static int mask3(Instance *s, Fn fn)
+{
+    (void)s;
+    switch (fn) {
+    case F_GetReal: case F_GetInteger: case F_GetBoolean: case F_GetString:
+        return CALLS[fn].mask | S_INSTANTIATED;
+    case F_GetDerivatives: case F_GetEventIndicators: case F_GetContinuousStates:
+    case F_GetNominalsOfContinuousStates:
+        return CALLS[fn].mask | S_INIT;
+    case F_EnterEventMode:
+        return S_CONTINUOUS;
+    default:
+        return CALLS[fn].mask;
+    }
+}
+
 static int allowed(Instance *s, Fn fn)
 {
     if (!s)
@@ -564,10 +585,12 @@ static int allowed(Instance *s, Fn fn)
         not_live(s, CALLS[fn].name, NAMES3[fn]);
         return 0;
     }
-    int mask = CALLS[fn].mask;
-    if (s->fmi3 && (fn == F_GetReal || fn == F_GetInteger || fn == F_GetBoolean ||
-                    fn == F_GetString))
-        mask |= S_INSTANTIATED;
+    int mask = s->fmi3 ? mask3(s, fn) : CALLS[fn].mask;
+    if (s->fmi3 && !s->me && (fn == F_EnterEventMode || fn == F_NewDiscreteStates)) {
+        logf_(s, fmi2Error, "%s: this FMU has no Event Mode in Co-Simulation (hasEventMode is "
+              "false)", FN_NAME(s, fn));
+        return 0;
+    }
     if (s->me ? CS_ONLY(fn) : ME_ONLY(fn)) {
         logf_(s, fmi2Error, "%s: a %s function, and this instance was made for %s",
               FN_NAME(s, fn), s->me ? "Co-Simulation" : "Model Exchange",
@@ -889,7 +912,7 @@ VALUE_FUNCTION(SetString, F_SetString, K_STRING, const fmi2String, set)
 #include "tmr_fmi2_cs.c" /* Co-Simulation */
 
 
-#include "tmr_fmi3_core.c" /* the FMI 3.0 entries of the table: Instantiate3, Log */
+#include "tmr_fmi3_core.c" /* the FMI 3.0 entries of the table: Instantiate3, Log, Count3, ... */
 
 /* ------------------------------------------------------------------ the table */
 #define TMR_ENTRY(name, ret, params, args) .name = name,
@@ -900,6 +923,8 @@ static const TmrCore CORE = {
     .FreeInstance = FreeInstance,
     .Instantiate3 = Instantiate3,
     .Log = Log,
+    .Count3 = Count3,
+    .EvaluateDiscreteStates3 = EvaluateDiscreteStates3,
     TMR_FORWARDED(TMR_ENTRY)
 };
 #undef TMR_ENTRY

@@ -1,6 +1,13 @@
 /* The core's FMI 3.0 part: included by tmr_fmi2_core.c (it uses that file's instance, state
  * machine and helpers); tmr-fmi3's shim (tmr_fmi3_shim.c) calls it through the table.
  *
+ * Model Exchange.  fmi3InstantiateModelExchange makes an instance with fmi3 and me set: the
+ * FMI 2.0 core's Model Exchange room (tmr_fmi2_me.c) serves it, with the FMI 3.0 names and
+ * masks (mask3); the shim translates fmi3UpdateDiscreteStates into fmi2NewDiscreteStates and
+ * the Boolean flags.  Count3 answers fmi3GetNumberOfContinuousStates and
+ * fmi3GetNumberOfEventIndicators (the blocks have none); EvaluateDiscreteStates3 has nothing to
+ * evaluate (no discrete states) and is served in Event Mode.
+ *
  * An FMI 3.0 instance is an Instance with fmi3 set: its messages go to the host's logMessage
  * (the text as it is, no printf format), its messages name the FMI 3.0 functions (NAMES3),
  * and its getters are served in Instantiated too.  Everything else is the FMI 2.0 core's: the
@@ -101,7 +108,8 @@ static fmi2Component Instantiate3(fmi3String instanceName, fmi3String instantiat
                                   fmi3Boolean loggingOn, fmi3InstanceEnvironment env,
                                   fmi3LogMessageCallback logMessage,
                                   fmi3IntermediateUpdateCallback intermediateUpdate,
-                                  const fmi3ValueReference required[], size_t n_required)
+                                  const fmi3ValueReference required[], size_t n_required,
+                                  int model_exchange)
 {
     Instance *s = new_instance(instanceName, resourcePath, instantiationToken, visible,
                                loggingOn);
@@ -111,6 +119,10 @@ static fmi2Component Instantiate3(fmi3String instanceName, fmi3String instantiat
     g_core_fmi3 = 1;
     s->log3 = logMessage;
     s->env = env;
+    if (model_exchange) {
+        s->me = 1;
+        return start_instance(s, "fmi3InstantiateModelExchange");
+    }
     if (intermediateUpdate && n_required) {
         if (n_required > MAX_NVR || !required) {
             logf_(s, fmi2Error, "fmi3InstantiateCoSimulation: %s",
@@ -136,4 +148,44 @@ static void Log(fmi2Component c, int status, const char *text)
     Instance *s = c;
     if (s && text)
         emit(s, (fmi2Status)status, category_of((fmi2Status)status), text);
+}
+
+static fmi2Status Count3(fmi2Component c, int indicators, size_t *n)
+{
+    Instance *s = c;
+    const char *fn = indicators ? "fmi3GetNumberOfEventIndicators"
+                                : "fmi3GetNumberOfContinuousStates";
+    if (!s || !live(s)) {
+        not_live(s, fn, fn);
+        return fmi2Error;
+    }
+    if (!s->me) {
+        logf_(s, fmi2Error, "%s: a Model Exchange function, and this instance was made for "
+              "Co-Simulation", fn);
+        return fmi2Error;
+    }
+    if (!n) {
+        logf_(s, fmi2Error, "%s: the pointer for the number is NULL", fn);
+        return fmi2Error;
+    }
+    *n = indicators ? 0 : s->nx;
+    return fmi2OK;
+}
+
+static fmi2Status EvaluateDiscreteStates3(fmi2Component c)
+{
+    Instance *s = c;
+    if (!s || !live(s)) {
+        not_live(s, "fmi3EvaluateDiscreteStates", "fmi3EvaluateDiscreteStates");
+        return fmi2Error;
+    }
+    if (s->me && s->state == S_EVENT)
+        return fmi2OK;
+    if (s->me)
+        logf_(s, fmi2Error, "fmi3EvaluateDiscreteStates: illegal call sequence: not allowed in "
+              "state %s (only in EventMode)", state_name(s->state));
+    else
+        logf_(s, fmi2Error, "fmi3EvaluateDiscreteStates: this FMU has no Event Mode in "
+              "Co-Simulation (hasEventMode is false)");
+    return fmi2Error;
 }

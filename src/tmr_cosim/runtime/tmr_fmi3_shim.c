@@ -5,9 +5,11 @@
  * into the core's (tmr_core_api.h, tmr_fmi3_core.c):
  *
  * - fmi3InstantiateCoSimulation makes an FMI 3.0 instance (its messages to logMessage, its
- *   slave able to ask intermediateUpdate for the required inputs inside a step); Model
- *   Exchange, Scheduled Execution and Event Mode are refused (the model description declares
+ *   slave able to ask intermediateUpdate for the required inputs inside a step); Scheduled
+ *   Execution and Co-Simulation's Event Mode are refused (the model description declares
  *   neither), as is earlyReturn (never used: a step ends when it is done);
+ * - fmi3InstantiateModelExchange and the Model Exchange functions are in tmr_fmi3_me.c
+ *   (included below);
  * - fmi3EnterInitializationMode is fmi2SetupExperiment and fmi2EnterInitializationMode;
  *   fmi3ExitInitializationMode enters Step Mode;
  * - Float64, Int32, Boolean and String values are the core's Real, Integer, Boolean and
@@ -48,6 +50,20 @@ static void say(fmi3InstanceEnvironment env, fmi3LogMessageCallback log, const c
 
 #define LIVE(c) ((c) && g_core)
 
+/* The process's Python and the core, started where they are not yet (fn, the instantiating
+ * function, names the failure said to log); 0 on failure. */
+static int started(fmi3InstanceEnvironment env, fmi3LogMessageCallback log, const char *fn)
+{
+    Text msg = {0};
+    pthread_mutex_lock(&g_lock);
+    int ok = ensure_core(&msg);
+    pthread_mutex_unlock(&g_lock);
+    if (!ok)
+        say(env, log, fn, msg.s ? msg.s : "tmr-fmi3 cannot start");
+    free(msg.s);
+    return ok;
+}
+
 FMI3_EXPORT const char *fmi3GetVersion(void) { return TMR_FMI3_VERSION; }
 
 FMI3_EXPORT fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn,
@@ -72,31 +88,12 @@ FMI3_EXPORT fmi3Instance fmi3InstantiateCoSimulation(
             "false");
         return NULL;
     }
-    Text msg = {0};
-    pthread_mutex_lock(&g_lock);
-    int ok = ensure_core(&msg);
-    pthread_mutex_unlock(&g_lock);
-    if (!ok) {
-        say(instanceEnvironment, logMessage, fn, msg.s ? msg.s : "tmr-fmi3 cannot start");
-        free(msg.s);
+    if (!started(instanceEnvironment, logMessage, fn))
         return NULL;
-    }
-    free(msg.s);
     return g_core->Instantiate3(instanceName, instantiationToken, resourcePath, visible,
                                 loggingOn, instanceEnvironment, logMessage, intermediateUpdate,
-                                requiredIntermediateVariables, nRequiredIntermediateVariables);
-}
-
-FMI3_EXPORT fmi3Instance fmi3InstantiateModelExchange(
-    fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
-    fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
-    fmi3LogMessageCallback logMessage)
-{
-    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible;
-    (void)loggingOn;
-    say(instanceEnvironment, logMessage, "fmi3InstantiateModelExchange",
-        "this FMU supports Co-Simulation only");
-    return NULL;
+                                requiredIntermediateVariables, nRequiredIntermediateVariables,
+                                0);
 }
 
 FMI3_EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
@@ -108,7 +105,7 @@ FMI3_EXPORT fmi3Instance fmi3InstantiateScheduledExecution(
     (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible;
     (void)loggingOn, (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
     say(instanceEnvironment, logMessage, "fmi3InstantiateScheduledExecution",
-        "this FMU supports Co-Simulation only");
+        "this FMU supports Co-Simulation and Model Exchange only");
     return NULL;
 }
 
@@ -378,13 +375,11 @@ FMI3_EXPORT fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicati
     FMI3_EXPORT fmi3Status name(fmi3Instance c) { return refuse(c, #name, why); }
 #define NO_EVENTS "this FMU has no Event Mode (hasEventMode is false)"
 #define NO_CLOCKS "this FMU has no clocks"
-#define CS_ONLY "this FMU supports Co-Simulation only"
-REFUSED0(fmi3EnterEventMode, NO_EVENTS)
-REFUSED0(fmi3EnterStepMode, NO_EVENTS ": after fmi3ExitInitializationMode it is in Step Mode")
+REFUSED0(fmi3EnterStepMode, "not needed: a Co-Simulation instance of this FMU (it has no Event "
+         "Mode) is in Step Mode after fmi3ExitInitializationMode; a Model Exchange one has no "
+         "Step Mode")
 REFUSED0(fmi3EnterConfigurationMode, "this FMU has no structural parameters")
 REFUSED0(fmi3ExitConfigurationMode, "this FMU has no structural parameters")
-REFUSED0(fmi3EvaluateDiscreteStates, NO_EVENTS)
-REFUSED0(fmi3EnterContinuousTimeMode, CS_ONLY)
 #undef REFUSED0
 
 FMI3_EXPORT fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c,
@@ -425,64 +420,12 @@ CLOCK_FN(fmi3SetShiftDecimal, const fmi3Float64 shifts[])
 CLOCK_FN(fmi3SetShiftFraction, const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
 #undef CLOCK_FN
 
-FMI3_EXPORT fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c,
-                                                fmi3Boolean *discreteStatesNeedUpdate,
-                                                fmi3Boolean *terminateSimulation,
-                                                fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                                fmi3Boolean *valuesOfContinuousStatesChanged,
-                                                fmi3Boolean *nextEventTimeDefined,
-                                                fmi3Float64 *nextEventTime)
-{
-    (void)discreteStatesNeedUpdate, (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged, (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined, (void)nextEventTime;
-    return refuse(c, "fmi3UpdateDiscreteStates", NO_EVENTS);
-}
-
-FMI3_EXPORT fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c,
-                                                   fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                                                   fmi3Boolean *enterEventMode,
-                                                   fmi3Boolean *terminateSimulation)
-{
-    (void)noSetFMUStatePriorToCurrentPoint, (void)enterEventMode, (void)terminateSimulation;
-    return refuse(c, "fmi3CompletedIntegratorStep", CS_ONLY);
-}
-
-FMI3_EXPORT fmi3Status fmi3SetTime(fmi3Instance c, fmi3Float64 time)
-{
-    (void)time;
-    return refuse(c, "fmi3SetTime", CS_ONLY);
-}
-
-#define ME_ARRAY(name, ctype)                                                              \
-    FMI3_EXPORT fmi3Status name(fmi3Instance c, ctype values[], size_t n)                   \
-    {                                                                                       \
-        (void)values, (void)n;                                                              \
-        return refuse(c, #name, CS_ONLY);                                                   \
-    }
-ME_ARRAY(fmi3SetContinuousStates, const fmi3Float64)
-ME_ARRAY(fmi3GetContinuousStateDerivatives, fmi3Float64)
-ME_ARRAY(fmi3GetEventIndicators, fmi3Float64)
-ME_ARRAY(fmi3GetContinuousStates, fmi3Float64)
-ME_ARRAY(fmi3GetNominalsOfContinuousStates, fmi3Float64)
-#undef ME_ARRAY
-
-FMI3_EXPORT fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *n)
-{
-    (void)n;
-    return refuse(c, "fmi3GetNumberOfEventIndicators", CS_ONLY);
-}
-
-FMI3_EXPORT fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *n)
-{
-    (void)n;
-    return refuse(c, "fmi3GetNumberOfContinuousStates", CS_ONLY);
-}
+#include "tmr_fmi3_me.c" /* Model Exchange */
 
 FMI3_EXPORT fmi3Status fmi3ActivateModelPartition(fmi3Instance c,
                                                   fmi3ValueReference clockReference,
                                                   fmi3Float64 activationTime)
 {
     (void)clockReference, (void)activationTime;
-    return refuse(c, "fmi3ActivateModelPartition", CS_ONLY);
+    return refuse(c, "fmi3ActivateModelPartition", "this FMU has no Scheduled Execution");
 }
