@@ -171,8 +171,8 @@ def _me_scenario(fmu: Path, step: float, stop: float, way: str):
     return parse(text, str(fmu.with_suffix(".toml")))
 
 
-def compare_me(model: str, fmu: Path, root: Path, way: str) -> Outcome | None:
-    """An FMI 2.0 Reference-FMU's Model Exchange interface through the master (``way``: a
+def compare_me(model: str, fmu: Path, root: Path, way: str, version: int = 2) -> Outcome | None:
+    """An FMI ``version`` Reference-FMU's Model Exchange interface through the master (``way``: a
     key of :data:`ME_WAYS`) against fmpy's ``simulate_fmu(fmi_type="ModelExchange")`` with the
     same solver, step and stop (events not recorded apart); None where it has no ME
     interface.  The note gives the largest difference to the published ``_out.csv`` too."""
@@ -184,20 +184,25 @@ def compare_me(model: str, fmu: Path, root: Path, way: str) -> Outcome | None:
     from fmpy import simulate_fmu
     from tmr_cosim.fmu import FMUCache, UnsupportedFMU
     from tmr_cosim.results import read_results
+    from tmr_cosim.scenario import ScenarioError
 
     try:
         iface = FMUCache().interface(fmu, "me")
     except UnsupportedFMU:
         return None
     published = read_results(root / "src" / model / f"{model}_out.csv")
+    if not set(published.dtype.names[1:]) & set(iface.names("output")):
+        return Outcome(version, model, "no reference")
     de = iface.default_experiment
     step = float(de.stepSize) if de is not None and de.stepSize else \
         _published_step(published["time"])
     stop = float(published["time"][-1])
     try:
         run = tmr_cosim.simulate(_me_scenario(fmu, step, stop, way), build=False)
+    except ScenarioError as exc:
+        return Outcome(version, model, "refused", note=str(exc).splitlines()[-1])
     except tmr_cosim.RunError as exc:
-        return Outcome(2, model, "failed", note=str(exc).splitlines()[0])
+        return Outcome(version, model, "failed", note=str(exc).splitlines()[0])
     _, options = ME_WAYS[way]
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
@@ -212,4 +217,5 @@ def compare_me(model: str, fmu: Path, root: Path, way: str) -> Outcome | None:
     note = f"largest difference to the published results {to_published:.3g}"
     if len(ours) != len(theirs):
         note += f"; {len(ours)} rows, fmpy {len(theirs)}"
-    return Outcome(2, model, "equal" if not bad else "differs", columns, n, largest, note)
+    return Outcome(version, model, "equal" if not bad else "differs", columns, n, largest,
+                   note)

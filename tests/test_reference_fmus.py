@@ -38,22 +38,22 @@ def test_feedthrough_fed_by_its_input_table_matches_fmpy(version):
     assert got == differs, outcome
 
 
-ME_CASES = [(m, f) for v, m, f in CASES if v == 2]
-
-
-@pytest.mark.parametrize("model, fmu", ME_CASES, ids=[m for m, _ in ME_CASES])
-def test_each_me_reference_fmu_through_the_master_as_fmpy_runs_it(model, fmu):
-    """Model Exchange, FMI 2.0: fixed-step Euler on the model's step equals fmpy's Euler bit
+@pytest.mark.parametrize("version, model, fmu", CASES, ids=[f"fmi{v}-{m}" for v, m, _ in CASES])
+def test_each_me_reference_fmu_through_the_master_as_fmpy_runs_it(version, model, fmu):
+    """Model Exchange, FMI 2.0 and 3.0: fixed-step Euler on the model's step equals fmpy's Euler bit
     for bit; CVODE at rtol 1e-6, on the communication grid and as one ODE, agrees with fmpy's
     CVode to 1e-4 (the tolerance; BouncingBall's bounce times are located by each run's own
     root finding); the master's two paths (a block on the grid, one ODE) are as far from
     fmpy as each other (both restart CVODE at every event)."""
-    euler = ref.compare_me(model, fmu, ROOT, "euler")
+    euler = ref.compare_me(model, fmu, ROOT, "euler", version)
     if euler is None:
         pytest.skip(f"{model} has no Model Exchange interface")
+    if (version, model) in EXPECTED:  # as its Co-Simulation interface
+        assert euler.result == EXPECTED[version, model], euler
+        return
     assert euler.result == "equal" and euler.largest == 0.0 and euler.columns >= 1, euler
-    cvode = ref.compare_me(model, fmu, ROOT, "cvode")
-    one = ref.compare_me(model, fmu, ROOT, "one ODE (cvode)")
+    cvode = ref.compare_me(model, fmu, ROOT, "cvode", version)
+    one = ref.compare_me(model, fmu, ROOT, "one ODE (cvode)", version)
     for outcome in (cvode, one):
         assert outcome.result in ("equal", "differs") and outcome.largest <= 1e-4, outcome
     assert one.largest == cvode.largest, (one, cvode)

@@ -33,7 +33,14 @@ class ModelExchangeHooks:
         self.time = t
         self._me_stale = self._me_derivatives_stale = True
 
+    def _me_initial(self):
+        """In Initialization Mode (FMI 3.0 serves the states and derivatives there): the
+        initial state of the parameters as they are set now."""
+        if self._init_mode and self._dirty:
+            self._refresh_initial_outputs()
+
     def _tmr_me_get_states(self):
+        self._me_initial()
         return self.state
 
     def _tmr_me_set_states(self, values):
@@ -41,6 +48,7 @@ class ModelExchangeHooks:
         self._me_stale = self._me_derivatives_stale = True
 
     def _tmr_me_derivatives(self):
+        self._me_initial()
         d = self.derivatives()
         if not math.isfinite(sum(d)):
             bad = first_non_finite(self.STATE_NAMES, d)

@@ -31,7 +31,9 @@ typedef struct {
     fmi2ComponentEnvironment env;
 } fmi2CallbackFunctions;
 
+#ifndef EXPORT /* me_decay3.c makes these static */
 #define EXPORT __attribute__((visibility("default")))
+#endif
 
 typedef struct {
     double t, x, k, x0, t_event, threshold, crossings, u;
