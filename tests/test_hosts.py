@@ -212,8 +212,9 @@ def test_fmpy_on_another_python_runs_every_fmu_to_the_same_bits(minor, fmu_dir, 
                                                                 reference_run,
                                                                 tmp_path_factory):
     """A venv of CPython 3.x with fmpy: simulate_fmu of every FMU for 0.1 s (Co-Simulation,
-    and Model Exchange with Euler and CVode) and the paper's loop through fmpy's API, equal to this Python's results to the last bit; the FMI 3.0
-    FMUs too (equal to the FMI 2.0 ones' results)."""
+    and Model Exchange with Euler and CVode) and the paper's loop through fmpy's API, equal to
+    this Python's results to the last bit; the FMI 3.0 FMUs too, both interfaces (equal to the
+    FMI 2.0 ones' results)."""
     exe = PYTHONS.get(minor)
     if not exe:
         pytest.skip(f"CPython 3.{minor} is not on this machine")
@@ -238,6 +239,8 @@ def test_fmpy_on_another_python_runs_every_fmu_to_the_same_bits(minor, fmu_dir, 
     got3 = _fmpy_run(str(venv / "bin" / "python"), fmu_dir, wiring, fmi3=True)
     assert got3["simulate_fmu"] == reference_run["simulate_fmu"]
     assert got3["loop"] == reference_run["loop"]
+    # and as Model Exchange FMUs, FMI 3.0's ME loop in fmpy: the FMI 2.0 ones' bits
+    assert got3["model_exchange"] == reference_run["model_exchange"]
 
 
 # ------------------------------------------------------------------ one process, many FMUs

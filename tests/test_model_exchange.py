@@ -440,16 +440,17 @@ FMUCHECK = HOSTS / "fmucheck" / "fmuCheck.linux64"
 @pytest.mark.slow
 @pytest.mark.skipif(not FMUSIM.is_file(), reason="fmusim is not built "
                     "(../shared/hosts/build-fmusim.sh)")
+@pytest.mark.parametrize("version", ["2", "3"])
 @pytest.mark.parametrize("block", ME_BLOCKS)
-def test_fmusim_runs_each_block_as_me_like_fmpy(fmu_dir, tmp_path, block):
+def test_fmusim_runs_each_block_as_me_like_fmpy(fmu_dir, tmp_path, block, version):
     """Reference-FMUs' fmusim --interface-type me (Euler, 1 ms, PATH only) against fmpy's
     simulate_fmu(fmi_type="ModelExchange", solver="Euler") with the same step: the same
-    values to round-off; both with the FMU's start values and zero inputs."""
+    values to round-off; both with the FMU's start values and zero inputs; FMI 2.0 and 3.0."""
     import csv
 
     from fmpy import simulate_fmu
 
-    path = fmu_dir / f"{block}.fmu"
+    path = fmu_dir / ("fmi3" if version == "3" else "") / f"{block}.fmu"
     out = tmp_path / "fmusim.csv"
     r = subprocess.run([str(FMUSIM), "--interface-type", "me", "--solver", "euler",
                         "--stop-time", "0.1", "--output-interval", "1e-3", "--output-file",

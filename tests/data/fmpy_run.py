@@ -5,7 +5,7 @@ Usage: python fmpy_run.py FMU_DIR WIRING.json STEPS [3]
 Needs only the standard library and fmpy (it runs on CPython 3.10 to 3.13, in a venv made by
 the test).  Prints one JSON object: for every FMU, fmpy's ``simulate_fmu`` for 0.1 s (the last
 row, as ``float.hex``), the FMI 2.0 FMUs' Model Exchange interfaces through fmpy's ME loop
-(Euler and CVode, 0.1 s), and the paper's loop (WIRING.json: blocks and connections, written by
+(Euler and CVode, 0.1 s; the FMI 3.0 FMUs' too, with ``3``), and the paper's loop (WIRING.json: blocks and connections, written by
 the test from scenarios/paper.toml) stepped by hand with fmpy's ``FMU2Slave``, Jacobi, held
 inputs, ``STEPS`` steps of 0.1 ms (every output at the end, as ``float.hex``).  With ``3``:
 the FMI 3.0 FMUs of FMU_DIR (``FMU3Slave``), the same loop; the values are comparable with the
@@ -66,8 +66,8 @@ def paper_loop(fmu_dir, wiring, steps, h=1e-4, fmi3=False):
             slave.enterInitializationMode()
         slaves[inst] = slave
         variables[inst] = {v.name: v.valueReference for v in md.modelVariables}
-        # not the FMI 2.0 FMUs' der(<state>) variables (Model Exchange's; the FMI 3.0 FMUs are
-        # Co-Simulation only and have none), so the two runs compare name for name
+        # not the der(<state>) variables (Model Exchange's), as in the runs this one is
+        # compared with
         reals[inst] = [v.valueReference for v in md.modelVariables
                        if v.type in ("Real", "Float64") and v.causality != "independent"
                        and not v.name.startswith("der(")]
@@ -106,7 +106,7 @@ def main():
     names = sorted(set(wiring["all"]))
     print(json.dumps({"python": sys.version.split()[0],
                       "simulate_fmu": simulate_each(fmu_dir, names),
-                      "model_exchange": {} if fmi3 else simulate_each_me(fmu_dir, names),
+                      "model_exchange": simulate_each_me(fmu_dir, names),
                       "loop": paper_loop(fmu_dir, wiring, steps, fmi3=fmi3)}))
 
 
