@@ -4,6 +4,7 @@ blocks' Python path (``TMR_KERNELS=0``) to the bit: FMI 2.0 and 3.0, interpolate
 inputs, the step control, the metrics, FMU states, the failures' messages."""
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -177,3 +178,68 @@ def test_a_block_that_redefines_a_hook_steps_in_python(tmp_path, compiled):
     assert run.record["step"]["observer"] == \
         "Python (MyFTESO redefines compute_outputs of ObserverSlave)", run.record["step"]
     assert run.record["step"]["robot"].startswith("C kernel")
+
+
+# ------------------------------------------------------------------ Model Exchange
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("observer", ["FTESO", "HOSMO"])
+def test_model_exchange_through_the_kernels_gives_the_python_paths_bits(compiled, monkeypatch,
+                                                                        fmi, observer):
+    """The kernels serve Model Exchange too (the time, states, inputs, outputs and
+    derivatives in C: tmr_kernel.h ABI 2): the paper's loop of ME FMUs as one ODE under
+    RK45, and on the grid under CVODE, every value equal to the blocks' Python ME path."""
+    from tmr_cosim.load import read
+
+    ode = read(ROOT / "scenarios" / "paper_ode.toml")
+    grid = read(ROOT / "scenarios" / "paper.toml").with_overrides(input_interpolation="none")
+    grid = grid.__class__(**{**grid.__dict__, "blocks": tuple(
+        b.__class__(**{**b.__dict__, "interface": "me",
+                       "solver": {"method": "cvode", "rtol": 1e-8}}) for b in grid.blocks)})
+    for sc, stop in ((ode, 0.3), (grid, 0.02)):
+        kw = dict(stop_time=stop, fmi_version=fmi, swap={"observer": observer},
+                  fmu_dir=compiled)
+        fast = _run(monkeypatch, True, sc, **kw)
+        assert fast.record["step"]["robot"] == "Model Exchange (C kernel (RobotKernel))"
+        slow = _run(monkeypatch, False, sc, **kw)
+        assert slow.record["step"]["robot"] == "Model Exchange (Python (TMR_KERNELS=0))"
+        _same(fast.data, slow.data, (sc.name, fmi, observer))
+        assert fast.record["model_exchange"] == slow.record["model_exchange"]
+
+
+def test_an_me_kernel_serves_der_and_a_nan_derivative_is_named(compiled, monkeypatch):
+    """fmi2SetContinuousStates into the kernel, then der() read as variables (the Python path,
+    which reads the kernel first) equal fmi2GetDerivatives (the kernel's right-hand side);
+    a torque of NaN makes the derivative NaN, which the slave names."""
+    import ctypes
+    import shutil
+
+    from fmpy import read_model_description
+    from fmpy.fmi1 import FMICallException
+    from test_model_exchange import _logged_model
+
+    monkeypatch.setenv("TMR_KERNELS", "1")
+    path = compiled / "TrackedRobot.fmu"
+    vr = {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
+    fmu, messages, unzip = _logged_model(path, "me")
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.enterContinuousTimeMode()
+        x = (ctypes.c_double * 5)(1.0, 2.0, 0.3, 0.5, -0.2)
+        fmu.setContinuousStates(x, 5)
+        fmu.setReal([vr["tau_l"], vr["tau_r"]], [2.0, 1.0])
+        dx = (ctypes.c_double * 5)()
+        fmu.getDerivatives(dx, 5)
+        names = ("x", "y", "theta", "v", "omega")
+        assert fmu.getReal([vr[f"der({n})"] for n in names]) == list(dx)
+        assert fmu.getReal([vr[n] for n in names]) == list(x)  # the outputs of the states set
+        assert dx[2] == -0.2 and dx[0] == 0.5 * math.cos(0.3) - 0.01 * math.sin(0.3)
+        assert dx[3] == ((2.0 + 1.0) / 0.1 + 150.0 * 0.01 * -0.2) / 150.0
+        fmu.setReal([vr["tau_l"]], [float("nan")])
+        with pytest.raises(FMICallException):
+            fmu.getDerivatives(dx, 5)
+        assert "the derivative of state v is nan at t = 0 s" in messages[-1], messages[-1]
+        fmu.freeInstance()
+    finally:
+        shutil.rmtree(unzip, ignore_errors=True)

@@ -28,3 +28,7 @@ cdef extern from "tmr_kernel.h":
         void *owner
         int (*ask)(void *, double) noexcept nogil
         void *ask_ctx
+        unsigned int n_state
+        double *state
+        void (*derivatives)(tmr_kernel *, double *) noexcept nogil
+        void (*outputs)(tmr_kernel *) noexcept nogil

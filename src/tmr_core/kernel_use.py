@@ -15,7 +15,7 @@ def kernel_for(slave) -> tuple:
     if not name:
         return None, "Python (the block has no C kernel)"
     owner = next(c for c in type(slave).__mro__ if "KERNEL" in vars(c))
-    for hook in ("reset_state", "advance", "compute_outputs", "signal"):
+    for hook in ("reset_state", "advance", "compute_outputs", "signal", "derivatives"):
         if getattr(type(slave), hook, None) is not getattr(owner, hook, None):
             return None, f"Python ({type(slave).__name__} redefines {hook} of {owner.__name__})"
     if not slave.fmi_runtime:

@@ -8,16 +8,20 @@ from posix.stdlib cimport posix_memalign
 
 from tmr_core.actuators cimport MotorParams, Step, clip, motor_step
 from tmr_core.controllers cimport FXZNNParams, KinematicParams, fxznn_c, kinematic_c
-from tmr_core.hosmo cimport HosmoParams, hosmo_advance, hosmo_advance_sampled, hosmo_iotas
+from tmr_core.hosmo cimport (HosmoParams, hosmo_advance, hosmo_advance_sampled, hosmo_iotas,
+                             hosmo_rhs)
 from tmr_core.kernel_abi cimport *
 from tmr_core.mathfn cimport State2, State3, State5, State6, State7, substeps_c
 from tmr_core.observers cimport (ObserverParams, iotas, observer_advance,
-                                 observer_advance_sampled)
-from tmr_core.plant cimport RobotParams, lumped_disturbances, robot_advance, robot_advance_sampled
+                                 observer_advance_sampled, observer_rhs)
+from tmr_core.plant cimport (RobotParams, lumped_disturbances, robot_advance,
+                             robot_advance_sampled, robot_rhs)
 from tmr_core.reference cimport FigureEightParams, figure_eight_c, unwrap_near
 from tmr_core.sources cimport disturbance, noise_c
 
 cdef int _step_entry(tmr_kernel *k, double t, double h) noexcept nogil
+cdef void _derivatives_entry(tmr_kernel *k, double *dx) noexcept nogil
+cdef void _outputs_entry(tmr_kernel *k) noexcept nogil
 cdef void *_aligned(size_t size) noexcept nogil
 
 cdef class Kernel:
@@ -39,6 +43,7 @@ cdef class Kernel:
     cdef int step(self, double t, double h) noexcept nogil
     cdef int advance(self, double t, double h) noexcept nogil
     cdef void outputs(self) noexcept nogil
+    cdef void derivatives(self, double *dx) noexcept nogil
     cdef int substeps(self, double h) noexcept nogil
     cdef State5 inputs5(self, int first) noexcept nogil
     cdef State5 slopes5(self, int first) noexcept nogil

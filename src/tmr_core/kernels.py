@@ -38,6 +38,16 @@ def _step_entry(k, t, h):
     return cython.cast(Kernel, k.owner).step(t, h)
 
 
+def _derivatives_entry(k, dx):
+    """Model Exchange: the right-hand side at the record's time, states and inputs."""
+    cython.cast(Kernel, k.owner).derivatives(dx)
+
+
+def _outputs_entry(k):
+    """Model Exchange: the outputs at the record's time, states and inputs."""
+    cython.cast(Kernel, k.owner).outputs()
+
+
 class Kernel:
     """What every kind shares: the C record, the memory, loading and storing, the step's frame
     (see the module docstring); a kind defines ``setup``, ``advance`` and ``outputs``, and
@@ -96,6 +106,9 @@ class Kernel:
                 self.n_ins += 1
         self.c.kind[n - 1] = TMR_KV_TIME
         self.c.step = _step_entry
+        self.c.derivatives = _derivatives_entry
+        self.c.outputs = _outputs_entry
+        self.c.state = self.state
         self.c.owner = cython.cast(cython.p_void, self)
         self.setup(slave)
         self.load(slave)
@@ -127,6 +140,7 @@ class Kernel:
             c.ramped = 1
         state = slave.state
         self.n_state = len(state)
+        self.c.n_state = self.n_state
         for i in range(self.n_state):
             self.state[i] = state[i]
         self.load_extra(slave)
@@ -191,6 +205,10 @@ class Kernel:
         return TMR_KS_OK
 
     def outputs(self):
+        pass
+
+    def derivatives(self, dx):
+        """Model Exchange: ``dx`` = the right-hand side (a kind without state has none)."""
         pass
 
     def substeps(self, h):
@@ -281,6 +299,13 @@ class RobotKernel(Kernel):
         s[0], s[1], s[2], s[3], s[4] = x[0], x[1], x[2], x[3], x[4]
         return TMR_KS_OK
 
+    def derivatives(self, dx):
+        s = self.state
+        u: State5 = self.inputs5(0)
+        d: State5 = robot_rhs((s[0], s[1], s[2], s[3], s[4]), u[0], u[1], u[2], u[3], u[4],
+                              self.p)
+        dx[0], dx[1], dx[2], dx[3], dx[4] = d[0], d[1], d[2], d[3], d[4]
+
     def outputs(self):
         s = self.state
         i: cython.int
@@ -328,6 +353,16 @@ class ObserverKernel(Kernel):
                                  self.p)
         s[0], s[1], s[2], s[3], s[4], s[5] = x[0], x[1], x[2], x[3], x[4], x[5]
         return TMR_KS_OK
+
+    def derivatives(self, dx):
+        s = self.state
+        x: State6 = (s[0], s[1], s[2], s[3], s[4], s[5])
+        u: State5 = self.inputs5(0)
+        if self.hosmo:
+            d: State6 = hosmo_rhs(x, u[0], u[1], u[2], u[3], u[4], self.hp)
+        else:
+            d = observer_rhs(x, u[0], u[1], u[2], u[3], u[4], self.p)
+        dx[0], dx[1], dx[2], dx[3], dx[4], dx[5] = d[0], d[1], d[2], d[3], d[4], d[5]
 
     def outputs(self):
         s = self.state

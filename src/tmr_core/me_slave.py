@@ -3,7 +3,9 @@
 tmr-fmi2's Model Exchange room (``runtime/tmr_fmi2_me.c``) calls the ``_tmr_me_*`` methods; a
 block gives its right-hand side as :meth:`ModelExchangeHooks.derivatives`.  The outputs and the
 derivatives are computed when read after a change of the time, the states or an input (the
-``_me_stale`` flags), and the derivatives are readable as the ``der(<state>)`` variables, value
+``_me_stale`` flags; where the block has a C kernel, the runtime serves all that from it
+and these methods only the rest, :meth:`ModelExchangeHooks._me_sync`), and the derivatives
+are readable as the ``der(<state>)`` variables, value
 references ``len(VARIABLES) + 1 + i`` (after ``time``), kept as the attributes ``_der_i``.
 """
 from __future__ import annotations
@@ -33,14 +35,19 @@ class ModelExchangeHooks:
         self.time = t
         self._me_stale = self._me_derivatives_stale = True
 
-    def _me_initial(self):
-        """In Initialization Mode (FMI 3.0 serves the states and derivatives there): the
-        initial state of the parameters as they are set now."""
+    def _me_sync(self):
+        """Before the Python path serves a call: in Initialization Mode (FMI 3.0 serves the
+        states and derivatives there), the initial state of the parameters as they are set
+        now; after it, where a C kernel serves the time, states and inputs
+        (runtime/tmr_fmi2_me.c), the kernel's values."""
         if self._init_mode and self._dirty:
             self._refresh_initial_outputs()
+        elif self._kernel is not None and not self._init_mode:
+            self._kernel.store(self)
+            self._me_stale = self._me_derivatives_stale = True
 
     def _tmr_me_get_states(self):
-        self._me_initial()
+        self._me_sync()
         return self.state
 
     def _tmr_me_set_states(self, values):
@@ -48,7 +55,7 @@ class ModelExchangeHooks:
         self._me_stale = self._me_derivatives_stale = True
 
     def _tmr_me_derivatives(self):
-        self._me_initial()
+        self._me_sync()
         d = self.derivatives()
         if not math.isfinite(sum(d)):
             bad = first_non_finite(self.STATE_NAMES, d)

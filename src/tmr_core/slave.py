@@ -213,6 +213,7 @@ class BlockSlave(InputRamps, ModelExchangeHooks, Fmi2Slave):
         if self._init_mode and self._dirty:
             self._refresh_initial_outputs()
         elif self._me and not self._init_mode:
+            self._me_sync()
             self._me_refresh(vrs)
         elif self.STATE_NAMES and max(vrs, default=-1) > len(self.vars):
             # der(<state>) read from a Co-Simulation instance: at its state now
@@ -315,14 +316,11 @@ class BlockSlave(InputRamps, ModelExchangeHooks, Fmi2Slave):
         self._init_mode = False
         self._dirty = False
         self._me_stale, self._me_derivatives_stale = False, True
-        if self._me:  # the host integrates: no step, no kernel
-            self.step_path = "Model Exchange (Python)"
-            self.log("step: Model Exchange (the derivatives in Python)", Fmi2Status.ok,
-                     category="logStatusOK")
-            return
         from .kernel_use import kernel_for
 
         self._kernel, self.step_path = kernel_for(self)
+        if self._me:  # the host integrates: the kernel serves the outputs and derivatives
+            self.step_path = f"Model Exchange ({self.step_path})"
         self.log(f"step: {self.step_path}", Fmi2Status.ok, category="logStatusOK")
 
     # ------------------------------------------------------------ the C kernel

@@ -350,6 +350,8 @@ typedef struct {
     tmr_kernel *kernel;
     PyObject *kernel_ref;
     double ask_failed_at;
+    /* Model Exchange with a kernel: its outputs are those of the time, states and inputs set */
+    int me_fresh;
     /* messages waiting for the GIL to be released (see Logging at the top); in_python counts
      * nested entries (an fmi3SetFloat64 inside an intermediate update inside fmi3DoStep) */
     int in_python;
@@ -814,6 +816,8 @@ static fmi2Status EnterInitializationMode(fmi2Component c)
     return call_method(s, F_EnterInitializationMode, M_enter_initialization_mode, S_INIT);
 }
 
+static void me_attach_kernel(Instance *s); /* tmr_fmi2_me.c */
+
 static fmi2Status ExitInitializationMode(fmi2Component c)
 {
     Instance *s = c;
@@ -822,9 +826,11 @@ static fmi2Status ExitInitializationMode(fmi2Component c)
     PyGILState_STATE g = py_enter(s);
     fmi2Status status = invoke(s, F_ExitInitializationMode, M_exit_initialization_mode, NULL,
                                s->me ? S_EVENT : S_STEP_COMPLETE);
-    if (status == fmi2OK && !s->me) /* from now on the slave's C kernel steps it, where it has
-                                       one (a Model Exchange instance: its Python) */
+    if (status == fmi2OK) /* from now on the slave's C kernel steps it (Model Exchange: serves
+                             its outputs and derivatives), where it has one */
         attach_kernel(s);
+    if (status == fmi2OK && s->me && s->kernel)
+        me_attach_kernel(s);
     py_leave(s, g);
     return status;
 }
@@ -864,13 +870,21 @@ static fmi2Status Reset(fmi2Component c)
 static int kernel_values_get(Instance *s, const fmi2ValueReference vr[], size_t nvr,
                              void *value)
 {
+    if (s->me && !s->me_fresh && s->state & S_ME) { /* Model Exchange: the outputs of now */
+        s->kernel->outputs(s->kernel);
+        s->me_fresh = 1;
+    }
     return kernel_get(s->kernel, vr, nvr, value);
 }
 
 static int kernel_values_set(Instance *s, const fmi2ValueReference vr[], size_t nvr,
                              const void *value)
 {
-    return s->state == S_STEP_COMPLETE && kernel_set(s->kernel, vr, nvr, value);
+    int settable = s->state == S_STEP_COMPLETE || (s->me && s->state & S_ME);
+    if (!settable || !kernel_set(s->kernel, vr, nvr, value))
+        return 0;
+    s->me_fresh = 0;
+    return 1;
 }
 
 /* The eight get/set functions: a shell (state, nvr, pointers), then get_values or set_values

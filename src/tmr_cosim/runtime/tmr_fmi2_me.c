@@ -10,9 +10,32 @@
  * derivatives (`_tmr_me_derivatives()`): sequences of nx floats, checked for their length
  * and type.  The blocks have no event indicators and no discrete states: fmi2NewDiscreteStates
  * says nothing is needed and no time event is pending, fmi2CompletedIntegratorStep asks for no
- * event, fmi2GetEventIndicators serves nz = 0, and the nominal of every state is 1.  Every
- * function runs the slave's Python with the GIL held (the C kernels step Co-Simulation
- * instances only); a Python exception is fmi2Error with its text, as elsewhere. */
+ * event, fmi2GetEventIndicators serves nz = 0, and the nominal of every state is 1.
+ *
+ * Where the slave has a C kernel (tmr_kernel.h, "Model Exchange"), the time, the states, the
+ * inputs, the outputs and the derivatives are served from it, with no Python and without the
+ * GIL: fmi2SetTime and fmi2SetContinuousStates write its record, fmi2GetReal computes the
+ * outputs once after a change (me_fresh), fmi2GetDerivatives calls its right-hand side.  A
+ * derivative that is not finite, and everything else, goes to the slave's Python, which
+ * reads the kernel first and words the message.  Without a kernel every function runs the
+ * slave's Python with the GIL held; a Python exception is fmi2Error with its text, as
+ * elsewhere. */
+
+/* after fmi2ExitInitializationMode: the kernel serves Model Exchange where it has its entries
+ * and the states the slave said; else its Python does (and the slave drops the kernel) */
+static void me_attach_kernel(Instance *s)
+{
+    tmr_kernel *k = s->kernel;
+    if (k->derivatives && k->outputs && k->n_state == s->nx && (k->state || !s->nx)) {
+        s->me_fresh = 0;
+        return;
+    }
+    logf_(s, fmi2Warning, "%s: the slave's C kernel cannot serve Model Exchange; its Python "
+          "does", FN_NAME(s, F_ExitInitializationMode));
+    detach_kernel(s);
+    if (PyObject_SetAttrString(s->slave, "_kernel", Py_None) != 0)
+        PyErr_Clear();
+}
 
 /* with the GIL held: the slave's number of continuous states into s->nx; 0 with a Python
  * exception set where it has none or refuses */
@@ -134,8 +157,13 @@ static fmi2Status SetTime(fmi2Component c, fmi2Real time)
     if (!allowed(s, F_SetTime))
         return fmi2Error;
     if (!isfinite(time)) {
-        logf_(s, fmi2Error, "fmi2SetTime: time = %g is not finite", time);
+        logf_(s, fmi2Error, "%s: time = %g is not finite", FN_NAME(s, F_SetTime), time);
         return fmi2Error;
+    }
+    if (s->kernel) {
+        s->kernel->values[s->kernel->time_vr] = time;
+        s->me_fresh = 0;
+        return fmi2OK;
     }
     PyGILState_STATE g = py_enter(s);
     PyObject *t = PyFloat_FromDouble(time);
@@ -158,6 +186,11 @@ static fmi2Status SetContinuousStates(fmi2Component c, const fmi2Real x[], size_
         return fmi2OK;
     if (!nonnull(s, F_SetContinuousStates, x, "x[]"))
         return fmi2Error;
+    if (s->kernel) {
+        memcpy(s->kernel->state, x, nx * sizeof *x);
+        s->me_fresh = 0;
+        return fmi2OK;
+    }
     PyGILState_STATE g = py_enter(s);
     PyObject *values = PyTuple_New((Py_ssize_t)nx);
     int ok = values != NULL;
@@ -175,6 +208,21 @@ static fmi2Status SetContinuousStates(fmi2Component c, const fmi2Real x[], size_
     return status;
 }
 
+/* fmi2GetDerivatives (derivatives) or fmi2GetContinuousStates from the kernel: 1 where it
+ * served them (a derivative that is not finite: 0, for the slave's Python to say) */
+static int kernel_me_read(tmr_kernel *k, int derivatives, fmi2Real out[], size_t nx)
+{
+    if (!derivatives) {
+        memcpy(out, k->state, nx * sizeof *out);
+        return 1;
+    }
+    k->derivatives(k, out);
+    double sum = 0.0;
+    for (size_t i = 0; i < nx; i++)
+        sum += out[i];
+    return isfinite(sum);
+}
+
 /* fmi2GetDerivatives and fmi2GetContinuousStates: nx floats from the slave */
 static fmi2Status me_states_out(fmi2Component c, Fn fn, Method method, fmi2Real out[],
                                 size_t nx)
@@ -186,6 +234,8 @@ static fmi2Status me_states_out(fmi2Component c, Fn fn, Method method, fmi2Real 
         return fmi2OK;
     if (!nonnull(s, fn, out, fn == F_GetDerivatives ? "derivatives[]" : "x[]"))
         return fmi2Error;
+    if (s->kernel && kernel_me_read(s->kernel, fn == F_GetDerivatives, out, nx))
+        return fmi2OK;
     PyGILState_STATE g = py_enter(s);
     fmi2Status status = me_read(s, fn, method, out, nx);
     py_leave(s, g);

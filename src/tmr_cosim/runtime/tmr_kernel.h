@@ -29,6 +29,13 @@
  * leave the slave (a step that would need too many RK4 sub-steps: nothing changed; a state that
  * became non-finite: that state, and its outputs).
  *
+ * Model Exchange (ABI 2).  A Model Exchange instance's kernel is not stepped: the runtime
+ * writes the time into values[time_vr], the continuous states into state[0 .. n_state - 1] and
+ * the inputs into values[], and calls outputs(k) (the outputs into values[], as a step's end
+ * writes them) before it serves the outputs, and derivatives(k, dx) (the right-hand side at
+ * them, the one the step integrates) for fmi2GetDerivatives.  Neither fails: a non-finite
+ * derivative is the runtime's to find.
+ *
  * One kernel serves one FMU instance.  Its step touches only its own memory and the kernel
  * object's parameter record (immutable), so different instances step on different threads at
  * once; one instance used from two threads at once is the host's error (FMI 2.0 leaves it to
@@ -37,7 +44,7 @@
 #ifndef TMR_KERNEL_H
 #define TMR_KERNEL_H
 
-#define TMR_KERNEL_ABI 1
+#define TMR_KERNEL_ABI 2
 #define TMR_KERNEL_CAPSULE "tmr_kernel"
 
 /* what a value reference is to the kernel */
@@ -62,6 +69,8 @@ typedef struct tmr_kernel tmr_kernel;
 /* the host's intermediate update at time t (the runtime's); 0: the inputs were set */
 typedef int (*tmr_kernel_ask_fn)(void *ask_ctx, double t);
 typedef int (*tmr_kernel_step_fn)(tmr_kernel *k, double t, double h);
+typedef void (*tmr_kernel_derivatives_fn)(tmr_kernel *k, double *dx);
+typedef void (*tmr_kernel_outputs_fn)(tmr_kernel *k);
 
 struct tmr_kernel {
     int abi;                  /* TMR_KERNEL_ABI */
@@ -76,6 +85,11 @@ struct tmr_kernel {
     void *owner;              /* the kernel object (borrowed: it owns this record) */
     tmr_kernel_ask_fn ask;    /* set by the runtime where the host answers intermediate */
     void *ask_ctx;            /* updates; NULL: none */
+    /* Model Exchange (see the top) */
+    unsigned int n_state;
+    double *state;            /* the continuous states, in the model description's order */
+    tmr_kernel_derivatives_fn derivatives;
+    tmr_kernel_outputs_fn outputs;
 };
 
 #endif
