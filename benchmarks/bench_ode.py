@@ -6,8 +6,10 @@ same solve_ivp settings (issue 37's target: at most 1.5 times).
 Both integrate the same equations with the same steps (tests/test_one_ode.py: the same number
 of right-hand sides, the values equal to round-off).  Printed, for ``--stop`` seconds of the
 paper (median of ``--repeats`` interleaved runs): the wall time of each, its right-hand-side
-evaluations and the cost of one, and the ratio.  The ODE's time is the master's stepping
-(run.json ``wall_time_s``: the grid points' evaluations included, the FMUs' loading not).
+evaluations and the cost of one, and the ratios.  The ODE's time is the master's stepping
+(run.json ``stepping_time_s``: the solver, the right-hand sides through the FMUs, the grid
+points' evaluations, the recording), the target's measure; its ``wall_time_s`` (that and the
+FMUs' instantiation and initialization, a fixed cost continuous.py has not) is printed too.
 
     python benchmarks/bench_ode.py [--stop 2] [--repeats 5] [--method RK45] [--rtol 1e-3]
 """
@@ -40,10 +42,11 @@ def main():
     exp = sc.experiment
     cfg = LoopConfig.from_scenario(read(ROOT / "scenarios" / "paper.toml"))
     tmr_cosim.build_fmus(quiet=True)
-    ode_t, cont_t = [], []
+    ode_t, cont_t, wall_t = [], [], []
     for _ in range(args.repeats):
         run = tmr_cosim.simulate(sc, build=False)
-        ode_t.append(run.record["wall_time_s"])
+        ode_t.append(run.record["stepping_time_s"])
+        wall_t.append(run.record["wall_time_s"])
         ode = run.record["model_exchange"]["ode"]
         loop = ContinuousLoop(cfg)
         _, info = loop.run(stop=args.stop, method=args.method, rtol=exp.ode_rtol,
@@ -53,11 +56,14 @@ def main():
     n_ode, n_cont = ode["derivatives"], info["rhs_evaluations"]
     print(f"{args.stop:g} s of the paper, {args.method} rtol {exp.ode_rtol:g} atol "
           f"{exp.ode_atol:g}, medians of {args.repeats}")
-    print(f"{'contender':<44} {'wall s':>8} {'RHS':>7} {'us/RHS':>8}")
+    w = statistics.median(wall_t)
+    print(f"{'contender':<44} {'time s':>8} {'RHS':>7} {'us/RHS':>8}")
     print(f"{'one ODE of seven ME FMUs (paper_ode.toml)':<44} {a:8.3f} {n_ode:7d} "
           f"{1e6 * a / n_ode:8.1f}")
     print(f"{'continuous.py (plain Python)':<44} {b:8.3f} {n_cont:7d} {1e6 * b / n_cont:8.1f}")
     print(f"ratio ODE / continuous.py: {a / b:.2f} (target <= 1.5)")
+    print(f"the ODE run's wall time with the FMUs' instantiation and initialization: {w:.3f} s "
+          f"({w / b:.2f} times continuous.py)")
 
 
 if __name__ == "__main__":

@@ -237,3 +237,40 @@ def test_a_sweep_over_the_ode_tolerance_gives_each_runs_own_numbers(tmp_path):
         for name in ("iae_znn_v", "iae_znn_omega"):
             assert float(row[name]) == run.metrics[name], (rtol, name)
     assert rows[0]["iae_znn_v"] != rows[1]["iae_znn_v"]
+
+
+def test_the_evaluation_in_c_gives_the_python_loops_bits(tmp_path, fmu_dir, monkeypatch):
+    """The one ODE's right-hand side and grid evaluations in C (the stepping kernel's
+    ode_evaluate, fmu/ode_fast.py) against ODEGroup.evaluate's Python loop: every value of
+    the paper's loop as one ODE under RK45, the same right-hand sides."""
+    from tmr_cosim import runtime
+    from tmr_cosim.fmu import ode_group
+
+    if runtime.stepper() is None:
+        pytest.skip(f"no stepping kernel here: {runtime.stepper_reason()}")
+    sc = read(_paper_as_one_ode(tmp_path)).with_overrides(stop=0.3, output_interval=1e-3)
+    fast = tmr_cosim.simulate(sc, fmu_dir=fmu_dir, build=False)
+    monkeypatch.setattr(ode_group, "c_evaluation", lambda members, nx: None)
+    slow = tmr_cosim.simulate(sc, fmu_dir=fmu_dir, build=False)
+    assert fast.data.dtype == slow.data.dtype and len(fast.data) == 301
+    for name in fast.data.dtype.names:
+        assert fast.data[name].tobytes() == slow.data[name].tobytes(), name
+    assert fast.record["model_exchange"] == slow.record["model_exchange"]
+
+
+@pytest.mark.parametrize("method", ["RK45", "RK23", "DOP853"])
+def test_the_grid_points_dense_output_is_scipys_to_the_bit(method):
+    """ode_fast.dense_at (RK45's and RK23's interpolant computed without scipy's set-up for
+    one point) against the solver step's own dense output, at points across a step."""
+    import scipy.integrate as si
+
+    from tmr_cosim.fmu.ode_fast import dense_at
+
+    solver = getattr(si, method)(lambda t, y: np.array([y[1], -np.sin(y[0]) - 0.1 * y[1]]),
+                                 0.0, np.array([1.0, 0.0]), 10.0, rtol=1e-3, atol=1e-6)
+    for _ in range(5):
+        solver.step()
+        dense = solver.dense_output()
+        for x in (0.0, 0.1, 1 / 3, 0.5, 0.999, 1.0):
+            t = dense.t_old + x * (dense.t - dense.t_old)
+            assert dense_at(dense, t).tobytes() == dense(t).tobytes(), (method, x)

@@ -1,19 +1,15 @@
 """The blocks' C kernels: each block's step with no Python in it (docs/runtime.md, "The step
-in C"; the contract with the runtime is tmr_cosim/runtime/tmr_kernel.h).
-
-A kernel holds a block's variables (by value reference), its state, its input slopes and its
-scratch in C memory, and steps them with the core's own equations (the nogil functions of
-:mod:`tmr_core.plant`, :mod:`~tmr_core.observers`, ...), in the order the block's Python hooks
-(``advance``, then the inputs to the ends of their ramps, ``compute_outputs``) use them, so
-that a step gives the Python path's bits (tests/test_kernels.py compares every value of whole
-runs).  :class:`tmr_core.slave.BlockSlave` makes one after initialization where the core is
-compiled (this module is compiled only: it needs C memory); the runtime then serves the step
-and the Real getters and setters from it, and the slave's Python only for the rest
-(``load``/``store`` move the values between the kernel and the slave's attributes).
-
-Each kind declares the value references of its inputs and outputs in the order its equations
-take them (``io``), its parameter record, its state, and two methods: ``advance(t, h)`` (the
-state over the step) and ``outputs()``.
+in C"; the contract with the runtime is tmr_cosim/runtime/tmr_kernel.h).  A kernel holds a
+block's variables (by value reference), state, input slopes and scratch in C memory, and steps
+them with the core's nogil equations (:mod:`tmr_core.plant`, :mod:`~tmr_core.observers`, ...)
+in the order of the block's Python hooks (``advance``, the inputs to the ends of their ramps,
+``compute_outputs``), so a step gives the Python path's bits (tests/test_kernels.py).
+:class:`tmr_core.slave.BlockSlave` makes one after initialization where the core is compiled;
+the runtime then serves the step, the Real values and (Model Exchange) the outputs and
+derivatives from it, the slave's Python only the rest (``load``/``store`` move the values
+between the kernel and the slave).  Each kind declares its ports in the order its equations
+take them (``io``), its parameters, its state, ``advance(t, h)``, ``outputs()`` and, with a
+state, ``derivatives(dx)``.
 """
 import cython
 
@@ -32,19 +28,18 @@ def _aligned(size):
 _KIND = {"parameter": TMR_KV_PARAMETER, "input": TMR_KV_INPUT, "output": TMR_KV_OUTPUT}
 
 
+# What the runtime calls (tmr_kernel.h): the kernel object's step and, for Model Exchange,
+# its right-hand side and outputs at the record's time, states and inputs (`owner` is a
+# borrowed reference: the object owns the record).
 def _step_entry(k, t, h):
-    """What the runtime calls: the kernel object's step (a borrowed reference: the object
-    owns the record)."""
     return cython.cast(Kernel, k.owner).step(t, h)
 
 
 def _derivatives_entry(k, dx):
-    """Model Exchange: the right-hand side at the record's time, states and inputs."""
     cython.cast(Kernel, k.owner).derivatives(dx)
 
 
 def _outputs_entry(k):
-    """Model Exchange: the outputs at the record's time, states and inputs."""
     cython.cast(Kernel, k.owner).outputs()
 
 
@@ -52,7 +47,6 @@ class Kernel:
     """What every kind shares: the C record, the memory, loading and storing, the step's frame
     (see the module docstring); a kind defines ``setup``, ``advance`` and ``outputs``, and
     ``load_state``/``store_state`` where it has a state."""
-
 
     def __cinit__(self):
         # what a step writes lies in memory of this kernel's own, on cache lines of its own:
@@ -62,11 +56,8 @@ class Kernel:
         self.flags = cython.cast(cython.p_int, _aligned(4 * cython.sizeof(cython.int)))
         if not (self.c and self.state and self.flags):
             raise MemoryError("the kernel's memory")
-        self.samples = cython.NULL
-        self.n_samples = 0
-        self.n_state = 0
-        self.sub_h = -1.0
-        self.sub_n = 0
+        self.samples, self.n_samples, self.n_state = cython.NULL, 0, 0
+        self.sub_h, self.sub_n = -1.0, 0
 
     def __dealloc__(self):
         if self.c:
@@ -105,11 +96,9 @@ class Kernel:
                 self.ins[self.n_ins] = i
                 self.n_ins += 1
         self.c.kind[n - 1] = TMR_KV_TIME
-        self.c.step = _step_entry
-        self.c.derivatives = _derivatives_entry
-        self.c.outputs = _outputs_entry
-        self.c.state = self.state
-        self.c.owner = cython.cast(cython.p_void, self)
+        self.c.step, self.c.derivatives, self.c.outputs = (_step_entry, _derivatives_entry,
+                                                           _outputs_entry)
+        self.c.state, self.c.owner = self.state, cython.cast(cython.p_void, self)
         self.setup(slave)
         self.load(slave)
 
@@ -207,8 +196,7 @@ class Kernel:
     def outputs(self):
         pass
 
-    def derivatives(self, dx):
-        """Model Exchange: ``dx`` = the right-hand side (a kind without state has none)."""
+    def derivatives(self, dx):  # Model Exchange: dx = the right-hand side (none: no state)
         pass
 
     def substeps(self, h):
@@ -276,7 +264,6 @@ class Kernel:
 class RobotKernel(Kernel):
     """TrackedRobot: inputs (tau_l, tau_r, d_x, d_y, d_theta), state (x, y, theta, v, omega)."""
 
-
     def setup(self, slave):
         self._ports(("tau_l", "tau_r", "d_x", "d_y", "d_theta", "x", "y", "theta", "v",
                      "omega", "rho3", "rho4"))
@@ -321,7 +308,6 @@ class ObserverKernel(Kernel):
     """FTESO, LESO, FESO (and HOSMO, :class:`HosmoKernel`): inputs (x, y, theta, tau_l,
     tau_r), state (theta_hat, omega_hat, rho4_hat, psi_hat, v_hat, rho3_hat)."""
 
-
     def setup(self, slave):
         self._ports(("x", "y", "theta", "tau_l", "tau_r", "theta_hat", "omega_hat", "rho4_hat",
                      "psi_hat", "v_hat", "rho3_hat", "iota_v", "iota_omega"))
@@ -358,10 +344,8 @@ class ObserverKernel(Kernel):
         s = self.state
         x: State6 = (s[0], s[1], s[2], s[3], s[4], s[5])
         u: State5 = self.inputs5(0)
-        if self.hosmo:
-            d: State6 = hosmo_rhs(x, u[0], u[1], u[2], u[3], u[4], self.hp)
-        else:
-            d = observer_rhs(x, u[0], u[1], u[2], u[3], u[4], self.p)
+        d: State6 = (hosmo_rhs(x, u[0], u[1], u[2], u[3], u[4], self.hp) if self.hosmo
+                     else observer_rhs(x, u[0], u[1], u[2], u[3], u[4], self.p))
         dx[0], dx[1], dx[2], dx[3], dx[4], dx[5] = d[0], d[1], d[2], d[3], d[4], d[5]
 
     def outputs(self):
@@ -386,7 +370,6 @@ class HosmoKernel(ObserverKernel):
 class KinematicKernel(Kernel):
     """KinematicController: algebraic, the outputs from the inputs set before the step."""
 
-
     def setup(self, slave):
         self._ports(("x", "y", "theta", "x_d", "y_d", "theta_d", "v_d", "omega_d", "dv_d",
                      "domega_d", "v_hat", "omega_hat", "v_c", "omega_c", "dv_c", "domega_c",
@@ -410,7 +393,6 @@ class KinematicKernel(Kernel):
 
 class FXZNNKernel(Kernel):
     """FXZNN: algebraic, the torques from the inputs set before the step."""
-
 
     def setup(self, slave):
         self._ports(("v_c", "omega_c", "dv_c", "domega_c", "v_hat", "omega_hat", "rho3_hat",
@@ -485,7 +467,6 @@ class NoiseKernel(SourceKernel):
 class MotorsKernel(Kernel):
     """TrackMotors: inputs (tau_l_cmd, tau_r_cmd), state (m_l, m_r), and whether a limit held
     each back during the last step (flags[0], flags[1])."""
-
 
     def setup(self, slave):
         self._ports(("tau_l_cmd", "tau_r_cmd", "tau_l", "tau_r", "sat_l", "sat_r", "saturated"))

@@ -172,6 +172,34 @@ def _annotations(root: ET.Element, root2: ET.Element, follows: list) -> None:
         ET.SubElement(note, "Interpolates", inputs=" ".join(follows))
 
 
+def _model_variables(variables: ET.Element, root2: ET.Element, every: list, vr_of: dict,
+                     intermediate: set, model_exchange: bool) -> set:
+    """FMI 2.0's ScalarVariables ``every`` as FMI 3.0's typed variables into ``variables``,
+    and the time; the indices left out (the state derivatives, where the FMU has no Model
+    Exchange interface)."""
+    derivatives = {str(i) for i, sv in enumerate(every, 1)
+                   if sv.find("Real") is not None and sv.find("Real").get("derivative")}
+    # the state derivatives serve Model Exchange: not in the description of an FMU without it
+    dropped = derivatives if not model_exchange else set()
+    svs = [sv for i, sv in enumerate(every, 1) if str(i) not in dropped]
+    for sv in svs:
+        var = _variable(sv, intermediate)
+        if var.get("derivative"):
+            var.set("derivative", vr_of[var.get("derivative")])
+        variables.append(var)
+    # FMI 3.0 wants its independent variable: the value reference after the last one but the
+    # derivatives', which tmr_core's BlockSlave answers with its time
+    time_vr = 1 + max((int(sv.get("valueReference")) for i, sv in enumerate(every, 1)
+                       if str(i) not in derivatives), default=-1)
+    if str(time_vr) in {sv.get("valueReference") for sv in svs}:
+        raise ExportError(f"{root2.get('modelName')}: value reference {time_vr}, the time's, "
+                          "is a variable's")
+    ET.SubElement(variables, "Float64", name="time", valueReference=str(time_vr),
+                  causality="independent", variability="continuous",
+                  description="Simulation time", unit="s")
+    return dropped
+
+
 def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
     """The FMI 3.0 model description of the block whose FMI 2.0 one is ``xml2``;
     ``runtime2``/``runtime3`` (tmr-fmi2's and tmr-fmi3's names) rename the runtime in
@@ -209,30 +237,10 @@ def model_description(xml2: bytes, runtime2: str, runtime3: str) -> bytes:
         root.append(cats)
     if root2.find("DefaultExperiment") is not None:
         root.append(root2.find("DefaultExperiment"))
-    variables = ET.SubElement(root, "ModelVariables")
     every = list(root2.iterfind("ModelVariables/ScalarVariable"))
     vr_of = {str(i): sv.get("valueReference") for i, sv in enumerate(every, 1)}
-    derivatives = {str(i) for i, sv in enumerate(every, 1)
-                   if sv.find("Real") is not None and sv.find("Real").get("derivative")}
-    # the state derivatives serve Model Exchange: not in the description of an FMU without it
-    dropped = derivatives if me2 is None else set()
-    svs = [sv for i, sv in enumerate(every, 1) if str(i) not in dropped]
-    for sv in svs:
-        var = _variable(sv, intermediate)
-        if var.get("derivative"):
-            var.set("derivative", vr_of[var.get("derivative")])
-        variables.append(var)
-    # FMI 3.0 wants its independent variable: the value reference after the last one but the
-    # derivatives', which tmr_core's BlockSlave answers with its time
-    time_vr = 1 + max((int(sv.get("valueReference")) for i, sv in enumerate(every, 1)
-                       if str(i) not in derivatives), default=-1)
-    taken = {sv.get("valueReference") for sv in svs}
-    if str(time_vr) in taken:
-        raise ExportError(f"{root2.get('modelName')}: value reference {time_vr}, the time's, "
-                          "is a variable's")
-    ET.SubElement(variables, "Float64", name="time", valueReference=str(time_vr),
-                  causality="independent", variability="continuous",
-                  description="Simulation time", unit="s")
+    dropped = _model_variables(ET.SubElement(root, "ModelVariables"), root2, every, vr_of,
+                               intermediate, me2 is not None)
     root.append(_structure(root2.find("ModelStructure"), vr_of, dropped))
     _annotations(root, root2, follows)
     ET.indent(root, "  ")

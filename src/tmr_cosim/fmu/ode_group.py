@@ -37,6 +37,7 @@ import numpy as np
 
 from .instance import _FFI, FMUCallError, exported
 from .model_exchange import MAX_EVENT_ITERATIONS, MEFailure, MEInstance, _close
+from .ode_fast import c_evaluation, dense_at
 
 #: the solvers of the one ODE: scipy's OdeSolver classes, and SUNDIALS' CVODE (fmpy's)
 ODE_SOLVERS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA", "cvode")
@@ -116,6 +117,8 @@ class ODEGroup:
         self._solver = None
         self._segments = []          # (t0, t1, dense output) of the last solver steps
         self._pending = None         # (t, y) of an event found, not yet handled
+        self._fast = None            # the evaluation in C (fmu/ode_fast.py), where built
+        self.done = None             # (t, h) of the step the group was last advanced by
 
     @property
     def names(self) -> list:
@@ -165,6 +168,7 @@ class ODEGroup:
             self.y[m.offset:m.offset + m.nx] = m.inst.x
         self.t = t
         self._next_event = self._earliest_event()
+        self._fast = c_evaluation(self.members, self.nx)
 
     def _earliest_event(self):
         times = [m.inst._next_event for m in self.members if m.inst._next_event is not None]
@@ -179,6 +183,12 @@ class ODEGroup:
     def evaluate(self, t, y, derivatives=True):
         """Every block at ``(t, y)``, the values propagated; the derivatives as one vector
         (``derivatives``), else None."""
+        if self._fast is not None:  # the same loop in C (fmu/ode_fast.py)
+            dy = np.empty(self.nx) if derivatives else None
+            self._fast(t, y, dy)
+            if derivatives:
+                self.counts["derivatives"] += 1
+            return dy
         ms = self.members
         for m in ms:
             self._call(m, "fmi2SetTime", m.set_time(m.c, t))
@@ -265,7 +275,7 @@ class ODEGroup:
         event may have cut the step and restarted the solver after ``t``)."""
         for a, b, dense in reversed(self._segments):
             if a <= t <= b or _close(t, a) or _close(t, b):
-                return dense(t)
+                return dense_at(dense, t)
         raise MEFailure("fmi2DoStep", f"the one ODE has no solution at t = {t:.9g} s (its "
                         "solver's steps do not cover it)", block="")
 
@@ -432,6 +442,17 @@ class GroupMember(MEInstance):
 
     def _advance(self, t, h):
         self.group.advance(t, self._grid_end(t, h))
+
+    def _c_do_step(self, c, t, h, flag):
+        """The step; the group's other members find it done (the first one of the step
+        advanced the group: the same step, noted in ``group.done``)."""
+        g = self.group
+        if g.done == (t, h) and g.terminated is None:
+            return 0
+        status = super()._c_do_step(c, t, h, flag)
+        if status == 0:
+            g.done = (t, h)
+        return status
 
     def terminated_at(self):
         return self.group.terminated

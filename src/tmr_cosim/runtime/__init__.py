@@ -43,6 +43,8 @@ SOURCES = ("tmr_fmi2_shim.c", "tmr_fmi2_python.c", "tmr_selfcheck.c", "tmr_fmi2_
            "tmr_fmi3_shim.c", "tmr_fmi3_me.c",
            "tmr_fmi3_core.c", "tmr_core_api.h", "tmr_kernel.h", "tmr_text.h", "fmi2_abi.h",
            "fmi3_abi.h", "loader.py")
+#: the stepping kernel's sources (stepper.c includes the others)
+STEPPER_SOURCES = ("stepper.c", "tmr_ode.c", "tmr_plan.h")
 #: bumped whenever the runtime's behaviour changes
 VERSION = "2.5"
 NAME = f"tmr-fmi2 {VERSION}"
@@ -265,7 +267,7 @@ def cache_dir() -> Path:
 def _build_stepper() -> Path:
     cc = compiler()
     _include_dir()
-    h = hashlib.sha256((HERE / "stepper.c").read_bytes() + (HERE / "tmr_plan.h").read_bytes())
+    h = hashlib.sha256(b"".join((HERE / n).read_bytes() for n in STEPPER_SOURCES))
     for part in (sys.version, " ".join(cc), " ".join(CFLAGS)):
         h.update(part.encode())
     suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
@@ -280,7 +282,7 @@ def _build_stepper() -> Path:
     if _verified(target, record):
         return target
     with tempfile.TemporaryDirectory(prefix="tmr_stepper_", dir=folder) as tmp:
-        for name in ("stepper.c", "tmr_plan.h"):
+        for name in STEPPER_SOURCES:
             shutil.copyfile(HERE / name, Path(tmp) / name)
         out = _compile(Path(tmp), "stepper.c", target.name, "the stepping kernel",
                        "_tmr_stepper", ["-ffp-contract=off"], ["-lm"])

@@ -485,10 +485,12 @@ static PyTypeObject KernelType = {
     .tp_new = PyType_GenericNew,
 };
 
+#include "tmr_ode.c" /* the one ODE's evaluation: ode_evaluate, module_methods */
+
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_tmr_stepper",
-    "The master's stepping kernel: one communication step of every block in C.", -1, NULL,
-    NULL, NULL, NULL, NULL,
+    "The master's stepping kernel: one communication step of every block in C.", -1,
+    module_methods, NULL, NULL, NULL, NULL,
 };
 
 PyMODINIT_FUNC PyInit__tmr_stepper(void)

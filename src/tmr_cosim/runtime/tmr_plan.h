@@ -130,4 +130,54 @@ typedef struct {
 } tmr_plan;
 /* TMR_PLAN_END */
 
+/* TMR_ODE_BEGIN (read by cffi in tmr_cosim.fmu.ode_fast, as the plan's part above) */
+/* One Model Exchange block of the one ODE (tmr_cosim.fmu.ode_group, stepper's ode_evaluate):
+ * its calls (FMI 2.0's or, fmi3 = 1, FMI 3.0's Float64 getter and setter; set_time, set_x and
+ * get_dx are the same signatures in both), its slice y[offset .. offset + nx) of the state
+ * vector, the outputs other members read, and its inputs: in_vals[k] is member src_member[k]'s
+ * out_vals[src_pos[k]]; late[0 .. n_late) are the inputs whose source comes at or after this
+ * member (set again once every member has computed its outputs). */
+typedef struct {
+    void *component;
+    int fmi3;
+    int (*set_time)(void *, double);
+    int (*set_x)(void *, const double *, size_t);
+    int (*get_dx)(void *, double *, size_t);
+    int (*set_real)(void *, const unsigned int *, size_t, const double *);
+    int (*get_real)(void *, const unsigned int *, size_t, double *);
+    int (*set_f64)(void *, const unsigned int *, size_t, const double *, size_t);
+    int (*get_f64)(void *, const unsigned int *, size_t, double *, size_t);
+    size_t offset;
+    size_t nx;
+    double *x;
+    double *dx;
+    const unsigned int *out_vrs;
+    double *out_vals;
+    size_t n_out;
+    const unsigned int *in_vrs;
+    double *in_vals;
+    size_t n_in;
+    const size_t *src_member;
+    const size_t *src_pos;
+    const size_t *late;
+    size_t n_late;
+} tmr_ode_member;
+
+/* what failed in an evaluation of the one ODE */
+enum tmr_ode_failure {
+    TMR_ODE_SET_TIME = 0,
+    TMR_ODE_SET_X = 1,
+    TMR_ODE_SET_REAL = 2,
+    TMR_ODE_GET_REAL = 3,
+    TMR_ODE_GET_DX = 4,
+    TMR_ODE_NON_FINITE = 5         /* a derivative is not finite (status: its index) */
+};
+
+typedef struct {
+    tmr_ode_member *members;
+    size_t n_members;
+    size_t nx;                      /* the length of the state vector */
+} tmr_ode;
+/* TMR_ODE_END */
+
 #endif
