@@ -305,3 +305,21 @@ def test_an_fmi3_me_fmu_that_terminates_ends_the_run_at_that_time(decay3_fmu, od
     run = _decay(decay3_fmu, None if ode else '{ method = "rk4" }', ode, params="mode = 3")
     assert run.terminated is not None and abs(run.terminated.time - 0.5) < 1e-12
     assert run.data["time"][-1] <= 0.5 + 1e-12
+
+
+def test_the_step_control_steps_fmi3_me_blocks_as_fmi2_ones(fmu_dir):
+    """The robot and the observer as ME blocks under the master's RK4 with the step control
+    (their FMU states got and set at every rejected step): FMI 3.0 and FMI 2.0, the same
+    steps accepted and rejected and every value equal."""
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=0.05,
+                                                                input_interpolation="none")
+    runs = []
+    for version in ("2", "3"):
+        blocks = tuple(dataclasses.replace(b, fmi_version=version, **(
+            {"interface": "me", "solver": {"method": "rk4"}}
+            if b.name in ("robot", "observer") else {})) for b in sc.blocks)
+        runs.append(tmr_cosim.simulate(dataclasses.replace(sc, blocks=blocks), fmu_dir=fmu_dir,
+                                       build=False, step_tolerance=1e-3, step_max=5e-4))
+    _equal(*runs)
+    control = runs[1].record["step_control"]
+    assert control == runs[0].record["step_control"] and control["rejected_steps"] > 0
