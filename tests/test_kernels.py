@@ -243,3 +243,24 @@ def test_an_me_kernel_serves_der_and_a_nan_derivative_is_named(compiled, monkeyp
         fmu.freeInstance()
     finally:
         shutil.rmtree(unzip, ignore_errors=True)
+
+
+def test_me_blocks_under_the_step_control_give_the_python_paths_bits(compiled, monkeypatch):
+    """ME blocks on the grid whose FMU states the step control gets and sets at every rejected
+    step (the kernel's outputs computed again after fmi2SetFMUstate): the Python path's
+    bits."""
+    import dataclasses
+
+    from tmr_cosim.load import read
+
+    sc = read(ROOT / "scenarios" / "paper.toml").with_overrides(stop=0.03,
+                                                                input_interpolation="none")
+    sc = dataclasses.replace(sc, blocks=tuple(
+        dataclasses.replace(b, interface="me", solver={"method": "rk4"})
+        if b.name in ("robot", "observer") else b for b in sc.blocks))
+    kw = dict(step_tolerance=1e-3, step_max=5e-4, output_interval=0, fmu_dir=compiled)
+    fast, slow = (_run(monkeypatch, k, sc, **kw) for k in (True, False))
+    assert fast.record["step"]["robot"] == "Model Exchange (C kernel (RobotKernel))"
+    assert fast.record["step_control"] == slow.record["step_control"]
+    assert fast.record["step_control"]["rejected_steps"] > 0
+    _same(fast.data, slow.data, "step control")

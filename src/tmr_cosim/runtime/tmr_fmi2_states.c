@@ -68,6 +68,7 @@ static fmi2Status SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate)
     py_leave(s, g);
     if (status == fmi2OK)
         s->last_successful_time = snap->last_successful_time;
+    s->me_fresh = 0; /* a Model Exchange kernel: its outputs computed again when read */
     return status;
 }
 
