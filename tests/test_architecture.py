@@ -79,3 +79,32 @@ def _reachable(edges, start):
             seen.add(m)
             todo += edges.get(m, ())
     return seen
+
+
+def _c_functions(path: Path):
+    """``(first line of the signature, lines)`` of every function of a C file of the runtime,
+    whose bodies open and close with a brace in column 0 (the runtime's style)."""
+    lines = path.read_text().splitlines()
+    start = None
+    for i, line in enumerate(lines):
+        if line == "{" and start is None:
+            start = i - 1
+            while start > 0 and lines[start - 1].strip() and \
+                    not lines[start - 1].startswith(("}", "/*", " *", "#")):
+                start -= 1
+        elif line == "}" and start is not None:
+            yield lines[start], i - start + 1
+            start = None
+
+
+def test_the_runtimes_c_keeps_the_same_rooms():
+    """The C of the runtime and the stepping kernel (src/tmr_cosim/runtime/*.c): no file over
+    500 lines, no function over 60 (rooms included in place, as tmr_fmi2_core.c does)."""
+    runtime = SRC / "tmr_cosim" / "runtime"
+    files = sorted(runtime.glob("*.c"))
+    assert len(files) >= 20
+    assert {f.name: n for f in files if (n := len(f.read_text().splitlines())) > MAX_MODULE} \
+        == {}
+    long = [f"{f.name}: {sig.strip()[:60]} ({n} lines)" for f in files
+            for sig, n in _c_functions(f) if n > MAX_FUNCTION]
+    assert long == []

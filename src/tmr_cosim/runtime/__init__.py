@@ -38,13 +38,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SOURCES = ("tmr_fmi2_shim.c", "tmr_fmi2_python.c", "tmr_selfcheck.c", "tmr_fmi2_core.c", "tmr_fmi2_live.c", "tmr_fmi2_slave.c",
-           "tmr_fmi2_log.c", "tmr_fmi2_values.c", "tmr_fmi2_states.c", "tmr_fmi2_cs.c", "tmr_fmi2_kernel.c", "tmr_fmi2_me.c",
-           "tmr_fmi3_shim.c", "tmr_fmi3_me.c",
-           "tmr_fmi3_core.c", "tmr_core_api.h", "tmr_kernel.h", "tmr_text.h", "fmi2_abi.h",
-           "fmi3_abi.h", "loader.py")
+SOURCES = ("tmr_fmi2_shim.c", "tmr_fmi2_python.c", "tmr_selfcheck.c", "tmr_fmi2_core.c",
+           "tmr_fmi2_calls.c", "tmr_fmi2_python_calls.c", "tmr_fmi2_life.c", "tmr_fmi2_live.c",
+           "tmr_fmi2_slave.c", "tmr_fmi2_log.c", "tmr_fmi2_values.c", "tmr_fmi2_states.c",
+           "tmr_fmi2_cs.c", "tmr_fmi2_kernel.c", "tmr_fmi2_me.c", "tmr_fmi3_shim.c",
+           "tmr_fmi3_me.c", "tmr_fmi3_core.c", "tmr_core_api.h", "tmr_kernel.h", "tmr_text.h",
+           "fmi2_abi.h", "fmi3_abi.h", "loader.py")
 #: the stepping kernel's sources (stepper.c includes the others)
-STEPPER_SOURCES = ("stepper.c", "tmr_ode.c", "tmr_plan.h")
+STEPPER_SOURCES = ("stepper.c", "tmr_ode.c", "tmr_row.c", "tmr_plan.h")
 #: bumped whenever the runtime's behaviour changes
 VERSION = "2.5"
 NAME = f"tmr-fmi2 {VERSION}"

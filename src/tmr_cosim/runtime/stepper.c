@@ -172,6 +172,82 @@ static PyObject *failure(const Failed *f)
 #define AT(plan, i, call) ((plan)->at_block = (long)(i), (plan)->at_call = (call))
 #define FAIL(i, w, rc) (f->block = (long)(i), f->what = (w), f->status = (rc), 1)
 
+/* Block i's inputs: gathered from their sources (Gauss-Seidel), the interpolated ones set to
+ * their sources' values at t_k with their slopes, then set (fmi2SetReal and
+ * fmi2SetRealInputDerivatives, or fmi3SetFloat64: its ramps answered inside its step); 0, or 1
+ * with *f filled. */
+static inline int set_block_inputs(tmr_plan *plan, size_t i, tmr_block *b, double t, double h,
+                                   int have_prev, Failed *f)
+{
+    if (!plan->jacobi)
+        gather(plan, b);
+    for (size_t j = 0; j < b->n_ramps; j++) {
+        const tmr_ramp *r = &b->ramps[j];
+        const tmr_block *src = &plan->blocks[r->src_block];
+        double snap = src->snap[r->src_off];
+        b->in_vals[r->input] = snap;
+        b->derivs[j] = !r->extrapolate ? (src->link_vals[r->src_off] - snap) / h
+                       : have_prev    ? (snap - src->prev[r->src_off]) / h
+                                      : 0.0;
+    }
+    AT(plan, i, TMR_FAIL_SET_REAL);
+    int rc = b->fmi3 ? b->set_f64(b->component, b->in_vrs, b->n_in, b->in_vals, b->n_in)
+                     : b->set_real(b->component, b->in_vrs, b->n_in, b->in_vals);
+    if (rc > 1)
+        return FAIL(i, TMR_FAIL_SET_REAL, rc);
+    if (b->fmi3) {
+        b->step_t = t;   /* its ramps start here (tmr_intermediate_update) */
+        b->iu_status = 0;
+    } else if (b->n_ramps && (AT(plan, i, TMR_FAIL_SET_DERIVATIVES), 1) &&
+               (rc = b->set_derivs(b->component, b->deriv_vrs, b->n_ramps, b->orders,
+                                   b->derivs)) > 1)
+        return FAIL(i, TMR_FAIL_SET_DERIVATIVES, rc);
+    return 0;
+}
+
+/* Block i's step, then its outputs read and checked finite (their sum); an FMI 3.0 block that
+ * ended the simulation or returned early ends the step after its outputs are read.  With
+ * `gil_held`, another tool's DoStep (release_gil) runs with the GIL released.  0, or 1 with
+ * *f filled. */
+static inline int step_block(tmr_plan *plan, size_t i, tmr_block *b, double t, double h,
+                             int gil_held, Failed *f)
+{
+    int rc;
+    enum tmr_step_failure ended = TMR_FAIL_DO_STEP;  /* DO_STEP: no, it did not end */
+    AT(plan, i, TMR_FAIL_DO_STEP);
+    PyThreadState *released = gil_held && b->release_gil ? PyEval_SaveThread() : NULL;
+    _Bool event = 0, terminate = 0, early = 0;
+    if (!b->fmi3)
+        rc = b->do_step(b->component, t, h, 1);
+    else {
+        b->last_time = t + h;
+        rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early, &b->last_time);
+    }
+    if (released)
+        PyEval_RestoreThread(released);
+    if (b->fmi3 && rc <= 1 && (terminate || early))
+        ended = terminate ? TMR_FAIL_TERMINATED : TMR_FAIL_EARLY_RETURN;
+    if (rc > 1)
+        return FAIL(i, TMR_FAIL_DO_STEP, rc);
+    if (b->fmi3 && b->iu_status > 1)
+        return FAIL(i, TMR_FAIL_SET_REAL, b->iu_status);
+    if (b->n_link) {
+        AT(plan, i, TMR_FAIL_GET_REAL);
+        rc = b->fmi3 ? b->get_f64(b->component, b->link_vrs, b->n_link, b->link_vals, b->n_link)
+                     : b->get_real(b->component, b->link_vrs, b->n_link, b->link_vals);
+        if (rc > 1)
+            return FAIL(i, TMR_FAIL_GET_REAL, rc);
+        double sum = 0.0;
+        for (size_t j = 0; j < b->n_link; j++)
+            sum += b->link_vals[j];
+        if (!isfinite(sum))
+            return FAIL(i, TMR_FAIL_NON_FINITE, 0);
+    }
+    if (ended != TMR_FAIL_DO_STEP)   /* its outputs read: the row at last_time has them */
+        return FAIL(i, ended, rc);
+    return 0;
+}
+
 /* One communication step of every block from t (see the top); 0, or 1 with *f filled.  With
  * `gil_held`, another tool's DoStep (release_gil) runs with the GIL released. */
 static int step_blocks(tmr_plan *plan, int interpolate, double t, double h, int gil_held,
@@ -193,65 +269,9 @@ static int step_blocks(tmr_plan *plan, int interpolate, double t, double h, int 
             gather(plan, &plan->blocks[i]);
     for (size_t i = 0; i < plan->n_blocks; i++) {
         tmr_block *b = &plan->blocks[i];
-        int rc;
-        if (b->n_in) {
-            if (!plan->jacobi)
-                gather(plan, b);
-            for (size_t j = 0; j < b->n_ramps; j++) {
-                const tmr_ramp *r = &b->ramps[j];
-                const tmr_block *src = &plan->blocks[r->src_block];
-                double snap = src->snap[r->src_off];
-                b->in_vals[r->input] = snap;
-                b->derivs[j] = !r->extrapolate ? (src->link_vals[r->src_off] - snap) / h
-                               : have_prev    ? (snap - src->prev[r->src_off]) / h
-                                              : 0.0;
-            }
-            AT(plan, i, TMR_FAIL_SET_REAL);
-            rc = b->fmi3 ? b->set_f64(b->component, b->in_vrs, b->n_in, b->in_vals, b->n_in)
-                         : b->set_real(b->component, b->in_vrs, b->n_in, b->in_vals);
-            if (rc > 1)
-                return FAIL(i, TMR_FAIL_SET_REAL, rc);
-            if (b->fmi3) {
-                b->step_t = t;   /* its ramps start here (tmr_intermediate_update) */
-                b->iu_status = 0;
-            } else if (b->n_ramps && (AT(plan, i, TMR_FAIL_SET_DERIVATIVES), 1) &&
-                       (rc = b->set_derivs(b->component, b->deriv_vrs, b->n_ramps, b->orders,
-                                           b->derivs)) > 1)
-                return FAIL(i, TMR_FAIL_SET_DERIVATIVES, rc);
-        }
-        enum tmr_step_failure ended = TMR_FAIL_DO_STEP;  /* DO_STEP: no, it did not end */
-        AT(plan, i, TMR_FAIL_DO_STEP);
-        PyThreadState *released = gil_held && b->release_gil ? PyEval_SaveThread() : NULL;
-        _Bool event = 0, terminate = 0, early = 0;
-        if (!b->fmi3)
-            rc = b->do_step(b->component, t, h, 1);
-        else {
-            b->last_time = t + h;
-            rc = b->do_step3(b->component, t, h, 1, &event, &terminate, &early, &b->last_time);
-        }
-        if (released)
-            PyEval_RestoreThread(released);
-        if (b->fmi3 && rc <= 1 && (terminate || early))
-            ended = terminate ? TMR_FAIL_TERMINATED : TMR_FAIL_EARLY_RETURN;
-        if (rc > 1)
-            return FAIL(i, TMR_FAIL_DO_STEP, rc);
-        if (b->fmi3 && b->iu_status > 1)
-            return FAIL(i, TMR_FAIL_SET_REAL, b->iu_status);
-        if (b->n_link) {
-            AT(plan, i, TMR_FAIL_GET_REAL);
-            rc = b->fmi3 ? b->get_f64(b->component, b->link_vrs, b->n_link, b->link_vals,
-                                      b->n_link)
-                         : b->get_real(b->component, b->link_vrs, b->n_link, b->link_vals);
-            if (rc > 1)
-                return FAIL(i, TMR_FAIL_GET_REAL, rc);
-            double sum = 0.0;
-            for (size_t j = 0; j < b->n_link; j++)
-                sum += b->link_vals[j];
-            if (!isfinite(sum))
-                return FAIL(i, TMR_FAIL_NON_FINITE, 0);
-        }
-        if (ended != TMR_FAIL_DO_STEP)   /* its outputs read: the row at last_time has them */
-            return FAIL(i, ended, rc);
+        if ((b->n_in && set_block_inputs(plan, i, b, t, h, have_prev, f)) ||
+            step_block(plan, i, b, t, h, gil_held, f))
+            return 1;
     }
     return 0;
 }
@@ -395,72 +415,7 @@ static void tmr_intermediate_update(void *env, double time, bool set_requested,
         b->iu_status = rc;
 }
 
-/* row(t): the recorded Float64 outputs of every block read now and written as results.csv's
- * row, "t,v,v,...\n", each value as Python's repr writes it (PyOS_double_to_string 'r',
- * what float.__repr__ calls); None where a read fails or a value is not finite (the master's
- * Python recorder then reads again and says which). */
-static PyObject *kernel_row(Kernel *self, PyObject *const *args, Py_ssize_t nargs)
-{
-    tmr_plan *plan = self->plan;
-    if (nargs != 1 || !plan) {
-        PyErr_SetString(PyExc_TypeError, "row(t), on a plan");
-        return NULL;
-    }
-    double t = PyFloat_AsDouble(args[0]);
-    if (PyErr_Occurred())
-        return NULL;
-    size_t n = 1;
-    for (size_t i = 0; i < plan->n_blocks; i++) {
-        tmr_block *b = &plan->blocks[i];
-        if (!b->n_rec)
-            continue;
-        int rc = b->fmi3 ? b->get_f64(b->component, b->rec_vrs, b->n_rec, b->rec_vals,
-                                      b->n_rec)
-                         : b->get_real(b->component, b->rec_vrs, b->n_rec, b->rec_vals);
-        double sum = 0.0;
-        for (size_t j = 0; j < b->n_rec; j++)
-            sum += b->rec_vals[j];
-        if (rc > 1 || !isfinite(sum))
-            Py_RETURN_NONE;
-        n += b->n_rec;
-    }
-    size_t cap = 32 * n + 2, used = 0;
-    char *text = PyMem_Malloc(cap);
-    if (!text)
-        return PyErr_NoMemory();
-    for (size_t i = 0, b = 0, j = 0; i < n; i++) {
-        double v = t;
-        if (i) {  /* the next recorded value, block after block */
-            while (j >= plan->blocks[b].n_rec) {
-                b++;
-                j = 0;
-            }
-            v = plan->blocks[b].rec_vals[j++];
-        }
-        char *r = PyOS_double_to_string(v, 'r', 0, Py_DTSF_ADD_DOT_0, NULL);
-        if (!r) {
-            PyMem_Free(text);
-            return NULL;
-        }
-        size_t len = strlen(r);
-        if (used + len + 2 > cap) {
-            char *grown = PyMem_Realloc(text, cap = 2 * (used + len + 2));
-            if (!grown) {
-                PyMem_Free(r);
-                PyMem_Free(text);
-                return PyErr_NoMemory();
-            }
-            text = grown;
-        }
-        memcpy(text + used, r, len);
-        used += len;
-        text[used++] = i + 1 < n ? ',' : '\n';
-        PyMem_Free(r);
-    }
-    PyObject *row = PyUnicode_FromStringAndSize(text, (Py_ssize_t)used);
-    PyMem_Free(text);
-    return row;
-}
+#include "tmr_row.c" /* row(t): the recorded values as results.csv's row */
 
 static PyMethodDef kernel_methods[] = {
     {"row", (PyCFunction)(void (*)(void))kernel_row, METH_FASTCALL,

@@ -3,6 +3,28 @@
  * file's instance, state machine and helpers). */
 
 /* ------------------------------------------------------------------ FMI: co-simulation */
+/* The orders and values of fmi2SetRealInputDerivatives as two tuples (new references, NULL
+ * where they could not be made); 0 where they could not. */
+static int derivative_tuples(const fmi2Integer order[], const fmi2Real value[], size_t nvr,
+                             PyObject **orders, PyObject **values)
+{
+    *orders = PyTuple_New((Py_ssize_t)nvr);
+    *values = *orders ? PyTuple_New((Py_ssize_t)nvr) : NULL;
+    int ok = *values != NULL;
+    for (size_t i = 0; ok && i < nvr; i++) {
+        PyObject *o = PyLong_FromLong(order[i]), *v = PyFloat_FromDouble(value[i]);
+        ok = o && v;
+        if (ok) {
+            PyTuple_SetItem(*orders, (Py_ssize_t)i, o);
+            PyTuple_SetItem(*values, (Py_ssize_t)i, v);
+        } else {
+            Py_XDECREF(o);
+            Py_XDECREF(v);
+        }
+    }
+    return ok;
+}
+
 static fmi2Status SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                           size_t nvr, const fmi2Integer order[],
                                           const fmi2Real value[])
@@ -25,20 +47,8 @@ static fmi2Status SetRealInputDerivatives(fmi2Component c, const fmi2ValueRefere
     PyGILState_STATE g = py_enter(s);
     fmi2Status status;
     VrEntry *e = vr_entry(s, vr, nvr);
-    PyObject *orders = e ? PyTuple_New((Py_ssize_t)nvr) : NULL;
-    PyObject *values = orders ? PyTuple_New((Py_ssize_t)nvr) : NULL;
-    int ok = values != NULL;
-    for (size_t i = 0; ok && i < nvr; i++) {
-        PyObject *o = PyLong_FromLong(order[i]), *v = PyFloat_FromDouble(value[i]);
-        ok = o && v;
-        if (ok) {
-            PyTuple_SetItem(orders, (Py_ssize_t)i, o);
-            PyTuple_SetItem(values, (Py_ssize_t)i, v);
-        } else {
-            Py_XDECREF(o);
-            Py_XDECREF(v);
-        }
-    }
+    PyObject *orders = NULL, *values = NULL;
+    int ok = e && derivative_tuples(order, value, nvr, &orders, &values);
     const char *method = METHODS[M_set_real_input_derivatives].name;
     if (ok && s->m[M_tmr_derivative_setter]) { /* the slave's compiled setter for these */
         if (!e->dsetter)

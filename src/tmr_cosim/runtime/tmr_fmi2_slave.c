@@ -159,6 +159,38 @@ static int offer_intermediate(Instance *s); /* tmr_fmi3_core.c */
 static int me_start(Instance *s);           /* tmr_fmi2_me.c */
 
 /* Creates the slave object with the loader; returns 0 with a Python exception set on failure. */
+/* The slave's methods of METHODS into m[] (new references; an optional one it lacks: NULL);
+ * 0 with a Python exception set where a required one is missing or not callable. */
+static int bind_methods(PyObject *slave, PyObject *m[M_COUNT])
+{
+    for (int i = 0; i < M_COUNT; i++) {
+        m[i] = PyObject_GetAttrString(slave, METHODS[i].name);
+        if (m[i] && !PyCallable_Check(m[i]))
+            Py_CLEAR(m[i]);
+        if (m[i])
+            continue;
+        if (METHODS[i].required) {
+            if (!PyErr_Occurred())
+                PyErr_Format(PyExc_TypeError, "the slave's %s is not callable",
+                             METHODS[i].name);
+            return 0;
+        }
+        PyErr_Clear();
+    }
+    return 1;
+}
+
+/* The slave's log_queue (a new reference), or NULL with a Python exception set. */
+static PyObject *slave_queue(PyObject *slave)
+{
+    PyObject *queue = PyObject_GetAttrString(slave, "log_queue");
+    if (queue && !PyList_Check(queue)) {
+        PyErr_SetString(PyExc_TypeError, "the slave's log_queue is not a list");
+        Py_CLEAR(queue);
+    }
+    return queue;
+}
+
 static int attach_new_slave(Instance *s)
 {
     PyObject *location = PyUnicode_DecodeFSDefault(s->location);
@@ -184,32 +216,8 @@ static int attach_new_slave(Instance *s)
         return 0;
     }
     PyObject *m[M_COUNT] = {NULL};
-    PyObject *queue = NULL;
-    int ok = 1;
-    for (int i = 0; ok && i < M_COUNT; i++) {
-        m[i] = PyObject_GetAttrString(slave, METHODS[i].name);
-        if (m[i] && !PyCallable_Check(m[i]))
-            Py_CLEAR(m[i]);
-        if (!m[i]) {
-            if (METHODS[i].required) {
-                if (!PyErr_Occurred())
-                    PyErr_Format(PyExc_TypeError, "the slave's %s is not callable",
-                                 METHODS[i].name);
-                ok = 0;
-            } else {
-                PyErr_Clear();
-            }
-        }
-    }
-    if (ok) {
-        queue = PyObject_GetAttrString(slave, "log_queue");
-        if (queue && !PyList_Check(queue)) {
-            PyErr_SetString(PyExc_TypeError, "the slave's log_queue is not a list");
-            Py_CLEAR(queue);
-        }
-        ok = queue != NULL;
-    }
-    if (!ok) {
+    PyObject *queue = bind_methods(slave, m) ? slave_queue(slave) : NULL;
+    if (!queue) {
         for (int i = 0; i < M_COUNT; i++)
             Py_XDECREF(m[i]);
         Py_DECREF(result);

@@ -28,6 +28,35 @@ static PyObject *to_python(Kind kind, const void *values, size_t i)
 }
 
 /* Copies the slave's answer into the host's array; 0 with a message in why on failure. */
+/* A str as values[i] of an fmi2String array (its UTF-8, valid while `strings` holds it); 0
+ * with why filled where it is none, has no UTF-8 form or holds a NUL. */
+static int string_from_python(PyObject *item, void *values, size_t i, PyObject *strings,
+                              char *why, size_t size)
+{
+    char tn[128];
+    if (!PyUnicode_Check(item)) {
+        snprintf(why, size, "value %zu is not a str (%s)", i, type_name(item, tn, sizeof tn));
+        return 0;
+    }
+    Py_ssize_t n;
+    const char *u = utf8(item, &n);
+    if (!u) {
+        snprintf(why, size, "value %zu is a str that has no UTF-8 form (a lone surrogate)", i);
+        return 0;
+    }
+    if ((size_t)n != strlen(u)) {
+        snprintf(why, size, "value %zu holds a NUL character at index %zu, which an FMI "
+                 "string cannot carry", i, strlen(u));
+        return 0;
+    }
+    if (PyList_Append(strings, item) < 0) {
+        snprintf(why, size, "out of memory");
+        return 0;
+    }
+    ((fmi2String *)values)[i] = u; /* valid while `strings` holds the str */
+    return 1;
+}
+
 static int from_python(Kind kind, PyObject *item, void *values, size_t i, PyObject *strings,
                        char *why, size_t size)
 {
@@ -63,31 +92,8 @@ static int from_python(Kind kind, PyObject *item, void *values, size_t i, PyObje
         ((fmi2Boolean *)values)[i] = v ? fmi2True : fmi2False;
         return 1;
     }
-    default: {
-        if (!PyUnicode_Check(item)) {
-            snprintf(why, size, "value %zu is not a str (%s)", i,
-                     type_name(item, tn, sizeof tn));
-            return 0;
-        }
-        Py_ssize_t n;
-        const char *u = utf8(item, &n);
-        if (!u) {
-            snprintf(why, size, "value %zu is a str that has no UTF-8 form (a lone surrogate)",
-                     i);
-            return 0;
-        }
-        if ((size_t)n != strlen(u)) {
-            snprintf(why, size, "value %zu holds a NUL character at index %zu, which an FMI "
-                     "string cannot carry", i, strlen(u));
-            return 0;
-        }
-        if (PyList_Append(strings, item) < 0) {
-            snprintf(why, size, "out of memory");
-            return 0;
-        }
-        ((fmi2String *)values)[i] = u; /* valid while `strings` holds the str */
-        return 1;
-    }
+    default:
+        return string_from_python(item, values, i, strings, why, size);
     }
 }
 
