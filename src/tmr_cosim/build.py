@@ -403,8 +403,9 @@ def _build_in_child(todo, dest: Path, quiet: bool, runtime, fmi_version: str) ->
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="build_fmus.py",
-        description="Build the block FMUs (FMI 2.0 and 3.0 Co-Simulation, PythonFMU) from "
-                    "blocks/.")
+        description="Build the block FMUs (FMI 2.0 and 3.0, PythonFMU; each one FMU with "
+                    "both Co-Simulation and Model Exchange, TrackMotors Co-Simulation only) "
+                    "from blocks/.")
     parser.add_argument("names", nargs="*", metavar="BLOCK",
                         help="blocks to build (default: all, the paper's and yours): "
                              + ", ".join(BLOCKS))
