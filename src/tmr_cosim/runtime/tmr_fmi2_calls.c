@@ -53,7 +53,10 @@ typedef enum {
     F_GetBooleanStatus, F_GetStringStatus, F_EnterEventMode, F_NewDiscreteStates,
     F_EnterContinuousTimeMode, F_CompletedIntegratorStep, F_SetTime, F_SetContinuousStates,
     F_GetDerivatives, F_GetEventIndicators, F_GetContinuousStates,
-    F_GetNominalsOfContinuousStates, F_COUNT
+    F_GetNominalsOfContinuousStates,
+    /* FMI 3.0's own Model Exchange functions (tmr_fmi3_core.c) */
+    F_GetNumberOfContinuousStates, F_GetNumberOfEventIndicators, F_EvaluateDiscreteStates,
+    F_COUNT
 } Fn;
 /* the functions of one interface only: a call of the other's is refused by name */
 #define CS_ONLY(fn) ((fn) == F_SetRealInputDerivatives || (fn) == F_GetRealOutputDerivatives || \
@@ -112,6 +115,9 @@ static const struct {
     [F_GetContinuousStates] = {"fmi2GetContinuousStates", S_ME | S_TERMINATED | S_ERROR},
     [F_GetNominalsOfContinuousStates] = {"fmi2GetNominalsOfContinuousStates",
                                          S_ME | S_TERMINATED | S_ERROR},
+    [F_GetNumberOfContinuousStates] = {"fmi3GetNumberOfContinuousStates", S_LIVE},
+    [F_GetNumberOfEventIndicators] = {"fmi3GetNumberOfEventIndicators", S_LIVE},
+    [F_EvaluateDiscreteStates] = {"fmi3EvaluateDiscreteStates", S_EVENT},
 };
 
 /* The same functions' FMI 3.0 names (tmr_fmi3_core.c's shells call them); the FMI 3.0 state
@@ -161,6 +167,9 @@ static const char *const NAMES3[F_COUNT] = {
     [F_GetEventIndicators] = "fmi3GetEventIndicators",
     [F_GetContinuousStates] = "fmi3GetContinuousStates",
     [F_GetNominalsOfContinuousStates] = "fmi3GetNominalsOfContinuousStates",
+    [F_GetNumberOfContinuousStates] = "fmi3GetNumberOfContinuousStates",
+    [F_GetNumberOfEventIndicators] = "fmi3GetNumberOfEventIndicators",
+    [F_EvaluateDiscreteStates] = "fmi3EvaluateDiscreteStates",
 };
 
 #define FN_NAME(s, fn) ((s)->fmi3 ? NAMES3[fn] : CALLS[fn].name)

@@ -147,9 +147,8 @@ static fmi2Status slave_failed(Instance *s, Fn fn, const char *fmt, ...)
  * sections 3.2 and 4.3): the getters also in Instantiated; Model Exchange's readers of states,
  * derivatives, event indicators and nominals also in Initialization Mode; fmi3EnterEventMode
  * from Continuous-Time Mode only. */
-static int mask3(Instance *s, Fn fn)
+static int mask3(Fn fn)
 {
-    (void)s;
     switch (fn) {
     case F_GetReal: case F_GetInteger: case F_GetBoolean: case F_GetString:
         return CALLS[fn].mask | S_INSTANTIATED;
@@ -171,8 +170,9 @@ static int allowed(Instance *s, Fn fn)
         not_live(s, CALLS[fn].name, NAMES3[fn]);
         return 0;
     }
-    int mask = s->fmi3 ? mask3(s, fn) : CALLS[fn].mask;
-    if (s->fmi3 && !s->me && (fn == F_EnterEventMode || fn == F_NewDiscreteStates)) {
+    int mask = s->fmi3 ? mask3(fn) : CALLS[fn].mask;
+    if (s->fmi3 && !s->me && (fn == F_EnterEventMode || fn == F_NewDiscreteStates ||
+                              fn == F_EvaluateDiscreteStates)) {
         logf_(s, fmi2Error, "%s: this FMU has no Event Mode in Co-Simulation (hasEventMode is "
               "false)", FN_NAME(s, fn));
         return 0;

@@ -153,39 +153,15 @@ static void Log(fmi2Component c, int status, const char *text)
 static fmi2Status Count3(fmi2Component c, int indicators, size_t *n)
 {
     Instance *s = c;
-    const char *fn = indicators ? "fmi3GetNumberOfEventIndicators"
-                                : "fmi3GetNumberOfContinuousStates";
-    if (!s || !live(s)) {
-        not_live(s, fn, fn);
+    Fn fn = indicators ? F_GetNumberOfEventIndicators : F_GetNumberOfContinuousStates;
+    if (!allowed(s, fn) ||
+        !nonnull(s, fn, n, indicators ? "nEventIndicators" : "nContinuousStates"))
         return fmi2Error;
-    }
-    if (!s->me) {
-        logf_(s, fmi2Error, "%s: a Model Exchange function, and this instance was made for "
-              "Co-Simulation", fn);
-        return fmi2Error;
-    }
-    if (!n) {
-        logf_(s, fmi2Error, "%s: the pointer for the number is NULL", fn);
-        return fmi2Error;
-    }
     *n = indicators ? 0 : s->nx;
     return fmi2OK;
 }
 
 static fmi2Status EvaluateDiscreteStates3(fmi2Component c)
 {
-    Instance *s = c;
-    if (!s || !live(s)) {
-        not_live(s, "fmi3EvaluateDiscreteStates", "fmi3EvaluateDiscreteStates");
-        return fmi2Error;
-    }
-    if (s->me && s->state == S_EVENT)
-        return fmi2OK;
-    if (s->me)
-        logf_(s, fmi2Error, "fmi3EvaluateDiscreteStates: illegal call sequence: not allowed in "
-              "state %s (only in EventMode)", state_name(s->state));
-    else
-        logf_(s, fmi2Error, "fmi3EvaluateDiscreteStates: this FMU has no Event Mode in "
-              "Co-Simulation (hasEventMode is false)");
-    return fmi2Error;
+    return allowed(c, F_EvaluateDiscreteStates) ? fmi2OK : fmi2Error;
 }

@@ -27,15 +27,10 @@ FMI3_EXPORT fmi3Instance fmi3InstantiateModelExchange(
                                 loggingOn, instanceEnvironment, logMessage, NULL, NULL, 0, 1);
 }
 
-#define FORWARD0(name, core)                                                                \
-    FMI3_EXPORT fmi3Status name(fmi3Instance c)                                             \
-    {                                                                                       \
-        return LIVE(c) ? (fmi3Status)g_core->core(c) : fmi3Error;                          \
-    }
-FORWARD0(fmi3EnterEventMode, EnterEventMode)
-FORWARD0(fmi3EnterContinuousTimeMode, EnterContinuousTimeMode)
-FORWARD0(fmi3EvaluateDiscreteStates, EvaluateDiscreteStates3)
-#undef FORWARD0
+/* the shim's SIMPLE: the core's function of the instance alone */
+SIMPLE(fmi3EnterEventMode, EnterEventMode)
+SIMPLE(fmi3EnterContinuousTimeMode, EnterContinuousTimeMode)
+SIMPLE(fmi3EvaluateDiscreteStates, EvaluateDiscreteStates3)
 
 #define FORWARD_ARRAY(name, ctype, core)                                                    \
     FMI3_EXPORT fmi3Status name(fmi3Instance c, ctype values[], size_t n)                   \

@@ -135,7 +135,6 @@ FMI3_EXPORT fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean t
 SIMPLE(fmi3ExitInitializationMode, ExitInitializationMode)
 SIMPLE(fmi3Terminate, Terminate)
 SIMPLE(fmi3Reset, Reset)
-#undef SIMPLE
 
 /* nValues must be nValueReferences: no variable of these FMUs is an array */
 static int scalars(fmi3Instance c, const char *fn, size_t nvr, size_t nValues)
@@ -421,6 +420,7 @@ CLOCK_FN(fmi3SetShiftFraction, const fmi3UInt64 counters[], const fmi3UInt64 res
 #undef CLOCK_FN
 
 #include "tmr_fmi3_me.c" /* Model Exchange */
+#undef SIMPLE
 
 FMI3_EXPORT fmi3Status fmi3ActivateModelPartition(fmi3Instance c,
                                                   fmi3ValueReference clockReference,
