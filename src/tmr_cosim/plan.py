@@ -14,23 +14,13 @@ of :data:`FAILURES` (the enum ``tmr_step_failure``).
 from __future__ import annotations
 
 import math
-import re
-from pathlib import Path
 
 from tmr_core.mathfn import first_non_finite
 
 from .fmu import _FFI, double_array, int_array
+from .runtime import plan_declarations
 
-_HEADER = Path(__file__).resolve().parent / "runtime" / "tmr_plan.h"
-
-
-def _declarations() -> str:
-    text = _HEADER.read_text()
-    body = text.split("/* TMR_PLAN_BEGIN */", 1)[1].split("/* TMR_PLAN_END */", 1)[0]
-    return re.sub(r"/\*.*?\*/", "", body, flags=re.S)
-
-
-_FFI.cdef(_declarations())
+_FFI.cdef(plan_declarations("PLAN"))
 _ENUM = _FFI.typeof("enum tmr_step_failure").relements  # name -> value, as tmr_plan.h has it
 SET_REAL, DO_STEP, GET_REAL, NON_FINITE, SET_DERIVATIVES, TERMINATED, EARLY_RETURN = (
     _ENUM[f"TMR_FAIL_{n}"] for n in ("SET_REAL", "DO_STEP", "GET_REAL", "NON_FINITE",

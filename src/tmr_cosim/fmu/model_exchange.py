@@ -218,12 +218,10 @@ class MEInstance(FMUInstance):
         """One FMI call of the integration; its failure as :class:`MEFailure`."""
         from fmpy.fmi1 import FMICallException
 
-        function = self._named(function)
         try:
             return fn(*args)
         except FMICallException as exc:
-            raise MEFailure(function, f"{function} returned status {exc.status}",
-                            exc.status) from None
+            raise call_failed(self._named(function), exc.status) from None
 
     def _read_states(self):
         if self.nx:
@@ -396,14 +394,7 @@ class MEInstance(FMUInstance):
         return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
     def _check_finite(self, values, what, t):
-        import numpy as np
-
-        if not np.all(np.isfinite(values)):
-            j = int(np.flatnonzero(~np.isfinite(values))[0])
-            name = self.interface.state_names[j] if j < len(self.interface.state_names) \
-                else f"#{j}"
-            raise MEFailure("fmi2GetDerivatives" if what == "derivative" else "fmi2DoStep",
-                            f"the {what} of state {name} is {values[j]} at t = {t:.9g} s")
+        check_finite(values, what, t, self.interface.state_names)
 
     def _state_event(self) -> bool:
         """A sign change of an event indicator since the last sub-step (fmpy's rule)."""
@@ -421,6 +412,24 @@ class MEInstance(FMUInstance):
         self._check_finite(self.x, "state", t_new)
         self._guard("fmi2SetTime", self.slave.setTime, t_new)
         return self._completed(t_new) or bool(state_event), t_new
+
+
+def call_failed(function: str, status: int, block: str | None = None) -> MEFailure:
+    """The failure of an FMI call of the integration that returned ``status``."""
+    return MEFailure(function, f"{function} returned status {status}", status, block=block)
+
+
+def check_finite(values, what: str, t: float, names, block: str | None = None) -> None:
+    """:class:`MEFailure` naming the first of ``values`` (states or derivatives: ``what``,
+    named by ``names``) that is not finite, if one is not."""
+    import numpy as np
+
+    if not np.all(np.isfinite(values)):
+        j = int(np.flatnonzero(~np.isfinite(values))[0])
+        name = names[j] if j < len(names) else f"#{j}"
+        raise MEFailure("fmi2GetDerivatives" if what == "derivative" else "fmi2DoStep",
+                        f"the {what} of state {name} is {values[j]} at t = {t:.9g} s",
+                        block=block)
 
 
 def _close(a: float, b: float) -> bool:

@@ -9,25 +9,13 @@ dense output of RK45's and RK23's steps at one grid point (:func:`dense_at`).
 """
 from __future__ import annotations
 
-import re
-from pathlib import Path
-
 import numpy as np
 
+from ..runtime import plan_declarations
 from .instance import _FFI
-from .model_exchange import MEFailure
+from .model_exchange import call_failed, check_finite
 
-_HEADER = Path(__file__).resolve().parents[1] / "runtime" / "tmr_plan.h"
-
-
-def _declarations() -> str:
-    text = _HEADER.read_text()
-    body = text.split("/* TMR_ODE_BEGIN", 1)[1].split("*/", 1)[1]
-    body = body.split("/* TMR_ODE_END */", 1)[0]
-    return re.sub(r"/\*.*?\*/", "", body, flags=re.S)
-
-
-_FFI.cdef(_declarations())
+_FFI.cdef(plan_declarations("ODE"))
 _WHAT = _FFI.typeof("enum tmr_ode_failure").relements
 SET_TIME, SET_X, SET_REAL, GET_REAL, GET_DX, NON_FINITE = (
     _WHAT[f"TMR_ODE_{n}"] for n in ("SET_TIME", "SET_X", "SET_REAL", "GET_REAL", "GET_DX",
@@ -88,14 +76,10 @@ class CEvaluation:
         i, what, status = failed
         m = self.members[i]
         if what == NON_FINITE:
-            raise MEFailure("fmi2GetDerivatives",
-                            f"the derivative of state {m.inst.interface.state_names[status]} "
-                            f"is {m.dx[status]} at t = {t:.9g} s", block=m.name)
+            check_finite(m.dx, "derivative", t, m.inst.interface.state_names, m.name)
         if what in (SET_REAL, GET_REAL):  # as the instance's own set and get raise it
             m.inst.check(m.inst.F["set" if what == SET_REAL else "get"], m.inst.time, status)
-        function = _CALLS[what]
-        raise MEFailure(function, f"{function} returned status {status}", status,
-                        block=m.name)
+        raise call_failed(_CALLS[what], status, m.name)
 
 
 _RK_DENSE = []
@@ -132,6 +116,4 @@ def c_evaluation(members, nx):
     from .. import runtime
 
     module = runtime.stepper()
-    if module is None or not hasattr(module, "ode_evaluate"):
-        return None
-    return CEvaluation(module, members, nx)
+    return None if module is None else CEvaluation(module, members, nx)

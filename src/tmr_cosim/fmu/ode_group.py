@@ -36,7 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .instance import _FFI, FMUCallError, exported
-from .model_exchange import MAX_EVENT_ITERATIONS, MEFailure, MEInstance, _close
+from .model_exchange import (MAX_EVENT_ITERATIONS, MEFailure, MEInstance, _close,
+                             call_failed, check_finite)
 from .ode_fast import c_evaluation, dense_at
 
 #: the solvers of the one ODE: scipy's OdeSolver classes, and SUNDIALS' CVODE (fmpy's)
@@ -177,8 +178,7 @@ class ODEGroup:
     # ------------------------------------------------------------ evaluation
     def _call(self, m, function, status):
         if status > 1:
-            raise MEFailure(function, f"{function} returned status {status}", status,
-                            block=m.name)
+            raise call_failed(function, status, m.name)
 
     def evaluate(self, t, y, derivatives=True):
         """Every block at ``(t, y)``, the values propagated; the derivatives as one vector
@@ -216,12 +216,7 @@ class ODEGroup:
         for m in ms:
             if m.nx:
                 self._call(m, "fmi2GetDerivatives", m.get_dx(m.c, m.dx_c, m.nx))
-                if not np.all(np.isfinite(m.dx)):
-                    j = int(np.flatnonzero(~np.isfinite(m.dx))[0])
-                    raise MEFailure("fmi2GetDerivatives",
-                                    f"the derivative of state "
-                                    f"{m.inst.interface.state_names[j]} is {m.dx[j]} at "
-                                    f"t = {t:.9g} s", block=m.name)
+                check_finite(m.dx, "derivative", t, m.inst.interface.state_names, m.name)
                 dy[m.offset:m.offset + m.nx] = m.dx
         self.counts["derivatives"] += 1
         return dy

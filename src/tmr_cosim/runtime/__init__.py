@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -63,6 +64,15 @@ LIMITED_API = "0x030A0000"
 STOCK = "pythonfmu-stock"
 CHOICES = ("auto", "tmr", "stock")
 CFLAGS = ("-std=gnu11", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra")
+
+
+def plan_declarations(section: str) -> str:
+    """What cffi reads of tmr_plan.h: the plain C declarations between ``/* TMR_<section>_BEGIN
+    */`` and ``/* TMR_<section>_END */`` ("PLAN": the step plan, "ODE": the one ODE), comments
+    removed."""
+    text = (HERE / "tmr_plan.h").read_text()
+    body = text.split(f"/* TMR_{section}_BEGIN */", 1)[1].split(f"/* TMR_{section}_END */", 1)[0]
+    return re.sub(r"/\*.*?\*/", "", body, flags=re.S)
 
 
 class RuntimeUnavailable(RuntimeError):

@@ -130,7 +130,8 @@ typedef struct {
 } tmr_plan;
 /* TMR_PLAN_END */
 
-/* TMR_ODE_BEGIN (read by cffi in tmr_cosim.fmu.ode_fast, as the plan's part above) */
+/* TMR_ODE_BEGIN */
+/* (read by cffi in tmr_cosim.fmu.ode_fast, as the plan's part above is by tmr_cosim.plan) */
 /* One Model Exchange block of the one ODE (tmr_cosim.fmu.ode_group, stepper's ode_evaluate):
  * its calls (FMI 2.0's or, fmi3 = 1, FMI 3.0's Float64 getter and setter; set_time, set_x and
  * get_dx are the same signatures in both), its slice y[offset .. offset + nx) of the state
