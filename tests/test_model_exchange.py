@@ -9,6 +9,7 @@ import ctypes
 import dataclasses
 import io
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -292,19 +293,40 @@ _DECAY_XML = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-@pytest.fixture(scope="module")
-def decay_fmu(tmp_path_factory) -> Path:
+def build_decay_fmu(work: Path, source: str, xml: str, platform: str) -> Path:
+    """The tests' ME FMU Decay.fmu in ``work``: tests/data/``source`` compiled, with the model
+    description ``xml``, its library in ``binaries/<platform>/``."""
     if not shutil.which("gcc"):
         pytest.skip("no gcc to build the test's ME FMU")
-    work = tmp_path_factory.mktemp("decay")
     lib = work / "Decay.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-o", str(lib),
-                    str(DATA / "me_decay.c"), "-lm"], check=True)
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-I", str(DATA),
+                    "-o", str(lib), str(DATA / source), "-lm"], check=True)
     fmu = work / "Decay.fmu"
     with zipfile.ZipFile(fmu, "w") as zf:
-        zf.writestr("modelDescription.xml", _DECAY_XML)
-        zf.write(lib, "binaries/linux64/Decay.so")
+        zf.writestr("modelDescription.xml", xml)
+        zf.write(lib, f"binaries/{platform}/Decay.so")
     return fmu
+
+
+def run_failing(text: str, tmp_path: Path):
+    """The scenario ``text`` run by the CLI into tmp_path/out, which must fail: (its stderr,
+    its error line, the time it stopped at, the rows of its results.csv)."""
+    out = tmp_path / "out"
+    scenario = tmp_path / "decay.toml"
+    scenario.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "tmr_cosim", "run", str(scenario),
+                           "--no-plots", "--out", str(out)], capture_output=True, text=True)
+    assert proc.returncode != 0
+    # the error line (a progress line may come first on a busy machine)
+    first = next(ln for ln in proc.stderr.splitlines() if ln.startswith("error:"))
+    stopped = float(re.search(r"run stopped at t = (\S+) s", first).group(1))
+    return proc.stderr, first, stopped, (out / "results.csv").read_text().splitlines()
+
+
+@pytest.fixture(scope="module")
+def decay_fmu(tmp_path_factory) -> Path:
+    return build_decay_fmu(tmp_path_factory.mktemp("decay"), "me_decay.c", _DECAY_XML,
+                           "linux64")
 
 
 def _decay(fmu, solver, stop=1.0, step=0.01, params="", table=None):
@@ -371,19 +393,13 @@ def test_held_inputs_reach_the_me_fmu(decay_fmu, tmp_path):
 ])
 def test_a_failing_me_fmu_ends_the_run_naming_it_and_keeps_the_rows(decay_fmu, tmp_path,
                                                                      mode, call, words):
-    out = tmp_path / "out"
-    text = (f'name = "decay"\nconnections = []\n[experiment]\nstep = 0.01\nstop = 1\n'
-            f'[blocks.d]\nfmu = "{decay_fmu}"\nsolver = {{ method = "rk4" }}\n'
-            f"parameters = {{ mode = {mode} }}\n")
-    scenario = tmp_path / "decay.toml"
-    scenario.write_text(text)
-    proc = subprocess.run([sys.executable, "-m", "tmr_cosim", "run", str(scenario),
-                           "--no-plots", "--out", str(out)], capture_output=True, text=True)
-    assert proc.returncode != 0
+    stderr, _, _, rows = run_failing(
+        f'name = "decay"\nconnections = []\n[experiment]\nstep = 0.01\nstop = 1\n'
+        f'[blocks.d]\nfmu = "{decay_fmu}"\nsolver = {{ method = "rk4" }}\n'
+        f"parameters = {{ mode = {mode} }}\n", tmp_path)
     assert (f"error: run stopped at t = 0.49 s: d: {call} failed at t = 0.49 s with status "
-            "error; the FMU reported:" in proc.stderr), proc.stderr
-    assert f"[error] {words}" in proc.stderr
-    rows = (out / "results.csv").read_text().splitlines()
+            "error; the FMU reported:" in stderr), stderr
+    assert f"[error] {words}" in stderr
     assert len(rows) == 51  # the header and the rows of t = 0 .. 0.49 s are kept
 
 

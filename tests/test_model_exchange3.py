@@ -9,11 +9,7 @@ import contextlib
 import ctypes
 import dataclasses
 import io
-import re
 import shutil
-import subprocess
-import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +19,10 @@ import tmr_cosim
 from tmr_cosim.load import read
 from tmr_cosim.scenario import parse
 
-from test_model_exchange import ME_BLOCKS, _exact, _robot_inputs, decay_fmu  # noqa: F401
+from test_model_exchange import (ME_BLOCKS, _exact, _robot_inputs, build_decay_fmu,  # noqa: F401
+                                 decay_fmu, run_failing)
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT / "tests" / "data"
 
 pytestmark = pytest.mark.usefixtures("tmr_runtime")
 
@@ -231,17 +227,8 @@ _DECAY3_XML = """<?xml version="1.0" encoding="UTF-8"?>
 
 @pytest.fixture(scope="module")
 def decay3_fmu(tmp_path_factory) -> Path:
-    if not shutil.which("gcc"):
-        pytest.skip("no gcc to build the test's ME FMU")
-    work = tmp_path_factory.mktemp("decay3")
-    lib = work / "Decay.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-I", str(DATA),
-                    "-o", str(lib), str(DATA / "me_decay3.c"), "-lm"], check=True)
-    fmu = work / "Decay.fmu"
-    with zipfile.ZipFile(fmu, "w") as zf:
-        zf.writestr("modelDescription.xml", _DECAY3_XML)
-        zf.write(lib, "binaries/x86_64-linux/Decay.so")
-    return fmu
+    return build_decay_fmu(tmp_path_factory.mktemp("decay3"), "me_decay3.c", _DECAY3_XML,
+                           "x86_64-linux")
 
 
 def _decay(fmu, solver=None, ode=None, params="", stop=1.0):
@@ -281,22 +268,14 @@ def test_an_fmi3_me_fmu_with_events_equals_its_fmi2_twin_and_the_analytic_soluti
 ])
 def test_a_failing_fmi3_me_fmu_is_named_with_the_fmi3_functions_and_the_rows_kept(
         decay3_fmu, tmp_path, mode, ode, call, words):
-    out = tmp_path / "out"
-    text = (f'name = "decay"\nconnections = []\n[experiment]\nstep = 0.01\nstop = 1\n'
-            + (f'ode_solver = "{ode}"\n' if ode else "")
-            + f'[blocks.d]\nfmu = "{decay3_fmu}"\n'
-            + ("" if ode else 'solver = { method = "rk4" }\n')
-            + f"parameters = {{ mode = {mode} }}\n")
-    scenario = tmp_path / "decay.toml"
-    scenario.write_text(text)
-    proc = subprocess.run([sys.executable, "-m", "tmr_cosim", "run", str(scenario),
-                           "--no-plots", "--out", str(out)], capture_output=True, text=True)
-    assert proc.returncode != 0
-    first = next(ln for ln in proc.stderr.splitlines() if ln.startswith("error:"))
-    assert f": {call} failed at t = " in first and "fmi2" not in proc.stderr, proc.stderr
-    assert words in proc.stderr and "Traceback" not in proc.stderr
-    stopped = float(re.search(r"run stopped at t = (\S+) s", first).group(1))
-    rows = (out / "results.csv").read_text().splitlines()
+    stderr, first, stopped, rows = run_failing(
+        f'name = "decay"\nconnections = []\n[experiment]\nstep = 0.01\nstop = 1\n'
+        + (f'ode_solver = "{ode}"\n' if ode else "")
+        + f'[blocks.d]\nfmu = "{decay3_fmu}"\n'
+        + ("" if ode else 'solver = { method = "rk4" }\n')
+        + f"parameters = {{ mode = {mode} }}\n", tmp_path)
+    assert f": {call} failed at t = " in first and "fmi2" not in stderr, stderr
+    assert words in stderr and "Traceback" not in stderr
     assert len(rows) == round(stopped / 0.01) + 2  # the header and t = 0 .. stopped kept
 
 

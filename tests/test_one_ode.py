@@ -18,7 +18,7 @@ import tmr_cosim
 from tmr_cosim.load import read
 from tmr_cosim.scenario import ScenarioError, parse
 
-from test_model_exchange import decay_fmu, _exact  # noqa: F401 (the fixture is used by name)
+from test_model_exchange import decay_fmu, _exact, run_failing  # noqa: F401 (the fixture is used by name)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -129,24 +129,15 @@ def test_a_table_around_the_ode_is_held_and_restarts_it(decay_fmu, tmp_path):
 ])
 def test_a_failing_ode_ends_the_run_in_one_line_naming_who_and_keeps_the_rows(
         decay_fmu, tmp_path, params, method, call, who, words):
-    out = tmp_path / "out"
-    text = (f'name = "decay"\nconnections = []\n[experiment]\nstep = 0.01\nstop = 2\n'
-            f'ode_solver = "{method}"\n[blocks.d]\nfmu = "{decay_fmu}"\n'
-            f"parameters = {{ {params} }}\n")
-    scenario = tmp_path / "decay.toml"
-    scenario.write_text(text)
-    proc = subprocess.run([sys.executable, "-m", "tmr_cosim", "run", str(scenario),
-                           "--no-plots", "--out", str(out)], capture_output=True, text=True)
-    assert proc.returncode != 0
-    # the error line (a progress line may come first on a busy machine)
-    first = next(ln for ln in proc.stderr.splitlines() if ln.startswith("error:"))
+    stderr, first, stopped, rows = run_failing(
+        f'name = "decay"\nconnections = []\n[experiment]\nstep = 0.01\nstop = 2\n'
+        f'ode_solver = "{method}"\n[blocks.d]\nfmu = "{decay_fmu}"\n'
+        f"parameters = {{ {params} }}\n", tmp_path)
     assert re.match(rf"error: run stopped at t = \S+ s: {re.escape(who)}: {call} failed at "
-                    r"t = \S+ s with status error; the FMU reported:", first), proc.stderr
-    assert words in proc.stderr and "Traceback" not in proc.stderr
-    stopped = float(re.search(r"run stopped at t = (\S+) s", first).group(1))
-    rows = (out / "results.csv").read_text().splitlines()
+                    r"t = \S+ s with status error; the FMU reported:", first), stderr
+    assert words in stderr and "Traceback" not in stderr
     assert len(rows) == round(stopped / 0.01) + 2  # the header and t = 0 .. stopped kept
-    assert json.loads((out / "run.json").read_text())["status"] == "failed"
+    assert json.loads((tmp_path / "out" / "run.json").read_text())["status"] == "failed"
 
 
 def test_a_block_that_terminates_ends_the_ode_at_that_time(decay_fmu):
