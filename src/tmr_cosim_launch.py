@@ -19,25 +19,41 @@ class EarlyTermination(KeyboardInterrupt):
     word, exit_code = "terminated", 143
 
 
+#: the exceptions the signals raised while the command still imports (empty: none came)
+_SIGNALLED = []
+
+
 def _terminated(signum, frame):
-    raise EarlyTermination()
+    _SIGNALLED.append(EarlyTermination())
+    raise _SIGNALLED[-1]
+
+
+def _interrupted(signum, frame):
+    _SIGNALLED.append(KeyboardInterrupt())
+    raise _SIGNALLED[-1]
 
 
 def main():
     """Handle the signals, then import and run the command; exit with its status."""
+    interrupt = None
     try:
         signal.signal(signal.SIGTERM, _terminated)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not ignored
+            interrupt = signal.signal(signal.SIGINT, _interrupted)
     except ValueError:  # not the main thread (an embedding host): its own handlers stand
         pass
     try:
         from tmr_cosim.cli import entry_point
-    except (KeyboardInterrupt, RuntimeError) as exc:  # SIGINT or SIGTERM while importing;
-        # inside a class body's __set_name__ (a dataclass) Python 3.11 wraps it in a RuntimeError
-        cause = exc if isinstance(exc, KeyboardInterrupt) else exc.__cause__
-        if not isinstance(cause, KeyboardInterrupt):
+    except BaseException:
+        # a signal while importing, whatever the import made of it (Python 3.11 wraps it in a
+        # RuntimeError inside a dataclass's __set_name__; numpy's C import replaces it with an
+        # ImportError about "datetime"): the signal's word and status
+        if not _SIGNALLED:
             raise
-        print(getattr(cause, "word", "interrupted"), file=sys.stderr)
-        sys.exit(getattr(cause, "exit_code", 130))
+        print(getattr(_SIGNALLED[0], "word", "interrupted"), file=sys.stderr)
+        sys.exit(getattr(_SIGNALLED[0], "exit_code", 130))
+    if interrupt is not None:  # Ctrl-C as Python answers it, for the command's own handling
+        signal.signal(signal.SIGINT, interrupt)
     entry_point()
 
 

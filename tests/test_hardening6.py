@@ -299,6 +299,37 @@ def test_a_numeric_column_into_a_string_input_gives_its_cells_as_written(tmp_pat
 
 
 # ------------------------------------------ item 10: a signal from the entry point's first line
+_REPLACED = """
+import builtins, os, signal, sys
+import tmr_cosim_launch
+real = builtins.__import__
+def replacing(name, *args, **kwargs):  # a C extension's import that replaces the exception
+    if name == "tmr_cosim.cli":
+        try:
+            os.kill(os.getpid(), getattr(signal, sys.argv[1]))
+            while True:
+                pass
+        except BaseException:
+            raise ImportError("could not import module datetime") from None
+    return real(name, *args, **kwargs)
+builtins.__import__ = replacing
+tmr_cosim_launch.main()
+"""
+
+
+@pytest.mark.parametrize("signame,word,code", [("SIGTERM", "terminated", 143),
+                                               ("SIGINT", "interrupted", 130)])
+def test_a_signal_that_an_import_turns_into_another_error_is_still_the_signal(signame, word,
+                                                                            code):
+    """numpy's C import turned a SIGTERM at 0.1 s into an ImportError (PyCapsule_Import could
+    not import module "datetime"): a traceback and status 1 on the clean clone (the test
+    below, once). Whatever the import raises once a signal came, the launcher says the
+    signal's word and exits with its status."""
+    r = subprocess.run([sys.executable, "-c", _REPLACED, signame], capture_output=True,
+                       text=True, timeout=120)
+    assert (r.returncode, r.stderr.strip()) == (code, word), r.stderr
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("command", ["run", "sweep", "validate"])
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
